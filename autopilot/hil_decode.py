@@ -1,0 +1,52 @@
+"""Autopilot side of the HIL wire: MAVLink truth (NED/FRD) -> VehicleState (ENU, A1 Euler angles).
+
+The inverse of the sim's encoder, written independently (DESIGN §1): ENU = (y_ned, x_ned, -z_ned),
+phi = roll, theta = -pitch, psi = wrap(pi/2 - yaw); FLU body rates (p, -q_frd, -r_frd) are
+turned into Euler-angle rates with the ZYX kinematic matrix.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from autopilot.records import VehicleState
+
+
+def euler_zyx_from_quat(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) of a unit Hamilton quaternion, R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not n > 0.0 or not math.isfinite(n):
+        return (math.nan, math.nan, math.nan)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    s = 2.0 * (w * y - z * x)
+    pitch = math.asin(max(-1.0, min(1.0, s)))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return (roll, pitch, yaw)
+
+
+def euler_rates_from_body(phi: float, theta: float, p: float, q: float, r: float) -> tuple[float, float, float]:
+    """ZYX Euler-angle rates from FLU body rates; singular only at |theta| = 90 deg."""
+    sphi, cphi = math.sin(phi), math.cos(phi)
+    ctheta = math.cos(theta)
+    t = q * sphi + r * cphi
+    return (p + t * math.tan(theta), q * cphi - r * sphi, t / ctheta)
+
+
+def state_from_odometry(msg: Any) -> VehicleState:
+    """Decode an ODOMETRY message (frame LOCAL_NED, twist in LOCAL_NED) into the paper's state."""
+    w, qx, qy, qz = msg.q
+    roll, pitch, yaw = euler_zyx_from_quat(w, qx, qy, qz)
+    phi, theta = roll, -pitch
+    psi = math.pi / 2.0 - yaw
+    psi = (psi + math.pi) % (2.0 * math.pi) - math.pi
+    p, q, r = msg.rollspeed, -msg.pitchspeed, -msg.yawspeed
+    dphi, dtheta, dpsi = euler_rates_from_body(phi, theta, p, q, r)
+    return VehicleState(
+        t_s=msg.time_usec / 1e6,
+        pos_enu_m=(msg.y, msg.x, -msg.z),
+        vel_enu_mps=(msg.vy, msg.vx, -msg.vz),
+        euler_rad=(phi, theta, psi),
+        euler_rate_radps=(dphi, dtheta, dpsi),
+    )

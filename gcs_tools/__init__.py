@@ -1,0 +1,1 @@
+"""marscoax: gcs_tools package."""

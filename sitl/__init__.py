@@ -1,0 +1,1 @@
+"""marscoax: sitl package."""

@@ -1,0 +1,105 @@
+"""Sim side of the HIL wire: plant state (ENU, A1 Euler angles) -> MAVLink field values (NED/FRD).
+
+Conventions (DESIGN §1): pos_ned = (y, x, -z); roll_ned = phi, pitch_ned = -theta,
+yaw_ned = wrap(pi/2 - psi); body rates p_frd = p, q_frd = -q, r_frd = -r, where (p, q, r)
+are the FLU body rates obtained from the Euler-angle rates of (A1) by the ZYX kinematics.
+The autopilot's decoder (autopilot/hil_decode.py) is written independently; the contract
+test checks that the two invert each other.
+"""
+
+from __future__ import annotations
+
+import math
+
+from autopilot.geo import GeoPoint, enu_to_geo, to_e7
+
+Quat = tuple[float, float, float, float]
+
+# MAV_FRAME_LOCAL_NED: ODOMETRY pose and twist both in the local NED frame.
+MAV_FRAME_LOCAL_NED = 1
+MAV_ESTIMATOR_TYPE_MOCAP = 6  # truth from the simulator, like a motion-capture system
+
+
+def wrap_pi(angle_rad: float) -> float:
+    """Wrap an angle to [-pi, pi)."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def ned_euler_from_enu(phi: float, theta: float, psi: float) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) of the FRD body in NED from the paper's (phi, theta, psi) (DESIGN §1)."""
+    return (phi, -theta, wrap_pi(0.5 * math.pi - psi))
+
+
+def quat_from_euler_zyx(roll: float, pitch: float, yaw: float) -> Quat:
+    """Hamilton quaternion (w, x, y, z) of R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+
+
+def body_rates_flu(phi: float, theta: float, dphi: float, dtheta: float, dpsi: float) -> tuple[float, float, float]:
+    """FLU body rates (p, q, r) in rad/s from ZYX Euler-angle rates."""
+    sphi, cphi = math.sin(phi), math.cos(phi)
+    stheta, ctheta = math.sin(theta), math.cos(theta)
+    return (
+        dphi - stheta * dpsi,
+        cphi * dtheta + sphi * ctheta * dpsi,
+        -sphi * dtheta + cphi * ctheta * dpsi,
+    )
+
+
+def odometry_fields(state: list[float], time_usec: int) -> dict[str, object]:
+    """ODOMETRY (331) field values carrying the full truth state at float32 precision.
+
+    ``state`` is the plant state [x, y, z, vx, vy, vz, phi, theta, psi, dphi, dtheta, dpsi] (ENU).
+    """
+    x, y, z, vx, vy, vz, phi, theta, psi, dphi, dtheta, dpsi = state
+    q = quat_from_euler_zyx(*ned_euler_from_enu(phi, theta, psi))
+    p, qr, r = body_rates_flu(phi, theta, dphi, dtheta, dpsi)
+    nan21 = [math.nan] + [0.0] * 20  # first element NaN = covariance unknown (MAVLink spec)
+    return {
+        "time_usec": time_usec,
+        "frame_id": MAV_FRAME_LOCAL_NED,
+        "child_frame_id": MAV_FRAME_LOCAL_NED,
+        "x": y, "y": x, "z": -z,
+        "q": list(q),
+        "vx": vy, "vy": vx, "vz": -vz,
+        "rollspeed": p, "pitchspeed": -qr, "yawspeed": -r,
+        "pose_covariance": nan21,
+        "velocity_covariance": nan21,
+        "reset_counter": 0,
+        "estimator_type": MAV_ESTIMATOR_TYPE_MOCAP,
+        "quality": 100,
+    }
+
+
+def hil_state_quaternion_fields(state: list[float], accel_enu_mps2: tuple[float, float, float],
+                                time_usec: int, home: GeoPoint) -> dict[str, object]:
+    """HIL_STATE_QUATERNION (115): truth in the standard HIL message (scaled ints, as ground stations expect)."""
+    x, y, z, vx, vy, vz, phi, theta, psi, dphi, dtheta, dpsi = state
+    q = quat_from_euler_zyx(*ned_euler_from_enu(phi, theta, psi))
+    p, qr, r = body_rates_flu(phi, theta, dphi, dtheta, dpsi)
+    geo = enu_to_geo((x, y, z), home)
+    speed_cmps = int(min(65535, round(100.0 * math.sqrt(vx * vx + vy * vy + vz * vz))))
+    ax, ay, az = accel_enu_mps2
+    return {
+        "time_usec": time_usec,
+        "attitude_quaternion": list(q),
+        "rollspeed": p, "pitchspeed": -qr, "yawspeed": -r,
+        "lat": to_e7(geo.lat_deg), "lon": to_e7(geo.lon_deg), "alt": int(round(geo.alt_m * 1000.0)),
+        "vx": _i16(100.0 * vy), "vy": _i16(100.0 * vx), "vz": _i16(-100.0 * vz),
+        "ind_airspeed": speed_cmps, "true_airspeed": speed_cmps,
+        # mG, NED, coordinate acceleration (documented: not specific force)
+        "xacc": _i16(ay / 9.80665 * 1000.0), "yacc": _i16(ax / 9.80665 * 1000.0),
+        "zacc": _i16(-az / 9.80665 * 1000.0),
+    }
+
+
+def _i16(v: float) -> int:
+    return int(max(-32768, min(32767, round(v))))

@@ -1,0 +1,55 @@
+"""Configuration of the SITL process (built once from argparse in sitl.__main__)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+HIL_BASE_PORT = 4560
+SIM_COMPONENT_ID = 200  # the simulator is its own component of the vehicle's system (DESIGN §1)
+
+
+@dataclass(frozen=True, slots=True)
+class SimConfig:
+    instance: int = 0
+    plant_rate_hz: int = 1000
+    hil_rate_hz: int = 250          # one ODOMETRY/actuator exchange per control period
+    sensor_rate_hz: int = 50        # HIL_SENSOR and HIL_STATE_QUATERNION
+    gps_rate_hz: int = 10
+    lockstep: bool = True
+    speed: float = 1.0              # real-time mode: sim seconds per wall second
+    duration_s: float | None = None  # stop after this much sim time (None: run until stopped)
+    initial_pos_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    initial_psi_rad: float = 0.0
+    gust: str = "none"              # none | paper | stochastic
+    seed: int = 0
+    sensor_noise: bool = False
+    bind_host: str = "127.0.0.1"
+    autopilot_timeout_s: float = 2.0   # wall seconds without actuator messages -> "autopilot silent"
+    hold_last_command_s: float = 0.5   # real-time mode: sim seconds to hold the last command, then zero thrust
+    resend_s: float = 0.1              # lockstep: resend the current frame after this wall time
+
+    @property
+    def hil_port(self) -> int:
+        return HIL_BASE_PORT + self.instance
+
+    @property
+    def sysid(self) -> int:
+        return self.instance + 1
+
+    @property
+    def step_us(self) -> int:
+        return 1_000_000 // self.hil_rate_hz
+
+    @property
+    def n_substeps(self) -> int:
+        return self.plant_rate_hz // self.hil_rate_hz
+
+    def validate(self) -> None:
+        if not 0 <= self.instance <= 99:
+            raise ValueError(f"instance must be 0..99, got {self.instance}")
+        if 1_000_000 % self.hil_rate_hz or self.plant_rate_hz % self.hil_rate_hz:
+            raise ValueError("hil rate must divide 1 MHz and the plant rate")
+        if self.speed <= 0:
+            raise ValueError("speed must be > 0")
+        if self.gust not in ("none", "paper", "stochastic"):
+            raise ValueError(f"unknown gust model {self.gust!r}")

@@ -1,0 +1,262 @@
+"""The SITL process loop: the World (pure) wired to one UDP MAVLink HIL link.
+
+Lockstep (default): the sim sends the frame for time t (ODOMETRY truth every step,
+HIL_SENSOR / HIL_STATE_QUATERNION / HIL_GPS at their rates, bundled in one datagram)
+and advances only when the HIL_ACTUATOR_CONTROLS echoing that ``time_usec`` arrives.
+Sim time comes from the step counter, never from the wall clock; the wall clock only
+paces real-time mode and drives link-recovery timeouts (resend, silent autopilot).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import socket
+import sys
+import time
+from dataclasses import dataclass
+from typing import IO, Any
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from autopilot.geo import JEZERO_HOME
+from autopilot.mavlink_frames import decode_datagram
+from sitl.gusts import NoGust, SinusoidalGust, StochasticMarsGust
+from sitl.hil_encode import hil_state_quaternion_fields, odometry_fields
+from sitl.params import AirframeParams
+from sitl.plant import hover_state
+from sitl.sensors import SensorParams, hil_gps_fields, hil_sensor_fields
+from sitl.sim_config import SIM_COMPONENT_ID, SimConfig
+from sitl.simulator import World
+
+ARMED_FLAG = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+ZERO_U = (0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(slots=True)
+class SimCounters:
+    frames_sent: int = 0
+    resends: int = 0
+    rx_messages: int = 0
+    rx_rejected: int = 0
+    rx_foreign: int = 0
+    stale_actuators: int = 0
+    invalid_actuators: int = 0
+    autopilot_silences: int = 0
+    peer_changes: int = 0
+
+
+def make_gust(cfg: SimConfig) -> Any:
+    if cfg.gust == "paper":
+        return SinusoidalGust()
+    if cfg.gust == "stochastic":
+        return StochasticMarsGust(seed=cfg.seed)
+    return NoGust()
+
+
+class SimProcess:
+    """One simulated vehicle on UDP ``bind_host:4560+instance``."""
+
+    def __init__(self, cfg: SimConfig, log: IO[str] = sys.stderr) -> None:
+        cfg.validate()
+        self.cfg = cfg
+        self.log = log
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind((cfg.bind_host, cfg.hil_port))
+        except OSError as exc:
+            raise SystemExit(f"marscoax-sitl: cannot bind HIL port UDP {cfg.bind_host}:{cfg.hil_port}: {exc}") from exc
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.tx = mavlink2.MAVLink(None, srcSystem=cfg.sysid, srcComponent=SIM_COMPONENT_ID)
+        self.rx = mavlink2.MAVLink(None, srcSystem=cfg.sysid, srcComponent=SIM_COMPONENT_ID)
+        params = AirframeParams()
+        state = hover_state(cfg.initial_pos_enu_m, cfg.initial_psi_rad)
+        self.world = World(state=state, params=params, gust=make_gust(cfg))
+        self.sensor_params = SensorParams(
+            accel_noise_mps2=0.05 if cfg.sensor_noise else 0.0,
+            gyro_noise_radps=0.005 if cfg.sensor_noise else 0.0,
+            baro_noise_hpa=0.001 if cfg.sensor_noise else 0.0,
+            gps_noise_m=0.05 if cfg.sensor_noise else 0.0,
+            g_mps2=params.g_mps2)
+        self.rng = np.random.default_rng(cfg.seed) if cfg.sensor_noise else None
+        self.peer: tuple[str, int] | None = None
+        self.u = ZERO_U
+        self.armed = False
+        self.last_actuator_t_us = -1
+        self.counters = SimCounters()
+        self.stop = False
+        self._sensor_every = max(1, cfg.hil_rate_hz // cfg.sensor_rate_hz)
+        self._gps_every = max(1, cfg.hil_rate_hz // cfg.gps_rate_hz)
+        self._step = 0
+        self._last_heartbeat_wall = 0.0
+
+    # ----------------------------------------------------------------- output
+    def say(self, text: str) -> None:
+        print(f"[sitl {self.cfg.instance}] {text}", file=self.log, flush=True)
+        if self.peer is not None:
+            msg = self.tx.statustext_encode(mavlink2.MAV_SEVERITY_WARNING, text[:50].encode())
+            self._send(msg.pack(self.tx))
+
+    def _send(self, data: bytes) -> None:
+        if self.peer is None:
+            return
+        try:
+            self.sock.sendto(data, self.peer)
+        except OSError:
+            pass  # autopilot not (yet) listening; lockstep will resend
+
+    def build_frame(self) -> bytes:
+        """The datagram for the current time: slower messages first, ODOMETRY (the step trigger) last."""
+        w = self.world
+        t_us = w.t_us
+        parts = []
+        if self._step % self._sensor_every == 0:
+            acc = w.accel_enu_mps2(self.u if self.armed else ZERO_U)
+            parts.append(self.tx.hil_sensor_encode(
+                **hil_sensor_fields(w.state, acc, t_us, self.sensor_params, self.rng)).pack(self.tx))
+            parts.append(self.tx.hil_state_quaternion_encode(
+                **hil_state_quaternion_fields(w.state, acc, t_us, JEZERO_HOME)).pack(self.tx))
+        if self._step % self._gps_every == 0:
+            parts.append(self.tx.hil_gps_encode(
+                **hil_gps_fields(w.state, t_us, JEZERO_HOME, self.sensor_params, self.rng)).pack(self.tx))
+        parts.append(self.tx.odometry_encode(**odometry_fields(w.state, t_us)).pack(self.tx))
+        return b"".join(parts)
+
+    # ------------------------------------------------------------------ input
+    def _receive(self, timeout_s: float) -> None:
+        """Handle whatever arrives within ``timeout_s`` (0 = poll once)."""
+        self.sock.settimeout(timeout_s if timeout_s > 0 else 0.0)
+        try:
+            data, addr = self.sock.recvfrom(65535)
+        except (TimeoutError, BlockingIOError, socket.timeout):
+            return
+        except OSError:
+            return
+        msgs, _raws, bad = decode_datagram(self.rx, data)
+        self.counters.rx_rejected += bad
+        for msg in msgs:
+            if msg.get_srcSystem() != self.cfg.sysid:
+                self.counters.rx_foreign += 1
+                continue
+            self.counters.rx_messages += 1
+            if addr != self.peer:
+                if self.peer is not None:
+                    self.counters.peer_changes += 1
+                    self.peer = addr
+                    self.say(f"autopilot now at {addr[0]}:{addr[1]}")
+                else:
+                    self.peer = addr
+                    print(f"[sitl {self.cfg.instance}] autopilot connected from {addr[0]}:{addr[1]}",
+                          file=self.log, flush=True)
+            if msg.get_msgId() == mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
+                self._on_actuator(msg)
+
+    def _on_actuator(self, msg: Any) -> None:
+        if msg.time_usec < self.world.t_us and self.cfg.lockstep:
+            self.counters.stale_actuators += 1
+            return
+        if msg.time_usec > self.world.t_us:
+            self.counters.invalid_actuators += 1  # from the future: not ours
+            return
+        u = tuple(float(c) for c in msg.controls[:4])
+        if not all(math.isfinite(c) for c in u):
+            self.counters.invalid_actuators += 1
+            u = ZERO_U
+        self.u = (u[0], u[1], u[2], u[3])
+        self.armed = bool(msg.mode & ARMED_FLAG)
+        self.last_actuator_t_us = msg.time_usec
+
+    # ------------------------------------------------------------------- loop
+    def _heartbeat(self) -> None:
+        now = time.monotonic()
+        if now - self._last_heartbeat_wall >= 1.0:
+            self._last_heartbeat_wall = now
+            hb = self.tx.heartbeat_encode(mavlink2.MAV_TYPE_GENERIC, mavlink2.MAV_AUTOPILOT_INVALID,
+                                          0, 0, mavlink2.MAV_STATE_ACTIVE)
+            self._send(hb.pack(self.tx))
+
+    def wait_for_autopilot(self) -> None:
+        print(f"[sitl {self.cfg.instance}] listening on UDP {self.cfg.bind_host}:{self.cfg.hil_port} "
+              f"({'lockstep' if self.cfg.lockstep else f'real time x{self.cfg.speed:g}'})",
+              file=self.log, flush=True)
+        while self.peer is None and not self.stop:
+            self._receive(0.2)
+
+    def _lockstep_wait(self, frame: bytes) -> None:
+        t_us = self.world.t_us
+        sent_wall = time.monotonic()
+        silent_reported = False
+        while self.last_actuator_t_us != t_us and not self.stop:
+            self._receive(self.cfg.resend_s)
+            if self.last_actuator_t_us == t_us:
+                break
+            now = time.monotonic()
+            if now - sent_wall >= self.cfg.resend_s:
+                self._send(frame)  # datagram lost, or the autopilot restarted: send the frame again
+                self.counters.resends += 1
+                self._heartbeat()
+            if not silent_reported and now - sent_wall > self.cfg.autopilot_timeout_s:
+                silent_reported = True
+                self.counters.autopilot_silences += 1
+                self.say(f"autopilot silent >{self.cfg.autopilot_timeout_s:g}s; sim time frozen")
+
+    def _realtime_inputs(self, wall_start: float) -> tuple[float, float, float, float]:
+        t_s = self.world.t_us / 1e6
+        while True:  # drain everything already queued, then pace
+            before = self.counters.rx_messages
+            self._receive(0.0)
+            if self.counters.rx_messages == before:
+                break
+        delay = wall_start + t_s / self.cfg.speed - time.monotonic()
+        if delay > 0:
+            end = time.monotonic() + delay
+            while not self.stop:
+                left = end - time.monotonic()
+                if left <= 0:
+                    break
+                self._receive(left)
+        age_s = (self.world.t_us - self.last_actuator_t_us) / 1e6 if self.last_actuator_t_us >= 0 else math.inf
+        if age_s > self.cfg.hold_last_command_s:
+            if self.armed:
+                self.counters.autopilot_silences += 1
+                self.say(f"no actuator for {self.cfg.hold_last_command_s:g}s: thrust cut")
+                self.armed = False
+            return ZERO_U
+        return self.u if self.armed else ZERO_U
+
+    def run(self) -> int:
+        cfg = self.cfg
+        self.wait_for_autopilot()
+        wall_start = time.monotonic()
+        end_us = None if cfg.duration_s is None else int(round(cfg.duration_s * 1e6))
+        while not self.stop:
+            if end_us is not None and self.world.t_us >= end_us:
+                break
+            frame = self.build_frame()
+            self._send(frame)
+            self.counters.frames_sent += 1
+            if cfg.lockstep:
+                self._lockstep_wait(frame)
+                u = self.u if self.armed else ZERO_U
+            else:
+                u = self._realtime_inputs(wall_start)
+            if self.stop:
+                break
+            self.world.step(u, cfg.step_us, cfg.n_substeps)
+            self._step += 1
+        c = self.counters
+        print(f"[sitl {cfg.instance}] stopped at t={self.world.t_us / 1e6:.3f}s frames={c.frames_sent} "
+              f"resends={c.resends} rx={c.rx_messages} rejected={c.rx_rejected} foreign={c.rx_foreign} "
+              f"stale={c.stale_actuators} hard_landings={self.world.hard_landings}", file=self.log, flush=True)
+        self.sock.close()
+        return 0
+
+    def install_signal_handlers(self) -> None:
+        def _stop(_signum: int, _frame: object) -> None:
+            self.stop = True
+        signal.signal(signal.SIGTERM, _stop)
+        signal.signal(signal.SIGINT, _stop)

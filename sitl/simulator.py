@@ -1,0 +1,65 @@
+"""The simulated world, pure: airframe (A1) + gusts + ground, advanced one control period at a time.
+
+This is the one place that fixes the discretisation shared by the SITL process and the
+in-process co-simulation (gcs_tools/cosim.py): a control period of ``n_substeps`` RK4
+steps of ``dt_s`` each, input held, substep k starting at ``t_s + k * dt_s``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from sitl.ground import GroundParams, apply_ground
+from sitl.params import AirframeParams
+from sitl.plant import Gust, derivative, rk4_step
+
+
+def advance(state: list[float], u: tuple[float, float, float, float], t_s: float, n_substeps: int,
+            dt_s: float, params: AirframeParams, gust: Gust,
+            ground: GroundParams | None = None) -> list[float]:
+    """Integrate (A1) over one control period: ``n_substeps`` RK4 steps of ``dt_s``, u held.
+
+    With ``ground`` given, the ground constraint is applied after every substep.
+    """
+    for k in range(n_substeps):
+        state = rk4_step(state, u, t_s + k * dt_s, dt_s, params, gust)
+        if ground is not None and state[2] <= ground.ground_z_m:
+            apply_ground(state, ground)
+    return state
+
+
+@dataclass(slots=True)
+class World:
+    """Mutable world state of one simulated vehicle (the SITL process owns one)."""
+
+    state: list[float]
+    params: AirframeParams
+    gust: Gust
+    ground: GroundParams = field(default_factory=GroundParams)
+    t_us: int = 0
+    last_touchdown_mps: float = 0.0
+    hard_landings: int = 0
+
+    def step(self, u: tuple[float, float, float, float], step_us: int, n_substeps: int) -> None:
+        """Advance one control period of ``step_us`` microseconds."""
+        t_s = self.t_us / 1e6
+        dt_s = step_us / 1e6 / n_substeps
+        was_airborne = self.state[2] > self.ground.ground_z_m
+        vz_before = self.state[5]
+        self.state = advance(self.state, u, t_s, n_substeps, dt_s, self.params, self.gust, self.ground)
+        if was_airborne and self.state[2] <= self.ground.ground_z_m:
+            self.last_touchdown_mps = max(0.0, -vz_before)
+            if self.last_touchdown_mps > self.ground.hard_landing_mps:
+                self.hard_landings += 1
+        self.t_us += step_us
+
+    @property
+    def on_ground(self) -> bool:
+        return self.state[2] <= self.ground.ground_z_m
+
+    def accel_enu_mps2(self, u: tuple[float, float, float, float]) -> tuple[float, float, float]:
+        """Coordinate acceleration of the body now (zero while resting on the ground)."""
+        if self.on_ground and self.state[5] <= 0.0:
+            return (0.0, 0.0, 0.0)
+        d = derivative(self.state, u, self.gust.accel_enu_mps2(self.t_us / 1e6), self.params)
+        return (d[3], d[4], d[5])
