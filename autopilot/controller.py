@@ -61,7 +61,7 @@ class ControllerConfig:
     c_psi2: float = 1.0
     k_s_psi: float = 0.1
     gamma_psi: float = 0.1
-    tau_derivs: str = "extension"
+    tau_derivs: str = "lumped"
     tau_filter_omega_radps: float = 40.0
     tau_filter_zeta: float = 0.8
     chain_source: str = "feso"
@@ -91,24 +91,31 @@ class ControllerConfig:
 
     @staticmethod
     def preset(name: str) -> ControllerConfig:
-        """'paper': Tables H2-H4 exactly (l_41 = 2500 as printed) with DESIGN's choices.
-        'paper_h1': same with l_41 = 3125 from the H1 rule.
-        'tuned': observer gains only (controller gains unchanged), see the report in
-        DESIGN/issue notes: H1-rule linear gains (all poles at -5) and the fractional
-        gains scaled so that their limit polynomial is Hurwitz."""
+        """Named configurations.
+
+        'paper': Tables H2-H4 exactly (l_41 = 2500 as printed), DESIGN's open choices at
+        their defaults (tau_derivs 'lumped', chain 'feso', measured best at 250 Hz).
+        'paper_h1': the same with l_41 = 3125 (H1 rule, all position-observer poles at -5).
+        'tuned': observer gains only, controller gains unchanged: H1 rule with
+        omega_1 = omega_2 = 10 rad/s (all poles at -10), and position fractional gains
+        l_i2 = C(5, i) 0.3^i (l_12 = 1.5 as printed) so that the fractional limit
+        polynomial s^5 + l_12 s^4 + ... + l_52 is Hurwitz (Table H2's is not: roots
+        +0.62 +- 1.29j). Altitude fractional gains as Table H3.
+        """
         if name == "paper":
             return ControllerConfig()
         if name == "paper_h1":
             return ControllerConfig(pos_l_lin=fe.h1_position_gains(5.0))
         if name == "tuned":
-            return ControllerConfig(pos_l_lin=fe.h1_position_gains(5.0),
-                                    pos_l_frac=TUNED_POS_L_FRAC)
+            return ControllerConfig(pos_l_lin=fe.h1_position_gains(TUNED_OMEGA_RADPS),
+                                    pos_l_frac=fe.binomial_bandwidth_gains(5, TUNED_FRAC_OMEGA),
+                                    alt_l_lin=fe.h1_altitude_gains(TUNED_OMEGA_RADPS))
         raise ValueError(f"unknown preset {name!r} (paper, paper_h1, tuned)")
 
 
-# Fractional gains proportional to the H1 rule with omega = 1 (1.5 x (5, 10, 10, 5, 1)
-# scaled to l_12 = 1.5): their limit polynomial 1.5 (s + 1)^5 / ... is Hurwitz.
-TUNED_POS_L_FRAC: tuple[float, ...] = (1.5, 3.0, 3.0, 1.5, 0.3)
+TUNED_OMEGA_RADPS = 10.0
+TUNED_FRAC_OMEGA = 0.3
+PRESETS = ("paper", "paper_h1", "tuned")
 
 
 @dataclass(slots=True)
@@ -396,7 +403,8 @@ class FlatnessController:
             self.fault_count += 1
         self.record = ControllerRecord(
             state.t_s, 1.0 if code else 0.0, float(code), float(sat_u1), float(sat_u2), float(sat_u3),
-            float(sat_u4), float(sat_tilt), *xh, *yh, *zh, rx[0] - x, s_x, ry[0] - y, s_y, e_z1, s_z,
+            float(sat_u4), float(sat_tilt), xh[0], xh[1], xh[2], xh[3], xh[4],
+            yh[0], yh[1], yh[2], yh[3], yh[4], zh[0], zh[1], zh[2], rx[0] - x, s_x, ry[0] - y, s_y, e_z1, s_z,
             e_psi1, s_psi, v_x, v_y, axdd, -aydd, thrust - g, tau_d, tau_dd, thrust, phi_des, theta_des,
             u1, u2, u3, u4)
         return cmd

@@ -364,8 +364,8 @@ def recover(src_path: str, dst_path: str) -> RecoverReport:
                     schema_map[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
             elif isinstance(rec, Channel):
                 if rec.id not in chan_map:
-                    chan_map[rec.id] = w.register_channel(rec.topic, rec.message_encoding,
-                                                          schema_map.get(rec.schema_id, 0), dict(rec.metadata))
+                    chan_map[rec.id] = w.register_channel(
+                        rec.topic, rec.message_encoding, schema_map.get(rec.schema_id, 0), dict(rec.metadata))
             elif isinstance(rec, Message):
                 if rec.channel_id in chan_map:
                     w.add_message(chan_map[rec.channel_id], rec.log_time, rec.data, rec.publish_time,

@@ -41,7 +41,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 
-from autopilot.geo import GeoPoint, geo_to_enu
+from autopilot.geo import GeoPoint, enu_to_geo, geo_to_enu, to_e7
 from autopilot.records import MissionItem
 
 
@@ -187,6 +187,27 @@ def item_position_enu(item: MissionItem, home: GeoPoint) -> tuple[float, float, 
         return (nan, nan, z)
     east, north, _ = geo_to_enu(GeoPoint(item.x / E7, item.y / E7, home.alt_m), home)
     return (east, north, z)
+
+
+def item_at_enu(seq: int, command: int, pos_enu_m: tuple[float, float, float], home: GeoPoint,
+                params: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0),
+                frame: int = Frame.GLOBAL_RELATIVE_ALT, autocontinue: int = 1) -> MissionItem:
+    """A positional item at ``pos_enu_m`` (inverse of :func:`item_position_enu`).
+
+    Global frames quantise x/y to degE7, about 6 mm on Mars (1e-7 deg x 3389.5 km).
+    """
+    east, north, up = pos_enu_m
+    if frame == Frame.LOCAL_NED:
+        x, y, z = int(round(north * LOCAL_SCALE)), int(round(east * LOCAL_SCALE)), -up
+    elif frame in GLOBAL_FRAMES:
+        geo = enu_to_geo((east, north, 0.0), home)
+        x, y = to_e7(geo.lat_deg), to_e7(geo.lon_deg)
+        z = up + home.alt_m if frame in (Frame.GLOBAL, Frame.GLOBAL_INT) else up
+    else:
+        raise ValueError(f"frame {frame} has no position")
+    return MissionItem(seq=seq, frame=int(frame), command=int(command), param1=params[0],
+                       param2=params[1], param3=params[2], param4=params[3], x=x, y=y, z=z,
+                       autocontinue=autocontinue)
 
 
 def _bad(code: MissionResult, seq: int, reason: str) -> ValidationResult:

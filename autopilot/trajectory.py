@@ -39,9 +39,6 @@ Sample = tuple[State5, State5, State5]
 S7_PEAK_D1 = 35.0 / 16.0
 S7_PEAK_D2 = 33.6 / math.sqrt(20.0)
 
-_REST5: State5 = (0.0, 0.0, 0.0, 0.0, 0.0)
-
-
 class Poly1D:
     """p(t) = sum_k c_k (t/T)^k on [0, T]; ``eval`` returns (p, p', p'', p''', p'''')."""
 
@@ -132,8 +129,9 @@ def smooth_profile(distance: float, limits: AxisLimits) -> Profile1D:
     t_a = ramp_s(v_c)
     if v_c * t_a > d:
         v_c = min(math.sqrt(d * a_lim / S7_PEAK_D1), (d * d * j_lim / S7_PEAK_D2) ** (1.0 / 3.0))
-        t_a = ramp_s(v_c)
-        t_a = d / v_c  # equal up to rounding; this makes the ramps meet exactly at d/2
+        # With this v_c the binding limit's ramp covers exactly d (the other fits), so
+        # T_a = ramp_s(v_c) = d / v_c; use the latter so the ramps meet exactly at d/2.
+        t_a = d / v_c
     d_ramp = 0.5 * v_c * t_a
     # Position on the ramp up: v_c T_a * integral of S7 = v_c T_a (7s^5 - 14s^6 + 10s^7 - 2.5s^8).
     k = v_c * t_a
@@ -260,7 +258,7 @@ class SpiralSegment:
     The swept angle follows :func:`smooth_profile`, so the angular rate ramps in from and
     out to rest smoothly; the angular rate is capped by the tangential speed, by the
     centripetal acceleration (``centripetal_share`` of the horizontal limit, the rest is
-    left to the ramps) and by the vertical speed of the climb.
+    left to the ramps, in quadrature) and by the vertical speed of the climb.
     """
 
     __slots__ = ("duration_s", "end_pos", "_c", "_r", "_a0", "_sign", "_z0", "_dz_per_rad",
@@ -284,7 +282,9 @@ class SpiralSegment:
         dz_rate = abs(self._dz_per_rad)
         if dz_rate > 1e-12:
             w_max = min(w_max, v.speed / dz_rate)
-        alpha = (1.0 - centripetal_share) * h.accel / r
+        # Tangential (ramp) acceleration gets what the centripetal part leaves, in quadrature.
+        a_c = r * w_max * w_max
+        alpha = math.sqrt(max(h.accel * h.accel - a_c * a_c, 0.0)) / r
         jerk = h.jerk / r
         if dz_rate > 1e-12:
             alpha = min(alpha, v.accel / dz_rate)
@@ -304,7 +304,7 @@ class SpiralSegment:
         # Chain rule for r cos(th(t)), r sin(th(t)) up to the 4th derivative.
         x = (self._c[0] + r * c, -r * s * w1, -r * (c * w1s + s * w2),
              -r * (-s * w1s * w1 + 3.0 * c * w1 * w2 + s * w3),
-             -r * (-c * w1s * w1s - 6.0 * s * w1s * w2 + 3.0 * c * w2 * w2 + 4.0 * c * w1 * w3 + s * w4))
+             -r * (-c * w1s * w1s - 5.0 * s * w1s * w2 + 3.0 * c * w2 * w2 + 4.0 * c * w1 * w3 + s * w4))
         y = (self._c[1] + r * s, r * c * w1, r * (-s * w1s + c * w2),
              r * (-c * w1s * w1 - 3.0 * s * w1 * w2 + c * w3),
              r * (s * w1s * w1s - 6.0 * c * w1s * w2 - 3.0 * s * w2 * w2 - 4.0 * s * w1 * w3 + c * w4))
@@ -341,7 +341,7 @@ class BrakeSegment:
                 math.sqrt(2.0 * ah0 / h.jerk), math.sqrt(2.0 * abs(sz[2]) / v.jerk))
         a_h_ok, j_h_ok = max(h.accel, ah0), max(h.jerk, jh0)
         a_z_ok, j_z_ok = max(v.accel, abs(sz[2])), max(v.jerk, abs(sz[3]))
-        polys = tuple(_brake_poly(a, t) for a in state)
+        polys: tuple[Poly1D, ...] = ()
         for _ in range(max_iterations):
             polys = tuple(_brake_poly(a, t) for a in state)
             if _within(polys, t, a_h_ok, j_h_ok, a_z_ok, j_z_ok):
@@ -377,4 +377,4 @@ Segment = HoldSegment | LineSegment | SpiralSegment | BrakeSegment
 
 __all__ = ["AxisLimits", "BrakeSegment", "HoldSegment", "LineSegment", "MotionLimits", "Poly1D",
            "Profile1D", "S7_PEAK_D1", "S7_PEAK_D2", "Sample", "Segment", "SpiralSegment", "State5",
-           "rest_to_rest_duration", "smooth_profile", "to_rest_poly", "_REST5"]
+           "rest_to_rest_duration", "smooth_profile", "to_rest_poly"]

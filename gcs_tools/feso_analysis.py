@@ -111,6 +111,29 @@ def critical_gain(l_lin: Sequence[float], l_frac: Sequence[float],
     return None
 
 
+def unstable_gain_band(l_lin: Sequence[float], l_frac: Sequence[float],
+                       k_max: float = 1e8) -> tuple[float, float] | None:
+    """(k_lo, k_hi): the range of equivalent gains where the loop polynomial is not
+    Hurwitz (k_hi = k_max when it never restabilises, i.e. the limit polynomial is not
+    Hurwitz). A Hurwitz limit polynomial is necessary, not sufficient: an unstable band
+    at intermediate k still sustains an oscillation (the error decays into it)."""
+    k_lo = critical_gain(l_lin, l_frac, k_max)
+    if k_lo is None:
+        return None
+    ks = np.logspace(math.log10(k_lo * 1.001), math.log10(k_max), 400)
+    stable_after = [float(k) for k in ks if is_hurwitz(loop_polynomial(l_lin, l_frac, float(k)))]
+    if not stable_after:
+        return (k_lo, k_max)
+    lo, hi = k_lo, stable_after[0]
+    for _ in range(60):
+        mid = math.sqrt(lo * hi)
+        if is_hurwitz(loop_polynomial(l_lin, l_frac, mid)):
+            hi = mid
+        else:
+            lo = mid
+    return (k_lo, hi)
+
+
 @dataclass(frozen=True, slots=True)
 class LimitCycle:
     """Harmonic-balance prediction of a self-sustained error oscillation."""
@@ -243,6 +266,7 @@ def analyse(name: str, l_lin: Sequence[float], l_frac: Sequence[float], alpha: f
         "limit_polynomial_rhp_roots": rhp_root_count(lim),
         "limit_routh_first_column": routh_first_column(lim),
         "critical_gain": k_star,
+        "unstable_gain_band": unstable_gain_band(l_lin, l_frac) if k_star is not None else None,
         # e_1 below which the equivalent gain |e_1|^(alpha-1) exceeds k*
         "critical_e1": None if k_star is None else k_star ** (1.0 / (alpha - 1.0)),
         "limit_cycles": [_lc_dict(c) for c in cycles],
@@ -276,6 +300,10 @@ def convergence_report(sim_t_end_s: float = 40.0) -> dict[str, dict[str, object]
         "position_tuned": analyse("'tuned' preset: H1 rule + TUNED_POS_L_FRAC",
                                   h1_position_gains(5.0), TUNED_POS_L_FRAC, TABLE_H2_ALPHA,
                                   sim_t_end_s=sim_t_end_s),
+        "position_proportional": analyse("H1 rule + l_i2 = 0.06 l_i1 (a converging choice)",
+                                         h1_position_gains(5.0),
+                                         [0.06 * v for v in h1_position_gains(5.0)],
+                                         TABLE_H2_ALPHA, sim_t_end_s=sim_t_end_s),
         "altitude_table_h3": analyse("Table H3 altitude FESO (E2)", TABLE_H3_L_LIN,
                                      TABLE_H3_L_FRAC, TABLE_H3_ALPHA, dist_amp=2.0,
                                      dist_omega_radps=0.4,

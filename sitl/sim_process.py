@@ -246,7 +246,7 @@ class SimProcess:
                 u = self._realtime_inputs(wall_start)
             if self.stop:
                 break
-            self.world.step(u, cfg.step_us, cfg.n_substeps)
+            self.world.step(u, cfg.step_us, cfg.plant_rate_hz)
             self._step += 1
         c = self.counters
         print(f"[sitl {cfg.instance}] stopped at t={self.world.t_us / 1e6:.3f}s frames={c.frames_sent} "

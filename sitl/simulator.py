@@ -14,15 +14,18 @@ from sitl.params import AirframeParams
 from sitl.plant import Gust, derivative, rk4_step
 
 
-def advance(state: list[float], u: tuple[float, float, float, float], t_s: float, n_substeps: int,
-            dt_s: float, params: AirframeParams, gust: Gust,
+def advance(state: list[float], u: tuple[float, ...], first_substep: int, n_substeps: int,
+            plant_rate_hz: int, params: AirframeParams, gust: Gust,
             ground: GroundParams | None = None) -> list[float]:
-    """Integrate (A1) over one control period: ``n_substeps`` RK4 steps of ``dt_s``, u held.
+    """Integrate (A1) over one control period: ``n_substeps`` RK4 steps of 1/plant_rate_hz, u held.
 
-    With ``ground`` given, the ground constraint is applied after every substep.
+    Substep j starts at t = (first_substep + j) / plant_rate_hz: computed from integers, so
+    the SITL and the co-simulation evaluate gusts at bit-identical times. With ``ground``
+    given, the ground constraint is applied after every substep.
     """
-    for k in range(n_substeps):
-        state = rk4_step(state, u, t_s + k * dt_s, dt_s, params, gust)
+    dt_s = 1.0 / plant_rate_hz
+    for j in range(n_substeps):
+        state = rk4_step(state, u, (first_substep + j) / plant_rate_hz, dt_s, params, gust)
         if ground is not None and state[2] <= ground.ground_z_m:
             apply_ground(state, ground)
     return state
@@ -40,13 +43,14 @@ class World:
     last_touchdown_mps: float = 0.0
     hard_landings: int = 0
 
-    def step(self, u: tuple[float, float, float, float], step_us: int, n_substeps: int) -> None:
-        """Advance one control period of ``step_us`` microseconds."""
-        t_s = self.t_us / 1e6
-        dt_s = step_us / 1e6 / n_substeps
+    def step(self, u: tuple[float, float, float, float], step_us: int, plant_rate_hz: int) -> None:
+        """Advance one control period of ``step_us`` microseconds (a whole number of plant steps)."""
+        n_substeps = step_us * plant_rate_hz // 1_000_000
+        first = self.t_us * plant_rate_hz // 1_000_000
         was_airborne = self.state[2] > self.ground.ground_z_m
         vz_before = self.state[5]
-        self.state = advance(self.state, u, t_s, n_substeps, dt_s, self.params, self.gust, self.ground)
+        self.state = advance(self.state, u, first, n_substeps, plant_rate_hz, self.params, self.gust,
+                             self.ground)
         if was_airborne and self.state[2] <= self.ground.ground_z_m:
             self.last_touchdown_mps = max(0.0, -vz_before)
             if self.last_touchdown_mps > self.ground.hard_landing_mps:

@@ -7,6 +7,7 @@ import json
 import math
 
 import pytest
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -83,7 +84,8 @@ def test_round_trip_indexed_reader_sees_exact_schemas_and_times() -> None:
 
     buf.seek(0)
     poses = []
-    for schema, channel, message in make_reader(buf).iter_messages(topics=["/pose", "/truth", "/controller"]):
+    wanted = ["/pose", "/truth", "/controller"]
+    for _schema, channel, message in make_reader(buf).iter_messages(topics=wanted):
         body = json.loads(message.data)
         if channel.topic == "/pose":
             ts = body["timestamp"]
@@ -121,7 +123,7 @@ def test_recover_truncated_file_keeps_flushed_data(tmp_path) -> None:
     clock = FakeClock()
     path = tmp_path / "flight.mcap"
     with open(path, "wb") as f:
-        w = _write_flight(f, n=300, clock=clock)  # flushes every 0.5 s of fake clock = 50 samples
+        _write_flight(f, n=300, clock=clock)  # flushes every 0.5 s of fake clock = 50 samples
         f.flush()
         size = f.tell()
         # no close(): the process "dies" here, with the open chunk only in memory
@@ -129,7 +131,7 @@ def test_recover_truncated_file_keeps_flushed_data(tmp_path) -> None:
     assert len(data) == size
     cut = path.with_name("cut.mcap")
     cut.write_bytes(data[: len(data) - 7])  # also tear the last record
-    with pytest.raises(Exception):
+    with pytest.raises(McapError):
         list(make_reader(open(cut, "rb")).iter_messages())  # no footer: the indexed reader fails
     out = tmp_path / "fixed.mcap"
     rep = recover(str(cut), str(out))

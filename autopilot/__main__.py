@@ -1,0 +1,71 @@
+"""`marscoax-autopilot`: the FESO + flatness controller, navigator and MAVLink services."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from autopilot.ap_config import AutopilotConfig, StateSourceConfig
+
+
+def _hostport(text: str) -> tuple[str, int]:
+    host, _, port = text.rpartition(":")
+    try:
+        return (host or "127.0.0.1", int(port))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}") from exc
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="marscoax-autopilot",
+        description="Run the FESO + differential-flatness autopilot for instance N (HIL 4560+N, ground 18570+N).")
+    p.add_argument("--instance", "-i", type=int, default=0, help="vehicle instance N (sysid N+1)")
+    p.add_argument("--preset", default="paper", help="controller preset: paper, paper_h1, tuned")
+    p.add_argument("--paper", choices=("h3", "h5"), default=None,
+                   help="fly the paper's reference (H.3 or H.5) armed from t = 0 instead of missions")
+    p.add_argument("--exit-when-done", action="store_true", help="with --paper: exit after the reference ends")
+    p.add_argument("--ground-bind", type=_hostport, default=None, metavar="HOST:PORT",
+                   help="ground link bind address (default 127.0.0.1:18570+N)")
+    p.add_argument("--gcs", type=_hostport, action="append", default=None, metavar="HOST:PORT",
+                   help="ground station target(s) (default 127.0.0.1:14550 and 127.0.0.1:14540+N)")
+    p.add_argument("--hil-timeout-s", type=float, default=1.0, help="simulator silence before failsafe (wall s)")
+    p.add_argument("--state-noise", type=float, nargs=4, default=None,
+                   metavar=("POS_M", "VEL_MPS", "ATT_RAD", "RATE_RADPS"),
+                   help="seeded white noise on the truth state source")
+    p.add_argument("--state-latency-steps", type=int, default=0, help="delay the state by N control steps")
+    p.add_argument("--seed", type=int, default=0, help="seed for state-source noise")
+    p.add_argument("--no-zenoh", action="store_true", help="do not open a Zenoh session")
+    p.add_argument("--summary", type=Path, default=None, help="write the flight summary JSON here on exit")
+    p.add_argument("--signing-key", type=Path, default=None, help="MAVLink 2 signing key file (32 bytes or hex)")
+    from autopilot.zenoh_config import add_zenoh_args
+
+    add_zenoh_args(p)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    noise = args.state_noise or (0.0, 0.0, 0.0, 0.0)
+    src = StateSourceConfig(pos_noise_m=noise[0], vel_noise_mps=noise[1], att_noise_rad=noise[2],
+                            rate_noise_radps=noise[3], latency_steps=args.state_latency_steps, seed=args.seed)
+    cfg = AutopilotConfig(instance=args.instance, preset=args.preset, paper=args.paper,
+                          ground_bind=args.ground_bind, gcs_targets=tuple(args.gcs) if args.gcs else None,
+                          hil_timeout_s=args.hil_timeout_s, state_source=src, zenoh=not args.no_zenoh,
+                          zenoh_args=args, summary_path=args.summary, exit_when_done=args.exit_when_done,
+                          signing_key=args.signing_key)
+    from autopilot.app import Autopilot
+    from autopilot.links import LinkError
+
+    try:
+        ap = Autopilot(cfg)
+    except (LinkError, ValueError) as exc:
+        print(f"marscoax-autopilot: error: {exc}", file=sys.stderr)
+        return 1
+    ap.install_signal_handlers()
+    return ap.run()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

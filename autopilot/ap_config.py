@@ -1,0 +1,60 @@
+"""Configuration of the autopilot process, built once at the edge (autopilot.__main__)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+HIL_BASE_PORT = 4560
+GROUND_BASE_PORT = 18570
+API_BASE_PORT = 14540
+GCS_PORT = 14550
+AUTOPILOT_COMPONENT_ID = 1
+
+
+@dataclass(frozen=True, slots=True)
+class StateSourceConfig:
+    """Where the controller's state comes from: the sim's truth (the paper's full-state
+    assumption, default), optionally with seeded white noise and a latency in control steps."""
+
+    pos_noise_m: float = 0.0
+    vel_noise_mps: float = 0.0
+    att_noise_rad: float = 0.0
+    rate_noise_radps: float = 0.0
+    latency_steps: int = 0
+    seed: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class AutopilotConfig:
+    instance: int = 0
+    preset: str = "paper"
+    paper: str | None = None             # 'h3' | 'h5': fly the paper's reference, armed from t = 0
+    ground_bind: tuple[str, int] | None = None
+    gcs_targets: tuple[tuple[str, int], ...] | None = None
+    sim_host: str = "127.0.0.1"
+    hil_timeout_s: float = 1.0           # wall seconds without HIL data -> failsafe state
+    state_source: StateSourceConfig = field(default_factory=StateSourceConfig)
+    zenoh: bool = True
+    zenoh_args: object = None            # argparse namespace for autopilot.zenoh_config
+    summary_path: Path | None = None     # write the flight summary JSON here on exit
+    exit_when_done: bool = False         # paper mode: exit after the reference ends
+    signing_key: Path | None = None
+
+    @property
+    def sysid(self) -> int:
+        return self.instance + 1
+
+    @property
+    def sim_addr(self) -> tuple[str, int]:
+        return (self.sim_host, HIL_BASE_PORT + self.instance)
+
+    @property
+    def ground_addr(self) -> tuple[str, int]:
+        return self.ground_bind or ("127.0.0.1", GROUND_BASE_PORT + self.instance)
+
+    @property
+    def targets(self) -> tuple[tuple[str, int], ...]:
+        if self.gcs_targets is not None:
+            return self.gcs_targets
+        return (("127.0.0.1", GCS_PORT), ("127.0.0.1", API_BASE_PORT + self.instance))

@@ -1,0 +1,303 @@
+"""The autopilot process: the one wiring file.
+
+Owns the loop and connects the pure parts: HIL link -> state source -> reference (navigator
+or the paper's trajectory) -> FlatnessController -> HIL_ACTUATOR_CONTROLS; the ground link
+-> ground-station services (autopilot.ground); the Zenoh bridge (telemetry, raw tap for the
+MCAP logger). Time is the simulator's ``time_usec`` (lockstep: nobody reads the wall clock
+for the flight); the wall clock only drives link timeouts and ground-station pacing.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import IO, Any
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+from autopilot import __version__  # noqa: E402
+from autopilot.ap_config import AUTOPILOT_COMPONENT_ID, AutopilotConfig  # noqa: E402
+from autopilot.controller import ControllerConfig, FlatnessController  # noqa: E402
+from autopilot.hil_decode import state_from_odometry  # noqa: E402
+from autopilot.links import GroundLink, HilLink  # noqa: E402
+from autopilot.records import Reference, TrackingError, VehicleState  # noqa: E402
+from autopilot.reference import CircleReference, H3Reference  # noqa: E402
+from autopilot.state_source import StateSource  # noqa: E402
+
+ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS.flags bit 0: lockstep (as PX4 sets it)
+ZERO16 = [0.0] * 16
+GROUND_PERIOD_S = 0.005  # service the ground link at least this often (wall)
+
+
+@dataclass(slots=True)
+class FlightStats:
+    """What the summary reports (all from sim time and the decoded state)."""
+
+    control_steps: int = 0
+    flight_steps: int = 0
+    max_tilt_rad: float = 0.0
+    u1_min: float = math.inf
+    u1_max: float = -math.inf
+    faults: int = 0
+    saturated_steps: int = 0
+    sim_restarts: int = 0
+    hil_losses: int = 0
+    tracking: TrackingError = field(default_factory=TrackingError)
+    wall_start_s: float = 0.0
+    first_t_us: int | None = None
+    last_t_us: int = 0
+
+
+class Autopilot:
+    def __init__(self, cfg: AutopilotConfig, log: IO[str] = sys.stderr) -> None:
+        self.cfg = cfg
+        self.log = log
+        self.sysid = cfg.sysid
+        self.stop = False
+        self.bridge: Any = None
+        tap_hil = tap_gcs = None
+        if cfg.zenoh:
+            from autopilot.zenoh_bridge import ZenohBridge
+            from autopilot.zenoh_config import config_from_args
+
+            zcfg = config_from_args(cfg.zenoh_args, cfg.instance) if cfg.zenoh_args is not None else None
+            self.bridge = ZenohBridge(self.sysid, zcfg, status_provider=self.status_dict).start()
+            bridge = self.bridge
+
+            def tap_hil(direction: str, raw: bytes) -> None:
+                bridge.tap(self.t_us, "hil", direction, raw)
+
+            def tap_gcs(direction: str, raw: bytes) -> None:
+                bridge.tap(self.t_us, "gcs", direction, raw)
+        self.hil = HilLink(cfg.sim_addr, self.sysid, AUTOPILOT_COMPONENT_ID, tap_hil)
+        self.ground = GroundLink(cfg.ground_addr, list(cfg.targets), self.sysid, AUTOPILOT_COMPONENT_ID, tap_gcs)
+        base = ControllerConfig.preset(cfg.preset)
+        self.controller = FlatnessController(base)
+        self.source = StateSource(cfg.state_source)
+        self.t_us = 0
+        self.last_step_t_us = -1
+        self.last_actuator_raw: bytes | None = None
+        self.state: VehicleState | None = None
+        self.armed = False
+        self.flying = False            # controller closing the loop (vs. idle on the ground)
+        self.paper_ref: Any = None
+        self.paper_done = False
+        if cfg.paper == "h3":
+            self.paper_ref = H3Reference()
+        elif cfg.paper == "h5":
+            self.paper_ref = CircleReference()
+        self.stats = FlightStats()
+        self.hil_alive = False
+        self._last_sim_hb = 0.0
+        self._next_ground = 0.0
+        if self.bridge is not None:
+            from autopilot.controller import ControllerRecord
+
+            self.bridge.declare_record("controller", ("ref_x", "ref_y", "ref_z", "x", "y", "z") +
+                                       ControllerRecord.FIELDS)
+
+    # ------------------------------------------------------------------ status
+    def say(self, text: str, severity: int = mavlink2.MAV_SEVERITY_INFO) -> None:
+        print(f"[autopilot {self.cfg.instance}] {text}", file=self.log, flush=True)
+        msg = self.ground.mav.statustext_encode(severity, text[:50].encode())
+        self.ground.send(msg)
+
+    def status_dict(self) -> dict[str, Any]:
+        s = self.state
+        return {
+            "sysid": self.sysid, "armed": self.armed, "flying": self.flying,
+            "t_s": self.t_us / 1e6, "hil_alive": self.hil_alive,
+            "pos_enu_m": list(s.pos_enu_m) if s else None,
+            "paper": self.cfg.paper, "paper_done": self.paper_done,
+            "iae_m_s": self.stats.tracking.iae_m_s,
+        }
+
+    def summary(self) -> dict[str, Any]:
+        st = self.stats
+        tr = st.tracking
+        sim_s = (st.last_t_us - (st.first_t_us or 0)) / 1e6
+        wall_s = time.monotonic() - st.wall_start_s if st.wall_start_s else 0.0
+        return {
+            "sysid": self.sysid, "version": __version__, "preset": self.cfg.preset, "paper": self.cfg.paper,
+            "iae_m_s": tr.iae_m_s, "iae_x_m_s": tr.iae_x_m_s, "iae_y_m_s": tr.iae_y_m_s,
+            "iae_z_m_s": tr.iae_z_m_s, "flight_steps": st.flight_steps, "control_steps": st.control_steps,
+            "max_tilt_deg": math.degrees(st.max_tilt_rad),
+            "u1_min_mps2": st.u1_min if st.flight_steps else None,
+            "u1_max_mps2": st.u1_max if st.flight_steps else None,
+            "controller_faults": st.faults, "saturated_steps": st.saturated_steps,
+            "sim_s": sim_s, "wall_s": wall_s, "rtf": sim_s / wall_s if wall_s > 0 else None,
+            "sim_restarts": st.sim_restarts, "hil_losses": st.hil_losses,
+            "armed": self.armed, "paper_done": self.paper_done,
+            "hil_link": _link_dict(self.hil), "ground_link": _link_dict(self.ground),
+            "zenoh": self.bridge.stats() if self.bridge is not None else None,
+        }
+
+    # -------------------------------------------------------------- HIL link
+    def on_hil(self, msg: Any) -> None:
+        mid = msg.get_msgId()
+        if mid == mavlink2.MAVLINK_MSG_ID_ODOMETRY:
+            self.control_step(msg)
+
+    def control_step(self, msg: Any) -> None:
+        t_us = int(msg.time_usec)
+        if t_us == self.last_step_t_us and self.last_actuator_raw is not None:
+            self.hil.resend(self.last_actuator_raw)  # the sim resent its frame: answer the same
+            return
+        if t_us < self.last_step_t_us:
+            self.on_sim_restart(t_us)
+        dt_s = (t_us - self.last_step_t_us) / 1e6 if self.last_step_t_us >= 0 else 0.0
+        self.t_us = t_us
+        st = self.stats
+        if st.first_t_us is None:
+            st.first_t_us = t_us
+            st.wall_start_s = time.monotonic()
+        st.last_t_us = t_us
+        truth = state_from_odometry(msg)
+        state = self.source.observe(truth)
+        self.state = state
+        st.control_steps += 1
+        u = (0.0, 0.0, 0.0, 0.0)
+        if self.paper_ref is not None and not self.armed and t_us == 0:
+            self.armed = True
+            self.start_flight(state)
+        if self.armed and self.flying:
+            ref = self.reference(state)
+            if self.last_step_t_us < 0 or st.flight_steps == 0:
+                dt_s = 1.0 / self.control_rate_hz
+            u = self.controller.update(state, ref, dt_s)
+            self.account(state, ref, u, dt_s)
+        self.last_step_t_us = t_us
+        mode = ARMED if self.armed else 0
+        controls = [u[0], u[1], u[2], u[3]] + ZERO16[4:]
+        act = self.hil.mav.hil_actuator_controls_encode(t_us, controls, mode, LOCKSTEP_FLAG)
+        self.last_actuator_raw = self.hil.send(act)
+
+    control_rate_hz = 250
+
+    def start_flight(self, state: VehicleState) -> None:
+        self.controller.reset(state)
+        self.flying = True
+
+    def reference(self, state: VehicleState) -> Reference:
+        t_s = self.t_us / 1e6
+        if self.paper_ref is not None:
+            if t_s >= self.paper_ref.duration_s:
+                if not self.paper_done:
+                    self.paper_done = True
+                    self.say(f"paper {self.cfg.paper} done: IAE {self.stats.tracking.iae_m_s:.4f} m*s")
+                return self.paper_ref.sample(self.paper_ref.duration_s)
+            return self.paper_ref.sample(t_s)
+        return Reference.hold(t_s, state.pos_enu_m)
+
+    def account(self, state: VehicleState, ref: Reference, u: tuple[float, ...], dt_s: float) -> None:
+        st = self.stats
+        rec = self.controller.record
+        if self.paper_ref is None or not self.paper_done:
+            st.tracking.add(ref, state.pos_enu_m, dt_s)
+            st.flight_steps += 1
+            phi, theta, _ = state.euler_rad
+            tilt = max(abs(phi), abs(theta))
+            if tilt > st.max_tilt_rad:
+                st.max_tilt_rad = tilt
+            if u[0] < st.u1_min:
+                st.u1_min = u[0]
+            if u[0] > st.u1_max:
+                st.u1_max = u[0]
+        if rec.fault:
+            st.faults += 1
+        if self.bridge is not None:
+            x, y, z = state.pos_enu_m
+            self.bridge.record("controller", self.t_us,
+                               (ref.x_m[0], ref.y_m[0], ref.z_m[0], x, y, z) + rec.as_tuple())
+
+    def on_sim_restart(self, t_us: int) -> None:
+        self.stats.sim_restarts += 1
+        self.say(f"simulator restarted (t {self.last_step_t_us}us -> {t_us}us): disarmed",
+                 mavlink2.MAV_SEVERITY_WARNING)
+        self.armed = False
+        self.flying = False
+        self.source.reset()
+        self.last_actuator_raw = None
+
+    # ------------------------------------------------------------ main loop
+    def service_ground(self, now: float) -> None:
+        while True:
+            r = self.ground.recv(0.0)
+            if r is None:
+                break
+            msgs, _raws, addr = r
+            self.ground.heard(addr)
+        if now - self._last_sim_hb >= (1.0 if self.hil_alive else 0.5):
+            self._last_sim_hb = now
+            hb = self.hil.mav.heartbeat_encode(mavlink2.MAV_TYPE_COAXIAL, mavlink2.MAV_AUTOPILOT_GENERIC,
+                                               ARMED if self.armed else 0, 0, mavlink2.MAV_STATE_ACTIVE)
+            self.hil.send(hb)
+        alive = self.hil.stats.last_rx_wall_s >= 0 and now - self.hil.stats.last_rx_wall_s < self.cfg.hil_timeout_s
+        if alive != self.hil_alive:
+            self.hil_alive = alive
+            if alive:
+                self.say("simulator link up")
+            else:
+                self.stats.hil_losses += 1
+                self.say(f"simulator silent >{self.cfg.hil_timeout_s:g}s: failsafe", mavlink2.MAV_SEVERITY_CRITICAL)
+
+    def run(self) -> int:
+        print(f"[autopilot {self.cfg.instance}] sysid {self.sysid}; HIL -> {self.cfg.sim_addr[0]}:"
+              f"{self.cfg.sim_addr[1]}; ground link on {self.ground.local_addr[0]}:{self.ground.local_addr[1]}",
+              file=self.log, flush=True)
+        hil = self.hil
+        try:
+            while not self.stop:
+                r = hil.recv(GROUND_PERIOD_S)
+                if r is not None:
+                    for msg in r[0]:
+                        if msg.get_srcSystem() == self.sysid:
+                            self.on_hil(msg)
+                        else:
+                            hil.stats.rx_foreign += 1
+                now = time.monotonic()
+                if now >= self._next_ground:
+                    self._next_ground = now + GROUND_PERIOD_S
+                    self.service_ground(now)
+                if self.paper_done and self.cfg.exit_when_done:
+                    break
+        finally:
+            self.shutdown()
+        return 0
+
+    def shutdown(self) -> None:
+        summary = self.summary()
+        text = json.dumps(summary, default=_jsonable)
+        print(f"[autopilot {self.cfg.instance}] summary {text}", file=self.log, flush=True)
+        if self.cfg.summary_path is not None:
+            self.cfg.summary_path.write_text(text + "\n")
+        if self.bridge is not None:
+            self.bridge.close()
+        self.hil.close()
+        self.ground.close()
+
+    def install_signal_handlers(self) -> None:
+        def _stop(_signum: int, _frame: object) -> None:
+            self.stop = True
+        signal.signal(signal.SIGTERM, _stop)
+        signal.signal(signal.SIGINT, _stop)
+
+
+def _link_dict(link: Any) -> dict[str, int]:
+    s = link.stats
+    return {"rx_datagrams": s.rx_datagrams, "rx_messages": s.rx_messages, "rx_rejected": s.rx_rejected,
+            "rx_foreign": s.rx_foreign, "rx_seq_gaps": s.rx_seq_gaps, "tx_messages": s.tx_messages,
+            "tx_errors": s.tx_errors}
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return str(obj)

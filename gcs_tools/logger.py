@@ -1,0 +1,268 @@
+"""``marscoax-logger``: record vehicles' Zenoh telemetry into MCAP flight logs (DESIGN §3).
+
+    marscoax-logger --instance 0 [--instance 1 ...] [--out logs/] [--republish all|gcs|none]
+                    [--zenoh-mode/--zenoh-listen/--zenoh-connect/--zenoh-config ...]
+
+Why a separate process: the autopilot's ``ZenohBridge`` only batches raw frames and float
+records; decoding MAVLink, JSON encoding, compression and disk I/O happen here, off the control
+loop.
+
+Per vehicle (sysid = instance + 1) the logger
+
+* subscribes to ``marscoax/<sysid>/**`` and writes one MCAP file per logger run,
+  ``<out>/marscoax-sys<sysid>-<UTC YYYYmmddTHHMMSSZ>.mcap`` (no rotation on re-arm: one run =
+  one file; start one logger per flight, as ``marscoax demo`` does), channels as in
+  ``autopilot.flight_log``;
+* decodes every frame of ``tap/mavlink`` with pymavlink's socket-free codec and republishes it
+  as JSON on ``marscoax/<sysid>/mavlink/<MSGNAME>`` (``--republish``: all frames, only the gcs
+  link's, or none), payload ``{"schema": "marscoax.mavlink/1", "t_us", "link", "dir", "msg": {...}}``;
+* counts batches lost in transit from the per-key batch ``seq`` and frames it cannot decode,
+  written with the final ``parameters``/``mission``/``status`` metadata records on close;
+* declares the liveliness token ``marscoax/<sysid>/logger`` once it is subscribed, so the
+  autopilot or ``demo`` can wait for it before flying;
+* prints ``marscoax-logger: sysid S -> PATH`` on start and closes every file cleanly on
+  SIGTERM/SIGINT. A kill -9 loses at most ``--flush-period-s`` (``marscoax log recover``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import queue
+import signal
+import sys
+import threading
+from datetime import UTC, datetime
+from typing import Any
+
+from autopilot.flight_log import FlightLogWriter
+from autopilot.zenoh_bridge import BatchFormatError, decode_frame_batch, decode_record_batch
+from autopilot.zenoh_config import add_zenoh_args, tool_config_from_args
+
+
+def log_path(out_dir: str, sysid: int, now: datetime | None = None) -> str:
+    """A fresh file name ``marscoax-sys<S>-<UTC stamp>.mcap`` in ``out_dir`` (suffix on clash)."""
+    stamp = (now or datetime.now(UTC)).strftime("%Y%m%dT%H%M%SZ")
+    base = os.path.join(out_dir, f"marscoax-sys{sysid}-{stamp}")
+    path, n = base + ".mcap", 1
+    while os.path.exists(path):
+        n += 1
+        path = f"{base}-{n}.mcap"
+    return path
+
+
+def _software_version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("marscoax")
+    except Exception:
+        return "unknown"
+
+
+class VehicleLogger:
+    """Turns one vehicle's Zenoh samples into MCAP records (single-threaded: call ``handle``
+    from one thread only)."""
+
+    def __init__(self, sysid: int, writer: FlightLogWriter, republish: Any = None,
+                 republish_links: tuple[str, ...] = ("hil", "gcs")) -> None:
+        from pymavlink.dialects.v20 import common as mavlink2
+
+        self.sysid = sysid
+        self.prefix = f"marscoax/{sysid}/"
+        self.writer = writer
+        self._mav = mavlink2.MAVLink(None, 255, 190)
+        self._mav.robust_parsing = True
+        self._republish = republish
+        self._republish_links = republish_links
+        self._next_seq: dict[str, int] = {}
+        self.lost_batches: dict[str, int] = {}
+        self.bad_frames = 0
+        self.bad_batches = 0
+        self.samples = 0
+        self._params: dict[str, float] = {}
+        self._mission: dict[str, str] = {}
+
+    def handle(self, key: str, payload: bytes) -> None:
+        if not key.startswith(self.prefix):
+            return
+        suffix = key[len(self.prefix):]
+        head = suffix.split("/", 1)[0]
+        if head in ("mavlink", "logger", "alive"):
+            return  # our own republished JSON, and tokens
+        self.samples += 1
+        try:
+            if suffix == "tap/mavlink":
+                seq, frames = decode_frame_batch(payload)
+                self._check_seq(suffix, seq)
+                for t_us, link, direction, raw in frames:
+                    self._frame(t_us, link, direction, raw)
+            elif head == "tap":
+                seq, fields, recs = decode_record_batch(payload)
+                self._check_seq(suffix, seq)
+                topic = suffix[4:]
+                for t_us, values in recs:
+                    self.writer.write_record(topic, t_us, fields, values)
+            elif "/" not in suffix:
+                self._telemetry(suffix, payload)
+        except (BatchFormatError, ValueError, KeyError, TypeError):
+            self.bad_batches += 1
+
+    def _check_seq(self, key: str, seq: int) -> None:
+        expected = self._next_seq.get(key)
+        if expected is not None and seq != expected:
+            self.lost_batches[key] = self.lost_batches.get(key, 0) + ((seq - expected) & 0xFFFFFFFF)
+        self._next_seq[key] = (seq + 1) & 0xFFFFFFFF
+
+    def _frame(self, t_us: int, link: str, direction: str, raw: bytes) -> None:
+        try:
+            msg = self._mav.decode(bytearray(raw))
+        except Exception:
+            msg = None
+        if msg is None or msg.get_type() == "BAD_DATA":
+            self.bad_frames += 1
+            self.writer.write_mavlink(t_us, link, direction, raw, None)
+            return
+        self.writer.write_mavlink(t_us, link, direction, raw, msg)
+        name = msg.get_type()
+        if name == "PARAM_VALUE":
+            self._params[msg.param_id] = msg.param_value
+        elif name == "MISSION_ITEM_INT":
+            self._mission[str(msg.seq)] = json.dumps(msg.to_dict())
+        if self._republish is not None and link in self._republish_links:
+            body = {"schema": "marscoax.mavlink/1", "t_us": t_us, "link": link, "dir": direction,
+                    "msg": msg.to_dict()}
+            self._republish(f"{self.prefix}mavlink/{name}", json.dumps(body, default=list).encode())
+
+    def _telemetry(self, topic: str, payload: bytes) -> None:
+        body = json.loads(payload)
+        t_us = int(body.get("t_us", 0))
+        self.writer.write_telemetry(topic, t_us, payload)
+        if topic == "path" and "poses_enu_m" in body:
+            self.writer.write_planned_path(t_us, body["poses_enu_m"])
+
+    def close(self, extra_status: dict[str, Any] | None = None) -> None:
+        if self._params:
+            self.writer.add_metadata("parameters", self._params)
+        if self._mission:
+            self.writer.add_metadata("mission", self._mission)
+        if extra_status:
+            self.writer.add_metadata("status_end", extra_status)
+        self.writer.add_metadata("logger", {
+            "samples": self.samples, "lost_batches": self.lost_batches, "bad_frames": self.bad_frames,
+            "bad_batches": self.bad_batches, "messages_per_channel": self.writer.counts})
+        self.writer.close()
+
+
+def query_status(session: Any, sysid: int, timeout_s: float = 1.0) -> dict[str, Any] | None:
+    """Ask ``marscoax/<sysid>/status``; None if nobody answers in time."""
+    try:
+        for reply in session.get(f"marscoax/{sysid}/status", timeout=timeout_s):
+            if reply.ok is not None:
+                return json.loads(reply.ok.payload.to_bytes())
+    except Exception:
+        return None
+    return None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="marscoax-logger", description=__doc__.split("\n")[0])
+    p.add_argument("--instance", type=int, action="append", required=True,
+                   help="vehicle instance to log (sysid = instance + 1); repeatable")
+    p.add_argument("--out", default="logs", help="output directory (default: logs/)")
+    p.add_argument("--republish", choices=("all", "gcs", "none"), default="all",
+                   help="republish decoded MAVLink JSON for all frames, the gcs link only, or none")
+    p.add_argument("--flush-period-s", type=float, default=0.5,
+                   help="upper bound on data held in memory (a kill -9 loses at most this)")
+    add_zenoh_args(p)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    import zenoh
+
+    os.makedirs(args.out, exist_ok=True)
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    inbox: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
+    session = zenoh.open(tool_config_from_args(args, args.instance))
+    publishers: dict[str, Any] = {}
+
+    def republish(key: str, payload: bytes) -> None:
+        pub = publishers.get(key)
+        if pub is None:
+            pub = publishers[key] = session.declare_publisher(key, encoding=zenoh.Encoding.APPLICATION_JSON)
+        pub.put(payload)
+
+    links = {"all": ("hil", "gcs"), "gcs": ("gcs",), "none": ()}[args.republish]
+    vehicles: dict[int, VehicleLogger] = {}
+    files = []
+    entities: list[Any] = []
+    for inst in dict.fromkeys(args.instance):
+        sysid = inst + 1
+        path = log_path(args.out, sysid)
+        f = open(path, "wb")
+        files.append(f)
+        writer = FlightLogWriter(f, {"sysid": str(sysid), "instance": str(inst),
+                                     "software_version": _software_version(),
+                                     "started_utc": datetime.now(UTC).isoformat(),
+                                     "zenoh_prefix": f"marscoax/{sysid}"},
+                                 flush_period_s=args.flush_period_s)
+        vehicles[sysid] = VehicleLogger(sysid, writer, republish if links else None, links)
+        entities.append(session.declare_subscriber(
+            f"marscoax/{sysid}/**",
+            lambda s: inbox.put((str(s.key_expr), s.payload.to_bytes()))))
+        entities.append(session.liveliness().declare_token(f"marscoax/{sysid}/logger"))
+        print(f"marscoax-logger: sysid {sysid} -> {path}", flush=True)
+    for sysid, v in vehicles.items():
+        status = query_status(session, sysid, timeout_s=0.5)
+        if status:
+            v.writer.add_metadata("status", status)
+    try:
+        while not stop.is_set():
+            try:
+                key, payload = inbox.get(timeout=0.1)
+            except queue.Empty:
+                key = ""
+            if key:
+                sysid = _sysid_of(key)
+                if sysid in vehicles:
+                    vehicles[sysid].handle(key, payload)
+            for v in vehicles.values():
+                v.writer.tick()
+    finally:
+        for e in entities:
+            e.undeclare()
+        # drain what arrived before the undeclare
+        while True:
+            try:
+                key, payload = inbox.get_nowait()
+            except queue.Empty:
+                break
+            sysid = _sysid_of(key)
+            if sysid in vehicles:
+                vehicles[sysid].handle(key, payload)
+        for sysid, v in vehicles.items():
+            v.close(query_status(session, sysid, timeout_s=0.3))
+        for f in files:
+            f.close()
+        session.close()
+        for sysid, v in vehicles.items():
+            print(f"marscoax-logger: sysid {sysid} closed ({sum(v.writer.counts.values())} messages, "
+                  f"lost batches {sum(v.lost_batches.values())})", flush=True)
+    return 0
+
+
+def _sysid_of(key: str) -> int:
+    parts = key.split("/", 2)
+    try:
+        return int(parts[1])
+    except (IndexError, ValueError):
+        return -1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
