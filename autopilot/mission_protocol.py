@@ -19,7 +19,8 @@ items and 5 retries as recommended):
   duplicate of an item already held is dropped silently (re-requesting on duplicates would
   double the traffic for the rest of the transfer).
 * Each item is checked on arrival (:func:`autopilot.mission.validate_item`), so a bad item is
-  refused at once with its MAV_MISSION_RESULT, plus a STATUSTEXT with the reason.
+  refused at once with its MAV_MISSION_RESULT, after a STATUSTEXT with the reason (sent
+  first, so a client that stops reading at the ACK has already seen why).
 * Legacy path (QGC without MISSION_INT, old MAVProxy): a MISSION_ITEM (float x/y in degrees)
   is accepted in place of MISSION_ITEM_INT and the rest of that upload is requested with
   MISSION_REQUEST; a download MISSION_REQUEST is answered with MISSION_ITEM.
@@ -245,8 +246,8 @@ class MissionProtocol:
         self._upload = None
         self.counters.upload_timeouts += 1
         self.counters.uploads_failed += 1
-        return [self._ack(up.partner, MissionResult.OPERATION_CANCELLED),
-                *self.statustext(f"Mission upload timed out waiting for item {seq}")]
+        return [*self.statustext(f"Mission upload timed out waiting for item {seq}"),
+                self._ack(up.partner, MissionResult.OPERATION_CANCELLED)]
 
     # ------------------------------------------------------------ operations
     def _on_count(self, msg, now_s: float, partner) -> list:
@@ -254,15 +255,15 @@ class MissionProtocol:
         if mtype != MISSION:
             return [self._ack(partner, MissionResult.UNSUPPORTED, mtype)]
         if self._upload is not None and self._upload.partner != partner:
-            return [self._ack(partner, MissionResult.DENIED),
-                    *self.statustext("Mission upload busy with another ground station")]
+            return [*self.statustext("Mission upload busy with another ground station"),
+                    self._ack(partner, MissionResult.DENIED)]
         self._upload = None  # a new MISSION_COUNT from the partner restarts its upload
         if msg.count == 0:
             return self._clear(partner, MISSION)
         if msg.count > self.limits.max_items:
             self.counters.uploads_failed += 1
-            return [self._ack(partner, MissionResult.NO_SPACE),
-                    *self.statustext(f"Mission of {msg.count} items exceeds {self.limits.max_items}")]
+            return [*self.statustext(f"Mission of {msg.count} items exceeds {self.limits.max_items}"),
+                    self._ack(partner, MissionResult.NO_SPACE)]
         up = _Upload(partner, msg.count, now_s + self.timing.item_timeout_s)
         self._upload = up
         return [self._request(up, 0)]
@@ -307,7 +308,7 @@ class MissionProtocol:
         self._upload = None
         self.counters.rejected_items += 1
         self.counters.uploads_failed += 1
-        return [self._ack(up.partner, res.result), *self.statustext(f"Mission rejected: {res.reason}")]
+        return [*self.statustext(f"Mission rejected: {res.reason}"), self._ack(up.partner, res.result)]
 
     def _finish(self, up: _Upload, now_s: float) -> list:
         self._upload = None
@@ -341,8 +342,8 @@ class MissionProtocol:
             return [self._ack(partner, MissionResult.UNSUPPORTED, mtype)]
         self._abort_partner_upload(partner)
         if not 0 <= msg.seq < len(self._items):
-            return [self._ack(partner, MissionResult.INVALID_SEQUENCE),
-                    *self.statustext(f"Mission request for item {msg.seq} of {len(self._items)}")]
+            return [*self.statustext(f"Mission request for item {msg.seq} of {len(self._items)}"),
+                    self._ack(partner, MissionResult.INVALID_SEQUENCE)]
         self.counters.items_served += 1
         return [self._item_msg(self._items[msg.seq], partner, msg.get_type() == "MISSION_REQUEST")]
 

@@ -324,7 +324,9 @@ class Navigator:
             self._events.append(MissionFinished(t))
         self._legs.clear()
         self._set_mode(NavMode.IDLE, t)
-        self._start_leg(_Leg(HoldSegment((e[0], e[1], 0.0))), t)
+        # Keep the descent segment: it may still be finishing its S-curve to rest on the
+        # ground; swapping in a hold now would step the velocity.
+        leg.land = False
         return True
 
     def _start_leg(self, leg: _Leg, t: float) -> None:

@@ -304,7 +304,7 @@ class SpiralSegment:
         # Chain rule for r cos(th(t)), r sin(th(t)) up to the 4th derivative.
         x = (self._c[0] + r * c, -r * s * w1, -r * (c * w1s + s * w2),
              -r * (-s * w1s * w1 + 3.0 * c * w1 * w2 + s * w3),
-             -r * (-c * w1s * w1s - 5.0 * s * w1s * w2 + 3.0 * c * w2 * w2 + 4.0 * c * w1 * w3 + s * w4))
+             -r * (-c * w1s * w1s - 6.0 * s * w1s * w2 + 3.0 * c * w2 * w2 + 4.0 * c * w1 * w3 + s * w4))
         y = (self._c[1] + r * s, r * c * w1, r * (-s * w1s + c * w2),
              r * (-c * w1s * w1 - 3.0 * s * w1 * w2 + c * w3),
              r * (s * w1s * w1s - 6.0 * c * w1s * w2 - 3.0 * s * w2 * w2 - 4.0 * s * w1 * w3 + c * w4))

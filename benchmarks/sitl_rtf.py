@@ -1,0 +1,141 @@
+"""Real-time factor of the two-process SITL in lockstep, and where a step's time goes.
+
+Runs the 50 s H.3 flight as two real processes (marscoax-sitl + marscoax-autopilot,
+lockstep, default rates: plant 1 kHz, control/HIL 250 Hz), then measures the parts of a
+step in this process with the same code: physics (one control period of RK4 substeps),
+control (FlatnessController.update), MAVLink encode/decode of the per-step messages, and a
+loopback UDP round trip between two processes. Prints figures; asserts nothing.
+
+    python benchmarks/sitl_rtf.py
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from autopilot.controller import ControllerConfig, FlatnessController  # noqa: E402
+from autopilot.hil_decode import state_from_odometry  # noqa: E402
+from autopilot.mavlink_frames import decode_datagram  # noqa: E402
+from autopilot.reference import H3Reference  # noqa: E402
+from sitl.gusts import SinusoidalGust  # noqa: E402
+from sitl.hil_encode import odometry_fields  # noqa: E402
+from sitl.params import AirframeParams  # noqa: E402
+from sitl.plant import hover_state  # noqa: E402
+from sitl.simulator import World  # noqa: E402
+
+
+def two_process_flight(instance: int = 42) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        summary = Path(tmp) / "s.json"
+        sim = subprocess.Popen([sys.executable, "-m", "sitl", "--instance", str(instance), "--initial-pos",
+                                "3,0,1", "--gust", "paper"], stderr=subprocess.DEVNULL, cwd=ROOT)
+        try:
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "autopilot", "--instance", str(instance), "--paper", "h3",
+                            "--exit-when-done", "--no-zenoh", "--summary", str(summary)],
+                           stderr=subprocess.DEVNULL, cwd=ROOT, check=True, timeout=300)
+            wall_total = time.perf_counter() - t0
+        finally:
+            sim.terminate()
+            sim.wait()
+        out = json.loads(summary.read_text())
+        out["wall_incl_startup_s"] = wall_total
+        return out
+
+
+def per_step_costs(n: int = 4000) -> dict[str, float]:
+    ref = H3Reference()
+    world = World(state=hover_state((3.0, 0.0, 1.0)), params=AirframeParams(), gust=SinusoidalGust())
+    ctrl = FlatnessController(ControllerConfig.preset("paper"))
+    sim_mav = mavlink2.MAVLink(None, 1, 200)
+    ap_mav = mavlink2.MAVLink(None, 1, 1)
+    raw = sim_mav.odometry_encode(**odometry_fields(world.state, 0)).pack(sim_mav)
+    ctrl.reset(state_from_odometry(decode_datagram(ap_mav, raw)[0][0]))
+    t_phys = t_ctrl = t_enc = t_dec = 0.0
+    u = (3.71, 0.0, 0.0, 0.0)
+    pc = time.perf_counter
+    for k in range(n):
+        a = pc()
+        raw = sim_mav.odometry_encode(**odometry_fields(world.state, world.t_us)).pack(sim_mav)
+        b = pc()
+        msg = decode_datagram(ap_mav, raw)[0][0]
+        vs = state_from_odometry(msg)
+        c = pc()
+        u = ctrl.update(vs, ref.sample(vs.t_s), 0.004)
+        d = pc()
+        act = ap_mav.hil_actuator_controls_encode(world.t_us, list(u) + [0.0] * 12, 128, 1).pack(ap_mav)
+        e = pc()
+        decode_datagram(sim_mav, act)
+        f = pc()
+        world.step(u, 4000, 1000)
+        g = pc()
+        t_enc += (b - a) + (e - d)
+        t_dec += (c - b) + (f - e)
+        t_ctrl += d - c
+        t_phys += g - f
+    return {"physics_us": t_phys / n * 1e6, "control_us": t_ctrl / n * 1e6,
+            "mavlink_encode_us": t_enc / n * 1e6, "mavlink_decode_us": t_dec / n * 1e6}
+
+
+def udp_round_trip_us(n: int = 5000) -> float:
+    a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    a.bind(("127.0.0.1", 0))
+    echo = subprocess.Popen([sys.executable, "-c", (
+        "import socket,sys\n"
+        "s=socket.socket(socket.AF_INET,socket.SOCK_DGRAM);s.bind(('127.0.0.1',0))\n"
+        "print(s.getsockname()[1],flush=True)\n"
+        "while True:\n d,a=s.recvfrom(2048)\n if d==b'q': break\n s.sendto(d,a)\n")],
+        stdout=subprocess.PIPE, text=True)
+    port = int(echo.stdout.readline())
+    payload = b"x" * 64
+    for _ in range(200):
+        a.sendto(payload, ("127.0.0.1", port))
+        a.recvfrom(2048)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        a.sendto(payload, ("127.0.0.1", port))
+        a.recvfrom(2048)
+    rtt = (time.perf_counter() - t0) / n * 1e6
+    a.sendto(b"q", ("127.0.0.1", port))
+    echo.wait()
+    return rtt
+
+
+def main() -> None:
+    flight = two_process_flight()
+    costs = per_step_costs()
+    rtt = udp_round_trip_us()
+    steps = flight["control_steps"]
+    step_us = flight["wall_s"] / steps * 1e6
+    parts = sum(costs.values()) + rtt
+    print("two-process H.3 flight, lockstep, plant 1000 Hz / control 250 Hz")
+    print(f"  sim time          {flight['sim_s']:.3f} s   wall {flight['wall_s']:.3f} s "
+          f"(incl. start-up {flight['wall_incl_startup_s']:.2f} s)")
+    print(f"  real-time factor  {flight['rtf']:.1f}x   steps/s {steps / flight['wall_s']:.0f}   "
+          f"wall per step {step_us:.1f} us   IAE {flight['iae_m_s']:.4f} m*s")
+    print("per-step cost split (measured in-process with the same code):")
+    for k, v in costs.items():
+        print(f"  {k:<20} {v:7.1f} us")
+    print(f"  {'udp_round_trip_us':<20} {rtt:7.1f} us")
+    print(f"  {'sum of parts':<20} {parts:7.1f} us   (rest = loop/dispatch/telemetry: "
+          f"{step_us - parts:.1f} us)")
+    floor = 7.5 + 2 * 2.4 + 2 * 7.0
+    print(f"  wire floor (1 RTT + 2 packs + 2 parses, issue's figures) {floor:.1f} us; "
+          f"full step is {step_us / floor:.1f}x the floor")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,126 @@
+"""Test harness for real processes: ephemeral instance numbers, logs printed on failure, cleanup."""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+
+PY = sys.executable
+
+
+def _udp_free(port: int) -> bool:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        s.bind(("127.0.0.1", port))
+        return True
+    except OSError:
+        return False
+    finally:
+        s.close()
+
+
+def _tcp_free(port: int) -> bool:
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        s.bind(("127.0.0.1", port))
+        return True
+    except OSError:
+        return False
+    finally:
+        s.close()
+
+
+def free_instances(n: int = 1) -> list[int]:
+    """``n`` instance numbers in 10..99 whose HIL, ground, API and Zenoh ports are all free."""
+    candidates = list(range(10, 100))
+    random.shuffle(candidates)
+    out: list[int] = []
+    for i in candidates:
+        if all(_udp_free(p) for p in (4560 + i, 18570 + i, 14540 + i)) and _tcp_free(7450 + i):
+            out.append(i)
+            if len(out) == n:
+                return out
+    raise RuntimeError("no free instance numbers")
+
+
+class Procs:
+    """Started processes with their logs in files; ``dump()`` prints them all."""
+
+    def __init__(self, workdir: Path) -> None:
+        self.workdir = workdir
+        self.procs: list[tuple[str, subprocess.Popen[bytes], Path]] = []
+
+    def start(self, name: str, args: Sequence[str], env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
+        log = self.workdir / f"{name}.log"
+        fh = open(log, "wb")  # noqa: SIM115 - closed with the process
+        full_env = dict(os.environ, PYTHONUNBUFFERED="1", **(env or {}))
+        p = subprocess.Popen([PY, *args], stdout=fh, stderr=subprocess.STDOUT, env=full_env,
+                             cwd=self.workdir, start_new_session=True)
+        fh.close()
+        self.procs.append((name, p, log))
+        return p
+
+    def log(self, name: str) -> str:
+        for n, _p, path in self.procs:
+            if n == name:
+                return path.read_text(errors="replace")
+        raise KeyError(name)
+
+    def dump(self) -> str:
+        parts = []
+        for name, p, path in self.procs:
+            parts.append(f"----- {name} (rc={p.poll()}) -----\n{path.read_text(errors='replace')[-6000:]}")
+        return "\n".join(parts)
+
+    def stop_all(self, timeout_s: float = 5.0) -> None:
+        for _n, p, _l in self.procs:
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + timeout_s
+        for _n, p, _l in self.procs:
+            try:
+                p.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                try:
+                    os.killpg(p.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                p.wait()
+
+
+@contextmanager
+def processes(workdir: Path | None = None) -> Iterator[Procs]:
+    """Yield a Procs; on any failure print every child's log; always stop them."""
+    tmp = None
+    if workdir is None:
+        tmp = tempfile.TemporaryDirectory(prefix="marscoax-test-")
+        workdir = Path(tmp.name)
+    procs = Procs(workdir)
+    try:
+        yield procs
+    except BaseException:
+        print(procs.dump(), file=sys.stderr)
+        raise
+    finally:
+        procs.stop_all()
+        if tmp is not None:
+            tmp.cleanup()
+
+
+def wait_exit(p: subprocess.Popen[bytes], timeout_s: float) -> int:
+    try:
+        return p.wait(timeout_s)
+    except subprocess.TimeoutExpired as exc:
+        raise AssertionError(f"process {p.args} did not finish within {timeout_s}s") from exc
