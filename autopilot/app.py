@@ -33,7 +33,12 @@ from autopilot.state_source import StateSource  # noqa: E402
 ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
 LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS.flags bit 0: lockstep (as PX4 sets it)
 ZERO16 = [0.0] * 16
-GROUND_PERIOD_S = 0.005  # service the ground link at least this often (wall)
+GROUND_PERIOD_S = 0.005
+# Layout of the 'controller' record (MCAP /controller): the state and reference the
+# controller used at this step, the step length counted into the IAE (0 when the step
+# is not part of the scored flight), then ControllerRecord.FIELDS.
+STATE_REF_FIELDS = ("x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps", "phi_rad", "theta_rad", "psi_rad",
+                    "ref_x_m", "ref_y_m", "ref_z_m", "ref_psi_rad", "iae_dt_s")  # service the ground link at least this often (wall)
 
 
 @dataclass(slots=True)
@@ -42,7 +47,9 @@ class FlightStats:
 
     control_steps: int = 0
     flight_steps: int = 0
-    max_tilt_rad: float = 0.0
+    max_tilt_rad: float = 0.0      # angle of the thrust axis from vertical, acos(cos phi cos theta)
+    max_abs_phi_rad: float = 0.0
+    max_abs_theta_rad: float = 0.0
     u1_min: float = math.inf
     u1_max: float = -math.inf
     faults: int = 0
@@ -100,8 +107,7 @@ class Autopilot:
         if self.bridge is not None:
             from autopilot.controller import ControllerRecord
 
-            self.bridge.declare_record("controller", ("ref_x", "ref_y", "ref_z", "x", "y", "z") +
-                                       ControllerRecord.FIELDS)
+            self.bridge.declare_record("controller", STATE_REF_FIELDS + ControllerRecord.FIELDS)
 
     # ------------------------------------------------------------------ status
     def say(self, text: str, severity: int = mavlink2.MAV_SEVERITY_INFO) -> None:
@@ -129,6 +135,8 @@ class Autopilot:
             "iae_m_s": tr.iae_m_s, "iae_x_m_s": tr.iae_x_m_s, "iae_y_m_s": tr.iae_y_m_s,
             "iae_z_m_s": tr.iae_z_m_s, "flight_steps": st.flight_steps, "control_steps": st.control_steps,
             "max_tilt_deg": math.degrees(st.max_tilt_rad),
+            "max_abs_phi_deg": math.degrees(st.max_abs_phi_rad),
+            "max_abs_theta_deg": math.degrees(st.max_abs_theta_rad),
             "u1_min_mps2": st.u1_min if st.flight_steps else None,
             "u1_max_mps2": st.u1_max if st.flight_steps else None,
             "controller_faults": st.faults, "saturated_steps": st.saturated_steps,
@@ -199,13 +207,18 @@ class Autopilot:
     def account(self, state: VehicleState, ref: Reference, u: tuple[float, ...], dt_s: float) -> None:
         st = self.stats
         rec = self.controller.record
-        if self.paper_ref is None or not self.paper_done:
+        scored = self.paper_ref is None or not self.paper_done
+        if scored:
             st.tracking.add(ref, state.pos_enu_m, dt_s)
             st.flight_steps += 1
             phi, theta, _ = state.euler_rad
-            tilt = max(abs(phi), abs(theta))
+            tilt = math.acos(max(-1.0, min(1.0, math.cos(phi) * math.cos(theta))))
             if tilt > st.max_tilt_rad:
                 st.max_tilt_rad = tilt
+            if abs(phi) > st.max_abs_phi_rad:
+                st.max_abs_phi_rad = abs(phi)
+            if abs(theta) > st.max_abs_theta_rad:
+                st.max_abs_theta_rad = abs(theta)
             if u[0] < st.u1_min:
                 st.u1_min = u[0]
             if u[0] > st.u1_max:
@@ -213,9 +226,10 @@ class Autopilot:
         if rec.fault:
             st.faults += 1
         if self.bridge is not None:
-            x, y, z = state.pos_enu_m
             self.bridge.record("controller", self.t_us,
-                               (ref.x_m[0], ref.y_m[0], ref.z_m[0], x, y, z) + rec.as_tuple())
+                               state.pos_enu_m + state.vel_enu_mps + state.euler_rad
+                               + (ref.x_m[0], ref.y_m[0], ref.z_m[0], ref.psi_rad[0], dt_s if scored else 0.0)
+                               + rec.as_tuple())
 
     def on_sim_restart(self, t_us: int) -> None:
         self.stats.sim_restarts += 1

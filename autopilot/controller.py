@@ -13,8 +13,10 @@ after saturation (anti-windup: the observer never sees a command the plant did n
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
-from typing import ClassVar
+from operator import attrgetter
+from typing import Any, ClassVar
 
 from autopilot import feso as fe
 from autopilot.backstepping import AltitudeLaw, YawLaw, altitude_tau, position_gains, position_v, yaw_u4
@@ -36,6 +38,14 @@ class ControllerConfig:
     its derivatives are exact. chain_source (§2.5): p2..p4 (and z') from the FESO, or
     from the measured state and the model (p3 = T a + k v, p4 = tau_z' a + T a' + k p3;
     the gust then reaches the chain only through p5).
+
+    Default 'lumped' + 'feso' is measured, not assumed (H.3, 1000/250, preset paper):
+    IAE lumped 21.0 / numeric 31.7 / extension 27.5 m s; at 1000/1000 21.1 / 23.8 / 19.4.
+    E4's tau_z carries [s]^gamma terms, so its derivatives are rough: cancelling them
+    injects that roughness into tau_1, while the FESO absorbs the smooth part; the
+    extension only pays off when the control rate is high enough for its 40 rad/s
+    filter (held over 4 ms at 250 Hz). chain 'truth' gives 141 m s: the model chain has
+    no gust term, and the backstepping law (no integral action) then keeps an offset.
     """
 
     observer_kind: str = "feso"
@@ -97,24 +107,29 @@ class ControllerConfig:
         their defaults (tau_derivs 'lumped', chain 'feso', measured best at 250 Hz).
         'paper_h1': the same with l_41 = 3125 (H1 rule, all position-observer poles at -5).
         'tuned': observer gains only, controller gains unchanged: H1 rule with
-        omega_1 = omega_2 = 10 rad/s (all poles at -10), and position fractional gains
-        l_i2 = C(5, i) 0.3^i (l_12 = 1.5 as printed) so that the fractional limit
-        polynomial s^5 + l_12 s^4 + ... + l_52 is Hurwitz (Table H2's is not: roots
-        +0.62 +- 1.29j). Altitude fractional gains as Table H3.
+        omega_1 = omega_2 = 10 rad/s (all linear poles at -10) and the fractional gains
+        at 0.1 x Tables H2/H3. Why: with one exponent alpha = 0.5 on every line the
+        FESO is not homogeneous, and near zero error its fractional terms sustain a limit
+        cycle (constant p5 = 0.7, stable chain: |p5_hat - p5| keeps swinging by 0.21 with
+        Table H2, independent of dt; the amplitude scales with l_i2^2, 0.0021 at 0.1 x);
+        Table H2's fractional limit polynomial s^5 + 1.5 s^4 + ... + 5.5 is not even
+        Hurwitz (roots +0.62 +- 1.29j). The faster linear part cuts the gust-estimation lag.
         """
         if name == "paper":
             return ControllerConfig()
         if name == "paper_h1":
             return ControllerConfig(pos_l_lin=fe.h1_position_gains(5.0))
         if name == "tuned":
-            return ControllerConfig(pos_l_lin=fe.h1_position_gains(TUNED_OMEGA_RADPS),
-                                    pos_l_frac=fe.binomial_bandwidth_gains(5, TUNED_FRAC_OMEGA),
-                                    alt_l_lin=fe.h1_altitude_gains(TUNED_OMEGA_RADPS))
+            return ControllerConfig(
+                pos_l_lin=fe.h1_position_gains(TUNED_OMEGA_RADPS),
+                pos_l_frac=tuple(TUNED_FRAC_SCALE * v for v in fe.TABLE_H2_L_FRAC),
+                alt_l_lin=fe.h1_altitude_gains(TUNED_OMEGA_RADPS),
+                alt_l_frac=tuple(TUNED_FRAC_SCALE * v for v in fe.TABLE_H3_L_FRAC))
         raise ValueError(f"unknown preset {name!r} (paper, paper_h1, tuned)")
 
 
 TUNED_OMEGA_RADPS = 10.0
-TUNED_FRAC_OMEGA = 0.3
+TUNED_FRAC_SCALE = 0.1
 PRESETS = ("paper", "paper_h1", "tuned")
 
 
@@ -167,15 +182,18 @@ class ControllerRecord:
     u4: float = 0.0
 
     FIELDS: ClassVar[tuple[str, ...]] = ()
+    _GETTER: ClassVar[Callable[[Any], tuple[float, ...]]]
 
     def as_tuple(self) -> tuple[float, ...]:
-        return tuple(getattr(self, n) for n in self.FIELDS)
+        """All fields in ``FIELDS`` order."""
+        return ControllerRecord._GETTER(self)
 
     def as_dict(self) -> dict[str, float]:
         return {n: float(getattr(self, n)) for n in self.FIELDS}
 
 
 ControllerRecord.FIELDS = tuple(f.name for f in fields(ControllerRecord))
+ControllerRecord._GETTER = attrgetter(*ControllerRecord.FIELDS)
 
 # fault_code values (bit flags)
 FAULT_NONFINITE_STATE = 1
@@ -306,12 +324,14 @@ class FlatnessController:
         vx, vy, vz = state.vel_enu_mps
         phi, theta, psi = state.euler_rad
         p, q, r = state.euler_rate_radps
-        if not all(map(math.isfinite, (x, y, z, vx, vy, vz, phi, theta, psi, p, q, r))):
+        # x * 0 is 0 for every finite x and NaN for NaN/Inf: one cheap test for all twelve
+        # (a sum overflowing past 1e308 is also treated as bad input)
+        if (x + y + z + vx + vy + vz + phi + theta + psi + p + q + r) * 0.0 != 0.0:
             return self._safe(state, FAULT_NONFINITE_STATE)
         if abs(phi) >= _HALF_PI or abs(theta) >= _HALF_PI:
             return self._safe(state, FAULT_TILT_90)
         rx, ry, rz, rpsi = ref.x_m, ref.y_m, ref.z_m, ref.psi_rad
-        if not all(map(math.isfinite, (*rx, *ry, *rz, *rpsi))) or not dt_s > 0.0:
+        if (sum(rx) + sum(ry) + sum(rz) + sum(rpsi)) * 0.0 != 0.0 or not dt_s > 0.0:
             return self._safe(state, FAULT_NONFINITE_REF)
         k_x, k_y, _k_z, k_phi, k_theta, k_psi = self._k
         g = c.g_mps2

@@ -225,16 +225,40 @@ class ExtendedStateObserver:
         """
         x = self._x
         n1 = self._n1
+        h = dt_s / self._substeps
+        kind = self._kind
+        frozen = self.frozen_disturbance
+        if kind != "neso" and n1 in (3, 5):
+            # unrolled fast path (3 observers per control step in the hot loop)
+            ll = self._l_lin
+            lf = self._l_frac
+            alpha = self._alpha
+            has_frac = kind == "feso"
+            for _ in range(self._substeps):
+                e = y_meas - x[0]
+                sg = sig(e, alpha) if has_frac else 0.0
+                if n1 == 5:
+                    x0, x1, x2, x3, x4 = x
+                    x = [x0 + h * (x1 + ll[0] * e + lf[0] * sg),
+                         x1 + h * (x2 + ll[1] * e + lf[1] * sg),
+                         x2 + h * (x3 + ll[2] * e + lf[2] * sg),
+                         x3 + h * (x4 + ll[3] * e + lf[3] * sg + u_known),
+                         x4 if frozen else x4 + h * (ll[4] * e + lf[4] * sg)]
+                else:
+                    x0, x1, x2 = x
+                    x = [x0 + h * (x1 + ll[0] * e + lf[0] * sg),
+                         x1 + h * (x2 + ll[1] * e + lf[1] * sg + u_known),
+                         x2 if frozen else x2 + h * (ll[2] * e + lf[2] * sg)]
+            self._x = x
+            return tuple(x)
         last = n1 - 1
         l_lin = self._l_lin
-        kind = self._kind
-        h = dt_s / self._substeps
         for _ in range(self._substeps):
             e = y_meas - x[0]
             if kind == "feso":
-                s = sig(e, self._alpha)
+                sg = sig(e, self._alpha)
                 l_frac = self._l_frac
-                corr = [l_lin[i] * e + l_frac[i] * s for i in range(n1)]
+                corr = [l_lin[i] * e + l_frac[i] * sg for i in range(n1)]
             elif kind == "leso":
                 corr = [l_lin[i] * e for i in range(n1)]
             else:
@@ -244,7 +268,7 @@ class ExtendedStateObserver:
                 corr = [fs[i] * fal(e, fa[i], d) for i in range(n1)]
             new = [x[i] + h * (x[i + 1] + corr[i]) for i in range(last)]
             new[last - 1] += h * u_known
-            new.append(x[last] if self.frozen_disturbance else x[last] + h * corr[last])
+            new.append(x[last] if frozen else x[last] + h * corr[last])
             x = new
         self._x = x
         return tuple(x)

@@ -212,10 +212,10 @@ class FlightLogWriter:
             return
         name = msg.get_type()
         topic = f"{base}/{name}"
-        cid = self._channels.get(topic)
-        if cid is None:
-            cid = self._channel(topic, "json", f"mavlink.{name}", mavlink_json_schema(msg),
-                                {"zenoh_key": f"mavlink/{name}", "link": link, "direction": direction})
+        known = self._channels.get(topic)
+        cid = known if known is not None else self._channel(
+            topic, "json", f"mavlink.{name}", mavlink_json_schema(msg),
+            {"zenoh_key": f"mavlink/{name}", "link": link, "direction": direction})
         body = msg.to_dict()
         body["t_us"] = int(t_us)
         self._write(cid, topic, t_us, _dumps(body))

@@ -17,7 +17,7 @@ flatness controller of DESIGN §2.5 needs. Plans are queues of *legs*; a leg is 
 Mode switches (takeoff, land, rtl, hold, mission start, set_current) start from the
 *current reference state*: a brake leg takes its position and 1st..4th derivatives to
 rest, and the new plan continues from that rest point, so nothing steps. From ``idle``
-(on the ground, disarmed) a plan starts at rest at the measured vehicle position.
+(on the ground) with the reference at rest, a plan starts at the measured position.
 
 Item semantics follow :mod:`autopilot.mission` (its docstring): NAV_LOITER_TURNS p3 > 0
 turns clockwise seen from above (MAVLink), p3 < 0 counter-clockwise, so the paper's H.3
@@ -46,14 +46,12 @@ from autopilot.records import MissionItem, Reference, Vec3
 from autopilot.trajectory import (
     AxisLimits,
     BrakeSegment,
+    Heading,
     HoldSegment,
     LineSegment,
     MotionLimits,
-    Poly1D,
     Segment,
     SpiralSegment,
-    rest_to_rest_duration,
-    to_rest_poly,
 )
 
 Converter = Callable[[MissionItem, GeoPoint], tuple[float, float, float]]
@@ -79,6 +77,8 @@ class NavigatorConfig:
     max_vertical_speed_mps: float = 1.0
     max_vertical_accel_mps2: float = 0.5
     max_vertical_jerk_mps3: float = 1.0
+    max_horizontal_snap_mps4: float = 4.0
+    max_vertical_snap_mps4: float = 2.0
     takeoff_speed_mps: float = 0.5
     land_speed_mps: float = 0.4
     acceptance_radius_m: float = 0.3
@@ -158,10 +158,6 @@ def _nan_or(v: float, default: float) -> float:
     return default if math.isnan(v) else v
 
 
-def _wrap_pi(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
 class Navigator:
     """Turns mission items and mode commands into a smooth :class:`Reference` (DESIGN §3)."""
 
@@ -179,11 +175,7 @@ class Navigator:
         self._vspeed_mps = config.max_vertical_speed_mps
         self._events: list[NavEvent] = []
         self._touch_since: float | None = None
-        self._psi_poly: Poly1D | None = None
-        self._psi_t0 = 0.0
-        self._psi_rest = 0.0
-        c = config
-        self._yaw_limits = AxisLimits(c.max_yaw_rate_radps, c.max_yaw_accel_radps2, math.inf)
+        self._heading = Heading(AxisLimits(config.max_yaw_rate_radps, config.max_yaw_accel_radps2, 1.0))
 
     # ----------------------------------------------------------------- public API
     @property
@@ -260,7 +252,7 @@ class Navigator:
             self._advance(t_s, pos_enu_m, vel_enu_mps)
         leg = self._leg
         x, y, z = leg.segment.sample(t_s - leg.t0_s)
-        psi = self._psi(t_s)
+        psi = self._heading.sample(t_s)
         return Reference(t_s, x, y, (z[0], z[1], z[2]), (psi[0], psi[1], psi[2]))
 
     # ------------------------------------------------------------ plan execution
@@ -334,7 +326,7 @@ class Navigator:
         leg.phase = _MOVING
         self._leg = leg
         if leg.yaw_rad is not None:
-            self._retarget_psi(leg.yaw_rad, t)
+            self._heading.turn_to(leg.yaw_rad, t)
 
     def _begin(self, mode: NavMode, legs: list[_Leg], t: float) -> None:
         self._legs = deque(legs[1:])
@@ -348,11 +340,13 @@ class Navigator:
             self._events.append(ModeChanged(mode, t))
 
     def _stop(self, t: float, pos: Vec3) -> tuple[_Leg, Vec3]:
-        """Brake leg from the current reference state (or rest at ``pos`` when idle)."""
-        if self._mode == NavMode.IDLE or self._leg is None:
+        """Brake leg from the current reference state, or rest at ``pos`` when idle with
+        the reference at rest (on the ground the measured position is the truth)."""
+        leg = self._leg
+        if leg is None or (self._mode == NavMode.IDLE and t - leg.t0_s >= leg.segment.duration_s):
             seg: Segment = HoldSegment(pos, 0.0)
         else:
-            seg = BrakeSegment(self._leg.segment.sample(t - self._leg.t0_s), self._limits())
+            seg = BrakeSegment(leg.segment.sample(t - leg.t0_s), self._limits())
         return _Leg(seg), seg.end_pos
 
     def _go_to_item(self, idx: int, t: float, pos: Vec3) -> None:
@@ -501,35 +495,7 @@ class Navigator:
         c = self.config
         h = c.max_horizontal_speed_mps if h_mps is None else min(h_mps, c.max_horizontal_speed_mps)
         v = c.max_vertical_speed_mps if v_mps is None else min(v_mps, c.max_vertical_speed_mps)
-        return MotionLimits(AxisLimits(h, c.max_horizontal_accel_mps2, c.max_horizontal_jerk_mps3),
-                            AxisLimits(v, c.max_vertical_accel_mps2, c.max_vertical_jerk_mps3))
-
-    # ----------------------------------------------------------------------- yaw
-    def _psi(self, t: float) -> tuple[float, float, float, float, float]:
-        poly = self._psi_poly
-        if poly is not None:
-            if t - self._psi_t0 < poly.duration_s:
-                return poly.eval(t - self._psi_t0)
-            self._psi_rest = poly.eval(poly.duration_s)[0]
-            self._psi_poly = None
-        return (self._psi_rest, 0.0, 0.0, 0.0, 0.0)
-
-    def _retarget_psi(self, psi_enu_rad: float, t: float) -> None:
-        """Shortest smooth turn from the current heading state to ``psi_enu_rad``."""
-        cur = self._psi(t)
-        target = cur[0] + _wrap_pi(psi_enu_rad - cur[0])
-        delta = target - cur[0]
-        if abs(delta) < 1e-9 and all(abs(v) < 1e-12 for v in cur[1:]):
-            return
-        lim = self._yaw_limits
-        dur = max(rest_to_rest_duration(delta, AxisLimits(lim.speed, lim.accel, 1.0)), 0.2,
-                  2.0 * abs(cur[1]) / lim.accel)
-        for _ in range(40):  # lengthen until a moving start also respects the rate limits
-            poly = to_rest_poly(cur, target, dur)
-            if all(abs(v[1]) <= max(lim.speed, abs(cur[1])) * 1.001
-                   and abs(v[2]) <= max(lim.accel, abs(cur[2])) * 1.001
-                   for v in (poly.eval(dur * i / 32) for i in range(33))):
-                break
-            dur *= 1.2
-        self._psi_poly, self._psi_t0 = poly, t
-
+        return MotionLimits(AxisLimits(h, c.max_horizontal_accel_mps2, c.max_horizontal_jerk_mps3,
+                                       c.max_horizontal_snap_mps4),
+                            AxisLimits(v, c.max_vertical_accel_mps2, c.max_vertical_jerk_mps3,
+                                       c.max_vertical_snap_mps4))

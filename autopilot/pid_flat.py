@@ -36,6 +36,13 @@ linear loop s^2 + (c_z1 + k_z) s + (c_z1 k_z + 1) gives omega_z = sqrt(11) = 3.3
 PID poles (s + omega_z)^3; yaw from F1: omega_psi = sqrt(c1 c2 + 1) = 1.22 rad/s.
 The fractional terms k_s [s]^gamma are left out of the rule (they vanish in the
 linearisation's bandwidth the same way the FESO's do in H1).
+
+Limits as in the proposed controller (u1 in [0.1, 20] m/s^2, |u2|, |u3| <= 200 rad/s^2,
+75 deg tilt guard); tau_z is limited *before* its filter so that T, T', T'' stay
+consistent. Known limitation (measured): a simultaneous 1 m horizontal and 1 m vertical
+*step* drives T to its floor after the z overshoot and diverges (the proposed controller
+survives that one; both diverge for a 3 m + 3 m step). The paper's references have no
+z steps.
 """
 
 from __future__ import annotations
@@ -80,6 +87,12 @@ class PidConfig:
     derivative_source: str = "filtered"  # 'filtered' | 'model' (module docstring)
     derivative_omega_radps: float = 10.0 * _DEFAULT_OMEGAS[0]
     min_thrust_fraction: float = 0.1  # T >= this * g_m keeps the inversion defined
+    # the proposed controller's actuator limits (ControllerConfig defaults), for a fair race
+    u1_min_mps2: float = 0.1
+    u1_max_mps2: float = 20.0
+    u2u3_max_radps2: float = 200.0
+    u4_max_radps2: float = 20.0
+    max_tilt_deg: float = 75.0
 
     def xy_gains(self) -> tuple[float, float, float, float, float]:
         """(K_d3, K_d2, K_d1, K_p, K_i) of (s + omega_xy)^5."""
@@ -170,9 +183,15 @@ class PidFlatController:
         ez = ref.z_m[0] - z
         self._iz = _clamp(self._iz + ez * dt_s, cfg.integral_limit_m_s)
         tau_cmd = ref.z_m[2] + kdz * (ref.z_m[1] - vz) + kpz * ez + kiz * self._iz
+        # Limit the command *before* the filter, so the applied T and the T', T'' used by
+        # the x/y chains stay consistent (a clip after the filter would break the chain).
+        ct = math.cos(phi) * math.cos(theta)
+        t_lo = max(cfg.min_thrust_fraction * g, cfg.u1_min_mps2 * ct)
+        t_hi = max(t_lo, cfg.u1_max_mps2 * ct)
+        tau_cmd = min(max(tau_cmd, t_lo - g), t_hi - g)
         wf = cfg.tau_filter_omega_radps
         tau_dd = wf * wf * (tau_cmd - self._tau) - 2.0 * cfg.tau_filter_zeta * wf * self._tau_d
-        thrust = max(self._tau + g, cfg.min_thrust_fraction * g)
+        thrust = min(max(self._tau + g, t_lo), t_hi)
         thrust_d = self._tau_d
         thrust_dd = tau_dd
 
@@ -181,7 +200,8 @@ class PidFlatController:
         epsi = math.remainder(ref.psi_rad[0] - psi, 2.0 * math.pi)
         self._ipsi = _clamp(self._ipsi + epsi * dt_s, cfg.integral_limit_m_s)
         psi_dd = ref.psi_rad[2] + kdp * (ref.psi_rad[1] - psi_d) + kpp * epsi + kip * self._ipsi
-        u4 = psi_dd - k_psi * psi_d
+        u4 = _clamp(psi_dd - k_psi * psi_d, cfg.u4_max_radps2)
+        psi_dd = u4 + k_psi * psi_d
 
         # x, y: PID^(3) on the flat chain, derivatives from the model without w.
         ax, ay, axd, ayd = a_xy_rate(phi, theta, psi, phi_d, theta_d, psi_d)
@@ -212,9 +232,16 @@ class PidFlatController:
         ay_dd = (v_y - 2.0 * thrust_d * ayd - thrust_dd * ay) / thrust
         phi_dd, theta_dd = invert_accel(ax_dd, ay_dd, phi, theta, psi, phi_d, theta_d, psi_d,
                                         psi_dd)
-        u1 = thrust_to_u1(thrust, phi, theta)
-        u2 = phi_dd - k_phi * phi_d
-        u3 = theta_dd - k_theta * theta_d
+        # The proposed controller's tilt guard (same limit, same pull-back law): past
+        # max_tilt, a critically damped return replaces a command that tilts further.
+        tm = math.radians(cfg.max_tilt_deg)
+        if abs(theta) > tm and theta * theta_dd > 0.0:
+            theta_dd = -100.0 * (theta - math.copysign(tm, theta)) - 20.0 * theta_d
+        if abs(phi) > tm and phi * phi_dd > 0.0:
+            phi_dd = -100.0 * (phi - math.copysign(tm, phi)) - 20.0 * phi_d
+        u1 = min(max(thrust_to_u1(thrust, phi, theta), cfg.u1_min_mps2), cfg.u1_max_mps2)
+        u2 = _clamp(phi_dd - k_phi * phi_d, cfg.u2u3_max_radps2)
+        u3 = _clamp(theta_dd - k_theta * theta_d, cfg.u2u3_max_radps2)
 
         # advance the tau_z filter (semi-implicit Euler: stable for wf * dt << 1)
         self._tau_d += tau_dd * dt_s

@@ -16,7 +16,8 @@ Building blocks:
   from speed, acceleration and jerk limits; short moves never reach the cruise speed.
 * :class:`LineSegment`, :class:`SpiralSegment` (circle arc with linear climb, angle
   following a smooth profile: the angular rate ramps in and out smoothly),
-  :class:`BrakeSegment` (from any moving state to rest), :class:`HoldSegment`.
+  :class:`BrakeSegment` (from any moving state to rest), :class:`HoldSegment`, and
+  :class:`Heading` (the yaw channel, independent of the position segments).
 
 A segment evaluates as ``sample(t) -> (x5, y5, z5)`` with ``t`` relative to its start,
 clamped to [0, duration_s] (after the end it holds its final, resting state).
@@ -25,7 +26,7 @@ clamped to [0, duration_s] (after the end it holds its final, resting state).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,6 +39,7 @@ Sample = tuple[State5, State5, State5]
 # checks both against a dense sampling.
 S7_PEAK_D1 = 35.0 / 16.0
 S7_PEAK_D2 = 33.6 / math.sqrt(20.0)
+S7_PEAK_D3 = 52.5  # peak |S7'''| (at s = 1/2)
 
 class Poly1D:
     """p(t) = sum_k c_k (t/T)^k on [0, T]; ``eval`` returns (p, p', p'', p''', p'''')."""
@@ -99,11 +101,16 @@ class Profile1D:
 
 @dataclass(frozen=True, slots=True)
 class AxisLimits:
-    """Speed, acceleration and jerk limits of one motion (m/s, m/s^2, m/s^3 or rad-based)."""
+    """Speed, acceleration, jerk and snap limits of one motion (m/s ... m/s^4, or rad-based).
+
+    Without a snap limit short moves would get ever higher snap (it grows like d^(-1/3) on a
+    jerk-limited move of length d), which the flatness controller feeds straight into v (2.5).
+    """
 
     speed: float
     accel: float
     jerk: float
+    snap: float = math.inf
 
 
 def smooth_profile(distance: float, limits: AxisLimits) -> Profile1D:
@@ -111,24 +118,27 @@ def smooth_profile(distance: float, limits: AxisLimits) -> Profile1D:
 
     Velocity v(t) = v_c S7(t/T_a) on the ramp up, v_c while cruising, v_c (1 - S7) on
     the ramp down, so |v| <= speed, |a| <= accel and |j| <= jerk by construction:
-    peak a = v_c S7_PEAK_D1 / T_a, peak j = v_c S7_PEAK_D2 / T_a^2, ramp distance
+    peak a = v_c S7_PEAK_D1 / T_a, peak j = v_c S7_PEAK_D2 / T_a^2, peak snap =
+    v_c S7_PEAK_D3 / T_a^3 (so |snap| <= snap as well), ramp distance
     v_c T_a / 2 each. If the distance is too short to reach ``speed`` the cruise speed
     drops to the largest v_c for which the two ramps fit (closed form per limit).
     """
     d = float(distance)
     if d <= 1e-12:
         return Profile1D((), 0.0)
-    v_lim, a_lim, j_lim = limits.speed, limits.accel, limits.jerk
-    if v_lim <= 0.0 or a_lim <= 0.0 or j_lim <= 0.0:
+    v_lim, a_lim, j_lim, s_lim = limits.speed, limits.accel, limits.jerk, limits.snap
+    if v_lim <= 0.0 or a_lim <= 0.0 or j_lim <= 0.0 or s_lim <= 0.0:
         raise ValueError(f"limits must be positive: {limits}")
 
     def ramp_s(v: float) -> float:
-        return max(S7_PEAK_D1 * v / a_lim, math.sqrt(S7_PEAK_D2 * v / j_lim))
+        return max(S7_PEAK_D1 * v / a_lim, math.sqrt(S7_PEAK_D2 * v / j_lim),
+                   (S7_PEAK_D3 * v / s_lim) ** (1.0 / 3.0))
 
     v_c = v_lim
     t_a = ramp_s(v_c)
     if v_c * t_a > d:
-        v_c = min(math.sqrt(d * a_lim / S7_PEAK_D1), (d * d * j_lim / S7_PEAK_D2) ** (1.0 / 3.0))
+        v_c = min(math.sqrt(d * a_lim / S7_PEAK_D1), (d * d * j_lim / S7_PEAK_D2) ** (1.0 / 3.0),
+                  d ** 0.75 * (s_lim / S7_PEAK_D3) ** 0.25)
         # With this v_c the binding limit's ramp covers exactly d (the other fits), so
         # T_a = ramp_s(v_c) = d / v_c; use the latter so the ramps meet exactly at d/2.
         t_a = d / v_c
@@ -216,7 +226,7 @@ class LineSegment:
     components inside their own limits (a 45 deg climb uses both partially).
     """
 
-    __slots__ = ("duration_s", "end_pos", "_start", "_dir", "_profile")
+    __slots__ = ("duration_s", "end_pos", "_start", "_dir", "_profile", "_rest")
 
     def __init__(self, start: tuple[float, float, float], end: tuple[float, float, float],
                  limits: MotionLimits) -> None:
@@ -224,6 +234,7 @@ class LineSegment:
         dist = math.sqrt(dx * dx + dy * dy + dz * dz)
         self._start = (float(start[0]), float(start[1]), float(start[2]))
         self.end_pos = (float(end[0]), float(end[1]), float(end[2]))
+        self._rest: Sample = tuple((p, 0.0, 0.0, 0.0, 0.0) for p in self.end_pos)  # type: ignore[assignment]
         if dist <= 1e-9:
             self._dir = (0.0, 0.0, 0.0)
             self._profile = Profile1D((), 0.0)
@@ -237,11 +248,14 @@ class LineSegment:
         def lim(h_val: float, v_val: float) -> float:
             return min(h_val / uh if uh > 1e-12 else math.inf, v_val / uz if uz > 1e-12 else math.inf)
 
-        path = AxisLimits(lim(h.speed, v.speed), lim(h.accel, v.accel), lim(h.jerk, v.jerk))
+        path = AxisLimits(lim(h.speed, v.speed), lim(h.accel, v.accel), lim(h.jerk, v.jerk),
+                          lim(h.snap, v.snap))
         self._profile = smooth_profile(dist, path)
         self.duration_s = self._profile.duration_s
 
     def sample(self, t_s: float) -> Sample:
+        if t_s >= self.duration_s:
+            return self._rest  # exactly the end point (no rounding residue on the ground)
         s0, s1, s2, s3, s4 = self._profile.eval(t_s)
         (x, y, z), (ux, uy, uz) = self._start, self._dir
         return ((x + ux * s0, ux * s1, ux * s2, ux * s3, ux * s4),
@@ -258,7 +272,8 @@ class SpiralSegment:
     The swept angle follows :func:`smooth_profile`, so the angular rate ramps in from and
     out to rest smoothly; the angular rate is capped by the tangential speed, by the
     centripetal acceleration (``centripetal_share`` of the horizontal limit, the rest is
-    left to the ramps, in quadrature) and by the vertical speed of the climb.
+    left to the ramps, in quadrature) and by the vertical speed of the climb; the ramps are
+    then slowed until the sampled Cartesian acceleration, jerk and snap respect the limits.
     """
 
     __slots__ = ("duration_s", "end_pos", "_c", "_r", "_a0", "_sign", "_z0", "_dz_per_rad",
@@ -285,14 +300,33 @@ class SpiralSegment:
         # Tangential (ramp) acceleration gets what the centripetal part leaves, in quadrature.
         a_c = r * w_max * w_max
         alpha = math.sqrt(max(h.accel * h.accel - a_c * a_c, 0.0)) / r
-        jerk = h.jerk / r
+        jerk, snap = h.jerk / r, h.snap / r
         if dz_rate > 1e-12:
             alpha = min(alpha, v.accel / dz_rate)
             jerk = min(jerk, v.jerk / dz_rate)
-        self._profile = smooth_profile(phi, AxisLimits(w_max, alpha, jerk))
-        self.duration_s = self._profile.duration_s
+            snap = min(snap, v.snap / dz_rate)
+        # The Cartesian jerk and snap mix the angle's derivatives (e.g. 4 r w w'''), so the
+        # ramp limits are shrunk until the sampled Cartesian peaks respect the limits.
+        scale = 1.0
+        for _ in range(12):
+            self._profile = smooth_profile(phi, AxisLimits(w_max, alpha * scale, jerk * scale,
+                                                           snap * scale))
+            self.duration_s = self._profile.duration_s
+            if self._peak_ratio(limits) <= 1.0:
+                break
+            scale *= 0.85
         end = self.sample(self.duration_s)
         self.end_pos = (end[0][0], end[1][0], end[2][0])
+
+    def _peak_ratio(self, limits: MotionLimits, n: int = 160) -> float:
+        h, v = limits.horizontal, limits.vertical
+        worst = 0.0
+        for i in range(n + 1):
+            x, y, z = self.sample(self.duration_s * i / n)
+            worst = max(worst, math.hypot(x[2], y[2]) / h.accel, math.hypot(x[3], y[3]) / h.jerk,
+                        math.hypot(x[4], y[4]) / h.snap, abs(z[2]) / v.accel, abs(z[3]) / v.jerk,
+                        abs(z[4]) / v.snap)
+        return worst
 
     def sample(self, t_s: float) -> Sample:
         f0, f1, f2, f3, f4 = self._profile.eval(t_s)
@@ -318,13 +352,14 @@ class BrakeSegment:
 
     Each axis' velocity follows the 7th-order polynomial from its (v, a, j, snap) to zero,
     so position is continuous up to snap at the start and the segment ends at rest. The
-    duration starts from v/a_limit and grows until the sampled acceleration and jerk stay
-    within the limits (or within the initial values, if the state already exceeds them).
+    duration is searched (:func:`_fit_duration`) so that the sampled acceleration, jerk and
+    snap stay within the limits (or within the initial values, if the state already exceeds
+    them).
     """
 
     __slots__ = ("duration_s", "end_pos", "_polys", "_rest")
 
-    def __init__(self, state: Sample, limits: MotionLimits, max_iterations: int = 40) -> None:
+    def __init__(self, state: Sample, limits: MotionLimits) -> None:
         h, v = limits.horizontal, limits.vertical
         sx, sy, sz = state
         self._polys: tuple[Poly1D, ...] = ()
@@ -337,16 +372,24 @@ class BrakeSegment:
         vh = math.hypot(sx[1], sy[1])
         ah0 = math.hypot(sx[2], sy[2])
         jh0 = math.hypot(sx[3], sy[3])
-        t = max(0.2, 2.0 * vh / h.accel, 2.0 * abs(sz[1]) / v.accel,
-                math.sqrt(2.0 * ah0 / h.jerk), math.sqrt(2.0 * abs(sz[2]) / v.jerk))
-        a_h_ok, j_h_ok = max(h.accel, ah0), max(h.jerk, jh0)
-        a_z_ok, j_z_ok = max(v.accel, abs(sz[2])), max(v.jerk, abs(sz[3]))
-        polys: tuple[Poly1D, ...] = ()
-        for _ in range(max_iterations):
-            polys = tuple(_brake_poly(a, t) for a in state)
-            if _within(polys, t, a_h_ok, j_h_ok, a_z_ok, j_z_ok):
-                break
-            t *= 1.2
+        t0 = max(0.2, 1.5 * vh / h.accel, 1.5 * abs(sz[1]) / v.accel,
+                 math.sqrt(ah0 / h.jerk), math.sqrt(abs(sz[2]) / v.jerk))
+        # Without a snap limit, jerk^2/accel is the scale a cruise profile reaches anyway.
+        s_h = h.snap if math.isfinite(h.snap) else h.jerk ** 2 / h.accel
+        s_z = v.snap if math.isfinite(v.snap) else v.jerk ** 2 / v.accel
+        ok = (max(h.accel, ah0), max(h.jerk, jh0), max(s_h, math.hypot(sx[4], sy[4])),
+              max(v.accel, abs(sz[2])), max(v.jerk, abs(sz[3])), max(s_z, abs(sz[4])))
+
+        def ratio(polys: tuple[Poly1D, ...], t: float) -> float:
+            worst = 0.0
+            for i in range(1, 25):
+                x, y, z = (p.eval(t * i / 24) for p in polys)
+                worst = max(worst, math.hypot(x[2], y[2]) / ok[0], math.hypot(x[3], y[3]) / ok[1],
+                            math.hypot(x[4], y[4]) / ok[2], abs(z[2]) / ok[3], abs(z[3]) / ok[4],
+                            abs(z[4]) / ok[5])
+            return worst
+
+        polys, t = _fit_duration(lambda t: tuple(_brake_poly(a, t) for a in state), t0, ratio)
         self._polys = polys
         self.duration_s = t
         ends = [p.eval(t)[0] for p in polys]
@@ -360,21 +403,81 @@ class BrakeSegment:
         return (px.eval(t_s), py.eval(t_s), pz.eval(t_s))
 
 
-def _within(polys: tuple[Poly1D, ...], t: float, a_h: float, j_h: float, a_z: float, j_z: float,
-            n: int = 48) -> bool:
-    tol = 1.0 + 1e-6
-    for i in range(1, n + 1):
-        ts = t * i / n
-        x, y, z = (p.eval(ts) for p in polys)
-        if math.hypot(x[2], y[2]) > a_h * tol or math.hypot(x[3], y[3]) > j_h * tol:
-            return False
-        if abs(z[2]) > a_z * tol or abs(z[3]) > j_z * tol:
-            return False
-    return True
+def _fit_duration(build: Callable[[float], tuple[Poly1D, ...]], t0_s: float,
+                  ratio: Callable[[tuple[Poly1D, ...], float], float], grow: float = 1.2,
+                  tries: int = 30) -> tuple[tuple[Poly1D, ...], float]:
+    """Shortest duration from ``t0_s`` on (growing geometrically) whose polynomials keep
+    ``ratio`` (peak / limit) <= 1. Matching a moving start makes the peaks grow again for
+    long durations (the matched jerk/snap act longer), so once the ratio starts rising the
+    best duration seen is taken: bounded work (a few ms at most) and no runaway."""
+    best: tuple[float, tuple[Poly1D, ...], float] | None = None
+    t = t0_s
+    for _ in range(tries):
+        polys = build(t)
+        r = ratio(polys, t)
+        if r <= 1.0 + 1e-6:
+            return polys, t
+        if best is not None and r > best[0]:
+            break
+        best = (r, polys, t)
+        t *= grow
+    assert best is not None
+    return best[1], best[2]
+
+
+class Heading:
+    """The yaw reference: at rest, or turning smoothly to a target by the shortest way.
+
+    A turn is an S7 rest-to-rest move (:func:`rest_to_rest_duration`); a new target while
+    turning first brakes the turn (:func:`_brake_poly`, continuous up to the 4th
+    derivative), then turns from where it stopped. The angle is *unwrapped* (continuous,
+    never steps at +-pi)."""
+
+    __slots__ = ("_limits", "_pieces", "_rest")
+
+    def __init__(self, limits: AxisLimits, psi_rad: float = 0.0) -> None:
+        self._limits = limits
+        self._pieces: list[tuple[float, Poly1D]] = []
+        self._rest = float(psi_rad)
+
+    def sample(self, t_s: float) -> State5:
+        pieces = self._pieces
+        while pieces:
+            t0, poly = pieces[0]
+            if t_s - t0 < poly.duration_s:
+                return poly.eval(t_s - t0)
+            self._rest = poly.eval(poly.duration_s)[0]
+            pieces.pop(0)
+        return (self._rest, 0.0, 0.0, 0.0, 0.0)
+
+    def turn_to(self, psi_rad: float, t_s: float) -> None:
+        """Start turning at ``t_s`` from the current (possibly turning) state to ``psi_rad``."""
+        cur = self.sample(t_s)
+        lim = self._limits
+        pieces: list[tuple[float, Poly1D]] = []
+        start, t = cur[0], t_s
+        if any(abs(v) > 1e-12 for v in cur[1:]):
+            ok = (max(lim.speed, abs(cur[1])), max(lim.accel, abs(cur[2])))
+
+            def ratio(polys: tuple[Poly1D, ...], dur: float) -> float:
+                vals = [polys[0].eval(dur * i / 24) for i in range(1, 25)]
+                return max(max(abs(v[1]) / ok[0], abs(v[2]) / ok[1]) for v in vals)
+
+            t_b = max(0.1, 1.5 * abs(cur[1]) / lim.accel)
+            (brake,), t_b = _fit_duration(lambda d: (_brake_poly(cur, d),), t_b, ratio)
+            pieces.append((t, brake))
+            start, t = brake.eval(t_b)[0], t + t_b
+        delta = (psi_rad - start + math.pi) % (2.0 * math.pi) - math.pi
+        if abs(delta) > 1e-9:
+            dur = rest_to_rest_duration(delta, lim)
+            pieces.append((t, to_rest_poly((start, 0.0, 0.0, 0.0), start + delta, dur)))
+        self._pieces = pieces
+        if not pieces:
+            self._rest = start
 
 
 Segment = HoldSegment | LineSegment | SpiralSegment | BrakeSegment
 
-__all__ = ["AxisLimits", "BrakeSegment", "HoldSegment", "LineSegment", "MotionLimits", "Poly1D",
-           "Profile1D", "S7_PEAK_D1", "S7_PEAK_D2", "Sample", "Segment", "SpiralSegment", "State5",
-           "rest_to_rest_duration", "smooth_profile", "to_rest_poly"]
+__all__ = ["AxisLimits", "BrakeSegment", "Heading", "HoldSegment", "LineSegment", "MotionLimits",
+           "Poly1D", "Profile1D", "S7_PEAK_D1", "S7_PEAK_D2", "S7_PEAK_D3", "Sample", "Segment",
+           "SpiralSegment", "State5", "rest_to_rest_duration", "smooth_profile", "to_rest_poly"]

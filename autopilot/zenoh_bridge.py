@@ -273,6 +273,22 @@ class ZenohBridge:
                 self._session.close()
                 self._session = None
 
+    def wait_for_token(self, suffix: str = "logger", timeout_s: float = 10.0) -> bool:
+        """Block (setup time only, never in the loop) until the liveliness token
+        ``marscoax/S/<suffix>`` exists, e.g. the logger's; False on timeout."""
+        import time
+
+        if self._session is None:
+            raise RuntimeError("start() the bridge first")
+        key = f"{key_prefix(self.sysid)}/{suffix}"
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            wait = max(0.05, min(0.5, deadline - time.monotonic()))
+            if any(r.ok is not None for r in self._session.liveliness().get(key, timeout=wait)):
+                return True
+            time.sleep(0.05)
+        return False
+
     def stats(self) -> dict[str, int]:
         """Counts: published_* (items and batches), dropped_* and queued (not yet drained)."""
         queued = len(self._frames) + len(self._json) + sum(len(q) for q in self._records.values())

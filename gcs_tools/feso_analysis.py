@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autopilot.controller import TUNED_POS_L_FRAC
+from autopilot.controller import ControllerConfig
 from autopilot.feso import (
     TABLE_H2_ALPHA,
     TABLE_H2_L_FRAC,
@@ -282,7 +282,8 @@ def _lc_dict(c: LimitCycle) -> dict[str, float]:
 
 def convergence_report(sim_t_end_s: float = 40.0) -> dict[str, dict[str, object]]:
     """The observers the paper prints: Table H2 (as printed, and with the H1 rule's
-    l_41 = 3125), the controller's 'tuned' position observer, Table H3 (altitude, E2) and the H.2 comparison FESO (a = 60).
+    l_41 = 3125), Table H3 (altitude, E2), the H.2 comparison FESO (a = 60), plus the
+    controller's current 'tuned' preset and one converging choice (l_i2 = 0.06 l_i1).
 
     The disturbance of the simulations is the 4th (position) / 2nd (altitude, H.2)
     derivative seen by the chain: amplitude 0.72 m/s^4 at 0.6 rad/s for position (the
@@ -290,6 +291,7 @@ def convergence_report(sim_t_end_s: float = 40.0) -> dict[str, dict[str, object]
     z gust), and 0.5 at 1.2 rad/s (the larger term of H.2's d(t)) for the H.2 observer.
     """
     l_h2, f_h2, a_h2 = h2_comparison_gains(60.0)
+    tuned = ControllerConfig.preset("tuned")
     return {
         "position_table_h2": analyse("Table H2 position FESO (l41 = 2500 as printed)",
                                      TABLE_H2_L_LIN, TABLE_H2_L_FRAC, TABLE_H2_ALPHA,
@@ -297,8 +299,8 @@ def convergence_report(sim_t_end_s: float = 40.0) -> dict[str, dict[str, object]
         "position_h1_rule": analyse("Table H2 with l41 = 3125 (H1 rule, (s+5)^5)",
                                     h1_position_gains(5.0), TABLE_H2_L_FRAC, TABLE_H2_ALPHA,
                                     sim_t_end_s=sim_t_end_s),
-        "position_tuned": analyse("'tuned' preset: H1 rule + TUNED_POS_L_FRAC",
-                                  h1_position_gains(5.0), TUNED_POS_L_FRAC, TABLE_H2_ALPHA,
+        "position_tuned": analyse("controller preset 'tuned', position observer",
+                                  tuned.pos_l_lin, tuned.pos_l_frac, tuned.pos_alpha,
                                   sim_t_end_s=sim_t_end_s),
         "position_proportional": analyse("H1 rule + l_i2 = 0.06 l_i1 (a converging choice)",
                                          h1_position_gains(5.0),
@@ -308,6 +310,9 @@ def convergence_report(sim_t_end_s: float = 40.0) -> dict[str, dict[str, object]
                                      TABLE_H3_L_FRAC, TABLE_H3_ALPHA, dist_amp=2.0,
                                      dist_omega_radps=0.4,
                                      sim_t_end_s=sim_t_end_s),
+        "altitude_tuned": analyse("controller preset 'tuned', altitude observer",
+                                  tuned.alt_l_lin, tuned.alt_l_frac, tuned.alt_alpha,
+                                  dist_amp=2.0, dist_omega_radps=0.4, sim_t_end_s=sim_t_end_s),
         "h2_comparison": analyse("H.2 FESO (a = 60)", l_h2, f_h2, a_h2, omega_radps=60.0,
                                  dts_s=(0.001,), dist_amp=0.5, dist_omega_radps=1.2,
                                  sim_t_end_s=sim_t_end_s),

@@ -2,8 +2,9 @@
 
 * ``summary LOG [--json]`` - duration, messages per channel, IAE (H.4) total and per axis
   recomputed from the ``/controller`` records (reference vs the state the controller used,
-  rectangle rule at the control samples: IAE = sum_k |e_k| dt_k with dt_k = t_k - t_{k-1} and
-  dt_0 = t_1 - t_0, i.e. N * dt for a fixed rate), max tilt acos(cos phi cos theta),
+  rectangle rule at the control samples: IAE = sum_k |e_k| dt_k with dt_k the record's
+  ``iae_dt_s`` — the step the autopilot scored, 0 outside the scored flight — or, for records
+  without it, dt_k = t_k - t_{k-1} and dt_0 = t_1 - t_0), max tilt acos(cos phi cos theta),
   STATUSTEXTs and the failsafes among them (text containing "failsafe"), the logger's loss counts.
 * ``plot LOG --out DIR`` - figures through ``gcs_tools.plots.plot_flight``.
 * ``replay LOG [--speed X] [--mavlink-out udp:HOST:PORT]`` - republish on Zenoh with the original
@@ -101,8 +102,9 @@ def iae_from_series(cols: dict[str, list[float]]) -> dict[str, float]:
     """IAE (H.4) per axis and total from controller columns (rectangle rule, see module doc)."""
     t = [x / 1e6 for x in cols.get("t_us", [])]
     out = {"iae_x_m_s": 0.0, "iae_y_m_s": 0.0, "iae_z_m_s": 0.0}
-    if len(t) >= 2:
-        dts = [t[1] - t[0]] + [t[k] - t[k - 1] for k in range(1, len(t))]
+    scored = cols.get("iae_dt_s")  # the autopilot's own weights: the step it counted, 0 if unscored
+    if scored is not None or len(t) >= 2:
+        dts = scored if scored is not None else [t[1] - t[0]] + [t[k] - t[k - 1] for k in range(1, len(t))]
         for axis in "xyz":
             ref, pos = cols.get(f"ref_{axis}_m"), cols.get(f"{axis}_m")
             if ref is None or pos is None:

@@ -22,6 +22,7 @@ from gcs_tools.connection import GcsError
 
 MISSION = 0
 MAV_MISSION_ACCEPTED = 0
+STATUSTEXT_LEN = 50
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,6 +50,7 @@ class MissionClient:
         self.tc = target_component
         self.timing = timing or ClientTiming()
         self.status_texts: list[str] = []
+        self._chunks: dict[int, dict[int, str]] = {}
 
     # ------------------------------------------------------------- helpers
     def _recv(self, types: list[str], deadline: float) -> Any:
@@ -64,7 +66,7 @@ class MissionClient:
             if msg.get_srcSystem() != self.ts:
                 continue
             if msg.get_type() == "STATUSTEXT":
-                self.status_texts.append(msg.text)
+                self._add_statustext(msg)
                 continue
             if getattr(msg, "mission_type", MISSION) != MISSION:
                 continue
@@ -72,6 +74,18 @@ class MissionClient:
             if tgt not in (None, 0, self.conn.mav.srcSystem):
                 continue
             return msg
+
+    def _add_statustext(self, msg: Any) -> None:
+        """Collect STATUSTEXT, joining MAVLink 2 chunks (id != 0; a chunk with a NUL is the last)."""
+        text_id = getattr(msg, "id", 0)
+        if not text_id:
+            self.status_texts.append(msg.text)
+            return
+        parts = self._chunks.setdefault(text_id, {})
+        parts[getattr(msg, "chunk_seq", 0)] = msg.text
+        if len(msg.text) < STATUSTEXT_LEN:
+            del self._chunks[text_id]
+            self.status_texts.append("".join(parts[k] for k in sorted(parts)))
 
     def _rejected(self, what: str, code: int) -> GcsError:
         recent = f" ({self.status_texts[-1]})" if self.status_texts else ""

@@ -28,7 +28,7 @@ from autopilot.feso import ExtendedStateObserver, h2_comparison_gains
 from autopilot.pid_flat import PidConfig, PidFlatController
 from autopilot.records import TrackingError
 from autopilot.reference import CircleReference, H3Reference
-from gcs_tools.cosim import CosimConfig, CosimResult, ReferenceLike, exact_state_codec, run_cosim
+from gcs_tools.cosim import CosimConfig, CosimResult, exact_state_codec, run_cosim
 from sitl.plant import hover_state, rk4_step
 
 PAPER_H3_IAE_M_S = 17.4885
@@ -139,10 +139,13 @@ def h2(u_input: str = "zero", a: float = 60.0, dt_s: float = 0.001, t_end_s: flo
 
 
 # --------------------------------------------------------------------------- flights
-def fly(controller: Any, reference: ReferenceLike, config: CosimConfig) -> dict[str, Any]:
+def fly(controller: Any, reference: Any, config: CosimConfig) -> dict[str, Any]:
     """Fly any controller (reset/update interface) with run_cosim's timing contract.
 
-    run_cosim builds its own FlatnessController; this loop exists so the PID baseline
+    ``reference`` is any object with duration_s, start_position_enu_m and sample(t_s)
+    (cosim.ReferenceLike; typed Any because that Protocol declares duration_s settable,
+    which the frozen references are not). run_cosim builds its own FlatnessController;
+    this loop exists so the PID baseline
     flies the identical plant, rates, gust and IAE rule (a test checks that it gives
     run_cosim's numbers for the FlatnessController).
     """
@@ -185,7 +188,7 @@ def _summary(res: CosimResult) -> dict[str, Any]:
     return {k: float(v) for k, v in res.summary().items()}
 
 
-def _cosim(controller: ControllerConfig, reference: ReferenceLike, **cosim: Any) -> CosimResult:
+def _cosim(controller: ControllerConfig, reference: Any, **cosim: Any) -> CosimResult:
     return run_cosim(CosimConfig(controller=controller, **cosim), reference)
 
 
@@ -212,9 +215,9 @@ def h3_variants(preset: str = "paper") -> dict[str, Any]:
         "tau_derivs=numeric": (replace(base, tau_derivs="numeric"), {}),
         "tau_derivs=extension": (replace(base, tau_derivs="extension"), {}),
         "chain_source=truth": (replace(base, chain_source="truth"), {}),
-        "l41=2500 (table)": (replace(base, pos_l_lin=ControllerConfig.preset("paper").pos_l_lin), {}),
-        "l41=3125 (H1 rule)": (replace(base, pos_l_lin=ControllerConfig.preset("paper_h1").pos_l_lin),
-                               {}),
+        "pos_l_lin=Table H2 (l41=2500)": (replace(base, pos_l_lin=ControllerConfig.preset("paper").pos_l_lin), {}),
+        "pos_l_lin=H1 rule w=5 (l41=3125)": (
+            replace(base, pos_l_lin=ControllerConfig.preset("paper_h1").pos_l_lin), {}),
         "drag_sign=-1 (plant and model)": (replace(base, model_drag_sign=-1.0),
                                            {"airframe": AirframeParams(drag_sign=-1.0)}),
         "initial_state=on reference, moving": (base, {"initial_state": moving}),

@@ -59,24 +59,84 @@ def _deriv(s: Sequence[float], u1: float, u2: float, u3: float, u4: float,
 
 def rk4_step(state: Sequence[float], u: Sequence[float], t_s: float, dt_s: float,
              params: AirframeParams, gust: Gust) -> list[float]:
-    """One classic RK4 step of (A1) from t_s to t_s + dt_s, u held, gust at the stage times."""
+    """One classic RK4 step of (A1) from t_s to t_s + dt_s, u held, gust at the stage times
+    (t_s, t_s + dt_s/2 twice, t_s + dt_s).
+
+    Hand-unrolled (the hot loop of the co-simulation): positions and angles enter A1 only
+    through their rates, so each stage needs just the 6 rates and the 3 angles.
+    """
     k_x, k_y, k_z, k_phi, k_theta, k_psi = params.effective_damping()
     g = params.g_mps2
     u1, u2, u3, u4 = u[0], u[1], u[2], u[3]
     h = dt_s
     h2 = 0.5 * h
-    d0 = gust.accel_enu_mps2(t_s)
-    dm = gust.accel_enu_mps2(t_s + h2)
-    d1 = gust.accel_enu_mps2(t_s + h)
-    a = _deriv(state, u1, u2, u3, u4, d0[0], d0[1], d0[2], g, k_x, k_y, k_z, k_phi, k_theta, k_psi)
-    s2 = [state[i] + h2 * a[i] for i in range(12)]
-    b = _deriv(s2, u1, u2, u3, u4, dm[0], dm[1], dm[2], g, k_x, k_y, k_z, k_phi, k_theta, k_psi)
-    s3 = [state[i] + h2 * b[i] for i in range(12)]
-    c = _deriv(s3, u1, u2, u3, u4, dm[0], dm[1], dm[2], g, k_x, k_y, k_z, k_phi, k_theta, k_psi)
-    s4 = [state[i] + h * c[i] for i in range(12)]
-    d = _deriv(s4, u1, u2, u3, u4, d1[0], d1[1], d1[2], g, k_x, k_y, k_z, k_phi, k_theta, k_psi)
+    d0x, d0y, d0z = gust.accel_enu_mps2(t_s)
+    dmx, dmy, dmz = gust.accel_enu_mps2(t_s + h2)
+    d1x, d1y, d1z = gust.accel_enu_mps2(t_s + h)
+    x, y, z, vx, vy, vz, ph, th, ps, pd, qd, rd = state
+    # angular part is linear and decoupled: rate' = u + k rate
+    a_p = u2 + k_phi * pd
+    a_q = u3 + k_theta * qd
+    a_r = u4 + k_psi * rd
+    # stage 1
+    cph, sph, cth, sth, cps, sps = cos(ph), sin(ph), cos(th), sin(th), cos(ps), sin(ps)
+    ax1 = (cps * sth * cph + sps * sph) * u1 + k_x * vx + d0x
+    ay1 = (sps * sth * cph - cps * sph) * u1 + k_y * vy + d0y
+    az1 = cth * cph * u1 - g + k_z * vz + d0z
+    # stage 2
+    vx2, vy2, vz2 = vx + h2 * ax1, vy + h2 * ay1, vz + h2 * az1
+    pd2, qd2, rd2 = pd + h2 * a_p, qd + h2 * a_q, rd + h2 * a_r
+    ph2, th2, ps2 = ph + h2 * pd, th + h2 * qd, ps + h2 * rd
+    a_p2, a_q2, a_r2 = u2 + k_phi * pd2, u3 + k_theta * qd2, u4 + k_psi * rd2
+    cph, sph, cth, sth, cps, sps = cos(ph2), sin(ph2), cos(th2), sin(th2), cos(ps2), sin(ps2)
+    ax2 = (cps * sth * cph + sps * sph) * u1 + k_x * vx2 + dmx
+    ay2 = (sps * sth * cph - cps * sph) * u1 + k_y * vy2 + dmy
+    az2 = cth * cph * u1 - g + k_z * vz2 + dmz
+    # stage 3
+    vx3, vy3, vz3 = vx + h2 * ax2, vy + h2 * ay2, vz + h2 * az2
+    pd3, qd3, rd3 = pd + h2 * a_p2, qd + h2 * a_q2, rd + h2 * a_r2
+    ph3, th3, ps3 = ph + h2 * pd2, th + h2 * qd2, ps + h2 * rd2
+    a_p3, a_q3, a_r3 = u2 + k_phi * pd3, u3 + k_theta * qd3, u4 + k_psi * rd3
+    cph, sph, cth, sth, cps, sps = cos(ph3), sin(ph3), cos(th3), sin(th3), cos(ps3), sin(ps3)
+    ax3 = (cps * sth * cph + sps * sph) * u1 + k_x * vx3 + dmx
+    ay3 = (sps * sth * cph - cps * sph) * u1 + k_y * vy3 + dmy
+    az3 = cth * cph * u1 - g + k_z * vz3 + dmz
+    # stage 4
+    vx4, vy4, vz4 = vx + h * ax3, vy + h * ay3, vz + h * az3
+    pd4, qd4, rd4 = pd + h * a_p3, qd + h * a_q3, rd + h * a_r3
+    ph4, th4, ps4 = ph + h * pd3, th + h * qd3, ps + h * rd3
+    a_p4, a_q4, a_r4 = u2 + k_phi * pd4, u3 + k_theta * qd4, u4 + k_psi * rd4
+    cph, sph, cth, sth, cps, sps = cos(ph4), sin(ph4), cos(th4), sin(th4), cos(ps4), sin(ps4)
+    ax4 = (cps * sth * cph + sps * sph) * u1 + k_x * vx4 + d1x
+    ay4 = (sps * sth * cph - cps * sph) * u1 + k_y * vy4 + d1y
+    az4 = cth * cph * u1 - g + k_z * vz4 + d1z
     h6 = h / 6.0
-    return [state[i] + h6 * (a[i] + 2.0 * (b[i] + c[i]) + d[i]) for i in range(12)]
+    return [x + h6 * (vx + 2.0 * (vx2 + vx3) + vx4),
+            y + h6 * (vy + 2.0 * (vy2 + vy3) + vy4),
+            z + h6 * (vz + 2.0 * (vz2 + vz3) + vz4),
+            vx + h6 * (ax1 + 2.0 * (ax2 + ax3) + ax4),
+            vy + h6 * (ay1 + 2.0 * (ay2 + ay3) + ay4),
+            vz + h6 * (az1 + 2.0 * (az2 + az3) + az4),
+            ph + h6 * (pd + 2.0 * (pd2 + pd3) + pd4),
+            th + h6 * (qd + 2.0 * (qd2 + qd3) + qd4),
+            ps + h6 * (rd + 2.0 * (rd2 + rd3) + rd4),
+            pd + h6 * (a_p + 2.0 * (a_p2 + a_p3) + a_p4),
+            qd + h6 * (a_q + 2.0 * (a_q2 + a_q3) + a_q4),
+            rd + h6 * (a_r + 2.0 * (a_r2 + a_r3) + a_r4)]
+
+
+def rk4_step_reference(state: Sequence[float], u: Sequence[float], t_s: float, dt_s: float,
+                       params: AirframeParams, gust: Gust) -> list[float]:
+    """Textbook RK4 on ``derivative`` (slow; the unrolled ``rk4_step`` is tested against it)."""
+    h = dt_s
+    d0 = gust.accel_enu_mps2(t_s)
+    dm = gust.accel_enu_mps2(t_s + 0.5 * h)
+    d1 = gust.accel_enu_mps2(t_s + h)
+    a = derivative(state, u, d0, params)
+    b = derivative([state[i] + 0.5 * h * a[i] for i in range(12)], u, dm, params)
+    c = derivative([state[i] + 0.5 * h * b[i] for i in range(12)], u, dm, params)
+    d = derivative([state[i] + h * c[i] for i in range(12)], u, d1, params)
+    return [state[i] + h / 6.0 * (a[i] + 2.0 * (b[i] + c[i]) + d[i]) for i in range(12)]
 
 
 def hover_state(pos_enu_m: Sequence[float], psi_rad: float = 0.0) -> list[float]:

@@ -176,7 +176,8 @@ def test_summary_recomputes_iae_and_tilt(logged) -> None:
     assert out.returncode == 0, out.stderr
     s = json.loads(out.stdout)
     ix = {f: CONTROLLER_FIELDS.index(f) for f in CONTROLLER_FIELDS}
-    iae = {a: sum(abs(v[ix[f"ref_{a}_m"]] - v[ix[f"{a}_m"]]) * 0.01 for _, v in flight.records) for a in "xyz"}
+    iae = {a: sum(abs(v[ix[f"ref_{a}_m"]] - v[ix[f"{a}_m"]]) * 0.01 for _, v in flight.records)
+           for a in "xyz"}
     assert s["iae_x_m_s"] == pytest.approx(iae["x"], rel=1e-9)
     assert s["iae_y_m_s"] == pytest.approx(iae["y"], rel=1e-9)
     assert s["iae_m_s"] == pytest.approx(sum(iae.values()), rel=1e-9)
@@ -199,12 +200,18 @@ def test_plot_writes_pngs(logged, tmp_path) -> None:
 
 
 def test_replay_delivers_same_samples_in_order(logged) -> None:
+    import socket
+
     import zenoh
 
     flight, path, _ = logged
     port = free_port()
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", 0))
+    gcs.settimeout(0.2)
     proc = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "log", "replay", str(path),
-                             "--speed", "2", "--instance", str(port - 7450)],
+                             "--speed", "2", "--instance", str(port - 7450),
+                             "--mavlink-out", f"udp:127.0.0.1:{gcs.getsockname()[1]}"],
                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     got = Collector()
     arrivals: list[float] = []
@@ -225,6 +232,13 @@ def test_replay_delivers_same_samples_in_order(logged) -> None:
             proc.kill()
             proc.wait()
     assert proc.returncode == 0, stderr
+    datagrams = []
+    try:
+        while True:
+            datagrams.append(gcs.recv(4096))
+    except TimeoutError:
+        gcs.close()
+    assert datagrams == [f[3] for f in flight.frames if f[1:3] == ("gcs", "tx")]
     recs = [r for p in got.of("marscoax/1/tap/controller") for r in decode_record_batch(p)[2]]
     assert recs == flight.records
     frames = [f for p in got.of("marscoax/1/tap/mavlink") for f in decode_frame_batch(p)[1]]
@@ -248,6 +262,7 @@ def test_kill9_then_recover_loses_at_most_about_one_second(tmp_path) -> None:
     assert not rep.had_footer
     with open(fixed, "rb") as f:
         got = [m.log_time // 1000 for _, _, m in make_reader(f).iter_messages(topics=["/controller"])]
-    sent_before = [t for (t, _), w in zip(flight.records, flight.sent_wall, strict=True) if w <= kill_wall - 1.0]
+    sent_before = [t for (t, _), w in zip(flight.records, flight.sent_wall, strict=True)
+                   if w <= kill_wall - 1.0]
     assert got == [t for t, _ in flight.records[: len(got)]]  # a gap-free prefix, in order
     assert len(got) >= len(sent_before) > 200

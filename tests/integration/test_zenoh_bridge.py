@@ -8,6 +8,7 @@ samples once GOFILE exists.
 from __future__ import annotations
 
 import json
+import signal
 import socket
 import subprocess
 import sys
@@ -167,6 +168,48 @@ def test_undeclared_record_is_counted_not_raised() -> None:
     assert bridge.stats()["dropped_records"] == 1
 
 
+def _args(*argv: str):
+    import argparse
+
+    from autopilot.zenoh_config import add_zenoh_args
+
+    p = argparse.ArgumentParser()
+    add_zenoh_args(p)
+    return p.parse_args(list(argv))
+
+
+def test_config_rules_for_autopilot_tools_and_client() -> None:
+    from autopilot.zenoh_config import config_dict_from_args, tool_config_dict_from_args
+
+    ap = config_dict_from_args(_args(), 3)
+    assert ap["mode"] == "peer" and ap["listen"]["endpoints"] == ["tcp/127.0.0.1:7453"]
+    assert ap["connect"]["endpoints"] == []
+    assert ap["scouting"]["multicast"]["enabled"] is False and ap["scouting"]["gossip"]["enabled"] is False
+    tool = tool_config_dict_from_args(_args(), [0, 2])
+    assert tool["listen"]["endpoints"] == []
+    assert tool["connect"]["endpoints"] == ["tcp/127.0.0.1:7450", "tcp/127.0.0.1:7452"]
+    client = tool_config_dict_from_args(_args("--zenoh-mode", "client"), [0])
+    assert client["connect"]["endpoints"] == ["tcp/127.0.0.1:7447"] and client["listen"]["endpoints"] == []
+    custom = config_dict_from_args(_args("--zenoh-listen", "tcp/127.0.0.1:9000",
+                                         "--zenoh-connect", "tcp/127.0.0.1:9001"), 0)
+    assert custom["listen"]["endpoints"] == ["tcp/127.0.0.1:9000"]
+    assert custom["connect"]["endpoints"] == ["tcp/127.0.0.1:9001"]
+
+
+def test_config_file_is_base_and_flags_override(tmp_path) -> None:
+    from autopilot.zenoh_config import config_from_args
+
+    f = tmp_path / "z.json5"
+    f.write_text('{ mode: "peer", // comment\n listen: { endpoints: ["tcp/127.0.0.1:9100"] } }')
+    conf = config_from_args(_args("--zenoh-config", str(f)), 0)
+    assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:9100"]
+    conf = config_from_args(_args("--zenoh-config", str(f), "--zenoh-mode", "client",
+                                  "--zenoh-connect", "tcp/127.0.0.1:9200"), 0)
+    assert json.loads(conf.get_json("mode")) == "client"
+    assert json.loads(conf.get_json("connect/endpoints")) == ["tcp/127.0.0.1:9200"]
+    assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:9100"]
+
+
 @pytest.mark.slow
 def test_cross_process_delivery_in_order(tmp_path) -> None:
     import zenoh
@@ -214,3 +257,46 @@ def _produce(port: int, n: int, go: str) -> None:
 if __name__ == "__main__":
     if sys.argv[1] == "produce":
         _produce(int(sys.argv[2]), int(sys.argv[3]), sys.argv[4])
+
+
+@pytest.mark.slow
+def test_router_client_mode_and_monitor_once() -> None:
+    port = free_port()
+    router = subprocess.Popen([sys.executable, "-m", "gcs_tools.router", "--listen", f"tcp/127.0.0.1:{port}"],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert "listening on" in router.stdout.readline()
+        status = {"mode": "MISSION", "armed": True, "mission": {"current": 3, "count": 7}}
+        conf = to_zenoh_config(config_dict("client", connect=[f"tcp/127.0.0.1:{port}"]))
+        with ZenohBridge(5, conf, status_provider=lambda: dict(status)) as bridge:
+            assert not bridge.wait_for_token("logger", timeout_s=0.5)
+            stop = threading.Event()
+
+            def pump() -> None:
+                k = 0
+                while not stop.wait(0.02):
+                    bridge.publish("pose", k * 20_000, {"pos_enu_m": [1.5, -2.25, 3.0]})
+                    k += 1
+
+            th = threading.Thread(target=pump)
+            th.start()
+            try:
+                out = subprocess.run(
+                    [sys.executable, "-m", "gcs_tools.cli", "monitor", "--once", "--instance", "4",
+                     "--zenoh-mode", "client", "--zenoh-connect", f"tcp/127.0.0.1:{port}"],
+                    capture_output=True, text=True, timeout=60)
+            finally:
+                stop.set()
+                th.join()
+        assert out.returncode == 0, out.stderr
+        line = out.stdout.strip()
+        assert line.startswith("sys5") and "alive" in line and "MISSION" in line and "ARMED" in line
+        assert "1.50" in line and "-2.25" in line and "item 3/7" in line
+    finally:
+        router.send_signal(signal.SIGTERM)
+        try:
+            router.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            router.kill()
+            router.wait()
+    assert router.returncode == 0

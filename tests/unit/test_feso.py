@@ -35,19 +35,30 @@ def test_h2_observer_tracks_disturbance(kind: str) -> None:
     assert _run_double_integrator(obs, 10.0, 1e-3) < 0.08
 
 
-def test_position_feso_converges_on_constant_fourth_order_disturbance() -> None:
-    g = fe.ObserverGains(fe.h1_position_gains(5.0), fe.TABLE_H2_L_FRAC, 0.5)
-    obs = g.build(substeps=4)
+def _stable_chain_p5_error(l_frac: tuple[float, ...], dt: float = 4e-3) -> float:
+    """x^(4) = v + p5 under v = -(p1 + 4 p2 + 6 p3 + 4 p4), p5 = 0.7: worst |p5_hat - p5| late."""
+    obs = fe.ExtendedStateObserver(fe.TABLE_H2_L_LIN, l_frac, 0.5)
     p = [1.0, 0.2, 0.0, 0.0]
-    p5 = 0.7
-    dt = 1e-3
     obs.reset(p[0])
-    for _ in range(15000):
-        v = -0.1 * p[3]
+    worst = 0.0
+    for k in range(int(40.0 / dt)):
+        v = -(p[0] + 4 * p[1] + 6 * p[2] + 4 * p[3])
         obs.update(p[0], v, dt)
-        p = [p[0] + dt * p[1], p[1] + dt * p[2], p[2] + dt * p[3], p[3] + dt * (v + p5)]
-    assert obs.xhat[4] == pytest.approx(p5, abs=1e-3)
-    assert obs.xhat[1] == pytest.approx(p[1], abs=1e-3)
+        p = [p[0] + dt * p[1], p[1] + dt * p[2], p[2] + dt * p[3], p[3] + dt * (v + 0.7)]
+        if k * dt > 25.0:
+            worst = max(worst, abs(obs.xhat[4] - 0.7))
+    return worst
+
+
+def test_position_observer_on_constant_fourth_order_disturbance() -> None:
+    # linear part of Table H2 alone: converges to the disturbance
+    assert _stable_chain_p5_error((0.0,) * 5) < 1e-6
+    # with Table H2's fractional terms the estimate never settles: a limit cycle,
+    # bounded, whose amplitude scales with l_i2^2 (measured 0.21 and 0.0021)
+    big = _stable_chain_p5_error(fe.TABLE_H2_L_FRAC)
+    small = _stable_chain_p5_error(tuple(0.1 * v for v in fe.TABLE_H2_L_FRAC))
+    assert 0.05 < big < 0.5
+    assert small < big / 30
 
 
 def test_table_h2_linear_part_is_hurwitz_but_fractional_limit_is_not() -> None:

@@ -80,7 +80,8 @@ def _idle(run):
 
 def assert_smooth(refs, dt):
     """No steps: successive samples differ by at most dt x the largest next derivative
-    (x, y up to the 3rd derivative, z and psi up to the 1st), and the 4th stays bounded."""
+    (x, y up to the 3rd derivative, z and psi up to the 1st), and the 4th stays within
+    the snap limit."""
     x = np.array([r.x_m for r in refs])
     y = np.array([r.y_m for r in refs])
     z = np.array([r.z_m for r in refs])
@@ -90,7 +91,8 @@ def assert_smooth(refs, dt):
             jump = np.abs(np.diff(arr[:, k]))
             bound = np.abs(arr[:, k + 1]).max() * dt * 1.05 + 1e-9
             assert jump.max() <= bound, (k, jump.max(), bound, int(jump.argmax()))
-    assert np.abs(x[:, 4]).max() < 10.0 and np.abs(y[:, 4]).max() < 10.0
+    snap_h = np.hypot(x[:, 4], y[:, 4]).max()
+    assert snap_h <= CFG.max_horizontal_snap_mps4 * 1.001, snap_h
     # z's 2nd derivative changes by at most the vertical jerk limit per step (it is not exported).
     assert np.abs(np.diff(z[:, 2])).max() <= 1.5 * CFG.max_vertical_jerk_mps3 * dt + 1e-9
 
@@ -112,6 +114,7 @@ def test_h3_mission_events_in_order_and_lands_at_home():
     assert kinds(run.events) == expected
     modes = [e.mode for e in run.events if isinstance(e, ModeChanged)]
     assert modes == [NavMode.MISSION, NavMode.IDLE]
+    run.until(run.t + 3.0)  # the touchdown S-curve finishes; the reference stays on the ground
     last = run.refs[-1]
     assert abs(last.x_m[0]) < 0.01 and abs(last.y_m[0]) < 0.01 and last.z_m == (0.0, 0.0, 0.0)
     assert_smooth(run.refs, run.dt)
@@ -189,6 +192,7 @@ def test_land_from_the_middle_of_a_segment_touches_down_below_the_stop_point():
     nav, run = _mid_mission()
     nav.land(run.t, run.pos)
     run.until(stop=_idle)
+    run.until(run.t + 3.0)
     assert_smooth(run.refs, run.dt)
     tail = kinds(run.events)[-1:]
     assert tail == ["TouchedDown"] and "MissionFinished" not in kinds(run.events)
@@ -202,6 +206,7 @@ def test_rtl_from_the_middle_climbs_flies_home_and_lands():
     nav.rtl(run.t, run.pos)
     t_rtl = run.t
     run.until(stop=_idle)
+    run.until(run.t + 3.0)
     assert_smooth(run.refs, run.dt)
     assert max(r.z_m[0] for r in run.refs if r.t_s > t_rtl) == pytest.approx(CFG.rtl_altitude_m, abs=1e-6)
     last = run.refs[-1]
@@ -244,7 +249,8 @@ def test_lagging_vehicle_makes_the_navigator_wait():
     run.pos = (0.0, 0.0, 1.85)  # the vehicle arrives inside the 0.3 m radius
     run.until(stop=lambda r: any(isinstance(e, MissionFinished) for e in r.events))
     assert kinds(run.events)[:3] == ["CurrentItemChanged(0)", "ItemReached(0)", "CurrentItemChanged(1)"]
-    assert run.events[1].t_s == pytest.approx(60.0, abs=0.01)
+    reached = next(e for e in run.events if isinstance(e, ItemReached))
+    assert reached.seq == 0 and reached.t_s == pytest.approx(60.0, abs=0.01)
 
 
 def test_first_order_lagging_vehicle_finishes_with_every_item_reached_inside_its_radius():
@@ -253,12 +259,16 @@ def test_first_order_lagging_vehicle_finishes_with_every_item_reached_inside_its
         new = tuple(p + (q - p) * dt / tau for p, q in zip(pos, target, strict=True))
         return new, tuple((n - p) / dt for n, p in zip(new, pos, strict=True))
 
+    ideal = Run(Navigator(CFG, JEZERO_HOME), dt=4e-3)
+    ideal.nav.start_mission(h3_mission(), 0.0, ideal.pos)
+    ideal.until(stop=_idle)
     nav = Navigator(CFG, JEZERO_HOME)
     run = Run(nav, dt=4e-3, vehicle=vehicle)
     nav.start_mission(h3_mission(), 0.0, run.pos)
     run.until(stop=_idle)
-    assert kinds(run.events)[-3:] == ["TouchedDown", "ItemReached(8)", "MissionFinished"]
-    for k, e in enumerate(run.events):
+    assert kinds(run.events) == kinds(ideal.events)
+    assert run.t > ideal.t + 0.5  # it waited at several items for the lagging vehicle
+    for e in run.events:
         if isinstance(e, ItemReached) and e.seq in (0, 2, 4, 5, 6, 7):
             i = int(round(e.t_s / run.dt))
             ref = run.refs[i - 1]
@@ -277,7 +287,9 @@ def test_waypoint_hold_time_delay_loiter_time_and_skipped_item():
     t_of = {(type(e).__name__, getattr(e, "seq", None)): e.t_s for e in ev}
     # Waypoint: hold 2 s after arrival (arrival = the reference comes to rest there).
     seg_1 = [r for r in run.refs if t_of[("CurrentItemChanged", 1)] <= r.t_s]
-    arrive = next(r.t_s for r in seg_1 if r.x_m[0] == pytest.approx(1.0, abs=1e-9) and r.x_m[1] == 0)
+    at_rest = next(r for r in seg_1[10:] if r.x_m[1:] == (0.0, 0.0, 0.0, 0.0))
+    assert math.hypot(at_rest.x_m[0] - 1.0, at_rest.y_m[0]) < 0.01
+    arrive = at_rest.t_s
     assert t_of[("ItemReached", 1)] - arrive == pytest.approx(2.0, abs=0.011)
     assert t_of[("ItemReached", 2)] - t_of[("CurrentItemChanged", 2)] == pytest.approx(3.0, abs=0.011)
     assert any(isinstance(e, ItemSkipped) and e.seq == 3 and e.command == 31000 for e in ev)
@@ -314,7 +326,7 @@ def test_planned_home_line_is_skipped_and_takeoff_mode_holds_at_altitude():
     assert kinds(run.events)[0] == "CurrentItemChanged(1)"
     nav.land(run.t, run.pos)
     run.until(stop=_idle)
-    nav.takeoff(1.5, run.t, (1.0, 0.0, 0.0))
+    nav.takeoff(1.5, run.t, run.pos)  # at once: the touchdown S-curve is still finishing
     run.until(stop=lambda r: r.nav.mode == NavMode.HOLD)
     assert run.refs[-1].z_m[0] == pytest.approx(1.5) and run.refs[-1].x_m[0] == pytest.approx(1.0, abs=0.01)
     assert_smooth(run.refs, run.dt)
@@ -339,3 +351,30 @@ def test_touchdown_needs_the_vehicle_still_on_the_ground():
     t_still = run.t
     run.until(stop=_idle)
     assert run.t - t_still == pytest.approx(CFG.touchdown_time_s, abs=0.02)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_mode_switches_never_step_and_always_end_on_the_ground(seed):
+    rng = np.random.default_rng(seed)
+    nav = Navigator(CFG, JEZERO_HOME)
+    run = Run(nav, dt=2e-3)
+    nav.start_mission(h3_mission(), 0.0, run.pos)
+    actions = ["hold", "resume", "set_current", "takeoff"]
+    for _ in range(4):
+        run.until(run.t + rng.uniform(2.0, 12.0))
+        a = actions[rng.integers(len(actions))]
+        if a == "hold":
+            nav.hold(run.t, run.pos)
+        elif a == "resume":
+            nav.start_mission(h3_mission(), run.t, run.pos, start_seq=int(rng.integers(2, 8)))
+        elif a == "set_current" and not nav.set_current(int(rng.integers(2, 8)), run.t, run.pos):
+            nav.start_mission(h3_mission(), run.t, run.pos, start_seq=3)
+        elif a == "takeoff":
+            nav.takeoff(float(rng.uniform(1.0, 6.0)), run.t, run.pos)
+    (nav.rtl if seed % 2 else nav.land)(run.t, run.pos)
+    run.until(stop=_idle)
+    run.until(run.t + 3.0)
+    assert_smooth(run.refs, run.dt)
+    assert run.refs[-1].z_m == (0.0, 0.0, 0.0)
+    vh = max(math.hypot(r.x_m[1], r.y_m[1]) for r in run.refs)
+    assert vh <= 1.2 + 1e-6

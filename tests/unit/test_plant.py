@@ -98,3 +98,14 @@ def test_rk4_evaluates_gust_at_stage_times() -> None:
     # d = 2t from t0 = 1: x = t0 (t-1)^2 + (t-1)^3 / 3, exact for RK4 (cubic)
     assert s[0] == pytest.approx(1.0 + 1.0 / 3.0, abs=1e-12)
     assert gust.times[:3] == pytest.approx([1.0, 1.05, 1.1])
+
+
+def test_unrolled_rk4_matches_textbook_rk4() -> None:
+    from sitl.gusts import SinusoidalGust
+    from sitl.plant import rk4_step_reference
+    s = [0.3, -1.0, 2.0, 0.5, -0.2, 0.1, 0.2, -0.3, 1.1, 0.4, -0.5, 0.3]
+    u = (4.2, 0.7, -1.3, 0.2)
+    for params in (P, AirframeParams(drag_sign=-1.0)):
+        a = rk4_step(s, u, 3.0, 0.01, params, SinusoidalGust())
+        b = rk4_step_reference(s, u, 3.0, 0.01, params, SinusoidalGust())
+        assert a == pytest.approx(b, rel=1e-13, abs=1e-15)

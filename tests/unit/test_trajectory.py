@@ -12,8 +12,10 @@ from hypothesis import strategies as st
 from autopilot.trajectory import (
     S7_PEAK_D1,
     S7_PEAK_D2,
+    S7_PEAK_D3,
     AxisLimits,
     BrakeSegment,
+    Heading,
     HoldSegment,
     LineSegment,
     MotionLimits,
@@ -24,7 +26,7 @@ from autopilot.trajectory import (
     to_rest_poly,
 )
 
-LIMITS = MotionLimits(AxisLimits(1.2, 1.0, 2.0), AxisLimits(0.5, 0.5, 1.0))
+LIMITS = MotionLimits(AxisLimits(1.2, 1.0, 2.0, 4.0), AxisLimits(0.5, 0.5, 1.0, 2.0))
 
 
 def _assert_derivatives(f, t0: float, t1: float, n: int = 60, rel: float = 2e-4) -> None:
@@ -48,6 +50,8 @@ def test_s7_peak_constants_match_dense_sampling():
     d2 = 420 * s**2 * (1 - s) ** 2 * (1 - 2 * s)
     assert abs(d1.max() - S7_PEAK_D1) < 1e-6
     assert abs(np.abs(d2).max() - S7_PEAK_D2) < 1e-6
+    d3 = np.gradient(d2, s)
+    assert abs(np.abs(d3).max() - S7_PEAK_D3) < 1e-4
 
 
 def test_poly1d_derivatives_match_finite_differences():
@@ -60,9 +64,10 @@ def test_poly1d_derivatives_match_finite_differences():
 
 
 @settings(max_examples=60, deadline=None)
-@given(dist=st.floats(0.01, 50.0), v=st.floats(0.1, 5.0), a=st.floats(0.1, 3.0), j=st.floats(0.1, 5.0))
-def test_smooth_profile_respects_limits_and_rests_at_both_ends(dist, v, a, j):
-    lim = AxisLimits(v, a, j)
+@given(dist=st.floats(1e-4, 50.0), v=st.floats(0.1, 5.0), a=st.floats(0.1, 3.0), j=st.floats(0.1, 5.0),
+       sn=st.floats(0.1, 10.0))
+def test_smooth_profile_respects_limits_and_rests_at_both_ends(dist, v, a, j, sn):
+    lim = AxisLimits(v, a, j, sn)
     prof = smooth_profile(dist, lim)
     T = prof.duration_s
     ts = np.linspace(0.0, T, 2001)
@@ -71,6 +76,7 @@ def test_smooth_profile_respects_limits_and_rests_at_both_ends(dist, v, a, j):
     assert np.all(np.abs(vals[:, 1]) <= v * tol)
     assert np.all(np.abs(vals[:, 2]) <= a * tol)
     assert np.all(np.abs(vals[:, 3]) <= j * tol)
+    assert np.all(np.abs(vals[:, 4]) <= sn * tol)
     assert np.all(np.diff(vals[:, 0]) >= -1e-12)  # monotonic: no overshoot
     assert prof.eval(0.0) == pytest.approx((0, 0, 0, 0, 0), abs=1e-12)
     end = prof.eval(T)
@@ -78,7 +84,7 @@ def test_smooth_profile_respects_limits_and_rests_at_both_ends(dist, v, a, j):
     assert end[1:] == pytest.approx((0, 0, 0, 0), abs=1e-9)
     # One of the three limits is active (the profile is not needlessly slow).
     assert max(np.abs(vals[:, 1]).max() / v, np.abs(vals[:, 2]).max() / a,
-               np.abs(vals[:, 3]).max() / j) > 0.98
+               np.abs(vals[:, 3]).max() / j, np.abs(vals[:, 4]).max() / sn) > 0.98
 
 
 def test_smooth_profile_is_snap_continuous_across_its_pieces():
@@ -130,6 +136,9 @@ def test_spiral_geometry_turns_and_linear_climb(sweep):
     speed = np.array([math.hypot(x[1], y[1]) for x, y, _ in s])
     acc = np.array([math.hypot(x[2], y[2]) for x, y, _ in s])
     assert speed.max() <= 1.2 + 1e-9 and acc.max() <= 1.0 + 1e-6
+    jerk = np.array([math.hypot(x[3], y[3]) for x, y, _ in s])
+    snap = np.array([math.hypot(x[4], y[4]) for x, y, _ in s])
+    assert jerk.max() <= 2.0 * 1.01 and snap.max() <= 4.0 * 1.01  # sampled finer than in the fit
     assert max(abs(a[2][1]) for a in s) <= 0.5 + 1e-9
     for k in (0, -1):  # at rest at both ends, up to the 3rd derivative
         for a in s[k]:
@@ -189,3 +198,20 @@ def test_to_rest_poly_and_rest_to_rest_duration():
 def test_hold_segment_is_constant():
     seg = HoldSegment((1.0, 2.0, 3.0), 5.0)
     assert seg.sample(0.0) == seg.sample(100.0) == ((1.0, 0, 0, 0, 0), (2.0, 0, 0, 0, 0), (3.0, 0, 0, 0, 0))
+
+
+def test_heading_turns_the_short_way_and_retargets_without_a_step():
+    lim = AxisLimits(0.5, 0.5, 1.0)
+    h = Heading(lim, psi_rad=3.0)
+    h.turn_to(-3.0, 0.0)  # -3.0 is 0.28 rad past +pi: turn positive, unwrapped to 3.28
+    mid = h.sample(0.3)
+    h.turn_to(1.0, 0.3)  # change of mind while turning
+    after = h.sample(0.3)
+    assert after[:4] == pytest.approx(mid[:4], abs=1e-9)
+    ts = np.linspace(0.3, 30.0, 3001)
+    vals = np.array([h.sample(t) for t in ts])
+    assert vals[-1, 0] == pytest.approx(1.0) and vals[-1, 1] == 0.0
+    assert np.abs(vals[:, 1]).max() <= 0.5 * 1.001 and np.abs(vals[:, 2]).max() <= 0.5 * 1.001
+    h2 = Heading(lim, psi_rad=3.0)
+    h2.turn_to(-3.0, 0.0)
+    assert h2.sample(100.0)[0] == pytest.approx(2 * math.pi - 3.0)
