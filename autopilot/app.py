@@ -33,12 +33,13 @@ from autopilot.state_source import StateSource  # noqa: E402
 ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
 LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS.flags bit 0: lockstep (as PX4 sets it)
 ZERO16 = [0.0] * 16
-GROUND_PERIOD_S = 0.005
+GROUND_PERIOD_S = 0.005  # service the ground link at least this often (wall)
 # Layout of the 'controller' record (MCAP /controller): the state and reference the
 # controller used at this step, the step length counted into the IAE (0 when the step
 # is not part of the scored flight), then ControllerRecord.FIELDS.
-STATE_REF_FIELDS = ("x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps", "phi_rad", "theta_rad", "psi_rad",
-                    "ref_x_m", "ref_y_m", "ref_z_m", "ref_psi_rad", "iae_dt_s")  # service the ground link at least this often (wall)
+STATE_REF_FIELDS = ("x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",
+                    "phi_rad", "theta_rad", "psi_rad",
+                    "ref_x_m", "ref_y_m", "ref_z_m", "ref_psi_rad", "iae_dt_s")
 
 
 @dataclass(slots=True)

@@ -91,7 +91,7 @@ class UdpMavlink:
             self._timeout_s = timeout_s
         try:
             data, addr = self.sock.recvfrom(65535)
-        except (BlockingIOError, TimeoutError, socket.timeout):
+        except (BlockingIOError, TimeoutError):
             return None
         except OSError:
             return None

@@ -38,15 +38,15 @@ items and 5 retries as recommended):
 from __future__ import annotations
 
 import math
-import os
-from collections.abc import Callable, Hashable
+from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402  (after MAVLINK20)
+# The v20 dialect module always speaks MAVLink 2 (no MAVLINK20 environment needed).
+from pymavlink.dialects.v20 import common as mavlink2
 
-from autopilot.geo import GeoPoint  # noqa: E402
-from autopilot.mission import (  # noqa: E402
+from autopilot.geo import GeoPoint
+from autopilot.mission import (
     E7,
     GLOBAL_FRAMES,
     LOCAL_SCALE,
@@ -60,7 +60,7 @@ from autopilot.mission import (  # noqa: E402
     validate_item,
     validate_mission,
 )
-from autopilot.records import MissionItem  # noqa: E402
+from autopilot.records import MissionItem
 
 MISSION = mavlink2.MAV_MISSION_TYPE_MISSION
 MISSION_TYPE_ALL = mavlink2.MAV_MISSION_TYPE_ALL
@@ -396,7 +396,7 @@ class MissionProtocol:
         self._current = seq
         return [self.mission_current_msg()]
 
-    _HANDLERS: dict[str, Callable[..., list]] = {
+    _HANDLERS: Mapping[str, Callable[..., list]] = MappingProxyType({
         "MISSION_COUNT": _on_count,
         "MISSION_ITEM_INT": _on_item,
         "MISSION_ITEM": _on_item,
@@ -406,4 +406,4 @@ class MissionProtocol:
         "MISSION_ACK": _on_ack,
         "MISSION_CLEAR_ALL": _on_clear,
         "MISSION_SET_CURRENT": _on_set_current,
-    }
+    })

@@ -131,7 +131,7 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("MIS_CLIMB_SPD", 0.5, 0.05, 10.0, "m/s", "Climb speed of takeoff and altitude changes"),
     ParamSpec("MIS_DESC_SPD", 0.4, 0.05, 10.0, "m/s", "Descent speed of landing"),
     ParamSpec("MIS_ACC_RAD", 0.3, 0.01, 50.0, "m", "Waypoint acceptance radius"),
-    ParamSpec("RTL_ALT", 3.0, 0.5, 100.0, "m", "Return altitude above home"),
+    ParamSpec("RTL_ALT", 5.0, 0.5, 100.0, "m", "Return altitude above home"),
     ParamSpec("LND_DISARM_S", 2.0, 0.0, 60.0, "s", "Auto-disarm delay after touchdown (0 = never)"),
     ParamSpec("FS_HIL_TIMEOUT", 1.0, 0.05, 60.0, "s",
               "No HIL data for this long -> failsafe (sim link lost)"),
@@ -144,6 +144,10 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
 # (a, b): a must not exceed b.
 _ORDER = (("U1_MIN", "U1_MAX"), ("MIS_TAKEOFF_ALT", "MIS_MAX_ALT"), ("MIS_SPEED", "MIS_MAX_SPEED"),
           ("RTL_ALT", "MIS_MAX_ALT"))
+# parameter -> navigator.NavigatorConfig field
+_NAVIGATOR_FIELDS = (("MIS_SPEED", "cruise_speed_mps"), ("MIS_MAX_SPEED", "max_horizontal_speed_mps"),
+                     ("MIS_CLIMB_SPD", "takeoff_speed_mps"), ("MIS_DESC_SPD", "land_speed_mps"),
+                     ("MIS_ACC_RAD", "acceptance_radius_m"), ("RTL_ALT", "rtl_altitude_m"))
 _FIELD_RE = re.compile(r"^(\w+)(?:\[(\d+)\])?$")
 
 
@@ -406,6 +410,13 @@ class ParamStore:
     def apply_to_commander_config(self, base: CommanderConfig) -> CommanderConfig:
         return dataclasses.replace(base, default_takeoff_alt_m=self.get("MIS_TAKEOFF_ALT"),
                                    max_alt_m=self.get("MIS_MAX_ALT"), max_speed_mps=self.get("MIS_MAX_SPEED"))
+
+    def apply_to_navigator_config(self, base: Any) -> Any:
+        """``base`` (navigator.NavigatorConfig) with the MIS_* / RTL_ALT speeds and distances
+        replaced; fields the base does not have are skipped."""
+        names = {f.name for f in dataclasses.fields(base)}
+        changes = {f: self.get(p) for p, f in _NAVIGATOR_FIELDS if f in names}
+        return dataclasses.replace(base, **changes)
 
     def stream_defaults_s(self, base: dict[int, float]) -> dict[int, float]:
         """StreamScheduler defaults with TEL_*_HZ applied (rate 0 -> interval 0 = off)."""

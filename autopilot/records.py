@@ -42,7 +42,7 @@ class Reference:
     psi_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @staticmethod
-    def hold(t_s: float, pos_enu_m: Vec3, psi_rad: float = 0.0) -> "Reference":
+    def hold(t_s: float, pos_enu_m: Vec3, psi_rad: float = 0.0) -> Reference:
         """A stationary reference at ``pos_enu_m`` with heading ``psi_rad``."""
         x, y, z = pos_enu_m
         return Reference(t_s, (x, 0.0, 0.0, 0.0, 0.0), (y, 0.0, 0.0, 0.0, 0.0),

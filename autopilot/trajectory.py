@@ -75,6 +75,12 @@ class Poly1D:
             out.append(acc * scale)
         return (out[0], out[1], out[2], out[3], out[4])
 
+    def eval_grid(self, t_s: np.ndarray, orders: Sequence[int] = (0, 1, 2, 3, 4)) -> list[np.ndarray]:
+        """Vectorised :meth:`eval` of the derivative ``orders`` at the times ``t_s``; for
+        planning checks, not the control loop."""
+        s = np.clip(t_s * self._inv_t, 0.0, 1.0)
+        return [np.polyval(self._chains[k][0], s) * self._chains[k][1] for k in orders]
+
 
 class Profile1D:
     """Consecutive :class:`Poly1D` pieces; holds the last piece's end state afterwards."""
@@ -156,6 +162,13 @@ def smooth_profile(distance: float, limits: AxisLimits) -> Profile1D:
     return Profile1D(pieces)
 
 
+# Inverse of the end-condition matrix of c4..c7 (rows: p, p', p'', p''' at s = 1).
+_END_INV: tuple[tuple[float, ...], ...] = tuple(
+    tuple(float(v) for v in row) for row in np.linalg.inv(np.array(
+        [[1.0, 1.0, 1.0, 1.0], [4.0, 5.0, 6.0, 7.0], [12.0, 20.0, 30.0, 42.0],
+         [24.0, 60.0, 120.0, 210.0]])))
+
+
 def _to_rest_coeffs(p0: float, v0: float, a0: float, j0: float, p1: float, duration_s: float
                     ) -> list[float]:
     """Coefficients (in s = t/T) of the 7th-order polynomial matching (p, v, a, j) = (p0,
@@ -163,13 +176,9 @@ def _to_rest_coeffs(p0: float, v0: float, a0: float, j0: float, p1: float, durat
     t = duration_s
     c0, c1, c2, c3 = p0, v0 * t, a0 * t * t / 2.0, j0 * t ** 3 / 6.0
     # Remaining c4..c7 from the four end conditions p(1)=p1, p'(1)=p''(1)=p'''(1)=0.
-    m = np.array([[1.0, 1.0, 1.0, 1.0],
-                  [4.0, 5.0, 6.0, 7.0],
-                  [12.0, 20.0, 30.0, 42.0],
-                  [24.0, 60.0, 120.0, 210.0]])
-    rhs = np.array([p1 - (c0 + c1 + c2 + c3), -(c1 + 2 * c2 + 3 * c3), -(2 * c2 + 6 * c3), -6 * c3])
-    tail = np.linalg.solve(m, rhs)
-    return [c0, c1, c2, c3, *(float(v) for v in tail)]
+    rhs = (p1 - (c0 + c1 + c2 + c3), -(c1 + 2 * c2 + 3 * c3), -(2 * c2 + 6 * c3), -6 * c3)
+    tail = [sum(m * r for m, r in zip(row, rhs, strict=True)) for row in _END_INV]
+    return [c0, c1, c2, c3, *tail]
 
 
 def to_rest_poly(state: Sequence[float], p1: float, duration_s: float) -> Poly1D:
@@ -381,13 +390,10 @@ class BrakeSegment:
               max(v.accel, abs(sz[2])), max(v.jerk, abs(sz[3])), max(s_z, abs(sz[4])))
 
         def ratio(polys: tuple[Poly1D, ...], t: float) -> float:
-            worst = 0.0
-            for i in range(1, 25):
-                x, y, z = (p.eval(t * i / 24) for p in polys)
-                worst = max(worst, math.hypot(x[2], y[2]) / ok[0], math.hypot(x[3], y[3]) / ok[1],
-                            math.hypot(x[4], y[4]) / ok[2], abs(z[2]) / ok[3], abs(z[3]) / ok[4],
-                            abs(z[4]) / ok[5])
-            return worst
+            x, y, z = (p.eval_grid(_check_grid(t), (2, 3, 4)) for p in polys)
+            h_peaks = [float(np.hypot(x[k], y[k]).max()) / ok[k] for k in range(3)]
+            z_peaks = [float(np.abs(z[k]).max()) / ok[k + 3] for k in range(3)]
+            return max(h_peaks + z_peaks)
 
         polys, t = _fit_duration(lambda t: tuple(_brake_poly(a, t) for a in state), t0, ratio)
         self._polys = polys
@@ -403,8 +409,14 @@ class BrakeSegment:
         return (px.eval(t_s), py.eval(t_s), pz.eval(t_s))
 
 
+def _check_grid(t_s: float) -> np.ndarray:
+    """Where planning checks sample a segment of duration ``t_s``: uniform, plus dense near
+    the start, where a matched moving state changes fastest."""
+    return t_s * np.concatenate(([1 / 512, 1 / 256, 1 / 128, 1 / 64, 1 / 32], np.arange(1, 97) / 96))
+
+
 def _fit_duration(build: Callable[[float], tuple[Poly1D, ...]], t0_s: float,
-                  ratio: Callable[[tuple[Poly1D, ...], float], float], grow: float = 1.2,
+                  ratio: Callable[[tuple[Poly1D, ...], float], float], grow: float = 1.25,
                   tries: int = 30) -> tuple[tuple[Poly1D, ...], float]:
     """Shortest duration from ``t0_s`` on (growing geometrically) whose polynomials keep
     ``ratio`` (peak / limit) <= 1. Matching a moving start makes the peaks grow again for
@@ -460,8 +472,8 @@ class Heading:
             ok = (max(lim.speed, abs(cur[1])), max(lim.accel, abs(cur[2])))
 
             def ratio(polys: tuple[Poly1D, ...], dur: float) -> float:
-                vals = [polys[0].eval(dur * i / 24) for i in range(1, 25)]
-                return max(max(abs(v[1]) / ok[0], abs(v[2]) / ok[1]) for v in vals)
+                v1, v2 = polys[0].eval_grid(_check_grid(dur), (1, 2))
+                return max(float(np.abs(v1).max()) / ok[0], float(np.abs(v2).max()) / ok[1])
 
             t_b = max(0.1, 1.5 * abs(cur[1]) / lim.accel)
             (brake,), t_b = _fit_duration(lambda d: (_brake_poly(cur, d),), t_b, ratio)

@@ -67,7 +67,7 @@ def per_step_costs(n: int = 4000) -> dict[str, float]:
     t_phys = t_ctrl = t_enc = t_dec = 0.0
     u = (3.71, 0.0, 0.0, 0.0)
     pc = time.perf_counter
-    for k in range(n):
+    for _ in range(n):
         a = pc()
         raw = sim_mav.odometry_encode(**odometry_fields(world.state, world.t_us)).pack(sim_mav)
         b = pc()

@@ -10,7 +10,6 @@ quoting the vehicle's STATUSTEXT when it sent one.
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -44,7 +43,6 @@ class MissionClient:
 
     def __init__(self, conn: Any, target_system: int | None = None, target_component: int = 1,
                  timing: ClientTiming | None = None) -> None:
-        os.environ.setdefault("MAVLINK20", "1")
         self.conn = conn
         self.ts = target_system if target_system is not None else conn.target_system
         self.tc = target_component

@@ -215,7 +215,8 @@ def h3_variants(preset: str = "paper") -> dict[str, Any]:
         "tau_derivs=numeric": (replace(base, tau_derivs="numeric"), {}),
         "tau_derivs=extension": (replace(base, tau_derivs="extension"), {}),
         "chain_source=truth": (replace(base, chain_source="truth"), {}),
-        "pos_l_lin=Table H2 (l41=2500)": (replace(base, pos_l_lin=ControllerConfig.preset("paper").pos_l_lin), {}),
+        "pos_l_lin=Table H2 (l41=2500)": (
+            replace(base, pos_l_lin=ControllerConfig.preset("paper").pos_l_lin), {}),
         "pos_l_lin=H1 rule w=5 (l41=3125)": (
             replace(base, pos_l_lin=ControllerConfig.preset("paper_h1").pos_l_lin), {}),
         "drag_sign=-1 (plant and model)": (replace(base, model_drag_sign=-1.0),

@@ -132,7 +132,7 @@ class SimProcess:
         self.sock.settimeout(timeout_s if timeout_s > 0 else 0.0)
         try:
             data, addr = self.sock.recvfrom(65535)
-        except (TimeoutError, BlockingIOError, socket.timeout):
+        except (TimeoutError, BlockingIOError):
             return
         except OSError:
             return

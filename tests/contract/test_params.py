@@ -211,6 +211,17 @@ def test_commander_limits_follow_params(link):
     assert (cfg.max_alt_m, cfg.default_takeoff_alt_m, cfg.max_speed_mps) == (20.0, 3.0, 5.0)
 
 
+def test_navigator_config_follows_params(link):
+    from autopilot.navigator import NavigatorConfig
+
+    link.set("MIS_SPEED", 2.0)
+    link.set("RTL_ALT", 8.0)
+    cfg = link.store.apply_to_navigator_config(NavigatorConfig())
+    # MIS_ACC_RAD untouched: the exact default, not its float32
+    assert (cfg.cruise_speed_mps, cfg.rtl_altitude_m, cfg.acceptance_radius_m) == (2.0, 8.0, 0.3)
+    assert cfg.max_horizontal_speed_mps == 5.0
+
+
 def test_docs_table_is_current(link):
     assert link.store.markdown_table() in DOCS.read_text()
 

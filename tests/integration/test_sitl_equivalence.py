@@ -45,7 +45,8 @@ def test_mavlink_h3_equals_cosim_and_is_deterministic():
     assert first["max_abs_phi_deg"] == pytest.approx(cos.max_abs_phi_deg, rel=1e-6)
     assert first["max_abs_theta_deg"] == pytest.approx(cos.max_abs_theta_deg, rel=1e-6)
     # determinism: bit-identical second run
-    for key in ("iae_m_s", "iae_x_m_s", "iae_y_m_s", "iae_z_m_s", "max_tilt_deg", "max_abs_phi_deg", "u1_min_mps2", "u1_max_mps2"):
+    for key in ("iae_m_s", "iae_x_m_s", "iae_y_m_s", "iae_z_m_s", "max_tilt_deg", "max_abs_phi_deg",
+                "u1_min_mps2", "u1_max_mps2"):
         assert first[key] == second[key], key
     # and the float64 co-simulation agrees to 4 significant digits (wire rounding is tiny)
     exact = run_cosim(CosimConfig(keep_records=False), H3Reference())
