@@ -26,6 +26,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--paper", choices=("h3", "h5"), default=None,
                    help="fly the paper's reference (H.3 or H.5) armed from t = 0 instead of missions")
     p.add_argument("--exit-when-done", action="store_true", help="with --paper: exit after the reference ends")
+    p.add_argument("--sim", type=_hostport, default=None, metavar="HOST:PORT",
+                   help="simulator HIL address (default 127.0.0.1:4560+N)")
     p.add_argument("--ground-bind", type=_hostport, default=None, metavar="HOST:PORT",
                    help="ground link bind address (default 127.0.0.1:18570+N)")
     p.add_argument("--gcs", type=_hostport, action="append", default=None, metavar="HOST:PORT",
@@ -50,7 +52,9 @@ def main(argv: list[str] | None = None) -> int:
     noise = args.state_noise or (0.0, 0.0, 0.0, 0.0)
     src = StateSourceConfig(pos_noise_m=noise[0], vel_noise_mps=noise[1], att_noise_rad=noise[2],
                             rate_noise_radps=noise[3], latency_steps=args.state_latency_steps, seed=args.seed)
+    sim_host, sim_port = args.sim if args.sim else ("127.0.0.1", None)
     cfg = AutopilotConfig(instance=args.instance, preset=args.preset, paper=args.paper,
+                          sim_host=sim_host, sim_port=sim_port,
                           ground_bind=args.ground_bind, gcs_targets=tuple(args.gcs) if args.gcs else None,
                           hil_timeout_s=args.hil_timeout_s, state_source=src, zenoh=not args.no_zenoh,
                           zenoh_args=args, summary_path=args.summary, exit_when_done=args.exit_when_done,

@@ -33,6 +33,7 @@ class AutopilotConfig:
     ground_bind: tuple[str, int] | None = None
     gcs_targets: tuple[tuple[str, int], ...] | None = None
     sim_host: str = "127.0.0.1"
+    sim_port: int | None = None          # default 4560 + instance
     hil_timeout_s: float = 1.0           # wall seconds without HIL data -> failsafe state
     state_source: StateSourceConfig = field(default_factory=StateSourceConfig)
     zenoh: bool = True
@@ -47,7 +48,7 @@ class AutopilotConfig:
 
     @property
     def sim_addr(self) -> tuple[str, int]:
-        return (self.sim_host, HIL_BASE_PORT + self.instance)
+        return (self.sim_host, self.sim_port if self.sim_port is not None else HIL_BASE_PORT + self.instance)
 
     @property
     def ground_addr(self) -> tuple[str, int]:

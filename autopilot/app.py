@@ -265,7 +265,7 @@ class Autopilot:
 
     def run(self) -> int:
         print(f"[autopilot {self.cfg.instance}] sysid {self.sysid}; HIL -> {self.cfg.sim_addr[0]}:"
-              f"{self.cfg.sim_addr[1]}; ground link on {self.ground.local_addr[0]}:{self.ground.local_addr[1]}",
+              f"{self.cfg.sim_addr[1]} from UDP port {self.hil.local_addr[1]}; ground link on {self.ground.local_addr[0]}:{self.ground.local_addr[1]}",
               file=self.log, flush=True)
         hil = self.hil
         try:

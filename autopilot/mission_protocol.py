@@ -374,19 +374,24 @@ class MissionProtocol:
         return self.set_current(msg.seq)[1]
 
     # ------------------------------------------------------ current item API
-    def set_current(self, seq: int) -> tuple[bool, list]:
-        """MISSION_SET_CURRENT / MAV_CMD_DO_SET_MISSION_CURRENT: (accepted, messages).
+    def set_current(self, seq: int, reset: bool = False) -> tuple[bool, list]:
+        """MISSION_SET_CURRENT / MAV_CMD_DO_SET_MISSION_CURRENT (p1 = seq, p2 = reset): (accepted, messages).
 
-        The home line is not flyable: asking for it selects the first item to fly. On success
-        ``on_current_changed(seq)`` fires and MISSION_CURRENT is returned; on failure a
-        STATUSTEXT says why (mission spec).
+        The home line is not flyable: asking for it selects the first item to fly. ``seq = -1``
+        keeps the current item (the command's "reset only" form); ``reset`` puts the mission
+        state back to NOT_STARTED. On success ``on_current_changed(seq)`` fires and
+        MISSION_CURRENT is returned; on failure a STATUSTEXT says why (mission spec).
         """
+        if seq == -1 and self._items:
+            seq = self._current
         if not 0 <= seq < len(self._items):
             return False, self.statustext(f"Set current item {seq} failed: mission has "
                                           f"{len(self._items)} items")
         if is_home_line(self._items[seq]):
             seq = first_flight_seq(self._items)
         self._current = seq
+        if reset:
+            self._state = None
         if self.on_current_changed is not None:
             self.on_current_changed(seq)
         return True, [self.mission_current_msg()]

@@ -136,7 +136,7 @@ _MOVING, _ACCEPT, _HOLDING = 0, 1, 2
 
 
 class _Leg:
-    """One segment plus its completion rule (see the module docstring)."""
+    """One segment plus its completion rule (module docstring); ``seq`` = item it completes."""
 
     __slots__ = ("segment", "accept_radius_m", "hold_s", "land", "seq", "yaw_rad", "t0_s", "phase",
                  "until_s")
@@ -205,7 +205,8 @@ class Navigator:
     def start_mission(self, items: Sequence[MissionItem], t_s: float, pos_enu_m: Vec3,
                       start_seq: int = 0) -> None:
         """Fly ``items`` (a planned-home line is dropped) from the first item whose
-        seq >= ``start_seq``; emits CurrentItemChanged at once."""
+        seq >= ``start_seq``; emits CurrentItemChanged at once. Resets the mission speeds
+        (DO_CHANGE_SPEED, :meth:`set_speed`) to the configured cruise speed."""
         self._items = tuple(flight_items(items))
         self._cruise_mps = self.config.cruise_speed_mps
         self._vspeed_mps = self.config.max_vertical_speed_mps
@@ -397,7 +398,9 @@ class Navigator:
         here_xy = math.isnan(ex) or math.isnan(ny)
         tx, ty = (start[0], start[1]) if here_xy else (ex, ny)
         tz = _nan_or(up, start[2])
-        yaw = None if math.isnan(p4) else math.pi / 2.0 - math.radians(p4)
+        # p4 is a yaw only for these three (LOITER_* use it for xtrack).
+        has_yaw = cmd in (Cmd.NAV_WAYPOINT, Cmd.NAV_TAKEOFF, Cmd.NAV_LAND) and not math.isnan(p4)
+        yaw = math.pi / 2.0 - math.radians(p4) if has_yaw else None
         if cmd == Cmd.NAV_TAKEOFF:
             if math.isnan(up):
                 return None

@@ -8,6 +8,7 @@ Formats as PEERS.md describes them (QGroundControl's writers):
 * ``.waypoints``: the header ``QGC WPL 110``, then one tab-separated line per item
   ``INDEX CURRENT FRAME COMMAND P1 P2 P3 P4 LAT LON ALT AUTOCONTINUE``; line 0 is the planned
   home (frame 0, NAV_WAYPOINT, current 1), lines 1.. the items. pymavlink's ``mavwp`` reads it.
+  (A file whose line 0 is not such a line has no home: see :func:`waypoints_from_text`.)
 
 Both loaders return the same thing: ``(home GeoPoint, items with seq 0..n-1)``, the items being
 what our ``gcs_tools`` upload (seq 0 = first real item, DESIGN §3). A mission downloaded from a
@@ -25,7 +26,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from autopilot.geo import GeoPoint
+from autopilot.geo import JEZERO_HOME, GeoPoint
 from autopilot.mission import E7, GLOBAL_FRAMES, LOCAL_SCALE, Cmd, Frame, command_has_position, is_home_line
 from autopilot.records import MissionItem
 from gcs_tools.connection import GcsError
@@ -175,8 +176,13 @@ def waypoints_to_text(home: GeoPoint, items: Sequence[MissionItem]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def waypoints_from_text(text: str) -> tuple[GeoPoint, list[MissionItem]]:
-    """Parse ``QGC WPL 110`` text (whitespace-separated like mavwp; '#' comment lines skipped)."""
+def waypoints_from_text(text: str, default_home: GeoPoint = JEZERO_HOME) -> tuple[GeoPoint, list[MissionItem]]:
+    """Parse ``QGC WPL 110`` text (whitespace-separated like mavwp; '#' comment lines skipped).
+
+    Line 0 is the planned home when it is a NAV_WAYPOINT in frame 0 (what QGC, Mission Planner
+    and MAVProxy write). Otherwise the file has no home line - e.g. MAVProxy's ``wp save`` of a
+    vehicle that stores none - and every line is an item, with ``default_home`` returned.
+    """
     lines = [ln.strip() for ln in text.splitlines()]
     if not lines or lines[0] != WPL_HEADER:
         raise PlanFileError(f"not a {WPL_HEADER} file (header {lines[0] if lines else ''!r})")
@@ -196,15 +202,14 @@ def waypoints_from_text(text: str) -> tuple[GeoPoint, list[MissionItem]]:
             raise PlanFileError(f"line {n + 1}: {exc}") from exc
         if index != n:
             raise PlanFileError(f"line {n + 1}: index {index}, expected {n}")
-        if n == 0:
+        if n == 0 and command == Cmd.NAV_WAYPOINT and frame == Frame.GLOBAL:
             home = GeoPoint(p[4], p[5], p[6])
             continue
         x, y = _xy_from_file(frame, command, p[4], p[5])
-        items.append(MissionItem(seq=n - 1, frame=frame, command=command, param1=p[0], param2=p[1],
-                                 param3=p[2], param4=p[3], x=x, y=y, z=p[6], current=current,
-                                 autocontinue=autocontinue))
-    assert home is not None
-    return home, items
+        items.append(MissionItem(seq=len(items), frame=frame, command=command, param1=p[0],
+                                 param2=p[1], param3=p[2], param4=p[3], x=x, y=y, z=p[6],
+                                 current=current, autocontinue=autocontinue))
+    return (home or default_home), items
 
 
 def save_waypoints(path: str | Path, home: GeoPoint, items: Sequence[MissionItem]) -> None:

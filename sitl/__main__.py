@@ -21,6 +21,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="marscoax-sitl",
         description="Simulate the Mars coaxial UAV (A1, RK4) and serve MAVLink HIL on UDP 127.0.0.1:4560+N.")
     p.add_argument("--instance", "-i", type=int, default=0, help="vehicle instance N (HIL port 4560+N, sysid N+1)")
+    p.add_argument("--hil-port", type=int, default=None, help="bind this UDP port instead of 4560+N")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
                       help="step only when the autopilot answered the current frame (default)")
@@ -49,7 +50,8 @@ def main(argv: list[str] | None = None) -> int:
                     sensor_rate_hz=args.sensor_rate_hz, gps_rate_hz=args.gps_rate_hz, lockstep=args.lockstep,
                     speed=args.speed, duration_s=args.duration_s, initial_pos_enu_m=args.initial_pos,
                     gust=args.gust, seed=args.seed, sensor_noise=args.sensor_noise,
-                    autopilot_timeout_s=args.autopilot_timeout_s, hold_last_command_s=args.hold_last_command_s)
+                    autopilot_timeout_s=args.autopilot_timeout_s, hold_last_command_s=args.hold_last_command_s,
+                    bind_port=args.hil_port)
     try:
         cfg.validate()
     except ValueError as exc:

@@ -24,13 +24,14 @@ class SimConfig:
     seed: int = 0
     sensor_noise: bool = False
     bind_host: str = "127.0.0.1"
+    bind_port: int | None = None       # default 4560 + instance (override: e.g. behind a fault proxy)
     autopilot_timeout_s: float = 2.0   # wall seconds without actuator messages -> "autopilot silent"
     hold_last_command_s: float = 0.5   # real-time mode: sim seconds to hold the last command, then zero thrust
     resend_s: float = 0.1              # lockstep: resend the current frame after this wall time
 
     @property
     def hil_port(self) -> int:
-        return HIL_BASE_PORT + self.instance
+        return self.bind_port if self.bind_port is not None else HIL_BASE_PORT + self.instance
 
     @property
     def sysid(self) -> int:

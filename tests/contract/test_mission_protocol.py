@@ -188,6 +188,9 @@ def test_set_current() -> None:
     assert h.wire.back(msgs)[0].seq == 2 and h.currents == [3, 1]
     h.proto.mission_state = mavlink2.MISSION_STATE_ACTIVE
     assert h.proto.mission_current_msg().mission_state == mavlink2.MISSION_STATE_ACTIVE
+    ok, msgs = h.proto.set_current(-1, reset=True)  # DO_SET_MISSION_CURRENT(-1, 1): reset only
+    assert ok and h.proto.current_seq == 2
+    assert h.wire.back(msgs)[0].mission_state == mavlink2.MISSION_STATE_NOT_STARTED
 
 
 def test_legacy_mission_item_upload_and_mission_request_download() -> None:

@@ -188,6 +188,16 @@ def test_a_downloaded_home_line_becomes_the_file_home(tmp_path: Path) -> None:
         assert h2 == planned and keys(it2) == keys(items)
 
 
+def test_a_wpl_file_without_a_home_line_keeps_every_line() -> None:
+    # What MAVProxy's `wp save` writes for a vehicle that holds no home line: line 0 = takeoff.
+    text = ("QGC WPL 110\n0\t1\t3\t22\t0\t0\t0\tnan\t18.4447\t77.4508\t2.0\t1\n"
+            "1\t0\t3\t21\t0\t0\t0\tnan\t18.4447\t77.4508\t0.0\t1\n")
+    other = GeoPoint(1.0, 2.0, 3.0)
+    home, items = waypoints_from_text(text, default_home=other)
+    assert home == other
+    assert [(it.seq, it.command, it.current) for it in items] == [(0, 22, 1), (1, 21, 0)]
+
+
 @pytest.mark.parametrize("text", [
     "QGC WPL 100\n0\t1\t0\t16\t0\t0\t0\t0\t1\t2\t3\t1\n",
     "QGC WPL 110\n",
