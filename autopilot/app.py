@@ -29,11 +29,13 @@ from autopilot.links import GroundLink, HilLink  # noqa: E402
 from autopilot.records import Reference, TrackingError, VehicleState  # noqa: E402
 from autopilot.reference import CircleReference, H3Reference  # noqa: E402
 from autopilot.state_source import StateSource  # noqa: E402
+from autopilot.supervisor import Supervisor  # noqa: E402
 
 ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
 LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS.flags bit 0: lockstep (as PX4 sets it)
 ZERO16 = [0.0] * 16
 GROUND_PERIOD_S = 0.005  # service the ground link at least this often (wall)
+ZENOH_PERIOD_S = 0.05    # live JSON telemetry on Zenoh (wall)
 # Layout of the 'controller' record (MCAP /controller): the state and reference the
 # controller used at this step, the step length counted into the IAE (0 when the step
 # is not part of the scored flight), then ControllerRecord.FIELDS.
@@ -70,6 +72,7 @@ class Autopilot:
         self.sysid = cfg.sysid
         self.stop = False
         self.bridge: Any = None
+        self.logger_alive: Any = lambda: False
         tap_hil = tap_gcs = None
         if cfg.zenoh:
             from autopilot.zenoh_bridge import ZenohBridge
@@ -77,6 +80,7 @@ class Autopilot:
 
             zcfg = config_from_args(cfg.zenoh_args, cfg.instance) if cfg.zenoh_args is not None else None
             self.bridge = ZenohBridge(self.sysid, zcfg, status_provider=self.status_dict).start()
+            self.logger_alive = self.bridge.watch_token("logger")
             bridge = self.bridge
 
             def tap_hil(direction: str, raw: bytes) -> None:
@@ -88,13 +92,17 @@ class Autopilot:
         self.ground = GroundLink(cfg.ground_addr, list(cfg.targets), self.sysid, AUTOPILOT_COMPONENT_ID, tap_gcs)
         base = ControllerConfig.preset(cfg.preset)
         self.controller = FlatnessController(base)
+        self.sup = Supervisor(self.sysid, AUTOPILOT_COMPONENT_ID, base, cfg.preset,
+                              on_controller_config=self.controller.set_config, say=self._log_line)
         self.source = StateSource(cfg.state_source)
         self.t_us = 0
         self.last_step_t_us = -1
         self.last_actuator_raw: bytes | None = None
         self.state: VehicleState | None = None
-        self.armed = False
         self.flying = False            # controller closing the loop (vs. idle on the ground)
+        self.last_u = (0.0, 0.0, 0.0, 0.0)
+        self._next_zenoh = 0.0
+        self._path_version = -1
         self.paper_ref: Any = None
         self.paper_done = False
         if cfg.paper == "h3":
@@ -111,15 +119,23 @@ class Autopilot:
             self.bridge.declare_record("controller", STATE_REF_FIELDS + ControllerRecord.FIELDS)
 
     # ------------------------------------------------------------------ status
-    def say(self, text: str, severity: int = mavlink2.MAV_SEVERITY_INFO) -> None:
+    @property
+    def armed(self) -> bool:
+        return self.sup.status.armed
+
+    def _log_line(self, text: str, severity: int = mavlink2.MAV_SEVERITY_INFO) -> None:
         print(f"[autopilot {self.cfg.instance}] {text}", file=self.log, flush=True)
-        msg = self.ground.mav.statustext_encode(severity, text[:50].encode())
-        self.ground.send(msg)
+
+    def say(self, text: str, severity: int = mavlink2.MAV_SEVERITY_INFO) -> None:
+        """A STATUSTEXT to every ground peer, and a line in the process log."""
+        self.sup.text(text, severity)
 
     def status_dict(self) -> dict[str, Any]:
         s = self.state
         return {
-            "sysid": self.sysid, "armed": self.armed, "flying": self.flying,
+            **self.sup.status_dict(),
+            "software_version": __version__, "preset": self.cfg.preset, "seed": self.cfg.state_source.seed,
+            "sysid": self.sysid, "flying": self.flying, "logger": self.logger_alive(),
             "t_s": self.t_us / 1e6, "hil_alive": self.hil_alive,
             "pos_enu_m": list(s.pos_enu_m) if s else None,
             "paper": self.cfg.paper, "paper_done": self.paper_done,
@@ -144,6 +160,8 @@ class Autopilot:
             "sim_s": sim_s, "wall_s": wall_s, "rtf": sim_s / wall_s if wall_s > 0 else None,
             "sim_restarts": st.sim_restarts, "hil_losses": st.hil_losses,
             "armed": self.armed, "paper_done": self.paper_done,
+            "final_pos_enu_m": list(self.state.pos_enu_m) if self.state is not None else None,
+            "touchdowns": self.sup.touchdowns, "mode": self.sup.status.mode.name,
             "hil_link": _link_dict(self.hil), "ground_link": _link_dict(self.ground),
             "zenoh": self.bridge.stats() if self.bridge is not None else None,
         }
@@ -153,6 +171,10 @@ class Autopilot:
         mid = msg.get_msgId()
         if mid == mavlink2.MAVLINK_MSG_ID_ODOMETRY:
             self.control_step(msg)
+        elif mid == mavlink2.MAVLINK_MSG_ID_HIL_SENSOR:
+            self.sup.on_hil_sensor(time.monotonic(), gps=False)
+        elif mid == mavlink2.MAVLINK_MSG_ID_HIL_GPS:
+            self.sup.on_hil_sensor(time.monotonic(), gps=True)
 
     def control_step(self, msg: Any) -> None:
         t_us = int(msg.time_usec)
@@ -173,15 +195,23 @@ class Autopilot:
         self.state = state
         st.control_steps += 1
         u = (0.0, 0.0, 0.0, 0.0)
-        if self.paper_ref is not None and not self.armed and t_us == 0:
-            self.armed = True
-            self.start_flight(state)
-        if self.armed and self.flying:
-            ref = self.reference(state)
-            if self.last_step_t_us < 0 or st.flight_steps == 0:
+        if self.paper_ref is not None:
+            ref: Reference | None = None
+            if self.armed or t_us == 0:
+                self.sup.paper_step(state)
+                ref = self.reference(state)
+        else:
+            phase = self.sup.step(state, self.last_u[0])
+            ref = phase.reference if phase.flying else None
+        if ref is None:
+            self.flying = False
+        else:
+            if not self.flying:
+                self.start_flight(state)
                 dt_s = 1.0 / self.control_rate_hz
             u = self.controller.update(state, ref, dt_s)
             self.account(state, ref, u, dt_s)
+        self.last_u = u
         self.last_step_t_us = t_us
         mode = ARMED if self.armed else 0
         controls = [u[0], u[1], u[2], u[3]] + ZERO16[4:]
@@ -195,15 +225,14 @@ class Autopilot:
         self.flying = True
 
     def reference(self, state: VehicleState) -> Reference:
+        """The paper's reference at sim time (held at its end once it is over)."""
         t_s = self.t_us / 1e6
-        if self.paper_ref is not None:
-            if t_s >= self.paper_ref.duration_s:
-                if not self.paper_done:
-                    self.paper_done = True
-                    self.say(f"paper {self.cfg.paper} done: IAE {self.stats.tracking.iae_m_s:.4f} m*s")
-                return self.paper_ref.sample(self.paper_ref.duration_s)
-            return self.paper_ref.sample(t_s)
-        return Reference.hold(t_s, state.pos_enu_m)
+        if t_s >= self.paper_ref.duration_s:
+            if not self.paper_done:
+                self.paper_done = True
+                self.say(f"paper {self.cfg.paper} done: IAE {self.stats.tracking.iae_m_s:.4f} m*s")
+            return self.paper_ref.sample(self.paper_ref.duration_s)
+        return self.paper_ref.sample(t_s)
 
     def account(self, state: VehicleState, ref: Reference, u: tuple[float, ...], dt_s: float) -> None:
         st = self.stats
@@ -234,21 +263,32 @@ class Autopilot:
 
     def on_sim_restart(self, t_us: int) -> None:
         self.stats.sim_restarts += 1
-        self.say(f"simulator restarted (t {self.last_step_t_us}us -> {t_us}us): disarmed",
-                 mavlink2.MAV_SEVERITY_WARNING)
-        self.armed = False
+        self.sup.disarm(f"simulator restarted (t {self.last_step_t_us}us -> {t_us}us): disarmed")
         self.flying = False
         self.source.reset()
         self.last_actuator_raw = None
 
     # ------------------------------------------------------------ main loop
     def service_ground(self, now: float) -> None:
+        sup = self.sup
+        ground = self.ground
         while True:
-            r = self.ground.recv(0.0)
+            r = ground.recv(0.0)
             if r is None:
                 break
             msgs, _raws, addr = r
-            self.ground.heard(addr)
+            ground.heard(addr)
+            for msg in msgs:
+                ground.stats.note_seq(msg)
+                sup.handle_ground(msg, now, addr)
+        gs = ground.stats
+        sup.on_link_counters(gs.rx_messages, gs.rx_seq_gaps, gs.rx_rejected)
+        sup.tick(now, self.hil_alive)
+        for msg, dest in sup.drain():
+            ground.send(msg, dest)  # type: ignore[arg-type]
+        if self.bridge is not None and now >= self._next_zenoh:
+            self._next_zenoh = now + ZENOH_PERIOD_S
+            self.publish_telemetry()
         if now - self._last_sim_hb >= (1.0 if self.hil_alive else 0.5):
             self._last_sim_hb = now
             hb = self.hil.mav.heartbeat_encode(mavlink2.MAV_TYPE_COAXIAL, mavlink2.MAV_AUTOPILOT_GENERIC,
@@ -263,10 +303,23 @@ class Autopilot:
                 self.stats.hil_losses += 1
                 self.say(f"simulator silent >{self.cfg.hil_timeout_s:g}s: failsafe", mavlink2.MAV_SEVERITY_CRITICAL)
 
+    def publish_telemetry(self) -> None:
+        """Low-rate JSON telemetry for live tools (marscoax monitor, Foxglove over Zenoh)."""
+        b = self.bridge
+        st = self.sup.status
+        s = st.state
+        b.publish("pose", self.t_us, {"pos_enu_m": list(s.pos_enu_m), "vel_enu_mps": list(s.vel_enu_mps),
+                                      "euler_rad": list(s.euler_rad)})
+        b.publish("status", self.t_us, self.status_dict())
+        if self.sup.mission_version != self._path_version:
+            self._path_version = self.sup.mission_version
+            b.publish("path", self.t_us, {"poses_enu_m": [list(p) for p in self.sup.mission_path_enu()]})
+
     def run(self) -> int:
-        print(f"[autopilot {self.cfg.instance}] sysid {self.sysid}; HIL -> {self.cfg.sim_addr[0]}:"
-              f"{self.cfg.sim_addr[1]} from UDP port {self.hil.local_addr[1]}; ground link on {self.ground.local_addr[0]}:{self.ground.local_addr[1]}",
-              file=self.log, flush=True)
+        sim_host, sim_port = self.cfg.sim_addr
+        g_host, g_port = self.ground.local_addr
+        print(f"[autopilot {self.cfg.instance}] sysid {self.sysid}; HIL -> {sim_host}:{sim_port} from UDP port "
+              f"{self.hil.local_addr[1]}; ground link on {g_host}:{g_port}", file=self.log, flush=True)
         hil = self.hil
         try:
             while not self.stop:

@@ -194,6 +194,7 @@ class ZenohBridge:
         self._publishers: dict[str, Any] = {}
         self._token: Any = None
         self._queryable: Any = None
+        self._watchers: list[Any] = []
 
     # ---- hot path: O(1) appends only -------------------------------------------------------
     def tap(self, t_us: int, link: str, direction: str, raw: bytes) -> None:
@@ -272,6 +273,22 @@ class ZenohBridge:
             if self._own_session:
                 self._session.close()
                 self._session = None
+
+    def watch_token(self, suffix: str = "logger") -> Callable[[], bool]:
+        """Follow the liveliness token ``marscoax/S/<suffix>`` (e.g. the logger's); returns a
+        cheap ``() -> bool`` that says whether it is alive now. Setup time only."""
+        import zenoh
+
+        if self._session is None:
+            raise RuntimeError("start() the bridge first")
+        alive = [False]
+
+        def _on_token(sample: Any) -> None:
+            alive[0] = sample.kind == zenoh.SampleKind.PUT
+
+        key = f"{key_prefix(self.sysid)}/{suffix}"
+        self._watchers.append(self._session.liveliness().declare_subscriber(key, _on_token, history=True))
+        return lambda: alive[0]
 
     def wait_for_token(self, suffix: str = "logger", timeout_s: float = 10.0) -> bool:
         """Block (setup time only, never in the loop) until the liveliness token

@@ -203,7 +203,8 @@ def _run_plot(args: argparse.Namespace) -> int:
         args.out, np.asarray(cols["t_us"]) / 1e6, stack(("x_m", "y_m", "z_m")),
         stack(("ref_x_m", "ref_y_m", "ref_z_m")),
         stack(("phi_rad", "theta_rad", "psi_rad")) if "phi_rad" in cols else zeros3,
-        stack(("u1_mps2", "u2_radps2", "u3_radps2", "u4_radps2")),
+        stack(("u1_mps2", "u2_radps2", "u3_radps2", "u4_radps2")) if "u1_mps2" in cols
+        else stack(("u1", "u2", "u3", "u4")),
         dist_true=stack(("d_x_mps2", "d_y_mps2", "d_z_mps2")),
         dist_est=stack(("dhat_x_mps2", "dhat_y_mps2", "dhat_z_mps2")), prefix=args.prefix)
     for p in paths:
