@@ -11,10 +11,13 @@ float32 wire codecs injected gives bit-identical numbers):
         ref = reference.sample(t_k)
         u   = command_codec(controller.update(vs, ref, 1 / control_rate_hz))
         tracking.add(ref, vs.pos_enu_m, 1 / control_rate_hz)
-        for j in 0..n-1:     # u held; gust at the RK4 stage times
-            s = rk4_step(s, u, (k * n + j) / plant_rate_hz, 1 / plant_rate_hz, airframe, gust)
+        s = sitl.simulator.advance(s, u, k * n, n, plant_rate_hz, airframe, gust)
+        # = n RK4 substeps, substep j from t = (k * n + j) / plant_rate_hz, u held
 
-The per-step loop is pure Python floats; arrays are built once at the end.
+The plant step is the SITL's own function, so both share one discretisation by construction.
+The per-step loop is pure Python floats; arrays are built once at the end. ``make_controller``
+flies any controller with the reset/update interface (the PID baseline) through the same loop;
+controller records are kept for FlatnessController only.
 """
 
 from __future__ import annotations
@@ -30,7 +33,8 @@ from autopilot.controller import ControllerConfig, ControllerRecord, FlatnessCon
 from autopilot.records import Reference, TrackingError, Vec3, VehicleState
 from sitl.gusts import SinusoidalGust
 from sitl.params import AirframeParams
-from sitl.plant import Gust, hover_state, rk4_step
+from sitl.plant import Gust, hover_state
+from sitl.simulator import advance
 
 
 class ReferenceLike(Protocol):
@@ -68,6 +72,7 @@ class CosimConfig:
     state_codec: Callable[[list[float], float], VehicleState] = exact_state_codec
     command_codec: Callable[[tuple[float, ...]], tuple[float, ...]] = exact_command_codec
     keep_records: bool = True
+    make_controller: Callable[[ControllerConfig], Any] | None = None
 
 
 @dataclass
@@ -120,17 +125,17 @@ def run_cosim(config: CosimConfig, reference: ReferenceLike) -> CosimResult:
     duration = reference.duration_s if config.duration_s is None else config.duration_s
     n_steps = int(round(duration * cr))
     dt_c = 1.0 / cr
-    dt_p = 1.0 / pr
     air = config.airframe
     gust = config.gust
     s: list[float] = (list(config.initial_state) if config.initial_state is not None
                       else hover_state(reference.start_position_enu_m))
     enc = config.state_codec
     dec = config.command_codec
-    ctrl = FlatnessController(config.controller)
+    ctrl = (config.make_controller or FlatnessController)(config.controller)
     ctrl.reset(enc(s, 0.0))
     tracking = TrackingError()
-    keep = config.keep_records
+    flatness = isinstance(ctrl, FlatnessController)
+    keep = config.keep_records and flatness
     k_x, k_y, k_z = (air.drag_sign * air.k_x_per_s, air.drag_sign * air.k_y_per_s,
                      air.drag_sign * air.k_z_per_s)
     ts: list[float] = []
@@ -146,19 +151,18 @@ def run_cosim(config: CosimConfig, reference: ReferenceLike) -> CosimResult:
         ref = reference.sample(t)
         u = dec(ctrl.update(vs, ref, dt_c))
         tracking.add(ref, vs.pos_enu_m, dt_c)
-        rec: ControllerRecord = ctrl.record
-        if rec.sat_u1 or rec.sat_u2 or rec.sat_u3 or rec.sat_u4 or rec.sat_tilt:
-            sat += 1
+        if flatness:
+            rec: ControllerRecord = ctrl.record
+            if rec.sat_u1 or rec.sat_u2 or rec.sat_u3 or rec.sat_u4 or rec.sat_tilt:
+                sat += 1
+            if keep:
+                recs.append(rec.as_tuple())
         ts.append(t)
         states.append(s)
         refs.append((ref.x_m[0], ref.y_m[0], ref.z_m[0]))
         us.append(u)
         gusts.append(gust.accel_enu_mps2(t))
-        if keep:
-            recs.append(rec.as_tuple())
-        base = k * n_sub
-        for j in range(n_sub):
-            s = rk4_step(s, u, (base + j) / pr, dt_p, air, gust)
+        s = advance(s, u, k * n_sub, n_sub, pr, air, gust)
     st = np.asarray(states, dtype=float).reshape(-1, 12)
     u_arr = np.asarray(us, dtype=float).reshape(-1, 4)
     g_arr = np.asarray(gusts, dtype=float).reshape(-1, 3)
@@ -188,4 +192,4 @@ def run_cosim(config: CosimConfig, reference: ReferenceLike) -> CosimResult:
         max_abs_theta_deg=float(np.degrees(np.max(np.abs(euler[:, 1])))) if len(euler) else 0.0,
         u1_min_mps2=float(u_arr[:, 0].min()) if len(u_arr) else math.nan,
         u1_max_mps2=float(u_arr[:, 0].max()) if len(u_arr) else math.nan,
-        fault_count=ctrl.fault_count, saturated_steps=sat, final_state=list(s))
+        fault_count=getattr(ctrl, "fault_count", 0), saturated_steps=sat, final_state=list(s))

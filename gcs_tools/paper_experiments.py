@@ -26,10 +26,12 @@ import numpy as np
 from autopilot.controller import ControllerConfig, FlatnessController
 from autopilot.feso import ExtendedStateObserver, h2_comparison_gains
 from autopilot.pid_flat import PidConfig, PidFlatController
-from autopilot.records import TrackingError
 from autopilot.reference import CircleReference, H3Reference
-from gcs_tools.cosim import CosimConfig, CosimResult, exact_state_codec, run_cosim
-from sitl.plant import hover_state, rk4_step
+from gcs_tools.cosim import CosimConfig, CosimResult, run_cosim
+from gcs_tools.wire_codec import wire_command_codec, wire_state_codec
+
+# The MAVLink HIL wire's numerics (float32 state and commands), injected into every flight.
+WIRE: dict[str, Any] = {"state_codec": wire_state_codec, "command_codec": wire_command_codec}
 
 PAPER_H3_IAE_M_S = 17.4885
 # Table H5 (FESO parameters) and H6 (controller parameters): factor -> IAE (m s)
@@ -139,49 +141,13 @@ def h2(u_input: str = "zero", a: float = 60.0, dt_s: float = 0.001, t_end_s: flo
 
 
 # --------------------------------------------------------------------------- flights
-def fly(controller: Any, reference: Any, config: CosimConfig) -> dict[str, Any]:
-    """Fly any controller (reset/update interface) with run_cosim's timing contract.
-
-    ``reference`` is any object with duration_s, start_position_enu_m and sample(t_s)
-    (cosim.ReferenceLike; typed Any because that Protocol declares duration_s settable,
-    which the frozen references are not). run_cosim builds its own FlatnessController;
-    this loop exists so the PID baseline
-    flies the identical plant, rates, gust and IAE rule (a test checks that it gives
-    run_cosim's numbers for the FlatnessController).
-    """
-    cr = int(config.control_rate_hz)
-    pr = int(config.plant_rate_hz)
-    n_sub = pr // cr
-    duration = reference.duration_s if config.duration_s is None else config.duration_s
-    n_steps = int(round(duration * cr))
-    dt_c = 1.0 / cr
-    s = (list(config.initial_state) if config.initial_state is not None
-         else hover_state(reference.start_position_enu_m))
-    controller.reset(exact_state_codec(s, 0.0))
-    tracking = TrackingError()
-    states, refs, us = [], [], []
-    for k in range(n_steps):
-        t = k / cr
-        vs = exact_state_codec(s, t)
-        ref = reference.sample(t)
-        u = controller.update(vs, ref, dt_c)
-        tracking.add(ref, vs.pos_enu_m, dt_c)
-        states.append(s)
-        refs.append((ref.x_m[0], ref.y_m[0], ref.z_m[0]))
-        us.append(u)
-        for j in range(n_sub):
-            s = rk4_step(s, u, (k * n_sub + j) / pr, 1.0 / pr, config.airframe, config.gust)
-    st = np.asarray(states, dtype=float).reshape(-1, 12)
-    u_arr = np.asarray(us, dtype=float).reshape(-1, 4)
-    return {
-        "iae_m_s": tracking.iae_m_s, "iae_x_m_s": tracking.iae_x_m_s,
-        "iae_y_m_s": tracking.iae_y_m_s, "iae_z_m_s": tracking.iae_z_m_s,
-        "max_abs_phi_deg": float(np.degrees(np.abs(st[:, 6]).max())),
-        "max_abs_theta_deg": float(np.degrees(np.abs(st[:, 7]).max())),
-        "u1_min_mps2": float(u_arr[:, 0].min()), "u1_max_mps2": float(u_arr[:, 0].max()),
-        "_t_s": np.arange(n_steps) / cr, "_pos_enu_m": st[:, 0:3],
-        "_ref_enu_m": np.asarray(refs).reshape(-1, 3), "_euler_rad": st[:, 6:9], "_u": u_arr,
-    }
+def fly(make_controller: Any, reference: Any, config: CosimConfig) -> dict[str, Any]:
+    """Fly any controller (reset/update interface, built by ``make_controller(ControllerConfig)``)
+    through run_cosim's loop, so the PID baseline flies the identical plant, rates, gust, wire
+    numerics and IAE rule as the proposed controller."""
+    res = run_cosim(replace(config, make_controller=make_controller, keep_records=False), reference)
+    return {**_summary(res), "_t_s": res.t_s, "_pos_enu_m": res.pos_enu_m, "_ref_enu_m": res.ref_enu_m,
+            "_euler_rad": res.euler_rad, "_u": res.u}
 
 
 def _summary(res: CosimResult) -> dict[str, Any]:
@@ -189,7 +155,9 @@ def _summary(res: CosimResult) -> dict[str, Any]:
 
 
 def _cosim(controller: ControllerConfig, reference: Any, **cosim: Any) -> CosimResult:
-    return run_cosim(CosimConfig(controller=controller, **cosim), reference)
+    """run_cosim with the MAVLink wire's float32 numerics (WIRE), so every number here is the
+    one the two-process flight (``marscoax demo --paper h3``) gives, to the last digit."""
+    return run_cosim(CosimConfig(controller=controller, **{**WIRE, **cosim}), reference)
 
 
 def h3(preset: str = "paper", **cosim: Any) -> dict[str, Any]:
@@ -282,13 +250,13 @@ def h5(preset: str = "paper") -> dict[str, Any]:
 
 def pid(preset: str = "paper", pid_config: PidConfig | None = None) -> dict[str, Any]:
     """Proposed controller vs the high-order PID baseline on H.3 and H.5 (same loop)."""
-    cfg = CosimConfig(controller=ControllerConfig.preset(preset))
+    cfg = CosimConfig(controller=ControllerConfig.preset(preset), **WIRE)
     out: dict[str, Any] = {"preset": preset}
     pc = pid_config or PidConfig(airframe=cfg.airframe)
     out["pid_omega_xy_z_psi_radps"] = [pc.omega_xy_radps, pc.omega_z_radps, pc.omega_psi_radps]
     for name, ref in (("h3", H3Reference()), ("h5", CircleReference())):
-        prop = fly(FlatnessController(cfg.controller), ref, cfg)
-        base = fly(PidFlatController(pc), ref, cfg)
+        prop = fly(FlatnessController, ref, cfg)
+        base = fly(lambda _cfg: PidFlatController(pc), ref, cfg)
         out[name] = {
             "proposed": {k: v for k, v in prop.items() if not k.startswith("_")},
             "pid": {k: v for k, v in base.items() if not k.startswith("_")},

@@ -64,13 +64,18 @@ def test_h2_input_cancels_from_the_error_dynamics() -> None:
         assert b[k]["rms_err_after_1s"] == pytest.approx(a[k]["rms_err_after_1s"], rel=0.05)
 
 
-def test_fly_loop_matches_run_cosim() -> None:
-    cfg = CosimConfig(duration_s=4.0)
+def test_fly_flies_the_controller_it_is_given_with_wire_numerics() -> None:
+    cfg = CosimConfig(duration_s=4.0, **pe.WIRE)
     ref = H3Reference()
-    ours = pe.fly(FlatnessController(cfg.controller), ref, cfg)
-    theirs = run_cosim(cfg, ref)
-    assert ours["iae_m_s"] == theirs.iae_m_s
-    assert ours["u1_max_mps2"] == theirs.u1_max_mps2
+    ours = pe.fly(FlatnessController, ref, cfg)
+    exact = run_cosim(CosimConfig(duration_s=4.0), ref)
+    wire = run_cosim(cfg, ref)
+    assert ours["iae_m_s"] == wire.iae_m_s
+    # float32 on the wire changes the numbers a little, never much
+    assert ours["iae_m_s"] != exact.iae_m_s
+    assert ours["iae_m_s"] == pytest.approx(exact.iae_m_s, rel=1e-3)
+    pid = pe.fly(lambda _c: pe.PidFlatController(pe.PidConfig()), ref, cfg)
+    assert math.isfinite(pid["iae_m_s"]) and pid["iae_m_s"] != ours["iae_m_s"]
 
 
 def test_public_drops_private_entries() -> None:
