@@ -1,0 +1,66 @@
+"""README quick-start line 1 proven: `marscoax demo --json` flies the demo mission end to end
+(sim + autopilot + Zenoh + logger + mission upload) and leaves a readable, indexed MCAP log;
+`--paper h3` through the same processes gives reproduce's H.3 IAE to the last digit."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.integration.harness import free_instances
+
+pytestmark = pytest.mark.slow
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _demo(tmp_path: Path, *extra: str) -> dict:
+    (inst,) = free_instances(1)
+    out = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "demo", "--json", "--instance", str(inst),
+                          "--logs", str(tmp_path / "logs"), *extra],
+                         capture_output=True, text=True, timeout=300, cwd=ROOT)
+    if out.returncode != 0:
+        print(out.stdout, out.stderr, sep="\n", file=sys.stderr)
+        for log in (tmp_path / "logs").glob("run-*/*.log"):
+            print(f"----- {log}\n{log.read_text()[-4000:]}", file=sys.stderr)
+    assert out.returncode == 0
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _indexed_read(path: str) -> tuple[int, set[str]]:
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        schemas = {s.name for s in summary.schemas.values()}
+        n = sum(1 for _ in reader.iter_messages(topics=["/controller"]))
+    return n, schemas
+
+
+def test_demo_flies_the_mission_and_logs_it(tmp_path):
+    s = _demo(tmp_path)
+    assert s["landed"] is True
+    assert s["touchdown_error_m"] is not None and s["touchdown_error_m"] < 0.3
+    assert s["max_tilt_deg"] < 80.0
+    for key in ("iae_m_s", "max_tilt_deg", "sim_s", "wall_s", "rtf", "log"):
+        assert s[key] is not None, key
+    assert s["iae_m_s"] > 0.0
+    # the IAE recomputed from the logged controller records is the one the flight reported
+    assert s["log_iae_m_s"] == pytest.approx(s["iae_m_s"], rel=1e-12)
+    n_records, schemas = _indexed_read(s["log"])
+    assert n_records > 1000
+    assert {"foxglove.PoseInFrame", "foxglove.FrameTransform"} <= schemas
+
+
+def test_demo_paper_h3_equals_reproduce(tmp_path):
+    from gcs_tools import paper_experiments as pe
+
+    s = _demo(tmp_path, "--paper", "h3")
+    assert s["landed"] is True
+    assert s["iae_m_s"] == pe.h3()["iae_m_s"]
+    assert s["log_iae_m_s"] == pytest.approx(s["iae_m_s"], rel=1e-12)

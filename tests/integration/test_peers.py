@@ -1,0 +1,119 @@
+"""Ground stations nobody here wrote, against the real two-process stack (lockstep).
+
+MAVSDK-Python (MissionRaw round trip of every mission, Action.arm, start, progress to the end,
+telemetry position) and MAVProxy (wp load, arm throttle, mode AUTO, wp list) from PyPI.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from autopilot.geo import JEZERO_HOME, GeoPoint, geo_to_enu
+from gcs_tools.plan_files import load_mission_file
+from tests.integration.harness import free_instances, processes
+
+pytestmark = pytest.mark.slow
+ROOT = Path(__file__).resolve().parents[2]
+MISSIONS = sorted((ROOT / "missions").glob("*.plan"))
+
+
+def _start_stack(procs, inst: int, *ap_extra: str) -> None:
+    procs.start("sitl", ["-m", "sitl", "--instance", str(inst), "--gust", "paper"])
+    procs.start("autopilot", ["-m", "autopilot", "--instance", str(inst), "--no-zenoh", *ap_extra])
+
+
+def _wait(cond, timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if cond():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_mavsdk_round_trips_every_mission_and_flies_the_demo_mission():
+    mavsdk = pytest.importorskip("mavsdk")
+    from mavsdk.plugins.action.action import Action
+    from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
+    from mavsdk.plugins.telemetry.telemetry import Telemetry
+
+    (inst,) = free_instances(1)
+    with processes() as procs:
+        _start_stack(procs, inst)
+        sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION))
+        try:
+            sdk.add_any_connection(f"udpin://0.0.0.0:{14540 + inst}")
+            system = sdk.first_autopilot(15.0)
+            assert system is not None
+            raw = MissionRaw(system)
+            for plan in MISSIONS:
+                items = raw.import_qgroundcontrol_mission(str(plan)).mission_items
+                raw.upload_mission(items)
+                back = raw.download_mission()
+                assert [(m.seq, m.frame, m.command, m.x, m.y, m.z) for m in back] == \
+                    [(m.seq, m.frame, m.command, m.x, m.y, m.z) for m in items], plan.name
+                assert [m.param1 for m in back] == pytest.approx([m.param1 for m in items], nan_ok=True)
+            plan = ROOT / "missions" / "takeoff_spiral_cruise_land.plan"
+            items = raw.import_qgroundcontrol_mission(str(plan)).mission_items
+            raw.upload_mission(items)
+            telem = Telemetry(system)
+            _wait(lambda: math.isfinite(telem.position().latitude_deg), 10.0, "a position from GLOBAL_POSITION_INT")
+            pos = telem.position()
+            assert abs(pos.latitude_deg - JEZERO_HOME.lat_deg) < 1e-4
+            assert abs(pos.longitude_deg - JEZERO_HOME.lon_deg) < 1e-4
+            _wait(lambda: telem.health().is_armable, 10.0, "is_armable")
+            Action(system).arm()
+            raw.start_mission()
+            _wait(lambda: telem.in_air(), 20.0, "in air")
+            total = len(items)
+            _wait(lambda: raw.mission_progress().current >= total - 1, 120.0, "mission progress to the end")
+            _wait(lambda: not telem.armed(), 60.0, "disarm after landing")
+            pos = telem.position()
+            e, n, _u = geo_to_enu(GeoPoint(pos.latitude_deg, pos.longitude_deg, 0.0))
+            assert math.hypot(e, n) < 0.5  # landed back at home (the mission's touchdown)
+            assert pos.relative_altitude_m == pytest.approx(0.0, abs=0.2)
+        finally:
+            sdk.destroy()
+
+
+def test_mavproxy_loads_arms_starts_and_lists_the_mission(tmp_path):
+    exe = shutil.which("mavproxy.py", path=os.path.dirname(sys.executable))
+    if exe is None:
+        pytest.skip("mavproxy.py not installed")
+    (inst,) = free_instances(1)
+    wp = ROOT / "missions" / "takeoff_spiral_cruise_land.waypoints"
+    _home, items = load_mission_file(wp)
+    with processes(tmp_path) as procs:
+        _start_stack(procs, inst)
+        mp = subprocess.Popen([exe, f"--master=udpin:127.0.0.1:{14540 + inst}", f"--state-basedir={tmp_path}",
+                               ], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True, start_new_session=True, cwd=tmp_path)
+        out = ""
+        try:
+            time.sleep(4.0)  # heartbeat seen, MAVFTP attempt timed out
+            for cmd, pause in ((f"wp load {wp}", 4.0), ("arm throttle", 2.0), ("mode AUTO", 15.0),
+                               ("wp list", 4.0)):
+                mp.stdin.write(cmd + "\n")
+                mp.stdin.flush()
+                time.sleep(pause)
+        finally:
+            mp.terminate()
+            try:
+                out, _ = mp.communicate(timeout=10)
+            except subprocess.TimeoutExpired:
+                mp.kill()
+                out, _ = mp.communicate()
+        ap_log = procs.log("autopilot")
+        assert f"mission accepted: {len(items)} items" in ap_log, out
+        assert "armed" in ap_log
+        assert "mode MISSION" in ap_log or "mode TAKEOFF" in ap_log, ap_log[-3000:]
+        assert f"Saved {len(items) + 1} waypoints" in out  # the home line + every item came back
+        assert "Traceback" not in ap_log
