@@ -40,7 +40,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed for state-source noise")
     p.add_argument("--no-zenoh", action="store_true", help="do not open a Zenoh session")
     p.add_argument("--summary", type=Path, default=None, help="write the flight summary JSON here on exit")
-    p.add_argument("--signing-key", type=Path, default=None, help="MAVLink 2 signing key file (32 bytes or hex)")
+    p.add_argument("--signing-key", type=Path, default=None,
+                   help="MAVLink 2 signing key file (32 bytes, 64 hex digits, or a passphrase as MAVProxy uses)")
+    p.add_argument("--allow-unsigned", type=_hostport, action="append", default=None, metavar="HOST:PORT",
+                   help="with --signing-key: accept unsigned messages from this ground peer (e.g. a local MAVSDK)")
     from autopilot.zenoh_config import add_zenoh_args
 
     add_zenoh_args(p)
@@ -58,13 +61,13 @@ def main(argv: list[str] | None = None) -> int:
                           ground_bind=args.ground_bind, gcs_targets=tuple(args.gcs) if args.gcs else None,
                           hil_timeout_s=args.hil_timeout_s, state_source=src, zenoh=not args.no_zenoh,
                           zenoh_args=args, summary_path=args.summary, exit_when_done=args.exit_when_done,
-                          signing_key=args.signing_key)
+                          signing_key=args.signing_key, allow_unsigned=tuple(args.allow_unsigned or ()))
     from autopilot.app import Autopilot
     from autopilot.links import LinkError
 
     try:
         ap = Autopilot(cfg)
-    except (LinkError, ValueError) as exc:
+    except (LinkError, ValueError, OSError) as exc:
         print(f"marscoax-autopilot: error: {exc}", file=sys.stderr)
         return 1
     ap.install_signal_handlers()

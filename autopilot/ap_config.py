@@ -41,6 +41,7 @@ class AutopilotConfig:
     summary_path: Path | None = None     # write the flight summary JSON here on exit
     exit_when_done: bool = False         # paper mode: exit after the reference ends
     signing_key: Path | None = None
+    allow_unsigned: tuple[tuple[str, int], ...] = ()  # ground peers trusted without signatures
 
     @property
     def sysid(self) -> int:

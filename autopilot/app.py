@@ -28,6 +28,7 @@ from autopilot.hil_decode import state_from_odometry  # noqa: E402
 from autopilot.links import GroundLink, HilLink  # noqa: E402
 from autopilot.records import Reference, TrackingError, VehicleState  # noqa: E402
 from autopilot.reference import CircleReference, H3Reference  # noqa: E402
+from autopilot.signing import GroundSigning  # noqa: E402
 from autopilot.state_source import StateSource  # noqa: E402
 from autopilot.supervisor import Supervisor  # noqa: E402
 
@@ -88,8 +89,17 @@ class Autopilot:
 
             def tap_gcs(direction: str, raw: bytes) -> None:
                 bridge.tap(self.t_us, "gcs", direction, raw)
+        self.signing: GroundSigning | None = None
+        codec = before = None
+        if cfg.signing_key is not None:
+            self.signing = GroundSigning(cfg.signing_key, self.sysid, AUTOPILOT_COMPONENT_ID,
+                                         frozenset(cfg.allow_unsigned))
+            codec, before = self.signing.mav, self.signing.set_sender
         self.hil = HilLink(cfg.sim_addr, self.sysid, AUTOPILOT_COMPONENT_ID, tap_hil)
-        self.ground = GroundLink(cfg.ground_addr, list(cfg.targets), self.sysid, AUTOPILOT_COMPONENT_ID, tap_gcs)
+        self.ground = GroundLink(cfg.ground_addr, list(cfg.targets), self.sysid, AUTOPILOT_COMPONENT_ID, tap_gcs,
+                                 codec=codec, before_decode=before)
+        self._reported_rejects = 0
+        self._next_reject_report = 0.0
         base = ControllerConfig.preset(cfg.preset)
         self.controller = FlatnessController(base)
         self.sup = Supervisor(self.sysid, AUTOPILOT_COMPONENT_ID, base, cfg.preset,
@@ -164,6 +174,7 @@ class Autopilot:
             "touchdowns": self.sup.touchdowns, "mode": self.sup.status.mode.name,
             "hil_link": _link_dict(self.hil), "ground_link": _link_dict(self.ground),
             "zenoh": self.bridge.stats() if self.bridge is not None else None,
+            "signing": self.signing.counters() if self.signing is not None else None,
         }
 
     # -------------------------------------------------------------- HIL link
@@ -283,6 +294,14 @@ class Autopilot:
                 sup.handle_ground(msg, now, addr)
         gs = ground.stats
         sup.on_link_counters(gs.rx_messages, gs.rx_seq_gaps, gs.rx_rejected)
+        if self.signing is not None:
+            self.signing.maybe_save(now)
+            rejected = self.signing.rejected + self.signing.counters()["badsig"]
+            if rejected > self._reported_rejects and now >= self._next_reject_report:
+                self._next_reject_report = now + 5.0
+                self.say(f"signing: rejected {rejected - self._reported_rejects} unsigned/bad msgs",
+                         mavlink2.MAV_SEVERITY_WARNING)
+                self._reported_rejects = rejected
         sup.tick(now, self.hil_alive)
         for msg, dest in sup.drain():
             ground.send(msg, dest)  # type: ignore[arg-type]
@@ -348,6 +367,8 @@ class Autopilot:
             self.cfg.summary_path.write_text(text + "\n")
         if self.bridge is not None:
             self.bridge.close()
+        if self.signing is not None:
+            self.signing.maybe_save(time.monotonic(), force=True)
         self.hil.close()
         self.ground.close()
 

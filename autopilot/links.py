@@ -54,7 +54,8 @@ class LinkStats:
 class UdpMavlink:
     """A UDP socket with a MAVLink 2 codec of our system/component."""
 
-    def __init__(self, name: str, bind: Addr, sysid: int, compid: int, tap: Tap | None = None) -> None:
+    def __init__(self, name: str, bind: Addr, sysid: int, compid: int, tap: Tap | None = None,
+                 codec: Any = None, before_decode: Callable[[Addr], None] | None = None) -> None:
         self.name = name
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
@@ -65,8 +66,10 @@ class UdpMavlink:
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.sock.setblocking(False)
         self._timeout_s = 0.0
-        self.mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
-        self.parser = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        # A signing codec (autopilot.signing) both signs what we send and checks what we get.
+        self.mav = codec if codec is not None else mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.parser = codec if codec is not None else mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.before_decode = before_decode
         self.stats = LinkStats()
         self.tap = tap
 
@@ -98,6 +101,8 @@ class UdpMavlink:
         st = self.stats
         st.rx_datagrams += 1
         st.last_rx_wall_s = time.monotonic()
+        if self.before_decode is not None:
+            self.before_decode(addr)
         msgs, raws, bad = decode_datagram(self.parser, data)
         st.rx_rejected += bad
         st.rx_messages += len(msgs)
@@ -137,8 +142,9 @@ class GroundLink(UdpMavlink):
 
     PEER_EXPIRY_S = 10.0
 
-    def __init__(self, bind: Addr, targets: list[Addr], sysid: int, compid: int, tap: Tap | None = None) -> None:
-        super().__init__("ground", bind, sysid, compid, tap)
+    def __init__(self, bind: Addr, targets: list[Addr], sysid: int, compid: int, tap: Tap | None = None,
+                 codec: Any = None, before_decode: Callable[[Addr], None] | None = None) -> None:
+        super().__init__("ground", bind, sysid, compid, tap, codec, before_decode)
         self.targets = list(targets)
         self.peers: dict[Addr, float] = {}
 

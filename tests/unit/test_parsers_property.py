@@ -1,0 +1,224 @@
+"""Property tests: hostile bytes and non-finite numbers never raise into the control loop.
+
+STYLE habit 8 ("bad input is counted and dropped, never raised"), checked with hypothesis on
+the pure parts every datagram goes through: the stateless framer
+(:func:`autopilot.mavlink_frames.decode_datagram`), the HIL decoder, the controller's fault
+path and the mission validator. Frames are built with pymavlink's socket-free codec.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+from autopilot.controller import ControllerConfig, FlatnessController  # noqa: E402
+from autopilot.geo import JEZERO_HOME  # noqa: E402
+from autopilot.hil_decode import state_from_odometry  # noqa: E402
+from autopilot.mavlink_frames import decode_datagram  # noqa: E402
+from autopilot.records import MissionItem, VehicleState  # noqa: E402
+from autopilot.reference import H3Reference  # noqa: E402
+
+SETTINGS = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+any_float = st.floats(allow_nan=True, allow_infinity=True, width=32)
+finite_float = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False, width=32)
+u8 = st.integers(0, 255)
+KINDS = ("odometry", "actuators", "heartbeat", "command", "statustext", "param_set")
+
+
+def _parser() -> mavlink2.MAVLink:
+    return mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+
+
+@st.composite
+def frames(draw: st.DrawFn, floats: st.SearchStrategy[float] = finite_float, kinds: tuple[str, ...] = KINDS
+           ) -> bytes:
+    """One valid MAVLink 2 frame of a message type the stack exchanges, random contents."""
+    enc = mavlink2.MAVLink(None, srcSystem=draw(u8), srcComponent=draw(u8))
+    enc.seq = draw(u8)
+    kind = draw(st.sampled_from(kinds))
+    f = lambda: draw(floats)  # noqa: E731 - a short local draw helper
+    if kind == "odometry":
+        msg = enc.odometry_encode(draw(st.integers(0, 2**64 - 1)), 1, 12, f(), f(), f(), [f(), f(), f(), f()],
+                                  f(), f(), f(), f(), f(), f(), [f()] * 21, [f()] * 21)
+    elif kind == "actuators":
+        msg = enc.hil_actuator_controls_encode(draw(st.integers(0, 2**64 - 1)), [f() for _ in range(16)],
+                                               draw(u8), draw(st.integers(0, 2**64 - 1)))
+    elif kind == "heartbeat":
+        msg = enc.heartbeat_encode(draw(u8), draw(u8), draw(u8), draw(st.integers(0, 2**32 - 1)), draw(u8))
+    elif kind == "command":
+        msg = enc.command_long_encode(draw(u8), draw(u8), draw(st.integers(0, 65535)), draw(u8),
+                                      f(), f(), f(), f(), f(), f(), f())
+    elif kind == "statustext":
+        msg = enc.statustext_encode(draw(u8), draw(st.binary(max_size=50)))
+    else:
+        msg = enc.param_set_encode(draw(u8), draw(u8), draw(st.binary(max_size=16)), f(), draw(st.integers(1, 10)))
+    return bytes(msg.pack(enc))
+
+
+# --------------------------------------------------------------------- framing
+@SETTINGS
+@given(st.binary(max_size=600))
+def test_arbitrary_bytes_never_raise_and_are_counted(data: bytes) -> None:
+    msgs, raws, bad = decode_datagram(_parser(), data)
+    assert len(msgs) == len(raws)
+    assert sum(len(r) for r in raws) <= len(data)
+    if not msgs and data:
+        assert bad == 1  # one garbage run: a datagram with no frame counts exactly once
+
+
+@SETTINGS
+@given(frames(any_float))
+def test_valid_frames_with_nan_inf_fields_decode(frame: bytes) -> None:
+    msgs, raws, bad = decode_datagram(_parser(), frame)
+    assert raws == [frame] and bad == 0
+
+
+@SETTINGS
+@given(frames(), st.data())
+def test_truncated_frames_are_rejected(frame: bytes, data: st.DataObject) -> None:
+    cut = data.draw(st.integers(1, len(frame) - 1))
+    msgs, raws, bad = decode_datagram(_parser(), frame[:cut])
+    assert msgs == [] and bad == 1
+
+
+@SETTINGS
+@given(frames(), st.data())
+def test_single_bit_flips_are_rejected(frame: bytes, data: st.DataObject) -> None:
+    pos = data.draw(st.integers(0, len(frame) - 1))
+    bit = data.draw(st.integers(0, 7))
+    flipped = bytearray(frame)
+    flipped[pos] ^= 1 << bit
+    msgs, raws, bad = decode_datagram(_parser(), bytes(flipped))
+    # CRC-16/MCRF4XX catches every single-bit error of the covered bytes; a flipped magic
+    # byte makes the whole datagram garbage; a flipped signed flag makes it "truncated".
+    assert frame not in raws
+    assert msgs == [] and bad == 1
+
+
+@SETTINGS
+@given(frames(), u8)
+def test_wrong_length_byte_is_rejected(frame: bytes, new_len: int) -> None:
+    assume(new_len != frame[1])
+    bad_frame = frame[:1] + bytes([new_len]) + frame[2:]
+    msgs, raws, bad = decode_datagram(_parser(), bad_frame)
+    assert msgs == [] and bad == 1
+
+
+@st.composite
+def mixed_datagrams(draw: st.DrawFn) -> tuple[bytes, list[bytes], int]:
+    """Intact frames separated by garbage runs (random bytes, or truncated/corrupted frames)."""
+    parts: list[bytes] = []
+    intact: list[bytes] = []
+    garbage_runs = 0
+    for _ in range(draw(st.integers(1, 5))):
+        if draw(st.booleans()):
+            g = draw(st.one_of(
+                st.binary(min_size=1, max_size=40),
+                frames().map(lambda b: b[: max(1, len(b) // 2)]),           # a truncated frame
+                frames().map(lambda b: b[:-1] + bytes([b[-1] ^ 0x5A])),     # a bad CRC
+                st.just(bytes([0xFD, 0xFF, 0x00])),                         # claims 255 bytes
+            ))
+            parts.append(g)
+            garbage_runs += 1
+        f = draw(frames())
+        parts.append(f)
+        intact.append(f)
+    if draw(st.booleans()):
+        parts.append(draw(st.binary(min_size=1, max_size=40)))
+        garbage_runs += 1
+    return b"".join(parts), intact, garbage_runs
+
+
+@SETTINGS
+@given(mixed_datagrams())
+def test_every_intact_frame_behind_garbage_is_returned(case: tuple[bytes, list[bytes], int]) -> None:
+    data, intact, garbage_runs = case
+    msgs, raws, bad = decode_datagram(_parser(), data)
+    # intact frames come back in order (a garbage run could only hide one by containing a
+    # spurious frame that passes CRC-16 and the CRC_EXTRA of a known message: ~2^-16 per try)
+    it = iter(raws)
+    assert all(any(r == f for r in it) for f in intact), "an intact frame was lost"
+    assert len(raws) == len(intact)
+    assert 1 <= bad <= garbage_runs or (bad == 0 and garbage_runs == 0)
+
+
+# ------------------------------------------------------------------ HIL decode
+@SETTINGS
+@given(frames(any_float, kinds=("odometry",)))
+def test_state_from_odometry_with_nan_inf_never_raises(frame: bytes) -> None:
+    msgs, _raws, _bad = decode_datagram(_parser(), frame)
+    state = state_from_odometry(msgs[0])
+    assert isinstance(state, VehicleState)
+
+
+@SETTINGS
+@given(st.lists(any_float, min_size=4, max_size=4), st.lists(any_float, min_size=9, max_size=9))
+def test_state_from_odometry_all_field_combinations(q: list[float], rest: list[float]) -> None:
+    enc = mavlink2.MAVLink(None, srcSystem=1, srcComponent=200)
+    msg = enc.odometry_encode(0, 1, 12, rest[0], rest[1], rest[2], q, rest[3], rest[4], rest[5],
+                              rest[6], rest[7], rest[8], [math.nan] * 21, [math.nan] * 21)
+    decoded = _parser().decode(bytearray(msg.pack(enc)))
+    state_from_odometry(decoded)
+
+
+# ------------------------------------------------------------------ controller
+bad_angle = st.one_of(st.floats(min_value=math.pi / 2, max_value=1e6), st.floats(max_value=-math.pi / 2,
+                                                                                  min_value=-1e6))
+state_float = st.one_of(st.floats(min_value=-50, max_value=50), st.just(math.nan), st.just(math.inf),
+                        st.just(-math.inf), st.floats(allow_nan=True, allow_infinity=True))
+
+
+@st.composite
+def hostile_states(draw: st.DrawFn) -> VehicleState:
+    v = [draw(st.floats(min_value=-5, max_value=5)) for _ in range(12)]
+    if draw(st.booleans()):
+        for i in draw(st.lists(st.integers(0, 11), min_size=1, max_size=12)):
+            v[i] = draw(state_float)
+    else:
+        idx = draw(st.sampled_from([6, 7]))  # phi or theta at or past 90 degrees
+        v[idx] = draw(bad_angle)
+    return VehicleState(draw(st.floats(min_value=0, max_value=50)), (v[0], v[1], v[2]), (v[3], v[4], v[5]),
+                        (v[6], v[7], v[8]), (v[9], v[10], v[11]))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(hostile_states(), min_size=1, max_size=8), st.sampled_from(["paper", "tuned"]))
+def test_controller_never_outputs_nan(states: list[VehicleState], preset: str) -> None:
+    ref = H3Reference()
+    ctl = FlatnessController(ControllerConfig.preset(preset))
+    good = VehicleState(0.0, (3.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    ctl.reset(good)
+    # a healthy step, the hostile ones, then healthy again: output finite throughout
+    for k, s in enumerate([good, *states, good]):
+        u = ctl.update(s, ref.sample(0.004 * k), 0.004)
+        assert len(u) == 4 and all(math.isfinite(c) for c in u), (s, u)
+
+
+# ------------------------------------------------------------------ missions
+i32 = st.integers(-(2**31), 2**31 - 1)
+mission_items = st.builds(
+    MissionItem, seq=st.integers(0, 65535), frame=st.integers(0, 255),
+    command=st.one_of(st.sampled_from([16, 18, 19, 20, 21, 22, 93, 178]), st.integers(0, 65535)),
+    param1=any_float, param2=any_float, param3=any_float, param4=any_float, x=i32, y=i32, z=any_float,
+    current=u8, autocontinue=u8, mission_type=st.one_of(st.just(0), u8))
+
+
+@SETTINGS
+@given(st.lists(mission_items, max_size=8), st.booleans())
+def test_validate_mission_returns_a_mav_mission_result(items: list[MissionItem], renumber: bool) -> None:
+    from autopilot.mission import MissionLimits, MissionResult, validate_mission
+
+    if renumber:  # reach the per-item checks, not only the sequence check
+        items = [dataclasses.replace(it, seq=i) for i, it in enumerate(items)]
+    res = validate_mission(items, MissionLimits(), JEZERO_HOME)
+    assert res.result in {int(r) for r in MissionResult}
+    assert res.ok == (res.result == 0)
+    if not res.ok and res.seq is not None:
+        assert 0 <= res.seq < max(1, len(items)) or res.seq in {it.seq for it in items}
