@@ -1,0 +1,105 @@
+"""Ground-link loss failsafe on the real stack: a silent ground station makes the vehicle hold,
+then land (FS_GCS_ACTION = 3) with STATUSTEXTs; a returning ground station does not resume the
+mission. Also: every command gets exactly one COMMAND_ACK, and a parameter write takes effect."""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from autopilot.vehicle_status import FlightMode
+from gcs_tools.connection import connect
+from gcs_tools.mission_client import MissionClient
+from gcs_tools.plan_files import load_mission_file
+from gcs_tools.vehicle_cli import command_long
+from tests.integration.harness import free_instances, processes
+
+pytestmark = pytest.mark.slow
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _set_param(conn, name: str, value: float, ptype: int = 9) -> float:
+    conn.mav.param_set_send(conn.target_system, 1, name.encode(), value, ptype)
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline:
+        m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.2)
+        if m is not None and m.param_id == name:
+            return m.param_value
+    raise AssertionError(f"no PARAM_VALUE for {name}")
+
+
+def _collect(conn, seconds: float, heartbeat: bool) -> tuple[list[str], list[int]]:
+    texts, modes = [], []
+    end = time.monotonic() + seconds
+    next_hb = 0.0
+    while time.monotonic() < end:
+        if heartbeat and time.monotonic() >= next_hb:
+            conn.mav.heartbeat_send(6, 8, 0, 0, 0)
+            next_hb = time.monotonic() + 0.5
+        m = conn.recv_match(type=["STATUSTEXT", "HEARTBEAT"], blocking=True, timeout=0.1)
+        if m is None or m.get_srcSystem() != conn.target_system or m.get_srcComponent() != 1:
+            continue
+        if m.get_type() == "STATUSTEXT":
+            texts.append(str(m.text))
+        else:
+            modes.append(m.custom_mode)
+    return texts, modes
+
+
+def test_ground_link_loss_holds_then_lands_and_does_not_resume(tmp_path):
+    (inst,) = free_instances(1)
+    _home, items = load_mission_file(ROOT / "missions" / "takeoff_spiral_cruise_land.plan")
+    with processes(tmp_path) as procs:
+        procs.start("sitl", ["-m", "sitl", "--instance", str(inst), "--realtime", "--speed", "4"])
+        procs.start("autopilot", ["-m", "autopilot", "--instance", str(inst), "--no-zenoh"])
+        conn = connect(f"udpout:127.0.0.1:{18570 + inst}", 15.0)
+        assert _set_param(conn, "FS_GCS_TIMEOUT", 1.0) == pytest.approx(1.0)
+        # a bad value is refused: the vehicle answers with the value it keeps
+        assert _set_param(conn, "FS_GCS_TIMEOUT", -5.0) == pytest.approx(1.0)
+        MissionClient(conn).upload(items)
+        _collect(conn, 1.0, heartbeat=True)
+        assert command_long(conn, 400, (1.0,)).accepted
+        assert command_long(conn, 300, (0.0, 0.0)).accepted
+        texts, _ = _collect(conn, 6.0, heartbeat=True)      # 24 s of flight at x4: well into the mission
+        assert not any("failsafe" in t for t in texts)
+        texts, modes = _collect(conn, 4.0, heartbeat=False)  # ground station silent
+        joined = " | ".join(texts)
+        assert "failsafe: ground link lost" in joined and "holding" in joined, joined
+        assert "still lost, RTL" in joined, joined            # FS_GCS_ACTION default 2 = RTL
+        assert FlightMode.from_custom_mode(modes[-1]) in (FlightMode.RTL, FlightMode.LAND, FlightMode.IDLE)
+        texts, modes = _collect(conn, 3.0, heartbeat=True)   # back: no silent resume
+        assert any("ground link regained" in t for t in texts), texts
+        assert all(FlightMode.from_custom_mode(m) is not FlightMode.MISSION for m in modes)
+        conn.close()
+
+
+def test_every_command_gets_exactly_one_ack(tmp_path):
+    (inst,) = free_instances(1)
+    with processes(tmp_path) as procs:
+        procs.start("sitl", ["-m", "sitl", "--instance", str(inst)])
+        procs.start("autopilot", ["-m", "autopilot", "--instance", str(inst), "--no-zenoh"])
+        conn = connect(f"udpout:127.0.0.1:{18570 + inst}", 15.0)
+        time.sleep(1.5)
+        sent = [(400, (1.0,)), (400, (0.0,)), (21, ()), (31000, ()), (512, (242.0,)), (410, ()),
+                (511, (30.0, 200000.0)), (300, ())]
+        for cmd, params in sent:
+            p = list(params) + [0.0] * (7 - len(params))
+            conn.mav.command_long_send(conn.target_system, 1, cmd, 0, *p)
+        acks: dict[int, int] = {}
+        results: dict[int, int] = {}
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end:
+            m = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.1)
+            if m is not None:
+                acks[m.command] = acks.get(m.command, 0) + 1
+                results.setdefault(m.command, m.result)
+        assert acks == {400: 2, 21: 1, 31000: 1, 512: 1, 410: 1, 511: 1, 300: 1}
+        assert results[31000] == 3     # MAV_RESULT_UNSUPPORTED
+        assert results[21] == 4        # land while on the ground: FAILED
+        assert results[300] == 4       # no mission uploaded: FAILED
+        conn.close()
