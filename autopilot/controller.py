@@ -107,13 +107,16 @@ class ControllerConfig:
         their defaults (tau_derivs 'lumped', chain 'feso', measured best at 250 Hz).
         'paper_h1': the same with l_41 = 3125 (H1 rule, all position-observer poles at -5).
         'tuned': observer gains only, controller gains unchanged: H1 rule with
-        omega_1 = omega_2 = 10 rad/s (all linear poles at -10) and the fractional gains
-        at 0.1 x Tables H2/H3. Why: with one exponent alpha = 0.5 on every line the
-        FESO is not homogeneous, and near zero error its fractional terms sustain a limit
-        cycle (constant p5 = 0.7, stable chain: |p5_hat - p5| keeps swinging by 0.21 with
-        Table H2, independent of dt; the amplitude scales with l_i2^2, 0.0021 at 0.1 x);
-        Table H2's fractional limit polynomial s^5 + 1.5 s^4 + ... + 5.5 is not even
-        Hurwitz (roots +0.62 +- 1.29j). The faster linear part cuts the gust-estimation lag.
+        omega_1 = omega_2 = 10 rad/s (all linear poles at -10) and fractional gains
+        proportional to the linear ones, l_i2 = 0.01 l_i1. Why: with one exponent alpha = 0.5
+        on every line the FESO is not homogeneous, and near zero error its fractional terms
+        dominate; with Table H2's l_i2 their limiting polynomial 1.5 s^4 + ... + 5.5 is not
+        Hurwitz (roots +0.32 +- 1.32j) and the observer limit-cycles (|p5_hat - p5| swings by
+        0.21 at 2.5 rad/s whatever dt). With l_i2 proportional to l_i1 the loop polynomial
+        stays Hurwitz for every equivalent gain of the fractional term (docs/convergence.md,
+        ``feso_analysis.unstable_gain_band`` = None), so the error settles. The faster linear
+        part cuts the gust-estimation lag; 0.01 keeps the finite-time term a small correction
+        (0.03 / 0.06 fly slightly worse, measured, not tuned toward any paper number).
         """
         if name == "paper":
             return ControllerConfig()
@@ -122,14 +125,14 @@ class ControllerConfig:
         if name == "tuned":
             return ControllerConfig(
                 pos_l_lin=fe.h1_position_gains(TUNED_OMEGA_RADPS),
-                pos_l_frac=tuple(TUNED_FRAC_SCALE * v for v in fe.TABLE_H2_L_FRAC),
+                pos_l_frac=tuple(TUNED_FRAC_RATIO * v for v in fe.h1_position_gains(TUNED_OMEGA_RADPS)),
                 alt_l_lin=fe.h1_altitude_gains(TUNED_OMEGA_RADPS),
-                alt_l_frac=tuple(TUNED_FRAC_SCALE * v for v in fe.TABLE_H3_L_FRAC))
+                alt_l_frac=tuple(TUNED_FRAC_RATIO * v for v in fe.h1_altitude_gains(TUNED_OMEGA_RADPS)))
         raise ValueError(f"unknown preset {name!r} (paper, paper_h1, tuned)")
 
 
 TUNED_OMEGA_RADPS = 10.0
-TUNED_FRAC_SCALE = 0.1
+TUNED_FRAC_RATIO = 0.01  # l_i2 / l_i1 of the 'tuned' preset
 PRESETS = ("paper", "paper_h1", "tuned")
 
 
