@@ -326,8 +326,9 @@ def fly(procs: Procs, instance: int, tag: str, hostile: dict[str, Hostile] | Non
     wall_s = time.monotonic() - t0
     sm = SIM_LINE.search(procs.log(f"sitl-{tag}"))
     assert sm is not None, "sim printed no counters"
-    sim_c = dict(zip(("t_s", "frames", "resends", "rx", "rejected", "foreign", "stale"),
-                     (float(sm.group(1)), *(int(g) for g in sm.groups()[1:])), strict=True))
+    sim_c: dict[str, float] = dict(zip(("t_s", "frames", "resends", "rx", "rejected", "foreign", "stale"),
+                                       (float(sm.group(1)), *(int(g) for g in sm.groups()[1:])), strict=True))
+    sim_c["peer_changes"] = procs.log(f"sitl-{tag}").count("autopilot now at")
     return {"summary": json.loads(summary_path.read_text()), "sim": sim_c, "send": rep, "wall_s": wall_s,
             "logs": {n: procs.log(n) for n in (f"sitl-{tag}", f"autopilot-{tag}")}}
 

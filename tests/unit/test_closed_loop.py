@@ -1,7 +1,7 @@
 """Closed loop: plant + controller + reference + gust (gcs_tools.cosim), H.3 and H.5.
 
 IAE bounds come from our measured values (1000/250, preset 'paper' 21.04 m s,
-'tuned' 12.66 m s; H.5 paper 11.81 m s); a deliberate change of the controller must
+'tuned' 12.59 m s; H.5 paper 11.81 m s); a deliberate change of the controller must
 re-measure them. The paper reports 17.4885 for H.3; we do not tune toward it.
 """
 

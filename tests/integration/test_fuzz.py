@@ -1,0 +1,104 @@
+"""Hostile datagrams on both links during a lockstep H.3 flight change nothing and are all counted.
+
+The fuzzer and the accounting live in ``benchmarks/fuzz.py`` (the benchmark prints the same
+figures at any volume). Every hostile datagram holds at most one frame, so it must show up as
+exactly one count at its receiver (see docs/reliability.md, "Accounting"):
+
+* sim HIL port:        rejected + foreign (+ stale for replayed actuators) == received
+* autopilot HIL port:  rx_rejected + rx_foreign == received
+* autopilot ground:    rx_rejected == malformed received, rx_messages == valid received
+
+"received" = sent - kernel drops of that socket (``/proc/net/udp``); the sender paces on the
+receive queue so drops are normally 0. Lockstep makes the flight deterministic, so the IAE of
+the fuzzed flight must equal the clean flight's exactly (the issue asks for 1 %).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from benchmarks.fuzz import REPLAYS, account, build_hostile, fly, traceback_free
+from tests.integration.harness import free_instances, processes
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def clean_flight() -> dict:
+    (inst,) = free_instances(1)
+    with processes() as procs:
+        out = fly(procs, inst, "clean")
+    assert out["summary"]["flight_steps"] == 12500
+    return out
+
+
+def _check_flight_unchanged(clean: dict, fuzzed: dict) -> None:
+    s0, s1 = clean["summary"], fuzzed["summary"]
+    assert traceback_free(fuzzed["logs"]), "a traceback in a log"
+    assert s1["flight_steps"] == s0["flight_steps"] == 12500
+    assert s1["controller_faults"] == 0
+    assert s1["sim_restarts"] == 0
+    assert s1["iae_m_s"] == pytest.approx(s0["iae_m_s"], rel=0.01)
+    # lockstep: the hostile traffic only costs wall time, so the numbers are bit-identical
+    for key in ("iae_m_s", "iae_x_m_s", "iae_y_m_s", "iae_z_m_s", "max_tilt_deg"):
+        assert s1[key] == s0[key], key
+
+
+def _check_accounting(clean: dict, fuzzed: dict) -> dict:
+    acc = account(clean, fuzzed)
+    for target, a in acc.items():
+        assert a["received"] == a["sent"] - max(0, a["kernel_drops"]), target
+        assert a["kernel_drops"] >= 0, f"{target}: socket closed before the fuzzer finished"
+        # every received hostile datagram is counted once (more is fine only if the kernel
+        # dropped some and we cannot tell which kind)
+        assert a["counted"] >= a["received"], (target, a)
+        if a["kernel_drops"] == 0:
+            assert a["rejected"] == a.get("sent_malformed", 0), (target, a)
+    sim, hil, gnd = acc["sim"], acc["ap_hil"], acc["ground"]
+    if hil["kernel_drops"] == 0:
+        assert hil["foreign"] == hil.get("sent_foreign", 0)
+    if gnd["kernel_drops"] == 0:
+        assert gnd["accepted"] == gnd.get("sent_valid", 0)
+    if sim["kernel_drops"] == 0:
+        assert sim["foreign"] == sim.get("sent_foreign", 0)
+    return acc
+
+
+def test_100k_hostile_datagrams_on_both_links_change_nothing(clean_flight: dict) -> None:
+    (inst,) = free_instances(1)
+    hostile = build_hostile(inst + 1, 100_000, seed=1)
+    with processes() as procs:
+        fuzzed = fly(procs, inst, "fuzz", hostile)
+    rep = fuzzed["send"]
+    assert rep is not None and rep.complete, "the flight ended before the fuzzer sent everything"
+    assert sum(rep.sent.values()) >= 100_000
+    _check_flight_unchanged(clean_flight, fuzzed)
+    acc = _check_accounting(clean_flight, fuzzed)
+    print("fuzz accounting:", acc, "wall s:", fuzzed["wall_s"])
+
+
+_KNOWN_BROKEN = {
+    "ap_replayed_odometry": "autopilot accepts HIL frames from any address: an old ODOMETRY of its sysid "
+                            "reads as a simulator restart and disarms (app.py control_step)",
+    "ap_nan_odometry": "a NaN ODOMETRY of its sysid from any address disarms, and its NaN state crashes "
+                       "telemetry.global_position_int (int(round(nan)))",
+}
+
+
+@pytest.mark.parametrize("kind", [
+    pytest.param(k, marks=pytest.mark.xfail(strict=True, reason=_KNOWN_BROKEN[k])) if k in _KNOWN_BROKEN else k
+    for k in REPLAYS])
+def test_right_sysid_frames_from_a_foreign_address(clean_flight: dict, kind: str) -> None:
+    """Replays of the right sysid, sent from the fuzzer's own address (not the peer's)."""
+    (inst,) = free_instances(1)
+    hostile = build_hostile(inst + 1, 30_000, seed=2, replay=kind)
+    with processes() as procs:
+        fuzzed = fly(procs, inst, f"replay-{kind}", hostile)
+    rep = fuzzed["send"]
+    assert rep is not None and rep.complete
+    _check_flight_unchanged(clean_flight, fuzzed)
+    acc = _check_accounting(clean_flight, fuzzed)
+    target = "sim" if kind.startswith("sim") else "ap_hil"
+    assert acc[target]["sent_replay"] > 1000
+    if kind == "sim_stale_actuators" and acc["sim"]["kernel_drops"] == 0:
+        assert acc["sim"]["stale"] >= acc["sim"]["sent_replay"]
