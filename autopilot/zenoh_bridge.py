@@ -189,6 +189,7 @@ class ZenohBridge:
         self._publish_errors = 0
         self._seq: dict[str, int] = {}
         self._stop = threading.Event()
+        self._wake = threading.Event()
         self._thread: threading.Thread | None = None
         self._drain_lock = threading.Lock()
         self._publishers: dict[str, Any] = {}
@@ -218,6 +219,7 @@ class ZenohBridge:
         q = self._json
         if len(q) < self._queue_len:
             q.append((topic, t_us, data))
+            self._wake.set()  # low-rate telemetry goes out at once, not at the next batch tick
         else:
             self._dropped["json"] += 1
 
@@ -258,11 +260,12 @@ class ZenohBridge:
         """Stop the thread, flush what is queued, undeclare, close an owned session."""
         if self._thread is not None:
             self._stop.set()
+            self._wake.set()
             self._thread.join()
             self._thread = None
         if self._session is not None:
             self.drain()
-            for entity in (self._queryable, self._token, *self._publishers.values()):
+            for entity in (self._queryable, self._token, *self._watchers, *self._publishers.values()):
                 if entity is not None:
                     try:
                         entity.undeclare()
@@ -317,7 +320,12 @@ class ZenohBridge:
 
     # ---- background -----------------------------------------------------------------------
     def _run(self) -> None:
-        while not self._stop.wait(self._period_s):
+        # Batches (frames, records) every period_s; JSON telemetry wakes the thread early.
+        while not self._stop.is_set():
+            self._wake.wait(self._period_s)
+            self._wake.clear()
+            if self._stop.is_set():
+                break
             self.drain()
 
     def drain(self) -> None:
