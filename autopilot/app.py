@@ -37,6 +37,7 @@ LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS.flags bit 0: lockstep (as PX4 sets it
 ZERO16 = [0.0] * 16
 GROUND_PERIOD_S = 0.005  # service the ground link at least this often (wall)
 ZENOH_PERIOD_S = 0.05    # live JSON telemetry on Zenoh (wall)
+HIL_SPIN_S = 0.0005      # poll the HIL socket this long before sleeping (lockstep answers come fast)
 # Layout of the 'controller' record (MCAP /controller): the state and reference the
 # controller used at this step, the step length counted into the IAE (0 when the step
 # is not part of the scored flight), then ControllerRecord.FIELDS.
@@ -342,7 +343,7 @@ class Autopilot:
         hil = self.hil
         try:
             while not self.stop:
-                r = hil.recv(GROUND_PERIOD_S)
+                r = hil.recv(GROUND_PERIOD_S, HIL_SPIN_S if self.hil_alive else 0.0)
                 if r is not None:
                     for msg in r[0]:
                         if msg.get_srcSystem() == self.sysid:

@@ -87,13 +87,34 @@ class UdpMavlink:
         except OSError:
             self.stats.tx_errors += 1
 
-    def recv(self, timeout_s: float) -> tuple[list[Any], list[bytes], Addr] | None:
-        """One datagram decoded (None when nothing arrived within ``timeout_s``)."""
-        if timeout_s != self._timeout_s:  # settimeout is a syscall-free but not free call; skip repeats
+    def _set_timeout(self, timeout_s: float) -> None:
+        if timeout_s != self._timeout_s:  # settimeout is cheap but not free: skip repeats
             self.sock.settimeout(timeout_s if timeout_s > 0 else 0.0)
             self._timeout_s = timeout_s
+
+    def recv(self, timeout_s: float, spin_s: float = 0.0) -> tuple[list[Any], list[bytes], Addr] | None:
+        """One datagram decoded (None when nothing arrived within ``timeout_s``).
+
+        ``spin_s`` > 0 polls without sleeping for that long first: in lockstep the answer
+        comes within ~100 µs, and waking a sleeping process (an idle vCPU) costs more than that.
+        """
+        sock = self.sock
         try:
-            data, addr = self.sock.recvfrom(65535)
+            if spin_s > 0.0:
+                self._set_timeout(0.0)
+                end = time.perf_counter() + spin_s
+                while True:
+                    try:
+                        data, addr = sock.recvfrom(65535)
+                        break
+                    except BlockingIOError:
+                        if time.perf_counter() >= end:
+                            self._set_timeout(timeout_s)
+                            data, addr = sock.recvfrom(65535)
+                            break
+            else:
+                self._set_timeout(timeout_s)
+                data, addr = sock.recvfrom(65535)
         except (BlockingIOError, TimeoutError):
             return None
         except OSError:

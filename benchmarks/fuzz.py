@@ -45,7 +45,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from tests.integration.harness import Procs, free_instances, processes, wait_exit  # noqa: E402
+from tests.integration.harness import Procs, free_instances, processes  # noqa: E402
 
 NAN, INF = math.nan, math.inf
 TARGETS = ("sim", "ap_hil", "ground")
@@ -301,6 +301,24 @@ def _wait_for(procs: Procs, name: str, pattern: re.Pattern[str], timeout_s: floa
     raise AssertionError(f"{name}: no line matching {pattern.pattern!r} within {timeout_s}s")
 
 
+def _wait_both(ap: Any, sim: Any, timeout_s: float, grace_s: float = 5.0) -> None:
+    """Both must exit 0; once one has exited the other gets ``grace_s`` (a disarmed autopilot
+    never finishes its reference, a sim whose autopilot died waits forever in lockstep)."""
+    end = time.monotonic() + timeout_s
+    first_exit = None
+    while time.monotonic() < end:
+        rcs = (ap.poll(), sim.poll())
+        if None not in rcs:
+            break
+        if first_exit is None and any(rc is not None for rc in rcs):
+            first_exit = time.monotonic()
+        if first_exit is not None and time.monotonic() - first_exit > grace_s:
+            break
+        time.sleep(0.05)
+    assert ap.poll() == 0, f"autopilot did not exit cleanly (rc {ap.poll()})"
+    assert sim.poll() == 0, f"sim did not exit cleanly (rc {sim.poll()})"
+
+
 def fly(procs: Procs, instance: int, tag: str, hostile: dict[str, Hostile] | None = None,
         timeout_s: float = 120.0) -> dict[str, Any]:
     """One lockstep H.3 flight (optionally fuzzed). Returns summary, sim counters and send report."""
@@ -321,8 +339,7 @@ def fly(procs: Procs, instance: int, tag: str, hostile: dict[str, Hostile] | Non
         th.start()
         th.join(timeout_s)
         rep = box.get("r")
-    assert wait_exit(ap, timeout_s) == 0, "autopilot did not exit cleanly"
-    assert wait_exit(sim, 30) == 0, "sim did not exit cleanly"
+    _wait_both(ap, sim, timeout_s)
     wall_s = time.monotonic() - t0
     sm = SIM_LINE.search(procs.log(f"sitl-{tag}"))
     assert sm is not None, "sim printed no counters"

@@ -90,24 +90,38 @@ def per_step_costs(n: int = 4000) -> dict[str, float]:
             "mavlink_encode_us": t_enc / n * 1e6, "mavlink_decode_us": t_dec / n * 1e6}
 
 
-def udp_round_trip_us(n: int = 5000) -> float:
+def udp_round_trip_us(n: int = 5000, spin: bool = True) -> float:
+    """Loopback UDP ping-pong with a second process; ``spin`` polls without sleeping, as the
+    lockstep links do (a sleeping process on an idle vCPU wakes up tens of µs late)."""
     a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     a.bind(("127.0.0.1", 0))
+    a.setblocking(not spin)
     echo = subprocess.Popen([sys.executable, "-c", (
         "import socket,sys\n"
         "s=socket.socket(socket.AF_INET,socket.SOCK_DGRAM);s.bind(('127.0.0.1',0))\n"
+        f"s.setblocking({not spin})\n"
         "print(s.getsockname()[1],flush=True)\n"
-        "while True:\n d,a=s.recvfrom(2048)\n if d==b'q': break\n s.sendto(d,a)\n")],
+        "while True:\n"
+        " try:\n  d,a=s.recvfrom(2048)\n except BlockingIOError:\n  continue\n"
+        " if d==b'q': break\n s.sendto(d,a)\n")],
         stdout=subprocess.PIPE, text=True)
     port = int(echo.stdout.readline())
     payload = b"x" * 64
-    for _ in range(200):
+
+    def ping() -> None:
         a.sendto(payload, ("127.0.0.1", port))
-        a.recvfrom(2048)
+        while True:
+            try:
+                a.recvfrom(2048)
+                return
+            except BlockingIOError:
+                continue
+
+    for _ in range(200):
+        ping()
     t0 = time.perf_counter()
     for _ in range(n):
-        a.sendto(payload, ("127.0.0.1", port))
-        a.recvfrom(2048)
+        ping()
     rtt = (time.perf_counter() - t0) / n * 1e6
     a.sendto(b"q", ("127.0.0.1", port))
     echo.wait()
@@ -117,7 +131,8 @@ def udp_round_trip_us(n: int = 5000) -> float:
 def main() -> None:
     flight = two_process_flight()
     costs = per_step_costs()
-    rtt = udp_round_trip_us()
+    rtt = udp_round_trip_us(spin=True)
+    rtt_sleep = udp_round_trip_us(spin=False)
     steps = flight["control_steps"]
     step_us = flight["wall_s"] / steps * 1e6
     parts = sum(costs.values()) + rtt
@@ -129,7 +144,7 @@ def main() -> None:
     print("per-step cost split (measured in-process with the same code):")
     for k, v in costs.items():
         print(f"  {k:<20} {v:7.1f} us")
-    print(f"  {'udp_round_trip_us':<20} {rtt:7.1f} us")
+    print(f"  {'udp_round_trip_us':<20} {rtt:7.1f} us   (polling; {rtt_sleep:.1f} us when both sides sleep)")
     print(f"  {'sum of parts':<20} {parts:7.1f} us   (rest = loop/dispatch/telemetry: "
           f"{step_us - parts:.1f} us)")
     floor = 7.5 + 2 * 2.4 + 2 * 7.0

@@ -35,6 +35,7 @@ from sitl.simulator import World
 
 ARMED_FLAG = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
 ZERO_U = (0.0, 0.0, 0.0, 0.0)
+LOCKSTEP_SPIN_S = 0.0005  # poll this long for the actuator answer before sleeping
 
 
 @dataclass(slots=True)
@@ -93,6 +94,7 @@ class SimProcess:
         self._gps_every = max(1, cfg.hil_rate_hz // cfg.gps_rate_hz)
         self._step = 0
         self._last_heartbeat_wall = 0.0
+        self._timeout_s = -1.0
 
     # ----------------------------------------------------------------- output
     def say(self, text: str) -> None:
@@ -127,11 +129,31 @@ class SimProcess:
         return b"".join(parts)
 
     # ------------------------------------------------------------------ input
-    def _receive(self, timeout_s: float) -> None:
-        """Handle whatever arrives within ``timeout_s`` (0 = poll once)."""
-        self.sock.settimeout(timeout_s if timeout_s > 0 else 0.0)
+    def _set_timeout(self, timeout_s: float) -> None:
+        if timeout_s != self._timeout_s:
+            self.sock.settimeout(timeout_s if timeout_s > 0 else 0.0)
+            self._timeout_s = timeout_s
+
+    def _receive(self, timeout_s: float, spin_s: float = 0.0) -> None:
+        """Handle whatever arrives within ``timeout_s`` (0 = poll once). ``spin_s`` > 0 polls
+        without sleeping first: a lockstep answer comes faster than an idle vCPU wakes up."""
+        sock = self.sock
         try:
-            data, addr = self.sock.recvfrom(65535)
+            if spin_s > 0.0:
+                self._set_timeout(0.0)
+                end = time.perf_counter() + spin_s
+                while True:
+                    try:
+                        data, addr = sock.recvfrom(65535)
+                        break
+                    except BlockingIOError:
+                        if time.perf_counter() >= end:
+                            self._set_timeout(timeout_s)
+                            data, addr = sock.recvfrom(65535)
+                            break
+            else:
+                self._set_timeout(timeout_s)
+                data, addr = sock.recvfrom(65535)
         except (TimeoutError, BlockingIOError):
             return
         except OSError:
@@ -191,7 +213,7 @@ class SimProcess:
         sent_wall = time.monotonic()
         silent_reported = False
         while self.last_actuator_t_us != t_us and not self.stop:
-            self._receive(self.cfg.resend_s)
+            self._receive(self.cfg.resend_s, LOCKSTEP_SPIN_S)
             if self.last_actuator_t_us == t_us:
                 break
             now = time.monotonic()
