@@ -31,7 +31,6 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
@@ -61,13 +60,15 @@ class RssTrack:
 
     name: str
     pid: int
+    settle_s: float = 2.0           # "start" = the first sample after imports and sockets are up
+    t0: float = field(default_factory=time.monotonic)
     first_kib: int | None = None
     last_kib: int | None = None
     max_kib: int = 0
 
     def sample(self) -> None:
         v = rss_kib(self.pid)
-        if v is None:
+        if v is None or time.monotonic() - self.t0 < self.settle_s:
             return
         if self.first_kib is None:
             self.first_kib = v
@@ -252,8 +253,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{r.resends:>7} {r.seq_gaps:>7} {_mib(ap0):>10} -> {_mib(ap1):<10} {_mib(si0):>5}->{_mib(si1):<6} "
               f"{'; '.join(r.errors) or '-'}")
     lt = logger_track
-    print(f"logger: rc {logger_rc}, RSS {_mib(lt.first_kib if lt else None)} -> {_mib(lt.last_kib if lt else None)} MiB "
-          f"(max {_mib(lt.max_kib if lt else None)}), traceback {logger_tb}")
+    print(f"logger: rc {logger_rc}, RSS {_mib(lt.first_kib if lt else None)} -> "
+          f"{_mib(lt.last_kib if lt else None)} MiB (max {_mib(lt.max_kib if lt else None)}), traceback {logger_tb}")
     for name, (ok, info) in log_checks.items():
         print(f"log {name}: {'opens (indexed reader)' if ok else 'FAILS'}: {info}")
     print(json.dumps({
@@ -266,7 +267,7 @@ def main(argv: list[str] | None = None) -> int:
         "logs": {n: ok for n, (ok, _i) in log_checks.items()}}))
     if tmp is not None:
         tmp.cleanup()
-    ok = all(not r.errors for r in results.values()) and all(ok for ok, _ in log_checks.values()) and logs
+    ok = all(not r.errors for r in results.values()) and all(ok for ok, _ in log_checks.values()) and bool(logs)
     return 0 if ok else 1
 
 

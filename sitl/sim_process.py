@@ -147,6 +147,7 @@ class SimProcess:
                         data, addr = sock.recvfrom(65535)
                         break
                     except BlockingIOError:
+                        os.sched_yield()  # let a runnable process (logger, GCS) have this core
                         if time.perf_counter() >= end:
                             self._set_timeout(timeout_s)
                             data, addr = sock.recvfrom(65535)
