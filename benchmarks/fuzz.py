@@ -319,20 +319,40 @@ def _wait_both(ap: Any, sim: Any, timeout_s: float, grace_s: float = 5.0) -> Non
     assert sim.poll() == 0, f"sim did not exit cleanly (rc {sim.poll()})"
 
 
+def injected_actuators(sysid: int, n: int = 10) -> list[bytes]:
+    """Right-sysid HIL_ACTUATOR_CONTROLS for t = 0 with absurd finite controls (3.4e38 m/s^2):
+    sent before the autopilot starts, they are *current*, not stale, for the waiting sim."""
+    mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    return [bytes(mav.hil_actuator_controls_encode(0, [3.4e38, -3.4e38, 3.4e38, 0.0] + [0.0] * 12, 128, 1)
+                  .pack(mav)) for _ in range(n)]
+
+
 def fly(procs: Procs, instance: int, tag: str, hostile: dict[str, Hostile] | None = None,
-        timeout_s: float = 120.0) -> dict[str, Any]:
-    """One lockstep H.3 flight (optionally fuzzed). Returns summary, sim counters and send report."""
+        timeout_s: float = 120.0, early: list[bytes] | None = None, settle_s: float = 0.0) -> dict[str, Any]:
+    """One lockstep H.3 flight (optionally fuzzed). Returns summary, sim counters and send report.
+
+    ``early`` datagrams go to the sim before the autopilot starts; ``settle_s`` (wall) delays the
+    fuzzer after "simulator link up" so that replayed time stamps of the first 0.2 s are old.
+    """
     sim = procs.start(f"sitl-{tag}", ["-m", "sitl", "--instance", str(instance), "--initial-pos", "3,0,1",
                                       "--gust", "paper", "--duration-s", "50.004"])
     summary_path = procs.workdir / f"summary-{tag}.json"
-    if hostile is not None:  # hold the flight until the fuzzer knows every port: start the sim alone first
+    if hostile is not None or early:  # the fuzzer must know every port: start the sim alone first
         _wait_for(procs, f"sitl-{tag}", re.compile("listening on UDP"), 20)
+    if early:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            for data in early:
+                s.sendto(data, ("127.0.0.1", 4560 + instance))
+        _wait_for(procs, f"sitl-{tag}", re.compile("autopilot connected"), 20)
     ap = procs.start(f"autopilot-{tag}", ["-m", "autopilot", "--instance", str(instance), "--paper", "h3",
                                           "--exit-when-done", "--no-zenoh", "--summary", str(summary_path)])
     rep = None
     t0 = time.monotonic()
     if hostile is not None:
         m = _wait_for(procs, f"autopilot-{tag}", AP_LINE, 30)
+        if settle_s > 0:
+            _wait_for(procs, f"autopilot-{tag}", re.compile("simulator link up"), 30)
+            time.sleep(settle_s)
         ports = {"sim": 4560 + instance, "ap_hil": int(m.group(1)), "ground": int(m.group(2))}
         box: dict[str, SendReport] = {}
         th = threading.Thread(target=lambda: box.setdefault("r", send_hostile(hostile, ports)), daemon=True)
@@ -389,13 +409,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--instance", type=int, default=None)
     a = p.parse_args(argv)
     inst = a.instance if a.instance is not None else free_instances(1)[0]
+    settle_s = 0.3 if a.replay else 0.0
     t_build = time.monotonic()
     hostile = build_hostile(inst + 1, a.datagrams, a.seed, a.replay)
     build_s = time.monotonic() - t_build
     with processes() as procs:
         clean = fly(procs, inst, "clean")
         procs.stop_all()
-        fuzzed = fly(procs, inst, "fuzz", hostile)
+        fuzzed = fly(procs, inst, "fuzz", hostile, settle_s=settle_s)
     s0, s1 = clean["summary"], fuzzed["summary"]
     figures = {
         "instance": inst, "datagrams": a.datagrams, "replay": a.replay, "build_s": round(build_s, 2),

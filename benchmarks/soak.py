@@ -200,6 +200,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--instances", default=None, help="comma-separated instance numbers (overrides the two above)")
     p.add_argument("--sim-minutes", type=float, default=10.0, help="simulated flight time per vehicle")
     p.add_argument("--flight-s", type=float, default=H3_S, help="sim seconds per sim/autopilot pair (>= 50)")
+    p.add_argument("--logger-stop-timeout-s", type=float, default=600.0,
+                   help="wait this long for the logger to drain its queue and close the files on SIGTERM")
     p.add_argument("--workdir", type=Path, default=None, help="keep logs here (default: a temporary dir)")
     a = p.parse_args(argv)
     insts = ([int(v) for v in a.instances.split(",")] if a.instances
@@ -232,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
             time.sleep(1.0)
             logger_track.sample()
             os.killpg(logger.pid, signal.SIGTERM)
-            logger_rc = _wait(logger, 60)
+            logger_rc = _wait(logger, a.logger_stop_timeout_s)
         wall_s = time.monotonic() - t0
         logs = sorted((workdir / "logs").glob("*.mcap"))
         log_checks = {lg.name: log_opens(lg) for lg in logs}

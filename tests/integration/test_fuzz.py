@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import pytest
 
-from benchmarks.fuzz import REPLAYS, account, build_hostile, fly, traceback_free
+from benchmarks.fuzz import REPLAYS, account, build_hostile, fly, injected_actuators, traceback_free
 from tests.integration.harness import free_instances, processes
 
 pytestmark = pytest.mark.slow
@@ -93,7 +93,8 @@ def test_right_sysid_frames_from_a_foreign_address(clean_flight: dict, kind: str
     (inst,) = free_instances(1)
     hostile = build_hostile(inst + 1, 30_000, seed=2, replay=kind)
     with processes() as procs:
-        fuzzed = fly(procs, inst, f"replay-{kind}", hostile)
+        # start after the flight is past the replayed time stamps (t < 0.2 s): truly old frames
+        fuzzed = fly(procs, inst, f"replay-{kind}", hostile, settle_s=0.3)
     rep = fuzzed["send"]
     assert rep is not None and rep.complete
     _check_flight_unchanged(clean_flight, fuzzed)
@@ -102,3 +103,13 @@ def test_right_sysid_frames_from_a_foreign_address(clean_flight: dict, kind: str
     assert acc[target]["sent_replay"] > 1000
     if kind == "sim_stale_actuators" and acc["sim"]["kernel_drops"] == 0:
         assert acc["sim"]["stale"] >= acc["sim"]["sent_replay"]
+
+
+@pytest.mark.xfail(strict=True, reason="the waiting sim takes the first right-sysid datagram from any address as "
+                   "its autopilot and applies finite but absurd controls (3.4e38 m/s^2) unclamped; the diverged "
+                   "state then crashes build_frame (struct.error packing HIL_STATE_QUATERNION)")
+def test_actuators_injected_before_the_autopilot_starts(clean_flight: dict) -> None:
+    (inst,) = free_instances(1)
+    with processes() as procs:
+        fuzzed = fly(procs, inst, "inject", early=injected_actuators(inst + 1), timeout_s=30)
+    _check_flight_unchanged(clean_flight, fuzzed)

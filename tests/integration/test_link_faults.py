@@ -20,6 +20,7 @@ import math
 import os
 import signal
 import socket
+import threading
 import time
 from pathlib import Path
 
@@ -177,3 +178,46 @@ def test_autopilot_killed_realtime_sim_cuts_thrust(tmp_path: Path) -> None:
         os.killpg(sim.pid, signal.SIGTERM)
         assert wait_exit(sim, 5) == 0
         assert "Traceback" not in procs.log("sitl")
+
+
+def _through_proxy(profile: FaultProfile, n: int = 400) -> tuple[list[int], dict]:
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    sink.settimeout(0.3)
+    got: list[int] = []
+
+    def drain() -> None:  # read while sending: the loopback receive buffer holds ~250 datagrams
+        try:
+            while True:
+                got.append(int.from_bytes(sink.recv(16), "big"))
+        except TimeoutError:
+            pass
+
+    with FaultProxy(("127.0.0.1", 0), sink.getsockname(), profile) as px:
+        reader = threading.Thread(target=drain)
+        reader.start()
+        src = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for i in range(n):
+            src.sendto(i.to_bytes(4, "big"), px.listen_addr)
+            time.sleep(0.0002)  # let the proxy see them one by one, as at 250 Hz
+        reader.join()
+        src.close()
+        stats = px.stats()
+    sink.close()
+    return got, stats
+
+
+def test_fault_proxy_injects_seeded_faults() -> None:
+    lossy = FaultProfile(loss_pct=20.0, dup_pct=10.0, seed=7)
+    got, st = _through_proxy(lossy)
+    up = st["up"]
+    assert up["received"] == 400 and 40 < up["dropped"] < 120 and 15 < up["duplicated"] < 70
+    assert len(got) == up["sent"] == 400 - up["dropped"] + up["duplicated"]
+    assert _through_proxy(lossy)[0] == got, "same seed, same faults"
+    assert _through_proxy(FaultProfile(loss_pct=20.0, dup_pct=10.0, seed=8))[0] != got
+    shuffled, st2 = _through_proxy(FaultProfile(reorder_pct=10.0, reorder_delay_ms=5.0, seed=1))
+    assert sorted(shuffled) == list(range(400)) and shuffled != sorted(shuffled)
+    assert st2["up"]["reordered"] > 10
+    t0 = time.monotonic()
+    late, _ = _through_proxy(FaultProfile(latency_ms=50.0), n=1)
+    assert late == [0] and time.monotonic() - t0 >= 0.05
