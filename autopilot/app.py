@@ -13,6 +13,7 @@ import json
 import math
 import os
 import signal
+import socket
 import sys
 import time
 from dataclasses import dataclass, field
@@ -33,6 +34,8 @@ from autopilot.state_source import StateSource  # noqa: E402
 from autopilot.supervisor import Supervisor  # noqa: E402
 
 ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+SIM_COMPID = 200              # the simulator's component id (sitl.sim_config.SIM_COMPONENT_ID)
+SIM_RESTART_BACKSTEP_US = 1_000_000  # time going back further than this (or to 0) = a new sim run
 LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS.flags bit 0: lockstep (as PX4 sets it)
 ZERO16 = [0.0] * 16
 GROUND_PERIOD_S = 0.005  # service the ground link at least this often (wall)
@@ -60,6 +63,8 @@ class FlightStats:
     faults: int = 0
     saturated_steps: int = 0
     sim_restarts: int = 0
+    stale_frames: int = 0          # HIL frames older than the last step (reordered, replayed)
+    bad_frames: int = 0            # HIL truth with non-finite fields
     hil_losses: int = 0
     tracking: TrackingError = field(default_factory=TrackingError)
     wall_start_s: float = 0.0
@@ -170,6 +175,7 @@ class Autopilot:
             "controller_faults": st.faults, "saturated_steps": st.saturated_steps,
             "sim_s": sim_s, "wall_s": wall_s, "rtf": sim_s / wall_s if wall_s > 0 else None,
             "sim_restarts": st.sim_restarts, "hil_losses": st.hil_losses,
+            "hil_stale_frames": st.stale_frames, "hil_bad_frames": st.bad_frames,
             "armed": self.armed, "paper_done": self.paper_done,
             "final_pos_enu_m": list(self.state.pos_enu_m) if self.state is not None else None,
             "touchdowns": self.sup.touchdowns, "mode": self.sup.status.mode.name,
@@ -193,8 +199,15 @@ class Autopilot:
         if t_us == self.last_step_t_us and self.last_actuator_raw is not None:
             self.hil.resend(self.last_actuator_raw)  # the sim resent its frame: answer the same
             return
+        if not _finite_odometry(msg):
+            self.stats.bad_frames += 1  # never let a non-finite state near the controller
+            return
         if t_us < self.last_step_t_us:
-            self.on_sim_restart(t_us)
+            if t_us == 0 or self.last_step_t_us - t_us > SIM_RESTART_BACKSTEP_US:
+                self.on_sim_restart(t_us)
+            else:
+                self.stats.stale_frames += 1  # reordered or duplicated on the way: not a restart
+                return
         dt_s = (t_us - self.last_step_t_us) / 1e6 if self.last_step_t_us >= 0 else 0.0
         self.t_us = t_us
         st = self.stats
@@ -289,7 +302,8 @@ class Autopilot:
             if r is None:
                 break
             msgs, _raws, addr = r
-            ground.heard(addr)
+            if msgs:
+                ground.heard(addr)  # only a peer that sent a valid frame gets our telemetry
             for msg in msgs:
                 ground.stats.note_seq(msg)
                 sup.handle_ground(msg, now, addr)
@@ -341,12 +355,17 @@ class Autopilot:
         print(f"[autopilot {self.cfg.instance}] sysid {self.sysid}; HIL -> {sim_host}:{sim_port} from UDP port "
               f"{self.hil.local_addr[1]}; ground link on {g_host}:{g_port}", file=self.log, flush=True)
         hil = self.hil
+        sim_addr = (socket.gethostbyname(sim_host), sim_port)
         try:
             while not self.stop:
                 r = hil.recv(GROUND_PERIOD_S, HIL_SPIN_S if self.hil_alive else 0.0)
                 if r is not None:
-                    for msg in r[0]:
-                        if msg.get_srcSystem() == self.sysid:
+                    msgs, _raws, addr = r
+                    # only our simulator may drive the HIL link: its address, our system, its component
+                    from_sim = addr == sim_addr
+                    for msg in msgs:
+                        if from_sim and msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == SIM_COMPID:
+                            hil.stats.note_seq(msg)
                             self.on_hil(msg)
                         else:
                             hil.stats.rx_foreign += 1
@@ -378,6 +397,11 @@ class Autopilot:
             self.stop = True
         signal.signal(signal.SIGTERM, _stop)
         signal.signal(signal.SIGINT, _stop)
+
+
+def _finite_odometry(msg: Any) -> bool:
+    vals = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.rollspeed, msg.pitchspeed, msg.yawspeed, *msg.q)
+    return all(math.isfinite(v) and abs(v) < 1e6 for v in vals)
 
 
 def _link_dict(link: Any) -> dict[str, int]:

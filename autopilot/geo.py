@@ -42,6 +42,12 @@ def enu_to_geo(pos_enu_m: tuple[float, float, float], home: GeoPoint = JEZERO_HO
     return GeoPoint(lat_deg, lon_deg, home.alt_m + up_m)
 
 
+INT32_MAX = 2**31 - 1
+
+
 def to_e7(deg: float) -> int:
-    """Degrees to MAVLink's scaled int (degE7)."""
-    return int(round(deg * 1e7))
+    """Degrees to MAVLink's scaled int (degE7), clamped to int32 (NaN -> 0)."""
+    v = deg * 1e7
+    if not math.isfinite(v):
+        return 0 if math.isnan(v) else (INT32_MAX if v > 0 else -INT32_MAX)
+    return int(max(-INT32_MAX, min(INT32_MAX, round(v))))

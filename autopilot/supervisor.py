@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import os
+import struct
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 from typing import Any
@@ -86,6 +87,7 @@ class Supervisor:
         self.outbox: list[Out] = []
         self.mission_version = 0
         self.touchdowns = 0
+        self.encode_errors = 0
         self._last_gcs_hb_s: float | None = None
         self._gcs_failsafe_stage = 0
         self._last_sensor_s: float | None = None
@@ -322,8 +324,12 @@ class Supervisor:
         for m in self.params.tick(now_s):
             self.outbox.append((m, None))
         for mid in self.scheduler.due(now_s):
-            m = (self.mission.mission_current_msg() if mid == mavlink2.MAVLINK_MSG_ID_MISSION_CURRENT
-                 else self.encoder.encode(mid, st))
+            try:
+                m = (self.mission.mission_current_msg() if mid == mavlink2.MAVLINK_MSG_ID_MISSION_CURRENT
+                     else self.encoder.encode(mid, st))
+            except (ValueError, OverflowError, struct.error):
+                self.encode_errors += 1  # a value the message cannot carry: skip it, never crash
+                continue
             if m is not None:
                 self.outbox.append((m, None))
         self._ground_failsafe(now_s)

@@ -78,6 +78,7 @@ class VehicleLogger:
         self._republish_links = republish_links
         self._next_seq: dict[str, int] = {}
         self.lost_batches: dict[str, int] = {}
+        self.publisher_restarts = 0
         self.bad_frames = 0
         self.bad_batches = 0
         self.samples = 0
@@ -112,7 +113,11 @@ class VehicleLogger:
     def _check_seq(self, key: str, seq: int) -> None:
         expected = self._next_seq.get(key)
         if expected is not None and seq != expected:
-            self.lost_batches[key] = self.lost_batches.get(key, 0) + ((seq - expected) & 0xFFFFFFFF)
+            gap = (seq - expected) & 0xFFFFFFFF
+            if gap < 0x80000000:  # a forward jump: batches lost in transit
+                self.lost_batches[key] = self.lost_batches.get(key, 0) + gap
+            else:  # seq went back: the publisher restarted (a new autopilot), nothing was lost
+                self.publisher_restarts += 1
         self._next_seq[key] = (seq + 1) & 0xFFFFFFFF
 
     def _frame(self, t_us: int, link: str, direction: str, raw: bytes) -> None:
@@ -150,7 +155,7 @@ class VehicleLogger:
         if extra_status:
             self.writer.add_metadata("status_end", extra_status)
         self.writer.add_metadata("logger", {
-            "samples": self.samples, "lost_batches": self.lost_batches, "bad_frames": self.bad_frames,
+            "samples": self.samples, "lost_batches": self.lost_batches, "publisher_restarts": self.publisher_restarts, "bad_frames": self.bad_frames,
             "bad_batches": self.bad_batches, "messages_per_channel": self.writer.counts})
         self.writer.close()
 

@@ -86,13 +86,14 @@ def hil_state_quaternion_fields(state: list[float], accel_enu_mps2: tuple[float,
     q = quat_from_euler_zyx(*ned_euler_from_enu(phi, theta, psi))
     p, qr, r = body_rates_flu(phi, theta, dphi, dtheta, dpsi)
     geo = enu_to_geo((x, y, z), home)
-    speed_cmps = int(min(65535, round(100.0 * math.sqrt(vx * vx + vy * vy + vz * vz))))
+    speed = 100.0 * math.sqrt(vx * vx + vy * vy + vz * vz)
+    speed_cmps = int(min(65535, round(speed))) if math.isfinite(speed) else 65535
     ax, ay, az = accel_enu_mps2
     return {
         "time_usec": time_usec,
         "attitude_quaternion": list(q),
         "rollspeed": p, "pitchspeed": -qr, "yawspeed": -r,
-        "lat": to_e7(geo.lat_deg), "lon": to_e7(geo.lon_deg), "alt": int(round(geo.alt_m * 1000.0)),
+        "lat": to_e7(geo.lat_deg), "lon": to_e7(geo.lon_deg), "alt": clamp_i32(geo.alt_m * 1000.0),
         "vx": _i16(100.0 * vy), "vy": _i16(100.0 * vx), "vz": _i16(-100.0 * vz),
         "ind_airspeed": speed_cmps, "true_airspeed": speed_cmps,
         # mG, NED, coordinate acceleration (documented: not specific force)
@@ -102,4 +103,12 @@ def hil_state_quaternion_fields(state: list[float], accel_enu_mps2: tuple[float,
 
 
 def _i16(v: float) -> int:
+    if not math.isfinite(v):
+        return 0 if math.isnan(v) else (32767 if v > 0 else -32768)
     return int(max(-32768, min(32767, round(v))))
+
+
+def clamp_i32(v: float) -> int:
+    if not math.isfinite(v):
+        return 0 if math.isnan(v) else (2**31 - 1 if v > 0 else -(2**31 - 1))
+    return int(max(-(2**31 - 1), min(2**31 - 1, round(v))))

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from autopilot.geo import GeoPoint, enu_to_geo, to_e7
-from sitl.hil_encode import body_rates_flu
+from sitl.hil_encode import body_rates_flu, clamp_i32
 
 # HIL_SENSOR fields_updated bits: acc(0-2), gyro(3-5), mag(6-8), abs_p(9), diff_p(10), p_alt(11), temp(12)
 FIELDS_ALL = 0x1FFF
@@ -94,12 +94,13 @@ def hil_gps_fields(state: list[float], time_usec: int, home: GeoPoint, params: S
     geo = enu_to_geo((x, y, z), home)
     vn, ve, vd = state[4], state[3], -state[5]
     ground_speed = math.hypot(vn, ve)
-    cog_cdeg = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0)) % 36000
+    cog = math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0
+    cog_cdeg = int(round(cog)) % 36000 if math.isfinite(cog) else 65535
     return {
         "time_usec": time_usec, "fix_type": 3,
-        "lat": to_e7(geo.lat_deg), "lon": to_e7(geo.lon_deg), "alt": int(round(geo.alt_m * 1000.0)),
+        "lat": to_e7(geo.lat_deg), "lon": to_e7(geo.lon_deg), "alt": clamp_i32(geo.alt_m * 1000.0),
         "eph": 30, "epv": 50,
-        "vel": int(min(65534, round(ground_speed * 100.0))),
+        "vel": int(min(65534, round(ground_speed * 100.0))) if math.isfinite(ground_speed) else 65534,
         "vn": _i16(vn * 100.0), "ve": _i16(ve * 100.0), "vd": _i16(vd * 100.0),
         "cog": cog_cdeg if ground_speed > 0.05 else 65535,
         "satellites_visible": 255, "id": 0, "yaw": 0,
@@ -107,4 +108,6 @@ def hil_gps_fields(state: list[float], time_usec: int, home: GeoPoint, params: S
 
 
 def _i16(v: float) -> int:
+    if not math.isfinite(v):
+        return 0 if math.isnan(v) else (32767 if v > 0 else -32768)
     return int(max(-32768, min(32767, round(v))))

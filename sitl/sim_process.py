@@ -36,6 +36,9 @@ from sitl.simulator import World
 ARMED_FLAG = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
 ZERO_U = (0.0, 0.0, 0.0, 0.0)
 LOCKSTEP_SPIN_S = 0.0005  # poll this long for the actuator answer before sleeping
+AUTOPILOT_COMPID = 1
+MAX_U1_MPS2 = 1000.0       # physical plausibility of HIL_ACTUATOR_CONTROLS (A1 inputs per unit mass)
+MAX_U234_RADPS2 = 1.0e4
 
 
 @dataclass(slots=True)
@@ -95,6 +98,7 @@ class SimProcess:
         self._step = 0
         self._last_heartbeat_wall = 0.0
         self._timeout_s = -1.0
+        self._peer_rx_wall = 0.0
 
     # ----------------------------------------------------------------- output
     def say(self, text: str) -> None:
@@ -161,12 +165,18 @@ class SimProcess:
             return
         msgs, _raws, bad = decode_datagram(self.rx, data)
         self.counters.rx_rejected += bad
+        now = time.monotonic()
         for msg in msgs:
-            if msg.get_srcSystem() != self.cfg.sysid:
+            # only the vehicle's autopilot component may drive the sim
+            if msg.get_srcSystem() != self.cfg.sysid or msg.get_srcComponent() != AUTOPILOT_COMPID:
                 self.counters.rx_foreign += 1
                 continue
-            self.counters.rx_messages += 1
             if addr != self.peer:
+                # a new address becomes our autopilot only when the current one has gone silent
+                # (a restarted autopilot); otherwise it is a stranger using our system id
+                if self.peer is not None and now - self._peer_rx_wall < self.cfg.autopilot_timeout_s:
+                    self.counters.rx_foreign += 1
+                    continue
                 if self.peer is not None:
                     self.counters.peer_changes += 1
                     self.peer = addr
@@ -175,6 +185,8 @@ class SimProcess:
                     self.peer = addr
                     print(f"[sitl {self.cfg.instance}] autopilot connected from {addr[0]}:{addr[1]}",
                           file=self.log, flush=True)
+            self._peer_rx_wall = now
+            self.counters.rx_messages += 1
             if msg.get_msgId() == mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
                 self._on_actuator(msg)
 
@@ -186,9 +198,12 @@ class SimProcess:
             self.counters.invalid_actuators += 1  # from the future: not ours
             return
         u = tuple(float(c) for c in msg.controls[:4])
-        if not all(math.isfinite(c) for c in u):
+        if not (all(math.isfinite(c) for c in u) and 0.0 <= u[0] <= MAX_U1_MPS2
+                and all(abs(c) <= MAX_U234_RADPS2 for c in u[1:])):
+            # not a command any controller of ours sends: ignore it and keep waiting for a valid
+            # one (lockstep does not advance on it)
             self.counters.invalid_actuators += 1
-            u = ZERO_U
+            return
         self.u = (u[0], u[1], u[2], u[3])
         self.armed = bool(msg.mode & ARMED_FLAG)
         self.last_actuator_t_us = msg.time_usec
@@ -274,7 +289,9 @@ class SimProcess:
         c = self.counters
         print(f"[sitl {cfg.instance}] stopped at t={self.world.t_us / 1e6:.3f}s frames={c.frames_sent} "
               f"resends={c.resends} rx={c.rx_messages} rejected={c.rx_rejected} foreign={c.rx_foreign} "
-              f"stale={c.stale_actuators} hard_landings={self.world.hard_landings}", file=self.log, flush=True)
+              f"stale={c.stale_actuators} invalid={c.invalid_actuators} peer_changes={c.peer_changes} "
+              f"autopilot_silences={c.autopilot_silences} hard_landings={self.world.hard_landings}",
+              file=self.log, flush=True)
         self.sock.close()
         return 0
 

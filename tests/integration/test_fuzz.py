@@ -4,8 +4,9 @@ The fuzzer and the accounting live in ``benchmarks/fuzz.py`` (the benchmark prin
 figures at any volume). Every hostile datagram holds at most one frame, so it must show up as
 exactly one count at its receiver (see docs/reliability.md, "Accounting"):
 
-* sim HIL port:        rejected + foreign (+ stale for replayed actuators) == received
-* autopilot HIL port:  rx_rejected + rx_foreign == received
+* sim HIL port:        rejected + foreign == received (right-sysid frames from an address that
+                       is not the current autopilot's are foreign)
+* autopilot HIL port:  rx_rejected + rx_foreign == received (only the sim's address drives it)
 * autopilot ground:    rx_rejected == malformed received, rx_messages == valid received
 
 "received" = sent - kernel drops of that socket (``/proc/net/udp``); the sender paces on the
@@ -55,12 +56,13 @@ def _check_accounting(clean: dict, fuzzed: dict) -> dict:
         if a["kernel_drops"] == 0:
             assert a["rejected"] == a.get("sent_malformed", 0), (target, a)
     sim, hil, gnd = acc["sim"], acc["ap_hil"], acc["ground"]
+    # right-sysid frames from the fuzzer's address are not from the peer: foreign on HIL links
     if hil["kernel_drops"] == 0:
-        assert hil["foreign"] == hil.get("sent_foreign", 0)
+        assert hil["foreign"] == hil.get("sent_foreign", 0) + hil.get("sent_replay", 0)
     if gnd["kernel_drops"] == 0:
         assert gnd["accepted"] == gnd.get("sent_valid", 0)
     if sim["kernel_drops"] == 0:
-        assert sim["foreign"] == sim.get("sent_foreign", 0)
+        assert sim["foreign"] == sim.get("sent_foreign", 0) + sim.get("sent_replay", 0)
     return acc
 
 
@@ -77,12 +79,7 @@ def test_100k_hostile_datagrams_on_both_links_change_nothing(clean_flight: dict)
     print("fuzz accounting:", acc, "wall s:", fuzzed["wall_s"])
 
 
-_KNOWN_BROKEN = {
-    "ap_replayed_odometry": "autopilot accepts HIL frames from any address: an old ODOMETRY of its sysid "
-                            "reads as a simulator restart and disarms (app.py control_step)",
-    "ap_nan_odometry": "a NaN ODOMETRY of its sysid from any address disarms, and its NaN state crashes "
-                       "telemetry.global_position_int (int(round(nan)))",
-}
+_KNOWN_BROKEN: dict[str, str] = {}  # fixed: HIL frames only from the sim's address; NaN truth dropped
 
 
 @pytest.mark.parametrize("kind", [
@@ -100,14 +97,11 @@ def test_right_sysid_frames_from_a_foreign_address(clean_flight: dict, kind: str
     _check_flight_unchanged(clean_flight, fuzzed)
     acc = _check_accounting(clean_flight, fuzzed)
     target = "sim" if kind.startswith("sim") else "ap_hil"
-    assert acc[target]["sent_replay"] > 1000
-    if kind == "sim_stale_actuators" and acc["sim"]["kernel_drops"] == 0:
-        assert acc["sim"]["stale"] >= acc["sim"]["sent_replay"]
+    assert acc[target]["sent_replay"] > 500
+    # none of them reached the flight: no stale actuator counted, no HIL frame taken as ours
+    assert fuzzed["summary"]["hil_stale_frames"] == 0 and fuzzed["summary"]["hil_bad_frames"] == 0
 
 
-@pytest.mark.xfail(strict=True, reason="the waiting sim takes the first right-sysid datagram from any address as "
-                   "its autopilot and applies finite but absurd controls (3.4e38 m/s^2) unclamped; the diverged "
-                   "state then crashes build_frame (struct.error packing HIL_STATE_QUATERNION)")
 def test_actuators_injected_before_the_autopilot_starts(clean_flight: dict) -> None:
     (inst,) = free_instances(1)
     with processes() as procs:

@@ -41,8 +41,7 @@ PROFILES: dict[str, FaultProfile] = {
     "latency20": FaultProfile(latency_ms=20.0, seed=5),
 }
 # reordered ODOMETRY reads as a simulator restart (time went backwards): the autopilot disarms
-KNOWN_BROKEN = {"reorder5": "app.py control_step treats any ODOMETRY older than the last one as a sim "
-                            "restart and disarms; a reordered datagram is not a restart"}
+KNOWN_BROKEN: dict[str, str] = {}  # fixed: a frame older than the last step is stale, not a restart
 
 
 def _free_udp_port() -> int:
