@@ -155,7 +155,8 @@ class VehicleLogger:
         if extra_status:
             self.writer.add_metadata("status_end", extra_status)
         self.writer.add_metadata("logger", {
-            "samples": self.samples, "lost_batches": self.lost_batches, "publisher_restarts": self.publisher_restarts, "bad_frames": self.bad_frames,
+            "samples": self.samples, "lost_batches": self.lost_batches,
+            "publisher_restarts": self.publisher_restarts, "bad_frames": self.bad_frames,
             "bad_batches": self.bad_batches, "messages_per_channel": self.writer.counts})
         self.writer.close()
 
