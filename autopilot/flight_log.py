@@ -94,7 +94,27 @@ def _dumps(obj: Any) -> bytes:
     try:
         return json.dumps(obj, allow_nan=False, separators=(",", ":")).encode()
     except ValueError:  # NaN/inf are not JSON: null them
-        return json.dumps(_finite(obj), separators=(",", ":")).encode()
+        flat = _finite_flat(obj) if isinstance(obj, dict) else None
+        return json.dumps(flat if flat is not None else _finite(obj), separators=(",", ":")).encode()
+
+
+def _finite_flat(d: dict[str, Any]) -> dict[str, Any] | None:
+    """Fast path of :func:`_finite` for flat dicts of scalars and float lists (every decoded
+    MAVLink message, e.g. ODOMETRY's NaN covariance); None if ``d`` is not flat."""
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        t = type(v)
+        if t is float:
+            out[k] = v if v - v == 0.0 else None
+        elif t is list:
+            out[k] = [x if type(x) is not float or x - x == 0.0 else None for x in v]
+            if any(type(x) in (dict, list, tuple, bytes, bytearray) for x in v):
+                return None
+        elif t in (int, str, bool) or v is None:
+            out[k] = v
+        else:
+            return None
+    return out
 
 
 def _finite(obj: Any) -> Any:

@@ -64,16 +64,19 @@ class Progress:
         self.enabled = enabled
         self.tty = hasattr(out, "isatty") and out.isatty()
         self._last = ""
+        self._last_key = ""
 
-    def show(self, done: int, label: str) -> None:
+    def show(self, done: int, label: str, key: str = "") -> None:
+        """Redraw on a terminal; elsewhere print a line only when ``key`` (progress, not clock) changes."""
         if not self.enabled:
             return
         frac = min(1.0, done / self.total)
         n = int(round(30 * frac))
         line = f"[{'#' * n}{'-' * (30 - n)}] {100 * frac:5.1f}%  {label}"
-        if line == self._last:
+        if line == self._last or (not self.tty and key == self._last_key):
             return
         self._last = line
+        self._last_key = key
         if self.tty:
             self.out.write("\r" + line.ljust(100)[:100])
         else:
@@ -88,6 +91,7 @@ class Progress:
         self.out.write(text + "\n")
         self.out.flush()
         self._last = ""
+        self._last_key = ""
 
     def close(self) -> None:
         if self.enabled and self.tty:
@@ -155,8 +159,9 @@ def fly_mission(conn: Any, items: list[MissionItem], *, out: IO[str] = sys.stder
                     result.reason = f"failsafe: {text}"
             elif mtype in ("ATTITUDE", "GLOBAL_POSITION_INT"):
                 result.last_time_boot_ms = msg.time_boot_ms
-            bar.show(len(result.items_reached),
-                     f"item {current}/{total}  t={result.last_time_boot_ms / 1000:.1f}s")
+            done = len(result.items_reached)
+            bar.show(done, f"reached {done}/{total}, current seq {current}, t={result.last_time_boot_ms / 1000:.1f}s",
+                     key=f"{done}/{current}")
             if armed_seen and airborne_seen and not armed and landed_state == MAV_LANDED_STATE_ON_GROUND:
                 result.landed = True
                 result.reason = result.reason or "landed and disarmed"

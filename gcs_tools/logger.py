@@ -79,6 +79,7 @@ class VehicleLogger:
         self._next_seq: dict[str, int] = {}
         self.lost_batches: dict[str, int] = {}
         self.publisher_restarts = 0
+        self.backlog_dropped = 0  # batches the process dropped (all vehicles) when its backlog was full
         self.bad_frames = 0
         self.bad_batches = 0
         self.samples = 0
@@ -157,6 +158,7 @@ class VehicleLogger:
         self.writer.add_metadata("logger", {
             "samples": self.samples, "lost_batches": self.lost_batches,
             "publisher_restarts": self.publisher_restarts, "bad_frames": self.bad_frames,
+            "backlog_dropped_batches": self.backlog_dropped,
             "bad_batches": self.bad_batches, "messages_per_channel": self.writer.counts})
         self.writer.close()
 
@@ -179,6 +181,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="logs", help="output directory (default: logs/)")
     p.add_argument("--republish", choices=("all", "gcs", "none"), default="all",
                    help="republish decoded MAVLink JSON for all frames, the gcs link only, or none")
+    p.add_argument("--max-backlog", type=int, default=5000,
+                   help="batches queued at most before new ones are dropped and counted (bounds memory)")
     p.add_argument("--flush-period-s", type=float, default=0.5,
                    help="upper bound on data held in memory (a kill -9 loses at most this)")
     add_zenoh_args(p)
@@ -204,6 +208,16 @@ def main(argv: list[str] | None = None) -> int:
         pub.put(payload)
 
     links = {"all": ("hil", "gcs"), "gcs": ("gcs",), "none": ()}[args.republish]
+    # Bounded backlog: when the vehicles produce faster than this process can write (many
+    # lockstep vehicles on few cores), batches beyond the bound are dropped and counted (the
+    # log's "logger" metadata and the exit line) instead of growing memory without limit.
+    backlog_dropped = [0]
+
+    def on_sample(sample: Any) -> None:
+        if inbox.qsize() >= args.max_backlog:
+            backlog_dropped[0] += 1
+            return
+        inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
     vehicles: dict[int, VehicleLogger] = {}
     files = []
     entities: list[Any] = []
@@ -218,9 +232,7 @@ def main(argv: list[str] | None = None) -> int:
                                      "zenoh_prefix": f"marscoax/{sysid}"},
                                  flush_period_s=args.flush_period_s)
         vehicles[sysid] = VehicleLogger(sysid, writer, republish if links else None, links)
-        entities.append(session.declare_subscriber(
-            f"marscoax/{sysid}/**",
-            lambda s: inbox.put((str(s.key_expr), s.payload.to_bytes()))))
+        entities.append(session.declare_subscriber(f"marscoax/{sysid}/**", on_sample))
         entities.append(session.liveliness().declare_token(f"marscoax/{sysid}/logger"))
         print(f"marscoax-logger: sysid {sysid} -> {path}", flush=True)
     for sysid, v in vehicles.items():
@@ -252,13 +264,14 @@ def main(argv: list[str] | None = None) -> int:
             if sysid in vehicles:
                 vehicles[sysid].handle(key, payload)
         for sysid, v in vehicles.items():
+            v.backlog_dropped = backlog_dropped[0]
             v.close(query_status(session, sysid, timeout_s=0.3))
         for f in files:
             f.close()
         session.close()
         for sysid, v in vehicles.items():
             print(f"marscoax-logger: sysid {sysid} closed ({sum(v.writer.counts.values())} messages, "
-                  f"lost batches {sum(v.lost_batches.values())})", flush=True)
+                  f"lost batches {sum(v.lost_batches.values())}, backlog drops {backlog_dropped[0]})", flush=True)
     return 0
 
 
