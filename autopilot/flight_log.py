@@ -45,6 +45,8 @@ from typing import IO, Any
 from mcap.writer import CompressionType, Writer
 
 from autopilot.geo import JEZERO_HOME, GeoPoint, geo_to_enu
+from autopilot.json_safe import dumps as _dumps
+from autopilot.json_safe import finite as _finite
 
 CONTROLLER_FIELDS: tuple[str, ...] = (
     "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",
@@ -88,45 +90,6 @@ def quat_from_euler(phi: float, theta: float, psi: float) -> dict[str, float]:
 
 def _pose(pos: Sequence[float], euler: Sequence[float] = (0.0, 0.0, 0.0)) -> dict[str, Any]:
     return {"position": {"x": pos[0], "y": pos[1], "z": pos[2]}, "orientation": quat_from_euler(*euler)}
-
-
-def _dumps(obj: Any) -> bytes:
-    try:
-        return json.dumps(obj, allow_nan=False, separators=(",", ":")).encode()
-    except ValueError:  # NaN/inf are not JSON: null them
-        flat = _finite_flat(obj) if isinstance(obj, dict) else None
-        return json.dumps(flat if flat is not None else _finite(obj), separators=(",", ":")).encode()
-
-
-def _finite_flat(d: dict[str, Any]) -> dict[str, Any] | None:
-    """Fast path of :func:`_finite` for flat dicts of scalars and float lists (every decoded
-    MAVLink message, e.g. ODOMETRY's NaN covariance); None if ``d`` is not flat."""
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        t = type(v)
-        if t is float:
-            out[k] = v if v - v == 0.0 else None
-        elif t is list:
-            out[k] = [x if type(x) is not float or x - x == 0.0 else None for x in v]
-            if any(type(x) in (dict, list, tuple, bytes, bytearray) for x in v):
-                return None
-        elif t in (int, str, bool) or v is None:
-            out[k] = v
-        else:
-            return None
-    return out
-
-
-def _finite(obj: Any) -> Any:
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, (bytes, bytearray)):
-        return list(obj)
-    return obj
 
 
 def mavlink_json_schema(msg: Any) -> dict[str, Any]:

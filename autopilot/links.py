@@ -19,6 +19,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from autopilot.mavlink_frames import decode_datagram  # noqa: E402
+from autopilot.udp_poll import PollingReceiver  # noqa: E402
 
 Addr = tuple[str, int]
 Tap = Callable[[str, bytes], None]  # (direction 'rx'|'tx', raw frame)
@@ -65,7 +66,7 @@ class UdpMavlink:
             raise LinkError(f"{name} link: cannot bind UDP {bind[0]}:{bind[1]}: {exc}") from exc
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.sock.setblocking(False)
-        self._timeout_s = 0.0
+        self._rx = PollingReceiver(self.sock)
         # A signing codec (autopilot.signing) both signs what we send and checks what we get.
         self.mav = codec if codec is not None else mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.parser = codec if codec is not None else mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
@@ -87,39 +88,13 @@ class UdpMavlink:
         except OSError:
             self.stats.tx_errors += 1
 
-    def _set_timeout(self, timeout_s: float) -> None:
-        if timeout_s != self._timeout_s:  # settimeout is cheap but not free: skip repeats
-            self.sock.settimeout(timeout_s if timeout_s > 0 else 0.0)
-            self._timeout_s = timeout_s
-
     def recv(self, timeout_s: float, spin_s: float = 0.0) -> tuple[list[Any], list[bytes], Addr] | None:
-        """One datagram decoded (None when nothing arrived within ``timeout_s``).
-
-        ``spin_s`` > 0 polls without sleeping for that long first: in lockstep the answer
-        comes within ~100 µs, and waking a sleeping process (an idle vCPU) costs more than that.
-        """
-        sock = self.sock
-        try:
-            if spin_s > 0.0:
-                self._set_timeout(0.0)
-                end = time.perf_counter() + spin_s
-                while True:
-                    try:
-                        data, addr = sock.recvfrom(65535)
-                        break
-                    except BlockingIOError:
-                        os.sched_yield()  # let a runnable process (logger, GCS) have this core
-                        if time.perf_counter() >= end:
-                            self._set_timeout(timeout_s)
-                            data, addr = sock.recvfrom(65535)
-                            break
-            else:
-                self._set_timeout(timeout_s)
-                data, addr = sock.recvfrom(65535)
-        except (BlockingIOError, TimeoutError):
+        """One datagram decoded (None when nothing arrived within ``timeout_s``); ``spin_s``:
+        poll that long before sleeping (autopilot.udp_poll)."""
+        got = self._rx.recvfrom(timeout_s, spin_s)
+        if got is None:
             return None
-        except OSError:
-            return None
+        data, addr = got
         st = self.stats
         st.rx_datagrams += 1
         st.last_rx_wall_s = time.monotonic()
@@ -131,7 +106,7 @@ class UdpMavlink:
         if self.tap is not None:
             for raw in raws:
                 self.tap("rx", raw)
-        return msgs, raws, (addr[0], addr[1])
+        return msgs, raws, addr
 
     def close(self) -> None:
         self.sock.close()

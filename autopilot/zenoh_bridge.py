@@ -41,13 +41,13 @@ know; ``seq`` counts batches per key from 0 so a reader can detect lost batches)
 
 from __future__ import annotations
 
-import json
-import math
 import struct
 import threading
 from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any
+
+from autopilot.json_safe import dumps
 
 BATCH_VERSION = 1
 KIND_FRAMES = 1
@@ -137,20 +137,7 @@ def telemetry_json(topic: str, t_us: int, data: dict[str, Any]) -> bytes:
     """The JSON payload of ``marscoax/S/<topic>`` (NaN/inf become null: JSON has none)."""
     body = {"schema": f"marscoax.{topic}/1", "t_us": int(t_us)}
     body.update(data)
-    try:
-        return json.dumps(body, allow_nan=False, separators=(",", ":")).encode()
-    except ValueError:
-        return json.dumps(_finite(body), separators=(",", ":")).encode()
-
-
-def _finite(obj: Any) -> Any:
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    return obj
+    return dumps(body)
 
 
 def key_prefix(sysid: int) -> str:

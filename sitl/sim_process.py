@@ -25,6 +25,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot.geo import JEZERO_HOME
 from autopilot.mavlink_frames import decode_datagram
+from autopilot.udp_poll import PollingReceiver
 from sitl.gusts import NoGust, SinusoidalGust, StochasticMarsGust
 from sitl.hil_encode import hil_state_quaternion_fields, odometry_fields
 from sitl.params import AirframeParams
@@ -97,7 +98,7 @@ class SimProcess:
         self._gps_every = max(1, cfg.hil_rate_hz // cfg.gps_rate_hz)
         self._step = 0
         self._last_heartbeat_wall = 0.0
-        self._timeout_s = -1.0
+        self._rx = PollingReceiver(self.sock)
         self._peer_rx_wall = 0.0
 
     # ----------------------------------------------------------------- output
@@ -133,36 +134,13 @@ class SimProcess:
         return b"".join(parts)
 
     # ------------------------------------------------------------------ input
-    def _set_timeout(self, timeout_s: float) -> None:
-        if timeout_s != self._timeout_s:
-            self.sock.settimeout(timeout_s if timeout_s > 0 else 0.0)
-            self._timeout_s = timeout_s
-
     def _receive(self, timeout_s: float, spin_s: float = 0.0) -> None:
-        """Handle whatever arrives within ``timeout_s`` (0 = poll once). ``spin_s`` > 0 polls
-        without sleeping first: a lockstep answer comes faster than an idle vCPU wakes up."""
-        sock = self.sock
-        try:
-            if spin_s > 0.0:
-                self._set_timeout(0.0)
-                end = time.perf_counter() + spin_s
-                while True:
-                    try:
-                        data, addr = sock.recvfrom(65535)
-                        break
-                    except BlockingIOError:
-                        os.sched_yield()  # let a runnable process (logger, GCS) have this core
-                        if time.perf_counter() >= end:
-                            self._set_timeout(timeout_s)
-                            data, addr = sock.recvfrom(65535)
-                            break
-            else:
-                self._set_timeout(timeout_s)
-                data, addr = sock.recvfrom(65535)
-        except (TimeoutError, BlockingIOError):
+        """Handle whatever arrives within ``timeout_s`` (0 = poll once); ``spin_s``: poll that
+        long before sleeping (autopilot.udp_poll: a lockstep answer beats an idle vCPU's wake-up)."""
+        got = self._rx.recvfrom(timeout_s, spin_s)
+        if got is None:
             return
-        except OSError:
-            return
+        data, addr = got
         msgs, _raws, bad = decode_datagram(self.rx, data)
         self.counters.rx_rejected += bad
         now = time.monotonic()
@@ -249,7 +227,9 @@ class SimProcess:
             self._receive(0.0)
             if self.counters.rx_messages == before:
                 break
-        delay = wall_start + t_s / self.cfg.speed - time.monotonic()
+        # wait, collecting inputs, until the wall time at which this period ends: the answer to
+        # the frame just sent (normally ~100 µs away) is then applied to this very period
+        delay = wall_start + (t_s + self.cfg.step_us / 1e6) / self.cfg.speed - time.monotonic()
         if delay > 0:
             end = time.monotonic() + delay
             while not self.stop:
