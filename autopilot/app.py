@@ -40,6 +40,7 @@ LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS.flags bit 0: lockstep (as PX4 sets it
 ZERO16 = [0.0] * 16
 GROUND_PERIOD_S = 0.005  # service the ground link at least this often (wall)
 ZENOH_PERIOD_S = 0.05    # live JSON telemetry on Zenoh (wall)
+DEFAULT_PERIOD_S = 0.004  # the sim's default control period (250 Hz), until two frames tell it
 HIL_SPIN_S = 0.0005      # poll the HIL socket this long before sleeping (lockstep answers come fast)
 # Layout of the 'controller' record (MCAP /controller): the state and reference the
 # controller used at this step, the step length counted into the IAE (0 when the step
@@ -117,6 +118,7 @@ class Autopilot:
         self.state: VehicleState | None = None
         self.flying = False            # controller closing the loop (vs. idle on the ground)
         self.last_u = (0.0, 0.0, 0.0, 0.0)
+        self.period_s: float | None = None
         self._next_zenoh = 0.0
         self._path_version = -1
         self.paper_ref: Any = None
@@ -209,6 +211,8 @@ class Autopilot:
                 self.stats.stale_frames += 1  # reordered or duplicated on the way: not a restart
                 return
         dt_s = (t_us - self.last_step_t_us) / 1e6 if self.last_step_t_us >= 0 else 0.0
+        if self.last_step_t_us >= 0 and self.period_s is None:
+            self.period_s = dt_s  # the sim's control period, learned from its first two frames
         self.t_us = t_us
         st = self.stats
         if st.first_t_us is None:
@@ -233,7 +237,8 @@ class Autopilot:
         else:
             if not self.flying:
                 self.start_flight(state)
-                dt_s = 1.0 / self.control_rate_hz
+                # the first step of a flight integrates the observers over one nominal period
+                dt_s = self.period_s if self.period_s is not None else DEFAULT_PERIOD_S
             u = self.controller.update(state, ref, dt_s)
             self.account(state, ref, u, dt_s)
         self.last_u = u
@@ -242,8 +247,6 @@ class Autopilot:
         controls = [u[0], u[1], u[2], u[3]] + ZERO16[4:]
         act = self.hil.mav.hil_actuator_controls_encode(t_us, controls, mode, LOCKSTEP_FLAG)
         self.last_actuator_raw = self.hil.send(act)
-
-    control_rate_hz = 250
 
     def start_flight(self, state: VehicleState) -> None:
         self.controller.reset(state)

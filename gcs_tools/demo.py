@@ -85,8 +85,16 @@ def _progress_paper(stack: Stack, ap: Any, duration_s: float, timeout_s: float, 
         raise StackError(f"autopilot exited with {ap.proc.returncode}:\n{ap.tail()}")
 
 
+def _sigterm_as_interrupt(_signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt  # the same clean-up path as Ctrl-C: every child is stopped
+
+
 def run(args: argparse.Namespace) -> int:
+    import signal
+
     from gcs_tools.log_tools import summarize
+
+    signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
 
     started = time.monotonic()
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")

@@ -103,3 +103,45 @@ def test_every_command_gets_exactly_one_ack(tmp_path):
         assert results[21] == 4        # land while on the ground: FAILED
         assert results[300] == 4       # no mission uploaded: FAILED
         conn.close()
+
+
+def test_kill9_of_the_ground_tool_mid_flight_triggers_the_failsafe(tmp_path):
+    """`marscoax fly` killed with SIGKILL mid-mission: the autopilot notices the silent ground
+    station within FS_GCS_TIMEOUT, holds, returns home and lands; nothing hangs."""
+    import signal
+    import subprocess
+    import sys
+
+    (inst,) = free_instances(1)
+    with processes(tmp_path) as procs:
+        procs.start("sitl", ["-m", "sitl", "--instance", str(inst), "--realtime", "--speed", "4"])
+        procs.start("autopilot", ["-m", "autopilot", "--instance", str(inst), "--no-zenoh"])
+        conn = connect(f"udpout:127.0.0.1:{18570 + inst}", 15.0)
+        assert _set_param(conn, "FS_GCS_TIMEOUT", 1.0) == pytest.approx(1.0)
+        conn.close()
+        fly = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "fly", "--instance", str(inst),
+                                "--no-progress", str(ROOT / "missions" / "takeoff_spiral_cruise_land.plan")],
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        try:
+            deadline = time.monotonic() + 30.0
+            while "mode MISSION" not in procs.log("autopilot") and time.monotonic() < deadline:
+                time.sleep(0.2)
+            assert "mode MISSION" in procs.log("autopilot"), procs.log("autopilot")
+            time.sleep(3.0)              # 12 s of flight at x4
+            t_kill = time.monotonic()
+            os.killpg(fly.pid, signal.SIGKILL)
+            fly.wait(5)
+            log = ""
+            while time.monotonic() - t_kill < 15.0:
+                log = procs.log("autopilot")
+                if "failsafe: ground link lost" in log and "still lost, RTL" in log:
+                    break
+                time.sleep(0.1)
+            noticed_s = time.monotonic() - t_kill
+        finally:
+            if fly.poll() is None:
+                fly.kill()
+        assert "failsafe: ground link lost" in log and "holding" in log, log[-2000:]
+        assert "still lost, RTL" in log, log[-2000:]
+        assert noticed_s < 5.0           # FS_GCS_TIMEOUT 1 s, action after 2 s, 5 ms service period
+        assert "Traceback" not in log
