@@ -17,19 +17,8 @@ from pathlib import Path
 PY = sys.executable
 
 
-def _udp_free(port: int) -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("127.0.0.1", port))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
-
-
-def _tcp_free(port: int) -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+def _port_free(port: int, kind: socket.SocketKind) -> bool:
+    s = socket.socket(socket.AF_INET, kind)
     try:
         s.bind(("127.0.0.1", port))
         return True
@@ -45,7 +34,8 @@ def free_instances(n: int = 1) -> list[int]:
     random.shuffle(candidates)
     out: list[int] = []
     for i in candidates:
-        if all(_udp_free(p) for p in (4560 + i, 18570 + i, 14540 + i)) and _tcp_free(7450 + i):
+        if (all(_port_free(p, socket.SOCK_DGRAM) for p in (4560 + i, 18570 + i, 14540 + i))
+                and _port_free(7450 + i, socket.SOCK_STREAM)):
             out.append(i)
             if len(out) == n:
                 return out
@@ -124,3 +114,35 @@ def wait_exit(p: subprocess.Popen[bytes], timeout_s: float) -> int:
         return p.wait(timeout_s)
     except subprocess.TimeoutExpired as exc:
         raise AssertionError(f"process {p.args} did not finish within {timeout_s}s") from exc
+
+
+def run_mavproxy(master: str, state_dir: Path, commands: Sequence[tuple[str, float]],
+                 startup_s: float = 4.0) -> str:
+    """Drive a real MAVProxy through its console: wait ``startup_s`` (heartbeat seen, its MAVFTP
+    attempt timed out), type each command and wait its pause; return everything it printed.
+    Skips the test when mavproxy.py is not installed."""
+    import shutil
+
+    import pytest
+
+    exe = shutil.which("mavproxy.py", path=os.path.dirname(sys.executable))
+    if exe is None:
+        pytest.skip("mavproxy.py not installed")
+    mp = subprocess.Popen([exe, f"--master={master}", f"--state-basedir={state_dir}"], stdin=subprocess.PIPE,
+                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+                          cwd=state_dir)
+    try:
+        time.sleep(startup_s)
+        for cmd, pause_s in commands:
+            assert mp.stdin is not None
+            mp.stdin.write(cmd + "\n")
+            mp.stdin.flush()
+            time.sleep(pause_s)
+    finally:
+        mp.terminate()
+        try:
+            out, _ = mp.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            mp.kill()
+            out, _ = mp.communicate()
+    return out

@@ -7,10 +7,6 @@ telemetry position) and MAVProxy (wp load, arm throttle, mode AUTO, wp list) fro
 from __future__ import annotations
 
 import math
-import os
-import shutil
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -18,7 +14,7 @@ import pytest
 
 from autopilot.geo import JEZERO_HOME, GeoPoint, geo_to_enu
 from gcs_tools.plan_files import load_mission_file
-from tests.integration.harness import free_instances, processes
+from tests.integration.harness import free_instances, processes, run_mavproxy
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[2]
@@ -85,32 +81,13 @@ def test_mavsdk_round_trips_every_mission_and_flies_the_demo_mission():
 
 
 def test_mavproxy_loads_arms_starts_and_lists_the_mission(tmp_path):
-    exe = shutil.which("mavproxy.py", path=os.path.dirname(sys.executable))
-    if exe is None:
-        pytest.skip("mavproxy.py not installed")
     (inst,) = free_instances(1)
     wp = ROOT / "missions" / "takeoff_spiral_cruise_land.waypoints"
     _home, items = load_mission_file(wp)
     with processes(tmp_path) as procs:
         _start_stack(procs, inst)
-        mp = subprocess.Popen([exe, f"--master=udpin:127.0.0.1:{14540 + inst}", f"--state-basedir={tmp_path}",
-                               ], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                              stderr=subprocess.STDOUT, text=True, start_new_session=True, cwd=tmp_path)
-        out = ""
-        try:
-            time.sleep(4.0)  # heartbeat seen, MAVFTP attempt timed out
-            for cmd, pause in ((f"wp load {wp}", 4.0), ("arm throttle", 2.0), ("mode AUTO", 15.0),
-                               ("wp list", 4.0)):
-                mp.stdin.write(cmd + "\n")
-                mp.stdin.flush()
-                time.sleep(pause)
-        finally:
-            mp.terminate()
-            try:
-                out, _ = mp.communicate(timeout=10)
-            except subprocess.TimeoutExpired:
-                mp.kill()
-                out, _ = mp.communicate()
+        out = run_mavproxy(f"udpin:127.0.0.1:{14540 + inst}", tmp_path,
+                           [(f"wp load {wp}", 4.0), ("arm throttle", 2.0), ("mode AUTO", 15.0), ("wp list", 4.0)])
         ap_log = procs.log("autopilot")
         assert f"mission accepted: {len(items)} items" in ap_log, out
         assert "armed" in ap_log

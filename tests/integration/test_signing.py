@@ -7,9 +7,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import shutil
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -18,7 +15,7 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 
 from gcs_tools.connection import connect
-from tests.integration.harness import free_instances, processes
+from tests.integration.harness import free_instances, processes, run_mavproxy
 
 pytestmark = pytest.mark.slow
 PASSPHRASE = "jezero-wright-field"
@@ -110,30 +107,13 @@ def test_signed_commands_pass_unsigned_and_forged_are_rejected(tmp_path):
 
 
 def test_mavproxy_signing_module_interoperates(tmp_path):
-    exe = shutil.which("mavproxy.py", path=os.path.dirname(sys.executable))
-    if exe is None:
-        pytest.skip("mavproxy.py not installed")
     key_file = tmp_path / "key.txt"
     key_file.write_text(PASSPHRASE)
     (inst,) = free_instances(1)
     with processes(tmp_path) as procs:
         _stack(procs, inst, key_file)
-        mp = subprocess.Popen([exe, f"--master=udpin:127.0.0.1:{14540 + inst}", f"--state-basedir={tmp_path}"],
-                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                              start_new_session=True, cwd=tmp_path)
-        try:
-            time.sleep(4.0)
-            for cmd in ("arm throttle", f"signing key {PASSPHRASE}", "arm throttle"):
-                mp.stdin.write(cmd + "\n")
-                mp.stdin.flush()
-                time.sleep(3.0)
-        finally:
-            mp.terminate()
-            try:
-                out, _ = mp.communicate(timeout=10)
-            except subprocess.TimeoutExpired:
-                mp.kill()
-                out, _ = mp.communicate()
+        out = run_mavproxy(f"udpin:127.0.0.1:{14540 + inst}", tmp_path,
+                           [("arm throttle", 3.0), (f"signing key {PASSPHRASE}", 3.0), ("arm throttle", 3.0)])
         log = procs.log("autopilot")
         # the unsigned attempt was rejected; after `signing key`, the same command armed the vehicle
         assert "signing: rejected" in log, out
