@@ -37,6 +37,7 @@ from sitl.simulator import World
 ARMED_FLAG = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
 ZERO_U = (0.0, 0.0, 0.0, 0.0)
 LOCKSTEP_SPIN_S = 0.0005  # poll this long for the actuator answer before sleeping
+REALTIME_GRACE_S = 0.002  # real time: wait at least this long (wall) for the answer to a frame
 AUTOPILOT_COMPID = 1
 MAX_U1_MPS2 = 1000.0       # physical plausibility of HIL_ACTUATOR_CONTROLS (A1 inputs per unit mass)
 MAX_U234_RADPS2 = 1.0e4
@@ -50,6 +51,7 @@ class SimCounters:
     rx_rejected: int = 0
     rx_foreign: int = 0
     stale_actuators: int = 0
+    late_actuators: int = 0     # real time: periods flown with an older command than the frame's
     invalid_actuators: int = 0
     autopilot_silences: int = 0
     peer_changes: int = 0
@@ -222,21 +224,26 @@ class SimProcess:
 
     def _realtime_inputs(self, wall_start: float) -> tuple[float, float, float, float]:
         t_s = self.world.t_us / 1e6
-        while True:  # drain everything already queued, then pace
-            before = self.counters.rx_messages
-            self._receive(0.0)
-            if self.counters.rx_messages == before:
+        t_us = self.world.t_us
+        now = time.monotonic()
+        period_end = wall_start + (t_s + self.cfg.step_us / 1e6) / self.cfg.speed
+        # Wait for the answer to the frame just sent (normally ~100 µs away) so it flies this
+        # very period: until the period's wall-clock end, but at least REALTIME_GRACE_S even when
+        # behind schedule (a hiccup must not make every following period fly a stale command);
+        # then, if early, pace to the period's end, still collecting inputs.
+        answer_by = max(period_end, now + REALTIME_GRACE_S)
+        while not self.stop and self.last_actuator_t_us != t_us:
+            left = answer_by - time.monotonic()
+            if left <= 0:
                 break
-        # wait, collecting inputs, until the wall time at which this period ends: the answer to
-        # the frame just sent (normally ~100 µs away) is then applied to this very period
-        delay = wall_start + (t_s + self.cfg.step_us / 1e6) / self.cfg.speed - time.monotonic()
-        if delay > 0:
-            end = time.monotonic() + delay
-            while not self.stop:
-                left = end - time.monotonic()
-                if left <= 0:
-                    break
-                self._receive(left)
+            self._receive(left, LOCKSTEP_SPIN_S)
+        while not self.stop:
+            left = period_end - time.monotonic()
+            if left <= 0:
+                break
+            self._receive(left)
+        if 0 <= self.last_actuator_t_us < self.world.t_us:
+            self.counters.late_actuators += 1  # this period flies the previous command (one step of delay)
         age_s = (self.world.t_us - self.last_actuator_t_us) / 1e6 if self.last_actuator_t_us >= 0 else math.inf
         if age_s > self.cfg.hold_last_command_s:
             if self.armed:
@@ -269,7 +276,8 @@ class SimProcess:
         c = self.counters
         print(f"[sitl {cfg.instance}] stopped at t={self.world.t_us / 1e6:.3f}s frames={c.frames_sent} "
               f"resends={c.resends} rx={c.rx_messages} rejected={c.rx_rejected} foreign={c.rx_foreign} "
-              f"stale={c.stale_actuators} invalid={c.invalid_actuators} peer_changes={c.peer_changes} "
+              f"stale={c.stale_actuators} late={c.late_actuators} invalid={c.invalid_actuators} "
+              f"peer_changes={c.peer_changes} "
               f"autopilot_silences={c.autopilot_silences} hard_landings={self.world.hard_landings}",
               file=self.log, flush=True)
         self.sock.close()
