@@ -111,7 +111,8 @@ def _hil_frame(rng: random.Random, sysid: int, compid: int, to: str, t_us: int |
 def _ground_frame(rng: random.Random, sysid: int) -> bytes:
     """A valid ground frame that must not change the paper flight (NaN/Inf, wrong target...)."""
     mav = _codec(rng.choice((255, 254, 1, 0, sysid)), rng.choice((190, 0, 1, 250)), rng)
-    other = (sysid + 1 + rng.randrange(200)) % 256 or 77
+    # another vehicle's system id: 1..255, never ours and never 0 (broadcast would address us)
+    other = 1 + (sysid + rng.randrange(1, 250)) % 255
     choice = rng.randrange(7)
     if choice == 0:  # NaN/Inf params to us, commands that must then be refused or be harmless
         cmd = rng.choice((400, 176, 511, 512, 520, 178, 300, 246, 65000))
