@@ -20,15 +20,12 @@ from typing import IO, Any
 from autopilot.geo import GeoPoint
 from autopilot.mission import flight_items, item_position_enu
 from autopilot.records import MissionItem
-from gcs_tools.connection import GcsError, add_connection_args, connect, url_from_args
+from gcs_tools.connection import MAV_TYPE_GCS, GcsError, add_connection_args, connect, url_from_args
+from gcs_tools.vehicle_cli import MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_MISSION_START, command_long
 
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-MAV_CMD_MISSION_START = 300
-MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_LANDED_STATE_ON_GROUND = 1
-MAV_LANDED_STATE_IN_AIR = 2
 MAV_SEVERITY_CRITICAL = 2
 
 
@@ -100,8 +97,6 @@ class Progress:
 
 
 def _command(conn: Any, command: int, params: tuple[float, ...], what: str) -> None:
-    from gcs_tools.vehicle_cli import command_long
-
     reply = command_long(conn, command, params)
     if not reply.accepted:
         why = "; ".join(reply.texts) or "no reason given"
