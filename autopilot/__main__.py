@@ -44,6 +44,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="MAVLink 2 signing key file (32 bytes, 64 hex digits, or a passphrase as MAVProxy uses)")
     p.add_argument("--allow-unsigned", type=_hostport, action="append", default=None, metavar="HOST:PORT",
                    help="with --signing-key: accept unsigned messages from this ground peer (e.g. a local MAVSDK)")
+    p.add_argument("--log-pacing", choices=("auto", "off"), default="auto",
+                   help="auto: when the sim runs lockstep, wait for the logger's acks so its log is "
+                        "complete; off: never wait (a slow logger loses batches, counted)")
+    p.add_argument("--wait-logger-s", type=float, default=0.0, metavar="S",
+                   help="before answering the simulator, wait up to S wall seconds for a marscoax-logger "
+                        "to link, so the log starts at t = 0 (0: do not wait)")
     from autopilot.zenoh_config import add_zenoh_args
 
     add_zenoh_args(p)
@@ -61,7 +67,8 @@ def main(argv: list[str] | None = None) -> int:
                           ground_bind=args.ground_bind, gcs_targets=tuple(args.gcs) if args.gcs else None,
                           hil_timeout_s=args.hil_timeout_s, state_source=src, zenoh=not args.no_zenoh,
                           zenoh_args=args, summary_path=args.summary, exit_when_done=args.exit_when_done,
-                          signing_key=args.signing_key, allow_unsigned=tuple(args.allow_unsigned or ()))
+                          signing_key=args.signing_key, allow_unsigned=tuple(args.allow_unsigned or ()),
+                          log_pacing=args.log_pacing == "auto", wait_logger_s=args.wait_logger_s)
     from autopilot.app import Autopilot
     from autopilot.links import LinkError
 

@@ -42,6 +42,8 @@ class AutopilotConfig:
     exit_when_done: bool = False         # paper mode: exit after the reference ends
     signing_key: Path | None = None
     allow_unsigned: tuple[tuple[str, int], ...] = ()  # ground peers trusted without signatures
+    log_pacing: bool = True              # lockstep: wait for the logger's acks (autopilot.log_pacer)
+    wait_logger_s: float = 0.0           # before flying, wait this long for a logger to link (wall s)
 
     @property
     def sysid(self) -> int:

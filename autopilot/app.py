@@ -25,8 +25,9 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 from autopilot import __version__  # noqa: E402
 from autopilot.ap_config import AUTOPILOT_COMPONENT_ID, AutopilotConfig  # noqa: E402
 from autopilot.controller import ControllerConfig, FlatnessController  # noqa: E402
-from autopilot.hil_decode import state_from_odometry  # noqa: E402
+from autopilot.hil_decode import sim_is_lockstep, state_from_odometry  # noqa: E402
 from autopilot.links import GroundLink, HilLink  # noqa: E402
+from autopilot.log_pacer import LogPacer  # noqa: E402
 from autopilot.records import Reference, TrackingError, VehicleState  # noqa: E402
 from autopilot.reference import CircleReference, H3Reference  # noqa: E402
 from autopilot.signing import GroundSigning  # noqa: E402
@@ -81,6 +82,8 @@ class Autopilot:
         self.stop = False
         self.bridge: Any = None
         self.logger_alive: Any = lambda: False
+        self.pacer: LogPacer | None = None
+        self.sim_lockstep = False      # from the simulator's HEARTBEAT (hil_decode.sim_is_lockstep)
         tap_hil = tap_gcs = None
         if cfg.zenoh:
             from autopilot.zenoh_bridge import ZenohBridge
@@ -90,6 +93,9 @@ class Autopilot:
             self.bridge = ZenohBridge(self.sysid, zcfg, status_provider=self.status_dict).start()
             self.logger_alive = self.bridge.watch_token("logger")
             bridge = self.bridge
+            if cfg.log_pacing:
+                self.pacer = LogPacer()
+                self.bridge.on_logger_ack(self.pacer.on_ack)
 
             def tap_hil(direction: str, raw: bytes) -> None:
                 bridge.tap(self.t_us, "hil", direction, raw)
@@ -183,6 +189,8 @@ class Autopilot:
             "touchdowns": self.sup.touchdowns, "mode": self.sup.status.mode.name,
             "hil_link": _link_dict(self.hil), "ground_link": _link_dict(self.ground),
             "zenoh": self.bridge.stats() if self.bridge is not None else None,
+            "log_pacing": self.pacer.stats() if self.pacer is not None else None,
+            "sim_lockstep": self.sim_lockstep,
             "signing": self.signing.counters() if self.signing is not None else None,
         }
 
@@ -195,6 +203,8 @@ class Autopilot:
             self.sup.on_hil_sensor(time.monotonic(), gps=False)
         elif mid == mavlink2.MAVLINK_MSG_ID_HIL_GPS:
             self.sup.on_hil_sensor(time.monotonic(), gps=True)
+        elif mid == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
+            self.sim_lockstep = sim_is_lockstep(msg)
 
     def control_step(self, msg: Any) -> None:
         t_us = int(msg.time_usec)
@@ -247,6 +257,11 @@ class Autopilot:
         controls = [u[0], u[1], u[2], u[3]] + ZERO16[4:]
         act = self.hil.mav.hil_actuator_controls_encode(t_us, controls, mode, LOCKSTEP_FLAG)
         self.last_actuator_raw = self.hil.send(act)
+        if self.pacer is not None and self.sim_lockstep and self.logger_alive():
+            # after the answer went out: the sim integrates its step while we wait for the logger
+            if self.pacer.pace(self.bridge.last_frame_seq):
+                self.say(f"logger {self.pacer.stall_s:g}s behind without progress: no longer waiting "
+                         "for it, the log may lose data", mavlink2.MAV_SEVERITY_WARNING)
 
     def start_flight(self, state: VehicleState) -> None:
         self.controller.reset(state)
@@ -359,6 +374,11 @@ class Autopilot:
               f"{self.hil.local_addr[1]}; ground link on {g_host}:{g_port}", file=self.log, flush=True)
         hil = self.hil
         sim_addr = (socket.gethostbyname(sim_host), sim_port)
+        if self.bridge is not None and self.cfg.wait_logger_s > 0:
+            if self.bridge.wait_for_token("logger", self.cfg.wait_logger_s):
+                self._log_line("logger linked")
+            else:
+                self._log_line(f"no logger after {self.cfg.wait_logger_s:g}s; flying without one")
         try:
             while not self.stop:
                 r = hil.recv(GROUND_PERIOD_S, HIL_SPIN_S if self.hil_alive else 0.0)

@@ -12,6 +12,13 @@ from typing import Any
 
 from autopilot.records import VehicleState
 
+SIM_LOCKSTEP_BIT = 1  # the simulator's HEARTBEAT.custom_mode bit 0: lockstep (DESIGN §3)
+
+
+def sim_is_lockstep(heartbeat: Any) -> bool:
+    """Whether the simulator's HEARTBEAT says it runs lockstep (sim time waits for us)."""
+    return bool(int(heartbeat.custom_mode) & SIM_LOCKSTEP_BIT)
+
 
 def euler_zyx_from_quat(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
     """(roll, pitch, yaw) of a unit Hamilton quaternion, R = Rz(yaw) Ry(pitch) Rx(roll)."""

@@ -175,6 +175,7 @@ class ZenohBridge:
         self._published = {"frames": 0, "records": 0, "json": 0, "batches": 0}
         self._publish_errors = 0
         self._seq: dict[str, int] = {}
+        self._frames_key = f"{key_prefix(sysid)}/tap/mavlink"
         self._stop = threading.Event()
         self._wake = threading.Event()
         self._thread: threading.Thread | None = None
@@ -280,6 +281,29 @@ class ZenohBridge:
         self._watchers.append(self._session.liveliness().declare_subscriber(key, _on_token, history=True))
         return lambda: alive[0]
 
+    def on_logger_ack(self, callback: Callable[[int], None]) -> None:
+        """Call ``callback(seq)`` (in a Zenoh thread) for every ``marscoax/S/logger/ack``: the
+        logger has written frame batch ``seq`` (``autopilot.log_pacer``). Setup time only."""
+        import json
+
+        if self._session is None:
+            raise RuntimeError("start() the bridge first")
+
+        def _on_ack(sample: Any) -> None:
+            try:
+                seq = json.loads(sample.payload.to_bytes())["seq"]
+                if isinstance(seq, int) and 0 <= seq < 1 << 32:
+                    callback(seq)
+            except Exception:  # a malformed ack is ignored, never raised into Zenoh
+                pass
+
+        self._watchers.append(self._session.declare_subscriber(f"{key_prefix(self.sysid)}/logger/ack", _on_ack))
+
+    def last_frame_seq(self) -> int | None:
+        """seq of the last frame batch put on ``tap/mavlink`` (None before the first)."""
+        nxt = self._seq.get(self._frames_key)
+        return None if nxt is None else (nxt - 1) & 0xFFFFFFFF
+
     def wait_for_token(self, suffix: str = "logger", timeout_s: float = 10.0) -> bool:
         """Block (setup time only, never in the loop) until the liveliness token
         ``marscoax/S/<suffix>`` exists, e.g. the logger's; False on timeout."""
@@ -322,7 +346,7 @@ class ZenohBridge:
             frames = _take(self._frames)
             for i in range(0, len(frames), MAX_BATCH_ITEMS):
                 chunk = frames[i:i + MAX_BATCH_ITEMS]
-                key = f"{prefix}/tap/mavlink"
+                key = self._frames_key
                 if self._put(key, encode_frame_batch(self._next_seq(key), chunk), binary=True):
                     self._published["frames"] += len(chunk)
             for topic, q in self._records.items():
@@ -349,7 +373,11 @@ class ZenohBridge:
             pub = self._publishers.get(key)
             if pub is None:
                 enc = zenoh.Encoding.APPLICATION_OCTET_STREAM if binary else zenoh.Encoding.APPLICATION_JSON
-                pub = self._session.declare_publisher(key, encoding=enc)
+                # Batches block this thread (never the control loop) when the link is congested,
+                # instead of Zenoh dropping them after 1 ms unseen: the only loss is then our
+                # bounded queue's, counted in stats(). Live JSON telemetry may drop (stale is useless).
+                cc = zenoh.CongestionControl.BLOCK if binary else zenoh.CongestionControl.DROP
+                pub = self._session.declare_publisher(key, encoding=enc, congestion_control=cc)
                 self._publishers[key] = pub
             pub.put(payload)
         except Exception:  # a closed or failing session must not kill the drain thread

@@ -26,6 +26,15 @@ from typing import Any
 
 PEER_BASE_PORT = 7450
 ROUTER_DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+# Tools follow vehicles that come and go (one autopilot process per flight): Zenoh's default
+# reconnect back-off (1 s doubling to 4 s) missed up to 4 s of each new flight. Loopback
+# connection attempts are cheap, so retry every 0.1 s growing to 0.5 s.
+TOOL_CONNECT_RETRY = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 1.5}
+# Shared memory off: Zenoh 1.x moves payloads > 3 KiB (our frame batches) through a 16 MiB SHM
+# pool per sending process, and a receiver keeps every sender's pool mapped for its own lifetime
+# (eclipse-zenoh/zenoh#2787). A logger that outlives many autopilots grew ~19 MiB per flown
+# autopilot process: 2.4 GiB over the 120-flight soak (issue 7). Loopback TCP is fast enough.
+SHARED_MEMORY = False
 MODES = ("peer", "client", "router")
 
 
@@ -35,11 +44,12 @@ def instance_endpoint(instance: int, host: str = "127.0.0.1") -> str:
 
 
 def config_dict(mode: str = "peer", listen: Sequence[str] = (), connect: Sequence[str] = (),
-                multicast: bool = False) -> dict[str, Any]:
+                multicast: bool = False, connect_retry: dict[str, float] | None = None) -> dict[str, Any]:
     """Build the JSON5-compatible dict for one session.
 
     ``listen``/``connect`` are explicit endpoint lists (possibly empty: an empty listen list
-    keeps a peer from opening its default listener on every interface).
+    keeps a peer from opening its default listener on every interface); ``connect_retry`` the
+    reconnect back-off (Zenoh's ``connect/retry``), None for Zenoh's default.
     """
     if mode not in MODES:
         raise ValueError(f"zenoh mode must be one of {MODES}, not {mode!r}")
@@ -48,7 +58,10 @@ def config_dict(mode: str = "peer", listen: Sequence[str] = (), connect: Sequenc
         "listen": {"endpoints": list(listen)},
         "connect": {"endpoints": list(connect)},
         "scouting": {"multicast": {"enabled": multicast}, "gossip": {"enabled": False}},
+        "transport": {"shared_memory": {"enabled": SHARED_MEMORY}},
     }
+    if connect_retry is not None:
+        conf["connect"]["retry"] = dict(connect_retry)
     return conf
 
 
@@ -90,7 +103,7 @@ def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
 
 
 def _overrides(args: argparse.Namespace, listen: Sequence[str],
-               connect: Sequence[str]) -> dict[str, Any]:
+               connect: Sequence[str], connect_retry: dict[str, float] | None = None) -> dict[str, Any]:
     mode = getattr(args, "zenoh_mode", None)
     explicit_listen = getattr(args, "zenoh_listen", None)
     explicit_connect = getattr(args, "zenoh_connect", None)
@@ -111,6 +124,7 @@ def _overrides(args: argparse.Namespace, listen: Sequence[str],
         mode,
         listen=explicit_listen if explicit_listen is not None else (listen if mode != "client" else ()),
         connect=explicit_connect if explicit_connect is not None else connect,
+        connect_retry=connect_retry,
     )
 
 
@@ -121,7 +135,8 @@ def config_dict_from_args(args: argparse.Namespace, instance: int) -> dict[str, 
 
 def tool_config_dict_from_args(args: argparse.Namespace, instances: Sequence[int]) -> dict[str, Any]:
     """Tool side: connect to every given instance's endpoint, listen nowhere by default."""
-    return _overrides(args, listen=(), connect=[instance_endpoint(i) for i in instances])
+    return _overrides(args, listen=(), connect=[instance_endpoint(i) for i in instances],
+                      connect_retry=TOOL_CONNECT_RETRY)
 
 
 def config_from_args(args: argparse.Namespace, instance: int) -> Any:

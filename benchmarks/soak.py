@@ -65,6 +65,8 @@ class RssTrack:
     first_kib: int | None = None
     last_kib: int | None = None
     max_kib: int = 0
+    history: list[tuple[float, int]] = field(default_factory=list)  # (s since start, KiB) every history_s
+    history_s: float = 30.0
 
     def sample(self) -> None:
         v = rss_kib(self.pid)
@@ -74,6 +76,9 @@ class RssTrack:
             self.first_kib = v
         self.last_kib = v
         self.max_kib = max(self.max_kib, v)
+        age = time.monotonic() - self.t0
+        if not self.history or age - self.history[-1][0] >= self.history_s:
+            self.history.append((round(age, 1), v))
 
 
 class Sampler:
@@ -123,6 +128,8 @@ class VehicleResult:
     ap_rss: list[tuple[int | None, int | None]] = field(default_factory=list)
     sim_rss: list[tuple[int | None, int | None]] = field(default_factory=list)
     zenoh_dropped: int = 0
+    pacing_wait_s: float = 0.0
+    pacing_stalls: int = 0
 
 
 def _wait(p: subprocess.Popen[bytes], timeout_s: float) -> int | None:
@@ -141,7 +148,8 @@ def fly_vehicle(procs: Procs, sampler: Sampler, inst: int, sim_s_target: float, 
             sim = procs.start(f"sitl-{tag}", ["-m", "sitl", "--instance", str(inst), "--initial-pos", "3,0,1",
                                               "--gust", "paper", "--duration-s", f"{flight_s + 0.004:g}"])
             summary = procs.workdir / f"summary-{tag}.json"
-            args = ["-m", "autopilot", "--instance", str(inst), "--paper", "h3", "--summary", str(summary)]
+            args = ["-m", "autopilot", "--instance", str(inst), "--paper", "h3", "--summary", str(summary),
+                    "--wait-logger-s", "30"]
             if flight_s <= H3_S:
                 args.append("--exit-when-done")
             ap = procs.start(f"autopilot-{tag}", args)
@@ -171,6 +179,9 @@ def fly_vehicle(procs: Procs, sampler: Sampler, inst: int, sim_s_target: float, 
         res.faults += int(s["controller_faults"])
         z = s.get("zenoh") or {}
         res.zenoh_dropped += sum(int(v or 0) for key, v in z.items() if key.startswith("dropped_"))
+        pacing = s.get("log_pacing") or {}
+        res.pacing_wait_s += float(pacing.get("wait_s") or 0.0)
+        res.pacing_stalls += int(pacing.get("stalls") or 0)
         res.ap_rss.append((ta.first_kib, ta.last_kib))
         res.sim_rss.append((ts.first_kib, ts.last_kib))
         k += 1
@@ -244,7 +255,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"soak: {a.vehicles} vehicles x {a.sim_minutes:g} sim min, flight {max(a.flight_s, H3_S):g} s, "
           f"wall {wall_s:.0f} s, workdir {workdir}")
     print(f"{'inst':>4} {'flights':>7} {'sim_s':>7} {'IAE min..max m*s':>22} {'tilt':>5} {'faults':>6} "
-          f"{'resends':>7} {'seqgaps':>7} {'ap RSS first->last MiB':>23} {'sim RSS MiB':>13} errors")
+          f"{'resends':>7} {'seqgaps':>7} {'ap RSS first->last MiB':>23} {'sim RSS MiB':>13} "
+          f"{'paced s':>7} {'stalls':>6} errors")
     for i, r in results.items():
         ap0 = r.ap_rss[0][0] if r.ap_rss else None
         ap1 = r.ap_rss[-1][1] if r.ap_rss else None
@@ -253,10 +265,12 @@ def main(argv: list[str] | None = None) -> int:
         iae = f"{min(r.iae):.6f}..{max(r.iae):.6f}" if r.iae else "-"
         print(f"{i:>4} {r.flights:>7} {r.sim_s:>7.1f} {iae:>22} {r.max_tilt_deg:>5.1f} {r.faults:>6} "
               f"{r.resends:>7} {r.seq_gaps:>7} {_mib(ap0):>10} -> {_mib(ap1):<10} {_mib(si0):>5}->{_mib(si1):<6} "
-              f"{'; '.join(r.errors) or '-'}")
+              f"{r.pacing_wait_s:>7.1f} {r.pacing_stalls:>6} {'; '.join(r.errors) or '-'}")
     lt = logger_track
     print(f"logger: rc {logger_rc}, RSS {_mib(lt.first_kib if lt else None)} -> "
           f"{_mib(lt.last_kib if lt else None)} MiB (max {_mib(lt.max_kib if lt else None)}), traceback {logger_tb}")
+    if lt:
+        print("logger RSS MiB over time: " + ", ".join(f"{t:.0f}s {_mib(k)}" for t, k in lt.history))
     for name, (ok, info) in log_checks.items():
         print(f"log {name}: {'opens (indexed reader)' if ok else 'FAILS'}: {info}")
     print(json.dumps({
@@ -264,8 +278,10 @@ def main(argv: list[str] | None = None) -> int:
         "results": {i: {"flights": r.flights, "sim_s": r.sim_s, "iae_min": min(r.iae, default=None),
                         "iae_max": max(r.iae, default=None), "resends": r.resends, "seq_gaps": r.seq_gaps,
                         "faults": r.faults, "ap_rss_kib": r.ap_rss, "sim_rss_kib": r.sim_rss,
-                        "zenoh_dropped": r.zenoh_dropped, "errors": r.errors} for i, r in results.items()},
+                        "zenoh_dropped": r.zenoh_dropped, "pacing_wait_s": r.pacing_wait_s,
+                        "pacing_stalls": r.pacing_stalls, "errors": r.errors} for i, r in results.items()},
         "logger_rss_kib": [lt.first_kib, lt.last_kib, lt.max_kib] if lt else None,
+        "logger_rss_history_kib": lt.history if lt else None,
         "logs": {n: ok for n, (ok, _i) in log_checks.items()}}))
     if tmp is not None:
         tmp.cleanup()

@@ -29,16 +29,20 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import queue
 import signal
 import sys
 import threading
+import time
 from datetime import UTC, datetime
 from typing import Any
 
 from autopilot.flight_log import FlightLogWriter
 from autopilot.zenoh_bridge import BatchFormatError, decode_frame_batch, decode_record_batch
 from autopilot.zenoh_config import add_zenoh_args, tool_config_from_args
+
+QUEUE_DEFAULT = 2000   # samples per vehicle (~10 s of a lockstep vehicle's batches and telemetry)
+IDLE_SLEEP_S = 0.002   # nothing to read on any subscriber: sleep this long
+ACK_KEY = "tap/mavlink"
 
 
 def log_path(out_dir: str, sysid: int, now: datetime | None = None) -> str:
@@ -79,7 +83,7 @@ class VehicleLogger:
         self._next_seq: dict[str, int] = {}
         self.lost_batches: dict[str, int] = {}
         self.publisher_restarts = 0
-        self.backlog_dropped = 0  # batches the process dropped (all vehicles) when its backlog was full
+        self.acked_seq: int | None = None  # seq of the last frame batch written (see AckPublisher)
         self.bad_frames = 0
         self.bad_batches = 0
         self.samples = 0
@@ -100,6 +104,7 @@ class VehicleLogger:
                 self._check_seq(suffix, seq)
                 for t_us, link, direction, raw in frames:
                     self._frame(t_us, link, direction, raw)
+                self.acked_seq = seq
             elif head == "tap":
                 seq, fields, recs = decode_record_batch(payload)
                 self._check_seq(suffix, seq)
@@ -158,7 +163,6 @@ class VehicleLogger:
         self.writer.add_metadata("logger", {
             "samples": self.samples, "lost_batches": self.lost_batches,
             "publisher_restarts": self.publisher_restarts, "bad_frames": self.bad_frames,
-            "backlog_dropped_batches": self.backlog_dropped,
             "bad_batches": self.bad_batches, "messages_per_channel": self.writer.counts})
         self.writer.close()
 
@@ -181,8 +185,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="logs", help="output directory (default: logs/)")
     p.add_argument("--republish", choices=("all", "gcs", "none"), default="all",
                    help="republish decoded MAVLink JSON for all frames, the gcs link only, or none")
-    p.add_argument("--max-backlog", type=int, default=5000,
-                   help="batches queued at most before new ones are dropped and counted (bounds memory)")
+    p.add_argument("--queue", type=int, default=QUEUE_DEFAULT,
+                   help="samples buffered per vehicle inside Zenoh; when full the oldest are "
+                        "overwritten and show up as lost batches (bounds memory)")
     p.add_argument("--flush-period-s", type=float, default=0.5,
                    help="upper bound on data held in memory (a kill -9 loses at most this)")
     add_zenoh_args(p)
@@ -197,7 +202,6 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
-    inbox: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
     session = zenoh.open(tool_config_from_args(args, args.instance))
     publishers: dict[str, Any] = {}
 
@@ -208,17 +212,9 @@ def main(argv: list[str] | None = None) -> int:
         pub.put(payload)
 
     links = {"all": ("hil", "gcs"), "gcs": ("gcs",), "none": ()}[args.republish]
-    # Bounded backlog: when the vehicles produce faster than this process can write (many
-    # lockstep vehicles on few cores), batches beyond the bound are dropped and counted (the
-    # log's "logger" metadata and the exit line) instead of growing memory without limit.
-    backlog_dropped = [0]
-
-    def on_sample(sample: Any) -> None:
-        if inbox.qsize() >= args.max_backlog:
-            backlog_dropped[0] += 1
-            return
-        inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
     vehicles: dict[int, VehicleLogger] = {}
+    subscribers: dict[int, Any] = {}
+    acks: dict[int, AckPublisher] = {}
     files = []
     entities: list[Any] = []
     for inst in dict.fromkeys(args.instance):
@@ -232,47 +228,88 @@ def main(argv: list[str] | None = None) -> int:
                                      "zenoh_prefix": f"marscoax/{sysid}"},
                                  flush_period_s=args.flush_period_s)
         vehicles[sysid] = VehicleLogger(sysid, writer, republish if links else None, links)
-        entities.append(session.declare_subscriber(f"marscoax/{sysid}/**", on_sample))
+        # A ring inside Zenoh, not a Python callback: Zenoh-python runs callbacks in a thread fed
+        # by an unbounded queue, which grew to GiBs when this process could not keep up (soak,
+        # issue 7). The ring keeps memory bounded; what it overwrites shows up as batch-seq gaps.
+        # REMOTE only: our own republished JSON and acks must not take the ring's room.
+        subscribers[sysid] = session.declare_subscriber(f"marscoax/{sysid}/**",
+                                                        zenoh.handlers.RingChannel(args.queue),
+                                                        allowed_origin=zenoh.Locality.REMOTE)
+        entities.append(subscribers[sysid])
+        acks[sysid] = AckPublisher(session.declare_publisher(
+            f"marscoax/{sysid}/logger/ack", encoding=zenoh.Encoding.APPLICATION_JSON, express=True,
+            allowed_destination=zenoh.Locality.REMOTE))
+        entities.append(acks[sysid].publisher)
         entities.append(session.liveliness().declare_token(f"marscoax/{sysid}/logger"))
         print(f"marscoax-logger: sysid {sysid} -> {path}", flush=True)
     for sysid, v in vehicles.items():
         status = query_status(session, sysid, timeout_s=0.5)
         if status:
             v.writer.add_metadata("status", status)
+
+    def service(budget: int) -> int:
+        """Handle up to ``budget`` samples per vehicle; returns how many were handled."""
+        handled = 0
+        for sysid, sub in subscribers.items():
+            v = vehicles[sysid]
+            for _ in range(budget):
+                sample = sub.try_recv()
+                if sample is None:
+                    break
+                v.handle(str(sample.key_expr), sample.payload.to_bytes())
+                handled += 1
+            acks[sysid].maybe_send(v.acked_seq, time.monotonic())
+        return handled
+
     try:
         while not stop.is_set():
-            try:
-                key, payload = inbox.get(timeout=0.1)
-            except queue.Empty:
-                key = ""
-            if key:
-                sysid = _sysid_of(key)
-                if sysid in vehicles:
-                    vehicles[sysid].handle(key, payload)
+            if service(64) == 0:
+                time.sleep(IDLE_SLEEP_S)
             for v in vehicles.values():
                 v.writer.tick()
     finally:
+        # what already arrived is written before the files close
+        while service(1024):
+            pass
         for e in entities:
-            e.undeclare()
-        # drain what arrived before the undeclare
-        while True:
             try:
-                key, payload = inbox.get_nowait()
-            except queue.Empty:
-                break
-            sysid = _sysid_of(key)
-            if sysid in vehicles:
-                vehicles[sysid].handle(key, payload)
+                e.undeclare()
+            except Exception:
+                pass
         for sysid, v in vehicles.items():
-            v.backlog_dropped = backlog_dropped[0]
             v.close(query_status(session, sysid, timeout_s=0.3))
         for f in files:
             f.close()
         session.close()
         for sysid, v in vehicles.items():
             print(f"marscoax-logger: sysid {sysid} closed ({sum(v.writer.counts.values())} messages, "
-                  f"lost batches {sum(v.lost_batches.values())}, backlog drops {backlog_dropped[0]})", flush=True)
+                  f"lost batches {sum(v.lost_batches.values())})", flush=True)
     return 0
+
+
+class AckPublisher:
+    """Tells the vehicle how far this logger has written (``marscoax/<S>/logger/ack``).
+
+    Payload ``{"schema": "marscoax.logger_ack/1", "key": "tap/mavlink", "seq": N}``: the last
+    frame batch written. A lockstep autopilot paces itself on it so that its log is complete
+    (``autopilot.log_pacer``). Sent on progress, at most every ``period_s`` (wall).
+    """
+
+    def __init__(self, publisher: Any, period_s: float = 0.01) -> None:
+        self.publisher = publisher
+        self.period_s = period_s
+        self._sent: int | None = None
+        self._next = 0.0
+
+    def maybe_send(self, seq: int | None, now: float) -> None:
+        if seq is None or seq == self._sent or now < self._next:
+            return
+        self._sent = seq
+        self._next = now + self.period_s
+        try:
+            self.publisher.put(json.dumps({"schema": "marscoax.logger_ack/1", "key": ACK_KEY, "seq": seq}))
+        except Exception:  # a closing session; the ack is advisory
+            pass
 
 
 def _sysid_of(key: str) -> int:

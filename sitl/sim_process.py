@@ -27,7 +27,7 @@ from autopilot.geo import JEZERO_HOME
 from autopilot.mavlink_frames import decode_datagram
 from autopilot.udp_poll import PollingReceiver
 from sitl.gusts import NoGust, SinusoidalGust, StochasticMarsGust
-from sitl.hil_encode import hil_state_quaternion_fields, odometry_fields
+from sitl.hil_encode import SIM_HEARTBEAT_LOCKSTEP, hil_state_quaternion_fields, odometry_fields
 from sitl.params import AirframeParams
 from sitl.plant import hover_state
 from sitl.sensors import SensorParams, hil_gps_fields, hil_sensor_fields
@@ -193,8 +193,10 @@ class SimProcess:
         now = time.monotonic()
         if now - self._last_heartbeat_wall >= 1.0:
             self._last_heartbeat_wall = now
+            # custom_mode says how time runs: the autopilot may wait for its logger only in lockstep
+            mode = SIM_HEARTBEAT_LOCKSTEP if self.cfg.lockstep else 0
             hb = self.tx.heartbeat_encode(mavlink2.MAV_TYPE_GENERIC, mavlink2.MAV_AUTOPILOT_INVALID,
-                                          0, 0, mavlink2.MAV_STATE_ACTIVE)
+                                          0, mode, mavlink2.MAV_STATE_ACTIVE)
             self._send(hb.pack(self.tx))
 
     def wait_for_autopilot(self) -> None:
@@ -261,6 +263,7 @@ class SimProcess:
         while not self.stop:
             if end_us is not None and self.world.t_us >= end_us:
                 break
+            self._heartbeat()
             frame = self.build_frame()
             self._send(frame)
             self.counters.frames_sent += 1
