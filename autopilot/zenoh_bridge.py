@@ -5,6 +5,8 @@ lockstep step is ~100-200 us; logging may add at most ~10 %). So the hot-path me
 append a tuple to a bounded in-memory queue - O(1), no JSON, no struct packing, no Zenoh call -
 and a background thread drains the queues every ``period_s`` (20 ms) and puts *batches* on
 Zenoh. A full queue drops the new item and counts it (``stats()``); the caller never blocks.
+Batch puts use congestion control BLOCK (the drain thread waits for a congested link rather
+than Zenoh dropping batches unseen), JSON telemetry DROP.
 
 Hot path (called from the control loop):
 
@@ -26,6 +28,8 @@ Key space (``S`` = MAVLink system id = instance + 1):
   and republishes each message as JSON on ``marscoax/S/mavlink/<MSGNAME>``.
 * ``marscoax/S/tap/<record>`` - record batches (binary, below).
 * ``marscoax/S/alive`` - liveliness token while the bridge runs.
+* ``marscoax/S/logger/ack`` - (subscribed, ``on_logger_ack``) the logger's acknowledgement of
+  the last frame batch it wrote, ``{"seq": N, ...}``; ``last_frame_seq()`` is ours.
 * ``marscoax/S/status`` - queryable answered with JSON from ``status_provider()`` (called in a
   Zenoh thread: it must return a snapshot dict, e.g. current status and mission).
 

@@ -13,6 +13,10 @@ sees only what the sessions it is linked to publish (e.g. the logger's decoded
 logger, ``--zenoh-listen`` on the logger). For fleets and several hosts run ``marscoax-router``
 and give every process ``--zenoh-mode client --zenoh-connect tcp/HOST:7447``.
 
+Two departures from Zenoh's defaults in every session we build (not in a ``--zenoh-config``
+file, which is the user's): shared memory is off (``SHARED_MEMORY``: a long-lived receiver kept
+every sender's pool mapped), and tools reconnect every 0.1-0.5 s (``TOOL_CONNECT_RETRY``).
+
 ``config_dict`` is pure (stdlib only) so the rules are unit-testable; ``zenoh`` is imported only
 when a ``zenoh.Config`` is built.
 """

@@ -42,6 +42,16 @@ SIM_LINE = re.compile(r"stopped at t=([\d.]+)s frames=(\d+) resends=(\d+)")
 H3_S = 50.0
 
 
+def cpu_s(pid: int) -> float | None:
+    """user + system CPU seconds of ``pid`` (None once it has exited)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 def rss_kib(pid: int) -> int | None:
     """VmRSS of ``pid`` in KiB (None once it has exited)."""
     try:
@@ -67,9 +77,13 @@ class RssTrack:
     max_kib: int = 0
     history: list[tuple[float, int]] = field(default_factory=list)  # (s since start, KiB) every history_s
     history_s: float = 30.0
+    cpu_s: float = 0.0
 
     def sample(self) -> None:
         v = rss_kib(self.pid)
+        c = cpu_s(self.pid)
+        if c is not None:
+            self.cpu_s = c
         if v is None or time.monotonic() - self.t0 < self.settle_s:
             return
         if self.first_kib is None:
@@ -154,7 +168,9 @@ def fly_vehicle(procs: Procs, sampler: Sampler, inst: int, sim_s_target: float, 
                 args.append("--exit-when-done")
             ap = procs.start(f"autopilot-{tag}", args)
         ts, ta = sampler.track(f"sitl-{tag}", sim), sampler.track(f"autopilot-{tag}", ap)
-        if _wait(sim, 60 + flight_s) != 0:
+        # a lockstep autopilot waits for a logger that falls behind, so a flight may take longer
+        # than real time on a loaded machine; only a flight that never ends is an error
+        if _wait(sim, 60 + 10 * flight_s) != 0:
             res.errors.append(f"flight {k}: sim rc {sim.poll()}")
         if flight_s > H3_S and ap.poll() is None:
             os.killpg(ap.pid, signal.SIGTERM)
@@ -270,6 +286,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"logger: rc {logger_rc}, RSS {_mib(lt.first_kib if lt else None)} -> "
           f"{_mib(lt.last_kib if lt else None)} MiB (max {_mib(lt.max_kib if lt else None)}), traceback {logger_tb}")
     if lt:
+        print(f"logger CPU {lt.cpu_s:.0f} s = {100 * lt.cpu_s / wall_s:.0f} % of one core over the soak")
         print("logger RSS MiB over time: " + ", ".join(f"{t:.0f}s {_mib(k)}" for t, k in lt.history))
     for name, (ok, info) in log_checks.items():
         print(f"log {name}: {'opens (indexed reader)' if ok else 'FAILS'}: {info}")
@@ -282,6 +299,7 @@ def main(argv: list[str] | None = None) -> int:
                         "pacing_stalls": r.pacing_stalls, "errors": r.errors} for i, r in results.items()},
         "logger_rss_kib": [lt.first_kib, lt.last_kib, lt.max_kib] if lt else None,
         "logger_rss_history_kib": lt.history if lt else None,
+        "logger_cpu_s": lt.cpu_s if lt else None,
         "logs": {n: ok for n, (ok, _i) in log_checks.items()}}))
     if tmp is not None:
         tmp.cleanup()

@@ -9,17 +9,21 @@ loop.
 
 Per vehicle (sysid = instance + 1) the logger
 
-* subscribes to ``marscoax/<sysid>/**`` and writes one MCAP file per logger run,
+* subscribes to ``marscoax/<sysid>/**`` through a ring of ``--queue`` samples inside Zenoh
+  (bounded memory however far behind it falls; what the ring overwrites shows up as lost
+  batches) and writes one MCAP file per logger run,
   ``<out>/marscoax-sys<sysid>-<UTC YYYYmmddTHHMMSSZ>.mcap`` (no rotation on re-arm: one run =
-  one file; start one logger per flight, as ``marscoax demo`` does), channels as in
-  ``autopilot.flight_log``;
+  one file; start one logger per flight, as ``marscoax demo`` does, or one for a fleet, as
+  ``benchmarks/soak.py`` does), channels as in ``autopilot.flight_log``;
 * decodes every frame of ``tap/mavlink`` with pymavlink's socket-free codec and republishes it
   as JSON on ``marscoax/<sysid>/mavlink/<MSGNAME>`` (``--republish``: all frames, only the gcs
   link's, or none), payload ``{"schema": "marscoax.mavlink/1", "t_us", "link", "dir", "msg": {...}}``;
+* acknowledges on ``marscoax/<sysid>/logger/ack`` the seq of the last frame batch it wrote: a
+  lockstep autopilot waits for it (``autopilot.log_pacer``), so lockstep logs are complete;
 * counts batches lost in transit from the per-key batch ``seq`` and frames it cannot decode,
   written with the final ``parameters``/``mission``/``status`` metadata records on close;
 * declares the liveliness token ``marscoax/<sysid>/logger`` once it is subscribed, so the
-  autopilot or ``demo`` can wait for it before flying;
+  autopilot (``--wait-logger-s``) or ``demo`` can wait for it before flying;
 * prints ``marscoax-logger: sysid S -> PATH`` on start and closes every file cleanly on
   SIGTERM/SIGINT. A kill -9 loses at most ``--flush-period-s`` (``marscoax log recover``).
 """
@@ -40,7 +44,11 @@ from autopilot.flight_log import FlightLogWriter
 from autopilot.zenoh_bridge import BatchFormatError, decode_frame_batch, decode_record_batch
 from autopilot.zenoh_config import add_zenoh_args, tool_config_from_args
 
-QUEUE_DEFAULT = 2000   # samples per vehicle (~10 s of a lockstep vehicle's batches and telemetry)
+QUEUE_DEFAULT = 1000   # samples per vehicle (~8 s of a real-time vehicle's batches and telemetry)
+# Samples taken from one vehicle before serving the next and acking: a lockstep batch can hold
+# ~200 frames (~15 ms of work), so a large budget made one round over 10 vehicles take seconds
+# and a paced autopilot saw no ack for > 2 s (a false "logger stalled", soak).
+SERVICE_BUDGET = 8
 IDLE_SLEEP_S = 0.002   # nothing to read on any subscriber: sleep this long
 ACK_KEY = "tap/mavlink"
 
@@ -263,7 +271,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         while not stop.is_set():
-            if service(64) == 0:
+            if service(SERVICE_BUDGET) == 0:
                 time.sleep(IDLE_SLEEP_S)
             for v in vehicles.values():
                 v.writer.tick()

@@ -190,6 +190,18 @@ def test_config_rules_for_autopilot_tools_and_client() -> None:
     assert tool["connect"]["endpoints"] == ["tcp/127.0.0.1:7450", "tcp/127.0.0.1:7452"]
     client = tool_config_dict_from_args(_args("--zenoh-mode", "client"), [0])
     assert client["connect"]["endpoints"] == ["tcp/127.0.0.1:7447"] and client["listen"]["endpoints"] == []
+    # shared memory off everywhere (a receiver kept each sender's pool mapped); tools retry fast
+    for conf in (ap, tool, client):
+        assert conf["transport"]["shared_memory"]["enabled"] is False
+    assert tool["connect"]["retry"]["period_max_ms"] <= 500 and "retry" not in ap["connect"]
+    import zenoh  # the keys are ones this Zenoh accepts, with the values we set
+
+    from autopilot.zenoh_config import to_zenoh_config
+
+    built = to_zenoh_config(tool)
+    assert json.loads(built.get_json("transport/shared_memory/enabled")) is False
+    assert json.loads(built.get_json("connect/retry"))["period_init_ms"] == 100
+    assert isinstance(built, zenoh.Config)
     custom = config_dict_from_args(_args("--zenoh-listen", "tcp/127.0.0.1:9000",
                                          "--zenoh-connect", "tcp/127.0.0.1:9001"), 0)
     assert custom["listen"]["endpoints"] == ["tcp/127.0.0.1:9000"]
