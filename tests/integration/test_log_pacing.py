@@ -17,7 +17,10 @@ import time
 
 import pytest
 
+from autopilot.reference import H3Reference
+from gcs_tools.cosim import CosimConfig, run_cosim
 from gcs_tools.log_tools import summarize
+from gcs_tools.wire_codec import wire_command_codec, wire_state_codec
 from tests.integration.harness import free_instances, processes, wait_exit
 
 pytestmark = pytest.mark.slow
@@ -112,3 +115,19 @@ def test_real_time_never_waits_for_the_logger() -> None:
     assert s["sim_lockstep"] is False
     assert s["log_pacing"]["waits"] == 0, s["log_pacing"]
     assert s["control_steps"] >= 900  # 4 s at 250 Hz, flown on time
+
+
+def test_a_killed_logger_is_not_waited_for() -> None:
+    (inst,) = free_instances(1)
+    with processes() as procs:
+        logger, sim, ap, summary = _start(procs, inst, "--duration-s", "50.004", ap_args=("--exit-when-done",))
+        _wait_flying(procs)
+        os.killpg(logger.pid, signal.SIGKILL)  # its liveliness token goes with its TCP link
+        assert wait_exit(ap, 120) == 0, procs.dump()
+        s = json.loads(summary.read_text())
+    assert s["paper_done"] and s["flight_steps"] == 12500
+    assert s["log_pacing"]["stalls"] == 0, s["log_pacing"]  # never held 2 s for a dead logger
+    # pacing changes timing only, never the numbers: the same IAE as the co-simulation, to the bit
+    cos = run_cosim(CosimConfig(state_codec=wire_state_codec, command_codec=wire_command_codec, keep_records=False),
+                    H3Reference())
+    assert s["iae_m_s"] == cos.iae_m_s
