@@ -47,6 +47,7 @@ from mcap.writer import CompressionType, Writer
 from autopilot.geo import JEZERO_HOME, GeoPoint, geo_to_enu
 from autopilot.json_safe import dumps as _dumps
 from autopilot.json_safe import finite as _finite
+from autopilot.json_safe import finite_flat as _finite_flat
 
 CONTROLLER_FIELDS: tuple[str, ...] = (
     "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",
@@ -158,6 +159,7 @@ class FlightLogWriter:
         self._last_trail_sent_us = -(10**18)
         self.counts: dict[str, int] = {}
         self.closed = False
+        self._nonfinite_types: set[str] = set()  # MAVLink types seen with NaN/Inf (ODOMETRY's covariances)
 
     # ---- channels ---------------------------------------------------------------------------
     def _schema(self, name: str, schema: dict[str, Any] | None) -> int:
@@ -201,11 +203,24 @@ class FlightLogWriter:
             {"zenoh_key": f"mavlink/{name}", "link": link, "direction": direction})
         body = msg.to_dict()
         body["t_us"] = int(t_us)
-        self._write(cid, topic, t_us, _dumps(body))
+        self._write(cid, topic, t_us, self._mavlink_json(name, body))
         if name == "HIL_STATE_QUATERNION" and link == "hil" and direction == "rx":
             truth = truth_from_hil_state(msg, self._home)
             cid = self._channel("/truth", "json", "marscoax.truth", {"type": "object"})
             self._write(cid, "/truth", truth["t_us"], _dumps(truth))
+
+    def _mavlink_json(self, name: str, body: dict[str, Any]) -> bytes:
+        # A type that carried NaN/Inf once (ODOMETRY: "covariance unknown" in every frame) goes
+        # straight to the null-replacing path instead of failing a strict encode each time.
+        if name in self._nonfinite_types:
+            flat = _finite_flat(body)
+            if flat is not None:
+                return json.dumps(flat, allow_nan=False, separators=(",", ":")).encode()
+        try:
+            return json.dumps(body, allow_nan=False, separators=(",", ":")).encode()
+        except (ValueError, TypeError):
+            self._nonfinite_types.add(name)
+            return _dumps(body)
 
     def write_record(self, topic: str, t_us: int, fields: Sequence[str], values: Sequence[float]) -> None:
         """One fixed-layout record on ``/<topic>``; 'controller' also feeds /pose, /tf, paths."""

@@ -1,6 +1,6 @@
 """``marscoax-logger``: record vehicles' Zenoh telemetry into MCAP flight logs (DESIGN §3).
 
-    marscoax-logger --instance 0 [--instance 1 ...] [--out logs/] [--republish all|gcs|none]
+    marscoax-logger --instance 0 [--instance 1 ...] [--out logs/] [--republish gcs|all|none]
                     [--zenoh-mode/--zenoh-listen/--zenoh-connect/--zenoh-config ...]
 
 Why a separate process: the autopilot's ``ZenohBridge`` only batches raw frames and float
@@ -16,8 +16,8 @@ Per vehicle (sysid = instance + 1) the logger
   one file; start one logger per flight, as ``marscoax demo`` does, or one for a fleet, as
   ``benchmarks/soak.py`` does), channels as in ``autopilot.flight_log``;
 * decodes every frame of ``tap/mavlink`` with pymavlink's socket-free codec and republishes it
-  as JSON on ``marscoax/<sysid>/mavlink/<MSGNAME>`` (``--republish``: all frames, only the gcs
-  link's, or none), payload ``{"schema": "marscoax.mavlink/1", "t_us", "link", "dir", "msg": {...}}``;
+  as JSON on ``marscoax/<sysid>/mavlink/<MSGNAME>`` (``--republish``: only the gcs link's, the
+  default, all frames, or none), payload ``{"schema": "marscoax.mavlink/1", "t_us", "link", "dir", "msg": {...}}``;
 * acknowledges on ``marscoax/<sysid>/logger/ack`` the seq of the last frame batch it wrote: a
   lockstep autopilot waits for it (``autopilot.log_pacer``), so lockstep logs are complete;
 * counts batches lost in transit from the per-key batch ``seq`` and frames it cannot decode,
@@ -191,8 +191,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--instance", type=int, action="append", required=True,
                    help="vehicle instance to log (sysid = instance + 1); repeatable")
     p.add_argument("--out", default="logs", help="output directory (default: logs/)")
-    p.add_argument("--republish", choices=("all", "gcs", "none"), default="all",
-                   help="republish decoded MAVLink JSON for all frames, the gcs link only, or none")
+    p.add_argument("--republish", choices=("all", "gcs", "none"), default="gcs",
+                   help="republish decoded MAVLink JSON live for the gcs link's frames (default), all "
+                        "frames (HIL too: ~15 %% more CPU), or none; the log always holds every frame")
     p.add_argument("--queue", type=int, default=QUEUE_DEFAULT,
                    help="samples buffered per vehicle inside Zenoh; when full the oldest are "
                         "overwritten and show up as lost batches (bounds memory)")

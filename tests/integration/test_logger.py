@@ -97,7 +97,7 @@ def fly(tmp: Path, n: int, rate_hz: float, kill9_after_s: float | None = None):
 
     port = free_port()
     out = tmp / "logs"
-    proc = start_logger(out, port, "--flush-period-s", "0.5")
+    proc = start_logger(out, port, "--flush-period-s", "0.5", "--republish", "all")
     session = zenoh.open(to_zenoh_config(config_dict("peer", listen=[f"tcp/127.0.0.1:{port}"])))
     republished = Collector()
     try:

@@ -173,3 +173,32 @@ def test_record_batch_round_trip_exact_floats() -> None:
     assert (seq, names, back) == (3, ("a", "b", "c"), recs)
     with pytest.raises(BatchFormatError):
         decode_record_batch(encode_record_batch(3, ("a", "b", "c"), recs)[:-1])
+
+
+def test_non_finite_mavlink_fields_become_null_every_time_and_text_stays_text() -> None:
+    mav = mavlink2.MAVLink(None, 1, 200)
+    nan = math.nan
+    odo = [mavlink2.MAVLink_odometry_message(k, 1, 1, 1.0 * k, 2.0, -3.0, [1.0, 0.0, 0.0, 0.0], 0.5, 0.0, 0.0,
+                                             0.0, 0.0, math.inf if k == 2 else 0.1, [nan] * 21, [nan] * 21, 0, 0, 0)
+           for k in range(3)]
+    text = mavlink2.MAVLink_statustext_message(6, b"NaN in Infinity", 0, 0)
+    buf = io.BytesIO()
+    w = FlightLogWriter(buf, {})
+    for k, msg in enumerate(odo):
+        msg.pack(mav)
+        w.write_mavlink(1000 * k, "hil", "rx", msg.get_msgbuf(), msg)
+    text.pack(mav)
+    w.write_mavlink(5000, "gcs", "tx", text.get_msgbuf(), text)
+    w.close()
+    buf.seek(0)
+    bodies = {}
+    for _s, channel, message in make_reader(buf).iter_messages():
+        if not channel.topic.endswith("/raw"):
+            # strict JSON: a bare NaN/Infinity token would not parse
+            body = json.loads(message.data, parse_constant=lambda c: pytest.fail(f"non-JSON {c}"))
+            bodies.setdefault(channel.topic, []).append(body)
+    odos = bodies["/mavlink/hil/rx/ODOMETRY"]
+    assert [b["x"] for b in odos] == [0.0, 1.0, 2.0]
+    assert all(b["pose_covariance"] == [None] * 21 for b in odos)
+    assert [b["yawspeed"] for b in odos] == [0.1, 0.1, None]
+    assert bodies["/mavlink/gcs/tx/STATUSTEXT"][0]["text"] == "NaN in Infinity"
