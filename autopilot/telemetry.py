@@ -219,7 +219,8 @@ class TelemetryEncoder:
     def sys_status(self, s: VehicleStatus) -> Any:
         """Sensor bits: IMU/mag/baro/GPS health from ``s.sensors``; the control loops are
         present always, enabled when armed, unhealthy under a failsafe; PREARM_CHECK healthy
-        when :func:`prearm_failure` finds nothing (MAVSDK's ``is_armable``)."""
+        when :func:`prearm_failure` finds nothing (MAVSDK's ``is_armable``); GEOFENCE absent
+        but healthy (no fence to breach)."""
         sensors = {
             mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO: s.sensors.gyro,
             mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL: s.sensors.accel,
@@ -235,7 +236,9 @@ class TelemetryEncoder:
                  | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
         present = loops | mavlink.MAV_SYS_STATUS_PREARM_CHECK
         enabled = mavlink.MAV_SYS_STATUS_PREARM_CHECK
-        health = 0
+        # No geofence (not present, not enabled), hence never breached: MAVProxy's fence module
+        # reads the health bit alone and said "fence breach" on our first SYS_STATUS.
+        health = mavlink.MAV_SYS_STATUS_GEOFENCE
         for bit, ok in sensors.items():
             present |= bit
             enabled |= bit

@@ -132,6 +132,9 @@ def test_sys_status_bits_and_link_counters(gcs):
         assert ok.onboard_control_sensors_present & bit
         assert ok.onboard_control_sensors_enabled & bit
         assert ok.onboard_control_sensors_health & bit
+    fence = mavlink.MAV_SYS_STATUS_GEOFENCE  # no fence: absent, and never "breached"
+    assert not ok.onboard_control_sensors_present & fence and not ok.onboard_control_sensors_enabled & fence
+    assert ok.onboard_control_sensors_health & fence
     no_gps = gcs(gcs.enc.sys_status(healthy(sensors=SensorHealth(True, True, True, True, False))))
     assert no_gps.onboard_control_sensors_present & gps and not no_gps.onboard_control_sensors_health & gps
     assert not no_gps.onboard_control_sensors_health & prearm  # MAVSDK: is_armable False

@@ -93,4 +93,5 @@ def test_mavproxy_loads_arms_starts_and_lists_the_mission(tmp_path):
         assert "armed" in ap_log
         assert "mode MISSION" in ap_log or "mode TAKEOFF" in ap_log, ap_log[-3000:]
         assert f"Saved {len(items) + 1} waypoints" in out  # the home line + every item came back
+        assert "fence breach" not in out  # MAVProxy's fence module reads SYS_STATUS health bits
         assert "Traceback" not in ap_log
