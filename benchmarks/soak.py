@@ -203,7 +203,8 @@ def fly_vehicle(procs: Procs, sampler: Sampler, inst: int, sim_s_target: float, 
         k += 1
 
 
-def log_opens(path: Path) -> tuple[bool, str]:
+def log_opens(path: Path) -> tuple[bool, dict | str]:
+    """Whether ``marscoax log summary LOG --json`` opens the log; its summary, or the error."""
     r = subprocess.run([PY, "-m", "gcs_tools.cli", "log", "summary", str(path), "--json"], capture_output=True,
                        text=True, timeout=300, cwd=ROOT)
     if r.returncode != 0:
@@ -212,12 +213,27 @@ def log_opens(path: Path) -> tuple[bool, str]:
         body = json.loads(r.stdout)
     except json.JSONDecodeError:
         return False, "not JSON"
-    if not isinstance(body, dict):
-        return True, "ok"
-    lost = body.get("lost_batches") or {}
-    return True, (f"{body.get('duration_s', 0):.0f} s of messages, {body.get('messages')} messages, "
-                  f"{body.get('controller_samples')} controller samples, lost batches "
-                  f"{sum(lost.values()) if isinstance(lost, dict) else lost}, bad frames {body.get('bad_frames')}")
+    return True, body if isinstance(body, dict) else {}
+
+
+def log_report(checks: dict[str, tuple[bool, dict | str]]) -> list[str]:
+    """One line per vehicle (the logger writes one file per autopilot process)."""
+    by_sysid: dict[str, list[tuple[bool, dict | str]]] = {}
+    for name, check in checks.items():
+        by_sysid.setdefault(name.split("-")[1], []).append(check)
+    lines = []
+    for sysid, items in sorted(by_sysid.items(), key=lambda kv: int(kv[0][3:])):
+        ok = [b for good, b in items if good and isinstance(b, dict)]
+        bad = [b for good, b in items if not good]
+        lost = sum(sum((b.get("lost_batches") or {}).values()) for b in ok)
+        messages = sum(b.get("messages", 0) for b in ok)
+        samples = sum(b.get("controller_samples", 0) for b in ok)
+        bad_frames = sum(b.get("bad_frames", 0) for b in ok)
+        longest = max((b.get("duration_s", 0) for b in ok), default=0)
+        lines.append(f"logs {sysid}: {len(items)} files, {len(ok)} open with the indexed reader"
+                     f"{'' if not bad else f', FAILING: {bad[:2]}'}; {messages} messages, {samples} controller "
+                     f"samples, lost batches {lost}, bad frames {bad_frames}, longest {longest:.1f} s")
+    return lines
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -288,8 +304,8 @@ def main(argv: list[str] | None = None) -> int:
     if lt:
         print(f"logger CPU {lt.cpu_s:.0f} s = {100 * lt.cpu_s / wall_s:.0f} % of one core over the soak")
         print("logger RSS MiB over time: " + ", ".join(f"{t:.0f}s {_mib(k)}" for t, k in lt.history))
-    for name, (ok, info) in log_checks.items():
-        print(f"log {name}: {'opens (indexed reader)' if ok else 'FAILS'}: {info}")
+    for line in log_report(log_checks):
+        print(line)
     print(json.dumps({
         "vehicles": a.vehicles, "sim_minutes": a.sim_minutes, "wall_s": wall_s,
         "results": {i: {"flights": r.flights, "sim_s": r.sim_s, "iae_min": min(r.iae, default=None),

@@ -11,10 +11,10 @@ Per vehicle (sysid = instance + 1) the logger
 
 * subscribes to ``marscoax/<sysid>/**`` through a ring of ``--queue`` samples inside Zenoh
   (bounded memory however far behind it falls; what the ring overwrites shows up as lost
-  batches) and writes one MCAP file per logger run,
-  ``<out>/marscoax-sys<sysid>-<UTC YYYYmmddTHHMMSSZ>.mcap`` (no rotation on re-arm: one run =
-  one file; start one logger per flight, as ``marscoax demo`` does, or one for a fleet, as
-  ``benchmarks/soak.py`` does), channels as in ``autopilot.flight_log``;
+  batches) and writes one MCAP file per autopilot process it follows,
+  ``<out>/marscoax-sys<sysid>-<UTC YYYYmmddTHHMMSSZ>.mcap``: a new file when the vehicle's batch
+  seq starts again (a new autopilot: sim time would otherwise run backwards inside one log),
+  not on re-arm; channels as in ``autopilot.flight_log``;
 * decodes every frame of ``tap/mavlink`` with pymavlink's socket-free codec and republishes it
   as JSON on ``marscoax/<sysid>/mavlink/<MSGNAME>`` (``--republish``: only the gcs link's, the
   default, all frames, or none), payload ``{"schema": "marscoax.mavlink/1", "t_us", "link", "dir", "msg": {...}}``;
@@ -37,8 +37,9 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from datetime import UTC, datetime
-from typing import Any
+from typing import IO, Any
 
 from autopilot.flight_log import FlightLogWriter
 from autopilot.zenoh_bridge import BatchFormatError, decode_frame_batch, decode_record_batch
@@ -78,7 +79,11 @@ class VehicleLogger:
     from one thread only)."""
 
     def __init__(self, sysid: int, writer: FlightLogWriter, republish: Any = None,
-                 republish_links: tuple[str, ...] = ("hil", "gcs")) -> None:
+                 republish_links: tuple[str, ...] = ("hil", "gcs"),
+                 reopen: Callable[[], FlightLogWriter] | None = None) -> None:
+        """``reopen`` (optional) gives a fresh writer: when the vehicle's publisher restarts (a
+        new autopilot process: its batch seq starts again), the current file is closed and the
+        new flight goes to a new one, so sim time never runs backwards inside a log."""
         from pymavlink.dialects.v20 import common as mavlink2
 
         self.sysid = sysid
@@ -97,6 +102,8 @@ class VehicleLogger:
         self.samples = 0
         self._params: dict[str, float] = {}
         self._mission: dict[str, str] = {}
+        self._reopen = reopen
+        self.files = 1
 
     def handle(self, key: str, payload: bytes) -> None:
         if not key.startswith(self.prefix):
@@ -131,8 +138,23 @@ class VehicleLogger:
             if gap < 0x80000000:  # a forward jump: batches lost in transit
                 self.lost_batches[key] = self.lost_batches.get(key, 0) + gap
             else:  # seq went back: the publisher restarted (a new autopilot), nothing was lost
-                self.publisher_restarts += 1
+                if self._reopen is not None:
+                    self._rotate()  # the new flight starts a new file
+                else:
+                    self.publisher_restarts += 1
         self._next_seq[key] = (seq + 1) & 0xFFFFFFFF
+
+    def _rotate(self) -> None:
+        assert self._reopen is not None
+        self.close()
+        self.writer = self._reopen()
+        self.files += 1
+        self._next_seq = {}
+        self.lost_batches = {}
+        self.publisher_restarts = 0
+        self.bad_frames = self.bad_batches = self.samples = 0
+        self._params = {}
+        self._mission = {}
 
     def _frame(self, t_us: int, link: str, direction: str, raw: bytes) -> None:
         try:
@@ -224,19 +246,27 @@ def main(argv: list[str] | None = None) -> int:
     vehicles: dict[int, VehicleLogger] = {}
     subscribers: dict[int, Any] = {}
     acks: dict[int, AckPublisher] = {}
-    files = []
+    open_files: dict[int, IO[bytes]] = {}
     entities: list[Any] = []
+
+    def open_writer(inst: int) -> FlightLogWriter:
+        sysid = inst + 1
+        old = open_files.pop(sysid, None)
+        if old is not None:
+            old.close()  # its writer has just been closed (rotation on a new autopilot)
+        path = log_path(args.out, sysid)
+        f = open_files[sysid] = open(path, "wb")
+        print(f"marscoax-logger: sysid {sysid} -> {path}", flush=True)
+        return FlightLogWriter(f, {"sysid": str(sysid), "instance": str(inst),
+                                   "software_version": _software_version(),
+                                   "started_utc": datetime.now(UTC).isoformat(),
+                                   "zenoh_prefix": f"marscoax/{sysid}"},
+                               flush_period_s=args.flush_period_s)
+
     for inst in dict.fromkeys(args.instance):
         sysid = inst + 1
-        path = log_path(args.out, sysid)
-        f = open(path, "wb")
-        files.append(f)
-        writer = FlightLogWriter(f, {"sysid": str(sysid), "instance": str(inst),
-                                     "software_version": _software_version(),
-                                     "started_utc": datetime.now(UTC).isoformat(),
-                                     "zenoh_prefix": f"marscoax/{sysid}"},
-                                 flush_period_s=args.flush_period_s)
-        vehicles[sysid] = VehicleLogger(sysid, writer, republish if links else None, links)
+        vehicles[sysid] = VehicleLogger(sysid, open_writer(inst), republish if links else None, links,
+                                        reopen=lambda inst=inst: open_writer(inst))
         # A ring inside Zenoh, not a Python callback: Zenoh-python runs callbacks in a thread fed
         # by an unbounded queue, which grew to GiBs when this process could not keep up (soak,
         # issue 7). The ring keeps memory bounded; what it overwrites shows up as batch-seq gaps.
@@ -250,7 +280,6 @@ def main(argv: list[str] | None = None) -> int:
             allowed_destination=zenoh.Locality.REMOTE))
         entities.append(acks[sysid].publisher)
         entities.append(session.liveliness().declare_token(f"marscoax/{sysid}/logger"))
-        print(f"marscoax-logger: sysid {sysid} -> {path}", flush=True)
     for sysid, v in vehicles.items():
         status = query_status(session, sysid, timeout_s=0.5)
         if status:
@@ -287,12 +316,12 @@ def main(argv: list[str] | None = None) -> int:
                 pass
         for sysid, v in vehicles.items():
             v.close(query_status(session, sysid, timeout_s=0.3))
-        for f in files:
+        for f in open_files.values():
             f.close()
         session.close()
         for sysid, v in vehicles.items():
             print(f"marscoax-logger: sysid {sysid} closed ({sum(v.writer.counts.values())} messages, "
-                  f"lost batches {sum(v.lost_batches.values())})", flush=True)
+                  f"lost batches {sum(v.lost_batches.values())}, files {v.files})", flush=True)
     return 0
 
 

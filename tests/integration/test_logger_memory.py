@@ -4,7 +4,8 @@ Regression of the soak finding (issue 7): with Zenoh's shared memory on, every s
 moved its >3 KiB batches through its own 16 MiB SHM pool and the logger kept each pool mapped
 for life: +19 MiB per autopilot process, 2.4 GiB after 120 flights. Here four producer
 processes in a row (each a real ZenohBridge in the autopilot's own Zenoh configuration) feed one
-real logger; its RSS may not grow by more than a fraction of one pool, and every frame is logged.
+real logger; its RSS may not grow by more than a fraction of one pool, and every frame is logged
+(one file per producer process).
 """
 
 from __future__ import annotations
@@ -74,7 +75,9 @@ def test_logger_rss_stays_flat_across_autopilot_processes(tmp_path) -> None:
     assert rc == 0, out
     # after the first producer (imports, writer, first link), three more may not add a pool each
     assert rss[-1] - rss[0] < 8.0, rss
-    (log,) = sorted(tmp_path.glob("*.mcap"))
-    info = summarize(str(log))
-    assert info["messages_per_channel"]["/mavlink/hil/tx/raw"] == 4 * FRAMES
-    assert sum(info["lost_batches"].values()) == 0
+    logs = sorted(tmp_path.glob("*.mcap"))
+    assert len(logs) == 4, logs  # one file per producer process (each restarts the batch seq)
+    for log in logs:
+        info = summarize(str(log))
+        assert info["messages_per_channel"]["/mavlink/hil/tx/raw"] == FRAMES
+        assert sum(info["lost_batches"].values()) == 0

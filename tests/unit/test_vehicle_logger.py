@@ -68,3 +68,35 @@ def test_acks_are_sent_on_progress_and_rate_limited() -> None:
     a.maybe_send(5, 0.02)
     assert [p.count('"seq": ') for p in pub.sent] == [1, 1]
     assert '"seq": 3' in pub.sent[0] and '"seq": 5' in pub.sent[1]
+
+
+def test_a_new_autopilot_process_starts_a_new_log_file() -> None:
+    from mcap.reader import make_reader
+
+    bufs: list[io.BytesIO] = []
+
+    def reopen() -> FlightLogWriter:
+        bufs.append(io.BytesIO())
+        return FlightLogWriter(bufs[-1], {})
+
+    first = reopen()
+    v = VehicleLogger(1, first, None, (), reopen=reopen)
+    for seq in range(3):  # flight 1: batches 0..2
+        v.handle("marscoax/1/tap/mavlink", encode_frame_batch(seq, _frames(1000 * seq)))
+    v.handle("marscoax/1/tap/mavlink", encode_frame_batch(5, _frames(4000)))  # 3, 4 lost
+    for seq in range(2):  # flight 2: a new process, seq from 0, sim time from 0
+        v.handle("marscoax/1/tap/mavlink", encode_frame_batch(seq, _frames(10 * seq)))
+    v.close()
+    assert v.files == 2 and len(bufs) == 2 and first.closed
+    per_file = []
+    for b in bufs:
+        b.seek(0)
+        r = make_reader(b)
+        meta = {m.name: dict(m.metadata) for m in r.iter_metadata()}
+        times = [m.log_time for _s, c, m in r.iter_messages(log_time_order=False) if c.topic.endswith("/raw")]
+        per_file.append((times, meta["logger"]))
+    (t1, m1), (t2, m2) = per_file
+    assert t1 == [0, 0, 1_000_000, 1_000_000, 2_000_000, 2_000_000, 4_000_000, 4_000_000]
+    assert t2 == [0, 0, 10_000, 10_000]
+    assert m1["lost_batches"] == '{"tap/mavlink": 2}' and m2["lost_batches"] == "{}"
+    assert m1["publisher_restarts"] == "0" and m2["publisher_restarts"] == "0"
