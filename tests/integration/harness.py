@@ -109,6 +109,16 @@ def processes(workdir: Path | None = None) -> Iterator[Procs]:
             tmp.cleanup()
 
 
+def wait_line(procs: Procs, name: str, text: str, timeout_s: float) -> float:
+    """Seconds until ``text`` appears in ``name``'s log (AssertionError after ``timeout_s``)."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        if text in procs.log(name):
+            return time.monotonic() - t0
+        time.sleep(0.01)
+    raise AssertionError(f"{name}: {text!r} not logged within {timeout_s}s")
+
+
 def wait_exit(p: subprocess.Popen[bytes], timeout_s: float) -> int:
     try:
         return p.wait(timeout_s)

@@ -27,7 +27,7 @@ from pathlib import Path
 import pytest
 
 from tests.integration.fault_proxy import FaultProfile, FaultProxy
-from tests.integration.harness import Procs, free_instances, processes, wait_exit
+from tests.integration.harness import free_instances, processes, wait_exit, wait_line
 
 pytestmark = pytest.mark.slow
 
@@ -52,16 +52,6 @@ def _free_udp_port() -> int:
     return port
 
 
-def _wait_line(procs: Procs, name: str, text: str, timeout_s: float) -> float:
-    """Seconds until ``text`` appears in ``name``'s log (AssertionError after ``timeout_s``)."""
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout_s:
-        if text in procs.log(name):
-            return time.monotonic() - t0
-        time.sleep(0.01)
-    raise AssertionError(f"{name}: {text!r} not logged within {timeout_s}s")
-
-
 @pytest.fixture(scope="module")
 def faulty_flights() -> dict[str, dict]:
     """Fly every profile concurrently; return each autopilot summary plus proxy counters."""
@@ -81,7 +71,7 @@ def faulty_flights() -> dict[str, dict]:
                     "-m", "autopilot", "--instance", str(inst), "--paper", "h3", "--no-zenoh",
                     "--summary", str(procs.workdir / f"{name}.json")])
             for name in PROFILES:
-                _wait_line(procs, f"sitl-{name}", "stopped at t=", FLIGHT_S + 30)
+                wait_line(procs, f"sitl-{name}", "stopped at t=", FLIGHT_S + 30)
             for name, ap in aps.items():
                 os.killpg(ap.pid, signal.SIGTERM)
                 assert wait_exit(ap, 10) == 0, name
@@ -127,10 +117,10 @@ def test_sim_killed_autopilot_reports_silence_and_still_stops(tmp_path: Path) ->
                                    "paper", "--realtime", "--speed", "1"])
         ap = procs.start("autopilot", ["-m", "autopilot", "--instance", str(inst), "--paper", "h3", "--no-zenoh",
                                        "--hil-timeout-s", str(timeout_s), "--summary", str(tmp_path / "s.json")])
-        _wait_line(procs, "autopilot", "simulator link up", 20)
+        wait_line(procs, "autopilot", "simulator link up", 20)
         time.sleep(2.0)
         os.killpg(sim.pid, signal.SIGKILL)
-        delay = _wait_line(procs, "autopilot", "simulator silent", timeout_s + 3.0)
+        delay = wait_line(procs, "autopilot", "simulator silent", timeout_s + 3.0)
         print(f"sim SIGKILL -> 'simulator silent' after {delay:.2f} s (--hil-timeout-s {timeout_s})")
         assert delay <= timeout_s + 0.5
         assert ap.poll() is None, "the autopilot exited on its own"
@@ -148,10 +138,10 @@ def test_autopilot_killed_lockstep_sim_reports_silence(tmp_path: Path) -> None:
         sim = procs.start("sitl", ["-m", "sitl", "--instance", str(inst), "--initial-pos", "3,0,1", "--gust",
                                    "paper", "--autopilot-timeout-s", str(timeout_s)])
         ap = procs.start("autopilot", ["-m", "autopilot", "--instance", str(inst), "--paper", "h3", "--no-zenoh"])
-        _wait_line(procs, "sitl", "autopilot connected", 20)
+        wait_line(procs, "sitl", "autopilot connected", 20)
         time.sleep(0.3)  # a lockstep H.3 takes ~2-5 s of wall time here: this is mid-flight
         os.killpg(ap.pid, signal.SIGKILL)
-        delay = _wait_line(procs, "sitl", "autopilot silent", timeout_s + 3.0)
+        delay = wait_line(procs, "sitl", "autopilot silent", timeout_s + 3.0)
         print(f"autopilot SIGKILL -> 'autopilot silent' after {delay:.2f} s (--autopilot-timeout-s {timeout_s})")
         assert delay <= timeout_s + 0.5
         os.killpg(sim.pid, signal.SIGTERM)
@@ -168,10 +158,10 @@ def test_autopilot_killed_realtime_sim_cuts_thrust(tmp_path: Path) -> None:
         sim = procs.start("sitl", ["-m", "sitl", "--instance", str(inst), "--initial-pos", "3,0,1", "--gust",
                                    "paper", "--realtime", "--speed", "1", "--hold-last-command-s", str(hold_s)])
         ap = procs.start("autopilot", ["-m", "autopilot", "--instance", str(inst), "--paper", "h3", "--no-zenoh"])
-        _wait_line(procs, "sitl", "autopilot connected", 20)
+        wait_line(procs, "sitl", "autopilot connected", 20)
         time.sleep(2.0)
         os.killpg(ap.pid, signal.SIGKILL)
-        delay = _wait_line(procs, "sitl", "thrust cut", hold_s + 3.0)
+        delay = wait_line(procs, "sitl", "thrust cut", hold_s + 3.0)
         print(f"autopilot SIGKILL -> 'thrust cut' after {delay:.2f} s (--hold-last-command-s {hold_s}, speed 1)")
         assert delay <= hold_s + 0.5
         os.killpg(sim.pid, signal.SIGTERM)

@@ -21,7 +21,7 @@ from autopilot.reference import H3Reference
 from gcs_tools.cosim import CosimConfig, run_cosim
 from gcs_tools.log_tools import summarize
 from gcs_tools.wire_codec import wire_command_codec, wire_state_codec
-from tests.integration.harness import free_instances, processes, wait_exit
+from tests.integration.harness import free_instances, processes, wait_exit, wait_line
 
 pytestmark = pytest.mark.slow
 SIM_LINE = re.compile(r"stopped at t=([\d.]+)s frames=(\d+) resends=(\d+)")
@@ -47,10 +47,7 @@ def _freeze(p, seconds: float) -> None:
 
 
 def _wait_flying(procs, timeout_s: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while "logger linked" not in procs.log("autopilot"):
-        assert time.monotonic() < deadline, procs.dump()
-        time.sleep(0.05)
+    wait_line(procs, "autopilot", "logger linked", timeout_s)
     time.sleep(0.5)  # a few sim seconds into H.3
 
 
