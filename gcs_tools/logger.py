@@ -51,7 +51,7 @@ QUEUE_DEFAULT = 1000   # samples per vehicle (~8 s of a real-time vehicle's batc
 # and a paced autopilot saw no ack for > 2 s (a false "logger stalled", soak).
 SERVICE_BUDGET = 8
 IDLE_SLEEP_S = 0.002   # nothing to read on any subscriber: sleep this long
-ACK_KEY = "tap/mavlink"
+FRAMES_KEY = "tap/mavlink"  # key suffix of the frame batches, the ones acknowledged
 
 
 def log_path(out_dir: str, sysid: int, now: datetime | None = None) -> str:
@@ -93,17 +93,21 @@ class VehicleLogger:
         self._mav.robust_parsing = True
         self._republish = republish
         self._republish_links = republish_links
+        self.acked_seq: int | None = None  # seq of the last frame batch written (see AckPublisher)
+        self._reopen = reopen
+        self.files = 1
+        self._start_file_counts()
+
+    def _start_file_counts(self) -> None:
+        """Counters and captured state that belong to one log file (reset on rotation)."""
         self._next_seq: dict[str, int] = {}
         self.lost_batches: dict[str, int] = {}
         self.publisher_restarts = 0
-        self.acked_seq: int | None = None  # seq of the last frame batch written (see AckPublisher)
         self.bad_frames = 0
         self.bad_batches = 0
         self.samples = 0
         self._params: dict[str, float] = {}
         self._mission: dict[str, str] = {}
-        self._reopen = reopen
-        self.files = 1
 
     def handle(self, key: str, payload: bytes) -> None:
         if not key.startswith(self.prefix):
@@ -114,7 +118,7 @@ class VehicleLogger:
             return  # our own republished JSON, and tokens
         self.samples += 1
         try:
-            if suffix == "tap/mavlink":
+            if suffix == FRAMES_KEY:
                 seq, frames = decode_frame_batch(payload)
                 self._check_seq(suffix, seq)
                 for t_us, link, direction, raw in frames:
@@ -149,12 +153,7 @@ class VehicleLogger:
         self.close()
         self.writer = self._reopen()
         self.files += 1
-        self._next_seq = {}
-        self.lost_batches = {}
-        self.publisher_restarts = 0
-        self.bad_frames = self.bad_batches = self.samples = 0
-        self._params = {}
-        self._mission = {}
+        self._start_file_counts()
 
     def _frame(self, t_us: int, link: str, direction: str, raw: bytes) -> None:
         try:
@@ -267,9 +266,10 @@ def main(argv: list[str] | None = None) -> int:
         sysid = inst + 1
         vehicles[sysid] = VehicleLogger(sysid, open_writer(inst), republish if links else None, links,
                                         reopen=lambda inst=inst: open_writer(inst))
-        # A ring inside Zenoh, not a Python callback: Zenoh-python runs callbacks in a thread fed
-        # by an unbounded queue, which grew to GiBs when this process could not keep up (soak,
-        # issue 7). The ring keeps memory bounded; what it overwrites shows up as batch-seq gaps.
+        # A ring inside Zenoh, not a Python callback: zenoh-python hands callbacks to a thread of
+        # its own, with no bound we set, and our old inbox behind it was a second queue. The ring
+        # keeps memory bounded in one place; what it overwrites shows up as batch-seq gaps. (The soak's 2.4 GiB was
+        # Zenoh's shared memory, see autopilot.zenoh_config.SHARED_MEMORY, not this queue.)
         # REMOTE only: our own republished JSON and acks must not take the ring's room.
         subscribers[sysid] = session.declare_subscriber(f"marscoax/{sysid}/**",
                                                         zenoh.handlers.RingChannel(args.queue),
@@ -345,7 +345,7 @@ class AckPublisher:
         self._sent = seq
         self._next = now + self.period_s
         try:
-            self.publisher.put(json.dumps({"schema": "marscoax.logger_ack/1", "key": ACK_KEY, "seq": seq}))
+            self.publisher.put(json.dumps({"schema": "marscoax.logger_ack/1", "key": FRAMES_KEY, "seq": seq}))
         except Exception:  # a closing session; the ack is advisory
             pass
 
