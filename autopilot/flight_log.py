@@ -47,7 +47,8 @@ from mcap.writer import CompressionType, Writer
 from autopilot.geo import JEZERO_HOME, GeoPoint, geo_to_enu
 from autopilot.json_safe import dumps as _dumps
 from autopilot.json_safe import finite as _finite
-from autopilot.json_safe import finite_flat as _finite_flat
+from autopilot.json_safe import sanitized_dumps as _sanitized_dumps
+from autopilot.json_safe import strict_dumps as _strict_dumps
 
 CONTROLLER_FIELDS: tuple[str, ...] = (
     "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",
@@ -213,14 +214,12 @@ class FlightLogWriter:
         # A type that carried NaN/Inf once (ODOMETRY: "covariance unknown" in every frame) goes
         # straight to the null-replacing path instead of failing a strict encode each time.
         if name in self._nonfinite_types:
-            flat = _finite_flat(body)
-            if flat is not None:
-                return json.dumps(flat, allow_nan=False, separators=(",", ":")).encode()
+            return _sanitized_dumps(body)
         try:
-            return json.dumps(body, allow_nan=False, separators=(",", ":")).encode()
+            return _strict_dumps(body)
         except (ValueError, TypeError):
             self._nonfinite_types.add(name)
-            return _dumps(body)
+            return _sanitized_dumps(body)
 
     def write_record(self, topic: str, t_us: int, fields: Sequence[str], values: Sequence[float]) -> None:
         """One fixed-layout record on ``/<topic>``; 'controller' also feeds /pose, /tf, paths."""

@@ -14,10 +14,20 @@ from typing import Any
 def dumps(obj: Any) -> bytes:
     """``obj`` as compact UTF-8 JSON, non-finite floats as null, bytes as lists of ints."""
     try:
-        return json.dumps(obj, allow_nan=False, separators=(",", ":")).encode()
+        return strict_dumps(obj)
     except (ValueError, TypeError):
-        flat = finite_flat(obj) if isinstance(obj, dict) else None
-        return json.dumps(flat if flat is not None else finite(obj), separators=(",", ":")).encode()
+        return sanitized_dumps(obj)
+
+
+def strict_dumps(obj: Any) -> bytes:
+    """Compact UTF-8 JSON of plain finite data; ValueError on NaN/Inf, TypeError on bytes etc."""
+    return json.dumps(obj, allow_nan=False, separators=(",", ":")).encode()
+
+
+def sanitized_dumps(obj: Any) -> bytes:
+    """The slow path of :func:`dumps`, for data known to hold NaN/Inf or bytes."""
+    flat = finite_flat(obj) if isinstance(obj, dict) else None
+    return json.dumps(flat if flat is not None else finite(obj), separators=(",", ":")).encode()
 
 
 def finite(obj: Any) -> Any:
