@@ -34,22 +34,22 @@ def _client(inst: int, key: bytes | None):
     return conn
 
 
-def _ack(conn, command: int, timeout_s: float = 1.5):
+def _recv(conn, msg_type: str, field: str, value, timeout_s: float):
+    """The first ``msg_type`` whose ``field`` equals ``value`` within ``timeout_s``, else None."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        m = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.2)
-        if m is not None and m.command == command:
+        m = conn.recv_match(type=msg_type, blocking=True, timeout=0.2)
+        if m is not None and getattr(m, field) == value:
             return m
     return None
+
+
+def _ack(conn, command: int, timeout_s: float = 1.5):
+    return _recv(conn, "COMMAND_ACK", "command", command, timeout_s)
 
 
 def _param(conn, name: str, timeout_s: float = 2.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        m = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.2)
-        if m is not None and m.param_id == name:
-            return m
-    return None
+    return _recv(conn, "PARAM_VALUE", "param_id", name, timeout_s)
 
 
 def test_signed_commands_pass_unsigned_and_forged_are_rejected(tmp_path):
