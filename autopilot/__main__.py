@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wait-logger-s", type=float, default=0.0, metavar="S",
                    help="before answering the simulator, wait up to S wall seconds for a marscoax-logger "
                         "to link, so the log starts at t = 0 (0: do not wait)")
-    from autopilot.zenoh_config import add_zenoh_args
+    from autopilot.io.zenoh_config import add_zenoh_args
 
     add_zenoh_args(p)
     return p
@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
                           signing_key=args.signing_key, allow_unsigned=tuple(args.allow_unsigned or ()),
                           log_pacing=args.log_pacing == "auto", wait_logger_s=args.wait_logger_s)
     from autopilot.app import Autopilot
-    from autopilot.links import LinkError
+    from autopilot.io.links import LinkError
 
     try:
         ap = Autopilot(cfg)

@@ -37,12 +37,12 @@ class AutopilotConfig:
     hil_timeout_s: float = 1.0           # wall seconds without HIL data -> failsafe state
     state_source: StateSourceConfig = field(default_factory=StateSourceConfig)
     zenoh: bool = True
-    zenoh_args: object = None            # argparse namespace for autopilot.zenoh_config
+    zenoh_args: object = None            # argparse namespace for autopilot.io.zenoh_config
     summary_path: Path | None = None     # write the flight summary JSON here on exit
     exit_when_done: bool = False         # paper mode: exit after the reference ends
     signing_key: Path | None = None
     allow_unsigned: tuple[tuple[str, int], ...] = ()  # ground peers trusted without signatures
-    log_pacing: bool = True              # lockstep: wait for the logger's acks (autopilot.log_pacer)
+    log_pacing: bool = True              # lockstep: wait for the logger's acks (autopilot.io.log_pacer)
     wait_logger_s: float = 0.0           # before flying, wait this long for a logger to link (wall s)
 
     @property

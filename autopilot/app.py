@@ -24,15 +24,15 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from autopilot import __version__  # noqa: E402
 from autopilot.ap_config import AUTOPILOT_COMPONENT_ID, AutopilotConfig  # noqa: E402
-from autopilot.controller import ControllerConfig, FlatnessController  # noqa: E402
-from autopilot.hil_decode import sim_is_lockstep, state_from_odometry  # noqa: E402
-from autopilot.links import GroundLink, HilLink  # noqa: E402
-from autopilot.log_pacer import LogPacer  # noqa: E402
+from autopilot.control.controller import ControllerConfig, FlatnessController  # noqa: E402
+from autopilot.estimation.state_source import StateSource  # noqa: E402
+from autopilot.guidance.reference import CircleReference, H3Reference  # noqa: E402
+from autopilot.io.links import GroundLink, HilLink  # noqa: E402
+from autopilot.io.log_pacer import LogPacer  # noqa: E402
+from autopilot.mavlink.hil_decode import sim_is_lockstep, state_from_odometry  # noqa: E402
+from autopilot.mavlink.signing import GroundSigning  # noqa: E402
 from autopilot.records import Reference, TrackingError, VehicleState  # noqa: E402
-from autopilot.reference import CircleReference, H3Reference  # noqa: E402
-from autopilot.signing import GroundSigning  # noqa: E402
-from autopilot.state_source import StateSource  # noqa: E402
-from autopilot.supervisor import Supervisor  # noqa: E402
+from autopilot.services.supervisor import Supervisor  # noqa: E402
 
 ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
 SIM_COMPID = 200              # the simulator's component id (sitl.sim_config.SIM_COMPONENT_ID)
@@ -86,8 +86,8 @@ class Autopilot:
         self.sim_lockstep = False      # from the simulator's HEARTBEAT (hil_decode.sim_is_lockstep)
         tap_hil = tap_gcs = None
         if cfg.zenoh:
-            from autopilot.zenoh_bridge import ZenohBridge
-            from autopilot.zenoh_config import config_from_args
+            from autopilot.io.zenoh_bridge import ZenohBridge
+            from autopilot.io.zenoh_config import config_from_args
 
             zcfg = config_from_args(cfg.zenoh_args, cfg.instance) if cfg.zenoh_args is not None else None
             self.bridge = ZenohBridge(self.sysid, zcfg, status_provider=self.status_dict).start()
@@ -138,7 +138,7 @@ class Autopilot:
         self._last_sim_hb = 0.0
         self._next_ground = 0.0
         if self.bridge is not None:
-            from autopilot.controller import ControllerRecord
+            from autopilot.control.controller import ControllerRecord
 
             self.bridge.declare_record("controller", STATE_REF_FIELDS + ControllerRecord.FIELDS)
 

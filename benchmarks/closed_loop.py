@@ -1,4 +1,4 @@
-"""Benchmark: one 50 s H.3 flight in process (gcs_tools.cosim), preset 'paper'.
+"""Benchmark: one 50 s H.3 flight in process (gcs_tools.research.cosim), preset 'paper'.
 
 Prints control steps/s, plant steps/s and the real-time factor (simulated s / wall s)
 at plant/control 1000/1000 and 1000/250 (the default), with the exact float64 state and with
@@ -14,10 +14,10 @@ import subprocess
 import sys
 import time
 
-from autopilot.controller import ControllerConfig
-from autopilot.reference import H3Reference
-from gcs_tools.cosim import CosimConfig, run_cosim
-from gcs_tools.wire_codec import wire_command_codec, wire_state_codec
+from autopilot.control.controller import ControllerConfig
+from autopilot.guidance.reference import H3Reference
+from gcs_tools.research.cosim import CosimConfig, run_cosim
+from gcs_tools.research.wire_codec import wire_command_codec, wire_state_codec
 
 
 def bench(control_rate_hz: int, keep_records: bool, repeat: int, wire: bool = False) -> tuple[float, float]:

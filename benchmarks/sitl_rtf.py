@@ -26,13 +26,13 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from autopilot.controller import ControllerConfig, FlatnessController  # noqa: E402
-from autopilot.hil_decode import state_from_odometry  # noqa: E402
-from autopilot.mavlink_frames import decode_datagram  # noqa: E402
-from autopilot.reference import H3Reference  # noqa: E402
+from autopilot.control.controller import ControllerConfig, FlatnessController  # noqa: E402
+from autopilot.guidance.reference import H3Reference  # noqa: E402
+from autopilot.mavlink.hil_decode import state_from_odometry  # noqa: E402
+from marscoax_base.airframe import AirframeParams  # noqa: E402
+from marscoax_base.mavlink_frames import decode_datagram  # noqa: E402
 from sitl.gusts import SinusoidalGust  # noqa: E402
 from sitl.hil_encode import odometry_fields  # noqa: E402
-from sitl.params import AirframeParams  # noqa: E402
 from sitl.plant import hover_state  # noqa: E402
 from sitl.simulator import World  # noqa: E402
 

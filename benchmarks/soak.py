@@ -4,7 +4,7 @@ Per vehicle i (instances ``--first-instance`` .. +N-1): a sim/autopilot pair fli
 (paper mode, lockstep, Zenoh on: the autopilot listens on tcp/127.0.0.1:7450+i) and exits;
 the next pair starts, until ``--sim-minutes`` of simulated flight per vehicle. With
 ``--flight-s`` > 50 one pair flies that long instead (H.3, then holding its end point) and is
-stopped with SIGTERM after the sim's ``--duration-s``. One ``python -m gcs_tools.logger`` with
+stopped with SIGTERM after the sim's ``--duration-s``. One ``python -m gcs_tools.flightlog.logger`` with
 every ``--instance`` logs all vehicles for the whole soak.
 
 Reports (a table, then one JSON line): RSS (VmRSS from /proc/PID/status) of every process at
@@ -263,7 +263,8 @@ def main(argv: list[str] | None = None) -> int:
     logger_track = None
     try:
         with Sampler() as sampler:
-            logger = procs.start("logger", ["-m", "gcs_tools.logger", *sum((["--instance", str(i)] for i in insts), []),
+            logger = procs.start("logger", ["-m", "gcs_tools.flightlog.logger",
+                                            *sum((["--instance", str(i)] for i in insts), []),
                                             "--out", str(workdir / "logs")])
             logger_track = sampler.track("logger", logger)
             time.sleep(1.0)

@@ -2,6 +2,7 @@
 FROM python:3.11-slim
 WORKDIR /opt/marscoax
 COPY pyproject.toml README.md ./
+COPY marscoax_base marscoax_base
 COPY sitl sitl
 COPY autopilot autopilot
 COPY gcs_tools gcs_tools

@@ -12,15 +12,16 @@ import sys
 
 # name -> (module, one-line help). Order is the order shown in --help.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("gcs_tools.demo", "Fly the demo mission end to end (sim + autopilot + Zenoh + MCAP) and summarise."),
-    "reproduce": ("gcs_tools.reproduce", "Reproduce the paper's experiments (Appendix H) in process."),
-    "mission": ("gcs_tools.mission_cli", "Upload, download or clear the vehicle's mission."),
-    "arm": ("gcs_tools.vehicle_cli", "Arm (or --disarm) the vehicle."),
-    "start": ("gcs_tools.vehicle_cli", "Start the uploaded mission."),
-    "fly": ("gcs_tools.fly", "Upload a mission, arm, start and follow it until landed and disarmed."),
-    "param": ("gcs_tools.param_cli", "Get, set or list the vehicle's MAVLink parameters."),
-    "monitor": ("gcs_tools.monitor", "Show live vehicle state from Zenoh, or print raw samples."),
-    "log": ("gcs_tools.log_tools", "Summarise, plot, replay or recover an MCAP flight log."),
+    "demo": ("gcs_tools.commands.demo",
+             "Fly the demo mission end to end (sim + autopilot + Zenoh + MCAP) and summarise."),
+    "reproduce": ("gcs_tools.commands.reproduce", "Reproduce the paper's experiments (Appendix H) in process."),
+    "mission": ("gcs_tools.commands.mission_cli", "Upload, download or clear the vehicle's mission."),
+    "arm": ("gcs_tools.commands.vehicle_cli", "Arm (or --disarm) the vehicle."),
+    "start": ("gcs_tools.commands.vehicle_cli", "Start the uploaded mission."),
+    "fly": ("gcs_tools.commands.fly", "Upload a mission, arm, start and follow it until landed and disarmed."),
+    "param": ("gcs_tools.commands.param_cli", "Get, set or list the vehicle's MAVLink parameters."),
+    "monitor": ("gcs_tools.commands.monitor", "Show live vehicle state from Zenoh, or print raw samples."),
+    "log": ("gcs_tools.flightlog.log_tools", "Summarise, plot, replay or recover an MCAP flight log."),
 }
 
 

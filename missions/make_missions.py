@@ -16,10 +16,10 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-from autopilot.geo import JEZERO_HOME, GeoPoint
-from autopilot.mission import Cmd, Frame, item_at_enu
+from autopilot.guidance.mission import Cmd, Frame, item_at_enu
 from autopilot.records import MissionItem
-from gcs_tools.plan_files import save_plan, save_waypoints
+from gcs_tools.client.plan_files import save_plan, save_waypoints
+from marscoax_base.geo import JEZERO_HOME, GeoPoint
 
 GROUND_SPEED = 1.0  # DO_CHANGE_SPEED p1: ground speed
 CCW = -1.0  # NAV_LOITER_TURNS p3 < 0: counter-clockwise seen from above (+ sense of ENU)

@@ -3,7 +3,7 @@
 Conventions (DESIGN §1): pos_ned = (y, x, -z); roll_ned = phi, pitch_ned = -theta,
 yaw_ned = wrap(pi/2 - psi); body rates p_frd = p, q_frd = -q, r_frd = -r, where (p, q, r)
 are the FLU body rates obtained from the Euler-angle rates of (A1) by the ZYX kinematics.
-The autopilot's decoder (autopilot/hil_decode.py) is written independently; the contract
+The autopilot's decoder (autopilot/mavlink/hil_decode.py) is written independently; the contract
 test checks that the two invert each other.
 """
 
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from autopilot.geo import GeoPoint, enu_to_geo, to_e7
+from marscoax_base.geo import GeoPoint, enu_to_geo, to_e7
 
 Quat = tuple[float, float, float, float]
 
@@ -20,7 +20,7 @@ MAV_FRAME_LOCAL_NED = 1
 MAV_ESTIMATOR_TYPE_MOCAP = 6  # truth from the simulator, like a motion-capture system
 
 # HEARTBEAT.custom_mode of the simulator (1 Hz wall): bit 0 set = lockstep (sim time waits for
-# the autopilot's answers), clear = real time. Read by autopilot.hil_decode.sim_is_lockstep.
+# the autopilot's answers), clear = real time. Read by autopilot.mavlink.hil_decode.sim_is_lockstep.
 SIM_HEARTBEAT_LOCKSTEP = 1
 
 

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from math import cos, sin
 from typing import Protocol
 
-from sitl.params import AirframeParams
+from marscoax_base.airframe import AirframeParams
 
 STATE_NAMES = ("x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi",
                "phi_dot", "theta_dot", "psi_dot")

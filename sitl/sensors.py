@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autopilot.geo import GeoPoint, enu_to_geo, to_e7
+from marscoax_base.geo import GeoPoint, enu_to_geo, to_e7
 from sitl.hil_encode import body_rates_flu, clamp_i32
 
 # HIL_SENSOR fields_updated bits: acc(0-2), gyro(3-5), mag(6-8), abs_p(9), diff_p(10), p_alt(11), temp(12)

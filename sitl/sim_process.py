@@ -23,12 +23,12 @@ os.environ.setdefault("MAVLINK20", "1")
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from autopilot.geo import JEZERO_HOME
-from autopilot.mavlink_frames import decode_datagram
-from autopilot.udp_poll import PollingReceiver
+from marscoax_base.airframe import AirframeParams
+from marscoax_base.geo import JEZERO_HOME
+from marscoax_base.mavlink_frames import decode_datagram
+from marscoax_base.udp_poll import PollingReceiver
 from sitl.gusts import NoGust, SinusoidalGust, StochasticMarsGust
 from sitl.hil_encode import SIM_HEARTBEAT_LOCKSTEP, hil_state_quaternion_fields, odometry_fields
-from sitl.params import AirframeParams
 from sitl.plant import hover_state
 from sitl.sensors import SensorParams, hil_gps_fields, hil_sensor_fields
 from sitl.sim_config import SIM_COMPONENT_ID, SimConfig
@@ -138,7 +138,7 @@ class SimProcess:
     # ------------------------------------------------------------------ input
     def _receive(self, timeout_s: float, spin_s: float = 0.0) -> None:
         """Handle whatever arrives within ``timeout_s`` (0 = poll once); ``spin_s``: poll that
-        long before sleeping (autopilot.udp_poll: a lockstep answer beats an idle vCPU's wake-up)."""
+        long before sleeping (marscoax_base.udp_poll: a lockstep answer beats an idle vCPU's wake-up)."""
         got = self._rx.recvfrom(timeout_s, spin_s)
         if got is None:
             return

@@ -1,7 +1,7 @@
 """The simulated world, pure: airframe (A1) + gusts + ground, advanced one control period at a time.
 
 This is the one place that fixes the discretisation shared by the SITL process and the
-in-process co-simulation (gcs_tools/cosim.py): a control period of ``n_substeps`` RK4
+in-process co-simulation (gcs_tools/research/cosim.py): a control period of ``n_substeps`` RK4
 steps of ``dt_s`` each, input held, substep k starting at ``t_s + k * dt_s``.
 """
 
@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from marscoax_base.airframe import AirframeParams
 from sitl.ground import GroundParams, apply_ground
-from sitl.params import AirframeParams
 from sitl.plant import Gust, derivative, rk4_step
 
 

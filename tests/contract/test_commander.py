@@ -15,7 +15,7 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from autopilot.commander import (  # noqa: E402
+from autopilot.services.commander import (  # noqa: E402
     ARM_FORCE_MAGIC,
     Arm,
     ChangeSpeed,
@@ -33,8 +33,8 @@ from autopilot.commander import (  # noqa: E402
     StartMission,
     Takeoff,
 )
-from autopilot.geo import JEZERO_HOME  # noqa: E402
-from autopilot.vehicle_status import FlightMode, SensorHealth, VehicleStatus  # noqa: E402
+from autopilot.services.vehicle_status import FlightMode, SensorHealth, VehicleStatus  # noqa: E402
+from marscoax_base.geo import JEZERO_HOME  # noqa: E402
 
 NAN = math.nan
 ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
@@ -384,7 +384,7 @@ class FakeVehicle:
         import socket
         import threading
 
-        from autopilot.params import ParamStore
+        from autopilot.services.params import ParamStore
 
         self.status = status
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from autopilot.hil_decode import euler_zyx_from_quat, state_from_odometry
+from autopilot.mavlink.hil_decode import euler_zyx_from_quat, state_from_odometry
 from sitl.hil_encode import body_rates_flu, ned_euler_from_enu, odometry_fields, quat_from_euler_zyx
 
 

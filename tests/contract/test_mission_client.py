@@ -21,14 +21,14 @@ from pathlib import Path
 
 import pytest
 
-from autopilot.geo import JEZERO_HOME, to_e7
-from autopilot.mission import MissionLimits
-from autopilot.mission_protocol import MissionProtocol
+from autopilot.guidance.mission import MissionLimits
 from autopilot.records import MissionItem
-from gcs_tools import mission_cli
-from gcs_tools.connection import GcsError, add_connection_args, connect, instance_url, url_from_args
-from gcs_tools.mission_client import ClientTiming, MissionClient
-from gcs_tools.plan_files import load_mission_file
+from autopilot.services.mission_protocol import MissionProtocol
+from gcs_tools.client.connection import GcsError, add_connection_args, connect, instance_url, url_from_args
+from gcs_tools.client.mission_client import ClientTiming, MissionClient
+from gcs_tools.client.plan_files import load_mission_file
+from gcs_tools.commands import mission_cli
+from marscoax_base.geo import JEZERO_HOME, to_e7
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402

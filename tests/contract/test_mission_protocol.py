@@ -12,10 +12,10 @@ import os
 
 import pytest
 
-from autopilot.geo import JEZERO_HOME, to_e7
-from autopilot.mission import Cmd, Frame, MissionLimits, MissionResult, item_at_enu
-from autopilot.mission_protocol import MissionProtocol, ProtocolTiming
+from autopilot.guidance.mission import Cmd, Frame, MissionLimits, MissionResult, item_at_enu
 from autopilot.records import MissionItem
+from autopilot.services.mission_protocol import MissionProtocol, ProtocolTiming
+from marscoax_base.geo import JEZERO_HOME, to_e7
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402

@@ -13,9 +13,9 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from autopilot.commander import CommanderConfig  # noqa: E402
-from autopilot.controller import ControllerConfig  # noqa: E402
-from autopilot.params import INT32, PARAM_SPECS, REAL32, ParamSpec, ParamStore  # noqa: E402
+from autopilot.control.controller import ControllerConfig  # noqa: E402
+from autopilot.services.commander import CommanderConfig  # noqa: E402
+from autopilot.services.params import INT32, PARAM_SPECS, REAL32, ParamSpec, ParamStore  # noqa: E402
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "parameters.md"
 
@@ -212,7 +212,7 @@ def test_commander_limits_follow_params(link):
 
 
 def test_navigator_config_follows_params(link):
-    from autopilot.navigator import NavigatorConfig
+    from autopilot.guidance.navigator import NavigatorConfig
 
     link.set("MIS_SPEED", 2.0)
     link.set("RTL_ALT", 8.0)
@@ -227,7 +227,7 @@ def test_docs_table_is_current(link):
 
 
 def test_param_cli_get_set_list(capsys):
-    from autopilot.vehicle_status import SensorHealth, VehicleStatus
+    from autopilot.services.vehicle_status import SensorHealth, VehicleStatus
     from gcs_tools.cli import main
     from tests.contract.test_commander import FakeVehicle
 

@@ -12,10 +12,10 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from autopilot.geo import JEZERO_HOME, MARS_MEAN_RADIUS_M, GeoPoint  # noqa: E402
 from autopilot.records import VehicleState  # noqa: E402
-from autopilot.telemetry import StreamScheduler, TelemetryEncoder  # noqa: E402
-from autopilot.vehicle_status import FlightMode, LinkCounters, SensorHealth, VehicleStatus  # noqa: E402
+from autopilot.services.telemetry import StreamScheduler, TelemetryEncoder  # noqa: E402
+from autopilot.services.vehicle_status import FlightMode, LinkCounters, SensorHealth, VehicleStatus  # noqa: E402
+from marscoax_base.geo import JEZERO_HOME, MARS_MEAN_RADIUS_M, GeoPoint  # noqa: E402
 
 HB = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 ATT = mavlink.MAVLINK_MSG_ID_ATTITUDE

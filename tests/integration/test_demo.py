@@ -58,7 +58,7 @@ def test_demo_flies_the_mission_and_logs_it(tmp_path):
 
 
 def test_demo_paper_h3_equals_reproduce(tmp_path):
-    from gcs_tools import paper_experiments as pe
+    from gcs_tools.research import paper_experiments as pe
 
     s = _demo(tmp_path, "--paper", "h3")
     assert s["landed"] is True

@@ -12,11 +12,11 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from autopilot.vehicle_status import FlightMode
-from gcs_tools.connection import connect
-from gcs_tools.mission_client import MissionClient
-from gcs_tools.plan_files import load_mission_file
-from gcs_tools.vehicle_cli import command_long
+from autopilot.services.vehicle_status import FlightMode
+from gcs_tools.client.connection import connect
+from gcs_tools.client.mission_client import MissionClient
+from gcs_tools.client.plan_files import load_mission_file
+from gcs_tools.commands.vehicle_cli import command_long
 from tests.integration.harness import free_instances, processes
 
 pytestmark = pytest.mark.slow

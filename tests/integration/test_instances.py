@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from gcs_tools import paper_experiments as pe
+from gcs_tools.research import paper_experiments as pe
 from tests.integration.harness import free_instances, processes, wait_exit
 
 pytestmark = pytest.mark.slow

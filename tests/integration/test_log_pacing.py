@@ -17,10 +17,10 @@ import time
 
 import pytest
 
-from autopilot.reference import H3Reference
-from gcs_tools.cosim import CosimConfig, run_cosim
-from gcs_tools.log_tools import summarize
-from gcs_tools.wire_codec import wire_command_codec, wire_state_codec
+from autopilot.guidance.reference import H3Reference
+from gcs_tools.flightlog.log_tools import summarize
+from gcs_tools.research.cosim import CosimConfig, run_cosim
+from gcs_tools.research.wire_codec import wire_command_codec, wire_state_codec
 from tests.integration.harness import free_instances, processes, wait_exit, wait_line
 
 pytestmark = pytest.mark.slow
@@ -28,7 +28,7 @@ SIM_LINE = re.compile(r"stopped at t=([\d.]+)s frames=(\d+) resends=(\d+)")
 
 
 def _start(procs, inst: int, *sim_args: str, ap_args: tuple[str, ...] = ()):
-    logger = procs.start("logger", ["-m", "gcs_tools.logger", "--instance", str(inst), "--out",
+    logger = procs.start("logger", ["-m", "gcs_tools.flightlog.logger", "--instance", str(inst), "--out",
                                     str(procs.workdir / "logs"), "--republish", "none"])
     sim = procs.start("sitl", ["-m", "sitl", "--instance", str(inst), "--initial-pos", "3,0,1", "--gust", "paper",
                                *sim_args])

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import pytest
 
-from autopilot.flight_log import CONTROLLER_FIELDS
-from autopilot.zenoh_bridge import ZenohBridge, decode_frame_batch, decode_record_batch
-from autopilot.zenoh_config import config_dict, to_zenoh_config
+from autopilot.io.zenoh_bridge import ZenohBridge, decode_frame_batch, decode_record_batch
+from autopilot.io.zenoh_config import config_dict, to_zenoh_config
+from gcs_tools.flightlog.flight_log import CONTROLLER_FIELDS
 from tests.integration.test_zenoh_bridge import Collector, free_port
 
 pytestmark = pytest.mark.slow
@@ -39,7 +39,7 @@ def controller_values(k: int) -> tuple[float, ...]:
 
 def start_logger(out: Path, port: int, *extra: str) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "gcs_tools.logger", "--instance", "0", "--out", str(out),
+        [sys.executable, "-m", "gcs_tools.flightlog.logger", "--instance", "0", "--out", str(out),
          "--zenoh-connect", f"tcp/127.0.0.1:{port}", *extra],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
@@ -190,7 +190,7 @@ def test_summary_recomputes_iae_and_tilt(logged) -> None:
 
 
 def test_plot_writes_pngs(logged, tmp_path) -> None:
-    pytest.importorskip("gcs_tools.plots")
+    pytest.importorskip("gcs_tools.flightlog.plots")
     _, path, _ = logged
     out = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "log", "plot", str(path), "--out",
                           str(tmp_path)], cwd=REPO, capture_output=True, text=True, timeout=120)
@@ -253,7 +253,7 @@ def test_replay_delivers_same_samples_in_order(logged) -> None:
 def test_kill9_then_recover_loses_at_most_about_one_second(tmp_path) -> None:
     from mcap.reader import make_reader
 
-    from autopilot.flight_log import recover
+    from gcs_tools.flightlog.flight_log import recover
 
     flight, path, proc, stderr, kill_wall, _ = fly(tmp_path, 10_000, 100.0, kill9_after_s=4.0)
     assert proc.returncode == -signal.SIGKILL

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from gcs_tools.log_tools import summarize
+from gcs_tools.flightlog.log_tools import summarize
 from tests.integration.harness import free_instances, wait_exit
 
 pytestmark = pytest.mark.slow
@@ -29,8 +29,8 @@ FRAMES = 6000
 PRODUCER = r"""
 import argparse, sys, time
 from pymavlink.dialects.v20 import common as m
-from autopilot.zenoh_bridge import ZenohBridge
-from autopilot.zenoh_config import add_zenoh_args, config_from_args
+from autopilot.io.zenoh_bridge import ZenohBridge
+from autopilot.io.zenoh_config import add_zenoh_args, config_from_args
 p = argparse.ArgumentParser(); add_zenoh_args(p); args = p.parse_args([])
 inst = int(sys.argv[1]); n = int(sys.argv[2])
 bridge = ZenohBridge(inst + 1, config_from_args(args, inst)).start()
@@ -57,7 +57,7 @@ def rss_mib(pid: int) -> float:
 def test_logger_rss_stays_flat_across_autopilot_processes(tmp_path) -> None:
     (inst,) = free_instances(1)
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    logger = subprocess.Popen([sys.executable, "-m", "gcs_tools.logger", "--instance", str(inst), "--out",
+    logger = subprocess.Popen([sys.executable, "-m", "gcs_tools.flightlog.logger", "--instance", str(inst), "--out",
                                str(tmp_path), "--republish", "none"], cwd=REPO, env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     rss = []

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from autopilot.geo import JEZERO_HOME, GeoPoint, geo_to_enu
-from gcs_tools.plan_files import load_mission_file
+from gcs_tools.client.plan_files import load_mission_file
+from marscoax_base.geo import JEZERO_HOME, GeoPoint, geo_to_enu
 from tests.integration.harness import free_instances, processes, run_mavproxy
 
 pytestmark = pytest.mark.slow

@@ -14,7 +14,7 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from gcs_tools.connection import connect
+from gcs_tools.client.connection import connect
 from tests.integration.harness import free_instances, processes, run_mavproxy
 
 pytestmark = pytest.mark.slow

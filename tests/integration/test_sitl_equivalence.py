@@ -11,9 +11,9 @@ import json
 
 import pytest
 
-from autopilot.reference import H3Reference
-from gcs_tools.cosim import CosimConfig, run_cosim
-from gcs_tools.wire_codec import wire_command_codec, wire_state_codec
+from autopilot.guidance.reference import H3Reference
+from gcs_tools.research.cosim import CosimConfig, run_cosim
+from gcs_tools.research.wire_codec import wire_command_codec, wire_state_codec
 from tests.integration.harness import free_instances, processes, wait_exit
 
 pytestmark = pytest.mark.slow

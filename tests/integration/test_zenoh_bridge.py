@@ -17,8 +17,8 @@ import time
 
 import pytest
 
-from autopilot.zenoh_bridge import ZenohBridge, decode_frame_batch, decode_record_batch
-from autopilot.zenoh_config import config_dict, to_zenoh_config
+from autopilot.io.zenoh_bridge import ZenohBridge, decode_frame_batch, decode_record_batch
+from autopilot.io.zenoh_config import config_dict, to_zenoh_config
 
 FIELDS = ("x_m", "y_m", "z_m", "ref_x_m", "ref_y_m", "ref_z_m")
 
@@ -171,7 +171,7 @@ def test_undeclared_record_is_counted_not_raised() -> None:
 def _args(*argv: str):
     import argparse
 
-    from autopilot.zenoh_config import add_zenoh_args
+    from autopilot.io.zenoh_config import add_zenoh_args
 
     p = argparse.ArgumentParser()
     add_zenoh_args(p)
@@ -179,7 +179,7 @@ def _args(*argv: str):
 
 
 def test_config_rules_for_autopilot_tools_and_client() -> None:
-    from autopilot.zenoh_config import config_dict_from_args, tool_config_dict_from_args
+    from autopilot.io.zenoh_config import config_dict_from_args, tool_config_dict_from_args
 
     ap = config_dict_from_args(_args(), 3)
     assert ap["mode"] == "peer" and ap["listen"]["endpoints"] == ["tcp/127.0.0.1:7453"]
@@ -196,7 +196,7 @@ def test_config_rules_for_autopilot_tools_and_client() -> None:
     assert tool["connect"]["retry"]["period_max_ms"] <= 500 and "retry" not in ap["connect"]
     import zenoh  # the keys are ones this Zenoh accepts, with the values we set
 
-    from autopilot.zenoh_config import to_zenoh_config
+    from autopilot.io.zenoh_config import to_zenoh_config
 
     built = to_zenoh_config(tool)
     assert json.loads(built.get_json("transport/shared_memory/enabled")) is False
@@ -209,7 +209,7 @@ def test_config_rules_for_autopilot_tools_and_client() -> None:
 
 
 def test_config_file_is_base_and_flags_override(tmp_path) -> None:
-    from autopilot.zenoh_config import config_from_args
+    from autopilot.io.zenoh_config import config_from_args
 
     f = tmp_path / "z.json5"
     f.write_text('{ mode: "peer", // comment\n listen: { endpoints: ["tcp/127.0.0.1:9100"] } }')
@@ -274,7 +274,7 @@ if __name__ == "__main__":
 @pytest.mark.slow
 def test_router_client_mode_and_monitor_once() -> None:
     port = free_port()
-    router = subprocess.Popen([sys.executable, "-m", "gcs_tools.router", "--listen", f"tcp/127.0.0.1:{port}"],
+    router = subprocess.Popen([sys.executable, "-m", "gcs_tools.commands.router", "--listen", f"tcp/127.0.0.1:{port}"],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert "listening on" in router.stdout.readline()

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.backstepping import AltitudeLaw, YawLaw, altitude_tau, position_gains, position_v, yaw_u4
+from autopilot.control.backstepping import AltitudeLaw, YawLaw, altitude_tau, position_gains, position_v, yaw_u4
 
 
 def test_position_gain_vector_from_table_h2() -> None:

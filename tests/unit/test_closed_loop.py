@@ -1,4 +1,4 @@
-"""Closed loop: plant + controller + reference + gust (gcs_tools.cosim), H.3 and H.5.
+"""Closed loop: plant + controller + reference + gust (gcs_tools.research.cosim), H.3 and H.5.
 
 IAE bounds come from our measured values (1000/250, preset 'paper' 21.04 m s,
 'tuned' 12.59 m s; H.5 paper 11.81 m s); a deliberate change of the controller must
@@ -12,11 +12,11 @@ import struct
 import numpy as np
 import pytest
 
-from autopilot.controller import ControllerConfig
-from autopilot.reference import CircleReference, H3Reference
-from gcs_tools.cosim import CosimConfig, exact_state_codec, run_cosim
+from autopilot.control.controller import ControllerConfig
+from autopilot.guidance.reference import CircleReference, H3Reference
+from gcs_tools.research.cosim import CosimConfig, exact_state_codec, run_cosim
+from marscoax_base.airframe import AirframeParams
 from sitl.gusts import NoGust, StochasticMarsGust
-from sitl.params import AirframeParams
 
 
 def test_h3_paper_preset() -> None:

@@ -7,8 +7,8 @@ from dataclasses import replace
 
 import pytest
 
-from autopilot import feso as fe
-from autopilot.controller import (
+from autopilot.control import feso as fe
+from autopilot.control.controller import (
     FAULT_NONFINITE_REF,
     FAULT_NONFINITE_STATE,
     FAULT_THRUST_NONPOSITIVE,

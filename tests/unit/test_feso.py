@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from autopilot import feso as fe
+from autopilot.control import feso as fe
 
 
 def _run_double_integrator(obs: fe.ExtendedStateObserver, t_end: float, dt: float) -> float:

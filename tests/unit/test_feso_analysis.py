@@ -1,4 +1,4 @@
-"""Convergence analysis of the FESO gains (gcs_tools.feso_analysis)."""
+"""Convergence analysis of the FESO gains (gcs_tools.research.feso_analysis)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.feso import (
+from autopilot.control.feso import (
     TABLE_H2_ALPHA,
     TABLE_H2_L_FRAC,
     TABLE_H2_L_LIN,
@@ -15,7 +15,7 @@ from autopilot.feso import (
     TABLE_H3_L_LIN,
     h1_position_gains,
 )
-from gcs_tools import feso_analysis as fa
+from gcs_tools.research import feso_analysis as fa
 
 
 def test_routh_count_agrees_with_numpy_roots() -> None:

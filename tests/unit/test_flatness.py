@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from autopilot import flatness as fl
-from sitl.params import AirframeParams
+from autopilot.control import flatness as fl
+from marscoax_base.airframe import AirframeParams
 from sitl.plant import derivative
 
 

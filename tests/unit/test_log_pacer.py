@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from autopilot.log_pacer import SEQ_MOD, LogPacer
+from autopilot.io.log_pacer import SEQ_MOD, LogPacer
 
 
 def test_no_ack_ever_seen_means_no_pacing() -> None:

@@ -7,8 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.geo import JEZERO_HOME, enu_to_geo, to_e7
-from autopilot.navigator import (
+from autopilot.guidance.navigator import (
     CurrentItemChanged,
     ItemReached,
     ItemSkipped,
@@ -20,6 +19,7 @@ from autopilot.navigator import (
     TouchedDown,
 )
 from autopilot.records import MissionItem
+from marscoax_base.geo import JEZERO_HOME, enu_to_geo, to_e7
 
 CFG = NavigatorConfig()
 NAN = math.nan

@@ -1,4 +1,4 @@
-"""gcs_tools.paper_experiments and `marscoax reproduce`."""
+"""gcs_tools.research.paper_experiments and `marscoax reproduce`."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ from dataclasses import fields
 
 import pytest
 
-from autopilot.controller import ControllerConfig, FlatnessController
-from autopilot.reference import H3Reference
-from gcs_tools import paper_experiments as pe
-from gcs_tools.cosim import CosimConfig, run_cosim
+from autopilot.control.controller import ControllerConfig, FlatnessController
+from autopilot.guidance.reference import H3Reference
+from gcs_tools.research import paper_experiments as pe
+from gcs_tools.research.cosim import CosimConfig, run_cosim
 
 H5_FIELDS = ("pos_l_lin", "pos_l_frac", "alt_l_lin", "alt_l_frac")
 

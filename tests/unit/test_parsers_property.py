@@ -2,7 +2,7 @@
 
 STYLE habit 8 ("bad input is counted and dropped, never raised"), checked with hypothesis on
 the pure parts every datagram goes through: the stateless framer
-(:func:`autopilot.mavlink_frames.decode_datagram`), the HIL decoder, the controller's fault
+(:func:`marscoax_base.mavlink_frames.decode_datagram`), the HIL decoder, the controller's fault
 path and the mission validator. Frames are built with pymavlink's socket-free codec.
 """
 
@@ -18,12 +18,12 @@ from hypothesis import strategies as st
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-from autopilot.controller import ControllerConfig, FlatnessController  # noqa: E402
-from autopilot.geo import JEZERO_HOME  # noqa: E402
-from autopilot.hil_decode import state_from_odometry  # noqa: E402
-from autopilot.mavlink_frames import decode_datagram  # noqa: E402
+from autopilot.control.controller import ControllerConfig, FlatnessController  # noqa: E402
+from autopilot.guidance.reference import H3Reference  # noqa: E402
+from autopilot.mavlink.hil_decode import state_from_odometry  # noqa: E402
 from autopilot.records import MissionItem, VehicleState  # noqa: E402
-from autopilot.reference import H3Reference  # noqa: E402
+from marscoax_base.geo import JEZERO_HOME  # noqa: E402
+from marscoax_base.mavlink_frames import decode_datagram  # noqa: E402
 
 SETTINGS = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 any_float = st.floats(allow_nan=True, allow_infinity=True, width=32)
@@ -213,7 +213,7 @@ mission_items = st.builds(
 @SETTINGS
 @given(st.lists(mission_items, max_size=8), st.booleans())
 def test_validate_mission_returns_a_mav_mission_result(items: list[MissionItem], renumber: bool) -> None:
-    from autopilot.mission import MissionLimits, MissionResult, validate_mission
+    from autopilot.guidance.mission import MissionLimits, MissionResult, validate_mission
 
     if renumber:  # reach the per-item checks, not only the sequence check
         items = [dataclasses.replace(it, seq=i) for i, it in enumerate(items)]

@@ -1,4 +1,4 @@
-"""High-order PID baseline (autopilot.pid_flat): gain rule and closed loops on (A1)."""
+"""High-order PID baseline (autopilot.control.baselines.pid_flat): gain rule and closed loops on (A1)."""
 
 from __future__ import annotations
 
@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.backstepping import position_gains
-from autopilot.pid_flat import PidConfig, PidFlatController, binomial, matched_bandwidths
+from autopilot.control.backstepping import position_gains
+from autopilot.control.baselines.pid_flat import PidConfig, PidFlatController, binomial, matched_bandwidths
 from autopilot.records import Reference, VehicleState
+from marscoax_base.airframe import AirframeParams
 from sitl.gusts import NoGust
-from sitl.params import AirframeParams
 from sitl.plant import hover_state, rk4_step
 
 

@@ -11,10 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from autopilot.geo import JEZERO_HOME, GeoPoint, to_e7
-from autopilot.mission import Cmd, Frame, MissionLimits, flight_items, item_position_enu, validate_mission
+from autopilot.guidance.mission import Cmd, Frame, MissionLimits, flight_items, item_position_enu, validate_mission
 from autopilot.records import MissionItem
-from gcs_tools.plan_files import (
+from gcs_tools.client.plan_files import (
     PlanFileError,
     load_mission_file,
     load_plan,
@@ -28,6 +27,7 @@ from gcs_tools.plan_files import (
     waypoints_from_text,
     waypoints_to_text,
 )
+from marscoax_base.geo import JEZERO_HOME, GeoPoint, to_e7
 
 os.environ.setdefault("MAVLINK20", "1")
 

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
+from marscoax_base.airframe import AirframeParams
 from sitl.gusts import NoGust
-from sitl.params import AirframeParams
 from sitl.plant import derivative, hover_state, rk4_step
 
 P = AirframeParams()

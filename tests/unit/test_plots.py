@@ -1,4 +1,4 @@
-"""gcs_tools.plots writes real, non-empty PNGs for the flight and observer figures."""
+"""gcs_tools.flightlog.plots writes real, non-empty PNGs for the flight and observer figures."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs_tools.plots import plot_eso_comparison, plot_flight, plot_tracking_comparison
+from gcs_tools.flightlog.plots import plot_eso_comparison, plot_flight, plot_tracking_comparison
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from autopilot.reference import CircleReference, H3Reference, s_curve
+from autopilot.guidance.reference import CircleReference, H3Reference, s_curve
 
 H3 = H3Reference()
 

@@ -7,9 +7,9 @@ from dataclasses import replace
 
 import pytest
 
-from autopilot.controller import ControllerConfig
-from autopilot.reference import H3Reference
-from gcs_tools.cosim import CosimConfig, run_cosim
+from autopilot.control.controller import ControllerConfig
+from autopilot.guidance.reference import H3Reference
+from gcs_tools.research.cosim import CosimConfig, run_cosim
 
 
 @pytest.mark.parametrize("limits", [

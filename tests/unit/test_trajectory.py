@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.trajectory import (
+from autopilot.guidance.trajectory import (
     S7_PEAK_D1,
     S7_PEAK_D2,
     S7_PEAK_D3,

@@ -7,9 +7,9 @@ import io
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from autopilot.flight_log import FlightLogWriter
-from autopilot.zenoh_bridge import encode_frame_batch
-from gcs_tools.logger import AckPublisher, VehicleLogger, build_parser
+from autopilot.io.zenoh_bridge import encode_frame_batch
+from gcs_tools.flightlog.flight_log import FlightLogWriter
+from gcs_tools.flightlog.logger import AckPublisher, VehicleLogger, build_parser
 
 MAV = mavlink2.MAVLink(None, 1, 1)
 

@@ -1,0 +1,1 @@
+"""Flight control, pure: the paper's FESO, flatness maps, backstepping laws and the controller."""

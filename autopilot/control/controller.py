@@ -1,0 +1,438 @@
+"""The paper's flight controller: FESO + backstepping on the flat chain + inversion.
+
+Composes (DESIGN §2): altitude FESO (E2) and law (E4) -> tau_z -> T; per horizontal
+axis a 5-state FESO (§2.6) and the position law (§2.5) -> v -> desired a'' ->
+inversion (§2.3) -> u2, u3; u1 = T / (c theta c phi); yaw law (F1) -> u4.
+
+Discrete timing (one ``update`` per control step): the command is computed from the
+current measurement and the observers' current estimates, then every observer is
+advanced one explicit-Euler step with this measurement and the input *as realised*
+after saturation (anti-windup: the observer never sees a command the plant did not get).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, fields, replace
+from operator import attrgetter
+from typing import Any, ClassVar
+
+from autopilot.control import feso as fe
+from autopilot.control.backstepping import AltitudeLaw, YawLaw, altitude_tau, position_gains, position_v, yaw_u4
+from autopilot.control.flatness import a_xy_accel, a_xy_rate, attitude_from_flat, invert_accel
+from autopilot.records import Reference, VehicleState
+
+TAU_DERIVS = ("lumped", "numeric", "extension")
+CHAIN_SOURCES = ("feso", "truth")
+_HALF_PI = 0.5 * math.pi
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerConfig:
+    """All gains (Tables H2-H4), options and limits. Defaults = preset 'paper'.
+
+    tau_derivs (§2.4): 'lumped' leaves 2 tau_z' a' + tau_z'' a to the FESO; 'numeric'
+    cancels them with derivatives of a 2nd-order tracking filter of the commanded
+    tau_z (applied tau_z unfiltered); 'extension' applies the filter output itself so
+    its derivatives are exact. chain_source (§2.5): p2..p4 (and z') from the FESO, or
+    from the measured state and the model (p3 = T a + k v, p4 = tau_z' a + T a' + k p3;
+    the gust then reaches the chain only through p5).
+
+    Default 'lumped' + 'feso' is measured, not assumed (H.3, 1000/250, preset paper):
+    IAE lumped 21.0 / numeric 31.7 / extension 27.5 m s; at 1000/1000 21.1 / 23.8 / 19.4.
+    E4's tau_z carries [s]^gamma terms, so its derivatives are rough: cancelling them
+    injects that roughness into tau_1, while the FESO absorbs the smooth part; the
+    extension only pays off when the control rate is high enough for its 40 rad/s
+    filter (held over 4 ms at 250 Hz). chain 'truth' gives 141 m s: the model chain has
+    no gust term, and the backstepping law (no integral action) then keeps an offset.
+    """
+
+    observer_kind: str = "feso"
+    pos_l_lin: tuple[float, ...] = fe.TABLE_H2_L_LIN
+    pos_l_frac: tuple[float, ...] = fe.TABLE_H2_L_FRAC
+    pos_alpha: float = fe.TABLE_H2_ALPHA
+    alt_l_lin: tuple[float, ...] = fe.TABLE_H3_L_LIN
+    alt_l_frac: tuple[float, ...] = fe.TABLE_H3_L_FRAC
+    alt_alpha: float = fe.TABLE_H3_ALPHA
+    neso_delta_m: float = 0.01
+    observer_substeps: int = 1
+    c1: float = 0.5
+    c2: float = 1.0
+    c3: float = 2.0
+    k5: float = 5.0
+    k_s: float = 5.0
+    gamma: float = 0.6
+    c_z1: float = 2.0
+    k_z_gain: float = 5.0
+    k_sz: float = 2.0
+    gamma_z: float = 0.5
+    c_psi1: float = 0.5
+    c_psi2: float = 1.0
+    k_s_psi: float = 0.1
+    gamma_psi: float = 0.1
+    tau_derivs: str = "lumped"
+    tau_filter_omega_radps: float = 40.0
+    tau_filter_zeta: float = 0.8
+    chain_source: str = "feso"
+    max_tilt_deg: float = 75.0
+    u1_min_mps2: float = 0.1
+    u1_max_mps2: float = 20.0
+    u2u3_max_radps2: float = 200.0
+    u4_max_radps2: float = 20.0
+    g_mps2: float = 3.71
+    k_x_per_s: float = 0.1
+    k_y_per_s: float = 0.1
+    k_z_per_s: float = 0.1
+    k_phi_per_s: float = 0.05
+    k_theta_per_s: float = 0.05
+    k_psi_per_s: float = 0.05
+    model_drag_sign: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.observer_kind not in fe.KINDS:
+            raise ValueError(f"observer_kind must be one of {fe.KINDS}")
+        if self.tau_derivs not in TAU_DERIVS:
+            raise ValueError(f"tau_derivs must be one of {TAU_DERIVS}")
+        if self.chain_source not in CHAIN_SOURCES:
+            raise ValueError(f"chain_source must be one of {CHAIN_SOURCES}")
+        if len(self.pos_l_lin) != 5 or len(self.alt_l_lin) != 3:
+            raise ValueError("position observer has 5 states, altitude observer 3")
+
+    @staticmethod
+    def preset(name: str) -> ControllerConfig:
+        """Named configurations.
+
+        'paper': Tables H2-H4 exactly (l_41 = 2500 as printed), DESIGN's open choices at
+        their defaults (tau_derivs 'lumped', chain 'feso', measured best at 250 Hz).
+        'paper_h1': the same with l_41 = 3125 (H1 rule, all position-observer poles at -5).
+        'tuned': observer gains only, controller gains unchanged: H1 rule with
+        omega_1 = omega_2 = 10 rad/s (all linear poles at -10) and fractional gains
+        proportional to the linear ones, l_i2 = 0.01 l_i1. Why: with one exponent alpha = 0.5
+        on every line the FESO is not homogeneous, and near zero error its fractional terms
+        dominate; with Table H2's l_i2 their limiting polynomial 1.5 s^4 + ... + 5.5 is not
+        Hurwitz (roots +0.32 +- 1.32j) and the observer limit-cycles (|p5_hat - p5| swings by
+        0.21 at 2.5 rad/s whatever dt). With l_i2 proportional to l_i1 the loop polynomial
+        stays Hurwitz for every equivalent gain of the fractional term (docs/convergence.md,
+        ``feso_analysis.unstable_gain_band`` = None), so the error settles. The faster linear
+        part cuts the gust-estimation lag; 0.01 keeps the finite-time term a small correction
+        (0.03 / 0.06 fly slightly worse, measured, not tuned toward any paper number).
+        """
+        if name == "paper":
+            return ControllerConfig()
+        if name == "paper_h1":
+            return ControllerConfig(pos_l_lin=fe.h1_position_gains(5.0))
+        if name == "tuned":
+            return ControllerConfig(
+                pos_l_lin=fe.h1_position_gains(TUNED_OMEGA_RADPS),
+                pos_l_frac=tuple(TUNED_FRAC_RATIO * v for v in fe.h1_position_gains(TUNED_OMEGA_RADPS)),
+                alt_l_lin=fe.h1_altitude_gains(TUNED_OMEGA_RADPS),
+                alt_l_frac=tuple(TUNED_FRAC_RATIO * v for v in fe.h1_altitude_gains(TUNED_OMEGA_RADPS)))
+        raise ValueError(f"unknown preset {name!r} (paper, paper_h1, tuned)")
+
+
+TUNED_OMEGA_RADPS = 10.0
+TUNED_FRAC_RATIO = 0.01  # l_i2 / l_i1 of the 'tuned' preset
+PRESETS = ("paper", "paper_h1", "tuned")
+
+
+@dataclass(slots=True)
+class ControllerRecord:
+    """Controller internals of one step (MCAP topic ``controller``). Units: SI; angles rad."""
+
+    t_s: float = 0.0
+    fault: float = 0.0
+    fault_code: float = 0.0
+    sat_u1: float = 0.0
+    sat_u2: float = 0.0
+    sat_u3: float = 0.0
+    sat_u4: float = 0.0
+    sat_tilt: float = 0.0
+    px1_hat: float = 0.0
+    px2_hat: float = 0.0
+    px3_hat: float = 0.0
+    px4_hat: float = 0.0
+    px5_hat: float = 0.0
+    py1_hat: float = 0.0
+    py2_hat: float = 0.0
+    py3_hat: float = 0.0
+    py4_hat: float = 0.0
+    py5_hat: float = 0.0
+    z1_hat: float = 0.0
+    z2_hat: float = 0.0
+    z3_hat: float = 0.0
+    e_x1: float = 0.0
+    s_x: float = 0.0
+    e_y1: float = 0.0
+    s_y: float = 0.0
+    e_z1: float = 0.0
+    s_z: float = 0.0
+    e_psi1: float = 0.0
+    s_psi: float = 0.0
+    v_x: float = 0.0
+    v_y: float = 0.0
+    tau_1: float = 0.0
+    tau_2: float = 0.0
+    tau_z: float = 0.0
+    tau_z_dot: float = 0.0
+    tau_z_ddot: float = 0.0
+    thrust_T_mps2: float = 0.0
+    phi_des_rad: float = 0.0
+    theta_des_rad: float = 0.0
+    u1: float = 0.0
+    u2: float = 0.0
+    u3: float = 0.0
+    u4: float = 0.0
+
+    FIELDS: ClassVar[tuple[str, ...]] = ()
+    _GETTER: ClassVar[Callable[[Any], tuple[float, ...]]]
+
+    def as_tuple(self) -> tuple[float, ...]:
+        """All fields in ``FIELDS`` order."""
+        return ControllerRecord._GETTER(self)
+
+    def as_dict(self) -> dict[str, float]:
+        return {n: float(getattr(self, n)) for n in self.FIELDS}
+
+
+ControllerRecord.FIELDS = tuple(f.name for f in fields(ControllerRecord))
+ControllerRecord._GETTER = attrgetter(*ControllerRecord.FIELDS)
+
+# fault_code values (bit flags)
+FAULT_NONFINITE_STATE = 1
+FAULT_TILT_90 = 2
+FAULT_NONFINITE_REF = 4
+FAULT_THRUST_NONPOSITIVE = 8
+FAULT_SINGULAR = 16
+
+
+def _second_order_zoh(omega: float, zeta: float, dt_s: float) -> tuple[float, ...]:
+    """Exact ZOH discretisation of tau'' = w^2 (u - tau) - 2 zeta w tau' as
+    (a11, a12, a21, a22, b1, b2), by the series of the augmented 3x3 exponential."""
+    m = [[0.0, dt_s, 0.0], [-omega * omega * dt_s, -2.0 * zeta * omega * dt_s, omega * omega * dt_s],
+         [0.0, 0.0, 0.0]]
+    squarings = 6
+    sc = 0.5 ** squarings
+    a = [[v * sc for v in row] for row in m]
+    e = [[1.0 if i == j else 0.0 for j in range(3)] for i in range(3)]
+    term = [row[:] for row in e]
+    for k in range(1, 25):
+        term = [[sum(term[i][p] * a[p][j] for p in range(3)) / k for j in range(3)] for i in range(3)]
+        e = [[e[i][j] + term[i][j] for j in range(3)] for i in range(3)]
+    for _ in range(squarings):
+        e = [[sum(e[i][p] * e[p][j] for p in range(3)) for j in range(3)] for i in range(3)]
+    return (e[0][0], e[0][1], e[1][0], e[1][1], e[0][2], e[1][2])
+
+
+def _clip(v: float, lo: float, hi: float) -> tuple[float, bool]:
+    if v > hi:
+        return hi, True
+    if v < lo:
+        return lo, True
+    return v, False
+
+
+class FlatnessController:
+    """FESO + flatness + backstepping controller (DESIGN §2). See module docstring."""
+
+    def __init__(self, config: ControllerConfig | None = None) -> None:
+        self._cfg = config or ControllerConfig()
+        c = self._cfg
+        self._obs_x = fe.ExtendedStateObserver(c.pos_l_lin, c.pos_l_frac, c.pos_alpha)
+        self._obs_y = fe.ExtendedStateObserver(c.pos_l_lin, c.pos_l_frac, c.pos_alpha)
+        self._obs_z = fe.ExtendedStateObserver(c.alt_l_lin, c.alt_l_frac, c.alt_alpha)
+        self._zoh: dict[float, tuple[float, ...]] = {}
+        self._tau_f = 0.0
+        self._tau_fd = 0.0
+        self._prev_cmd: tuple[float, float, float, float] = (c.g_mps2, 0.0, 0.0, 0.0)
+        self.record = ControllerRecord()
+        self.fault_count = 0
+        self.set_config(c)
+
+    @property
+    def config(self) -> ControllerConfig:
+        return self._cfg
+
+    def set_config(self, config: ControllerConfig) -> None:
+        """New gains take effect on the next ``update``; observer and filter states are kept."""
+        self._cfg = c = config
+        for obs, ll, lf, al in ((self._obs_x, c.pos_l_lin, c.pos_l_frac, c.pos_alpha),
+                                (self._obs_y, c.pos_l_lin, c.pos_l_frac, c.pos_alpha),
+                                (self._obs_z, c.alt_l_lin, c.alt_l_frac, c.alt_alpha)):
+            obs.set_gains(ll, lf, al, kind=c.observer_kind, delta=c.neso_delta_m,
+                          substeps=c.observer_substeps)
+        self._k_vec, self._m4 = position_gains(c.c1, c.c2, c.c3, c.k5)
+        self._alt = AltitudeLaw(c.c_z1, c.k_z_gain, c.k_sz, c.gamma_z)
+        self._yaw = YawLaw(c.c_psi1, c.c_psi2, c.k_s_psi, c.gamma_psi)
+        s = c.model_drag_sign
+        self._k = (s * c.k_x_per_s, s * c.k_y_per_s, s * c.k_z_per_s,
+                   s * c.k_phi_per_s, s * c.k_theta_per_s, s * c.k_psi_per_s)
+        self._tilt_max = math.radians(c.max_tilt_deg)
+        self._zoh.clear()
+
+    def reset(self, state: VehicleState) -> None:
+        """Observers start at the measurement (derivatives and disturbances at zero,
+        velocities at the measured ones); tau_z filter at hover (tau_z = 0)."""
+        (x, y, z), (vx, vy, vz) = state.pos_enu_m, state.vel_enu_mps
+        self._obs_x.reset(x, (vx,))
+        self._obs_y.reset(y, (vy,))
+        self._obs_z.reset(z, (vz,))
+        self._tau_f = 0.0
+        self._tau_fd = 0.0
+        self._prev_cmd = (self._cfg.g_mps2, 0.0, 0.0, 0.0)
+        self.record = ControllerRecord(t_s=state.t_s)
+        self.fault_count = 0
+
+    # -- fault path ---------------------------------------------------------------
+    def _safe(self, state: VehicleState, code: int) -> tuple[float, float, float, float]:
+        """Safe command: level-attitude hold (PD, 5 rad/s, critically damped) with hover
+        thrust when the attitude is usable, else the previous finite command, else hover."""
+        c = self._cfg
+        self.fault_count += 1
+        phi, theta, _psi = state.euler_rad
+        p, q, r = state.euler_rate_radps
+        vals = (phi, theta, p, q, r)
+        if all(math.isfinite(v) for v in vals):
+            ct = math.cos(theta) * math.cos(phi)
+            u1 = c.u1_min_mps2 if ct <= 0.1 else _clip(c.g_mps2 / ct, c.u1_min_mps2, c.u1_max_mps2)[0]
+            lim = c.u2u3_max_radps2
+            u2 = _clip(-25.0 * phi - (10.0 + self._k[3]) * p, -lim, lim)[0]
+            u3 = _clip(-25.0 * theta - (10.0 + self._k[4]) * q, -lim, lim)[0]
+            u4 = _clip(-(2.0 + self._k[5]) * r, -c.u4_max_radps2, c.u4_max_radps2)[0]
+            cmd = (u1, u2, u3, u4)
+        elif all(math.isfinite(v) for v in self._prev_cmd):
+            cmd = self._prev_cmd
+        else:
+            cmd = (c.g_mps2, 0.0, 0.0, 0.0)
+        rec = ControllerRecord(t_s=state.t_s if math.isfinite(state.t_s) else self.record.t_s,
+                               fault=1.0, fault_code=float(code), u1=cmd[0], u2=cmd[1], u3=cmd[2],
+                               u4=cmd[3])
+        self.record = rec
+        self._prev_cmd = cmd
+        return cmd
+
+    def _filter_matrix(self, dt_s: float) -> tuple[float, ...]:
+        m = self._zoh.get(dt_s)
+        if m is None:
+            m = _second_order_zoh(self._cfg.tau_filter_omega_radps, self._cfg.tau_filter_zeta, dt_s)
+            self._zoh[dt_s] = m
+        return m
+
+    # -- main step ------------------------------------------------------------------
+    def update(self, state: VehicleState, ref: Reference, dt_s: float
+               ) -> tuple[float, float, float, float]:
+        """One control step: returns (u1, u2, u3, u4) of (A1). Never NaN (see ``_safe``)."""
+        c = self._cfg
+        x, y, z = state.pos_enu_m
+        vx, vy, vz = state.vel_enu_mps
+        phi, theta, psi = state.euler_rad
+        p, q, r = state.euler_rate_radps
+        # x * 0 is 0 for every finite x and NaN for NaN/Inf: one cheap test for all twelve
+        # (a sum overflowing past 1e308 is also treated as bad input)
+        if (x + y + z + vx + vy + vz + phi + theta + psi + p + q + r) * 0.0 != 0.0:
+            return self._safe(state, FAULT_NONFINITE_STATE)
+        if abs(phi) >= _HALF_PI or abs(theta) >= _HALF_PI:
+            return self._safe(state, FAULT_TILT_90)
+        rx, ry, rz, rpsi = ref.x_m, ref.y_m, ref.z_m, ref.psi_rad
+        if (sum(rx) + sum(ry) + sum(rz) + sum(rpsi)) * 0.0 != 0.0 or not dt_s > 0.0:
+            return self._safe(state, FAULT_NONFINITE_REF)
+        k_x, k_y, _k_z, k_phi, k_theta, k_psi = self._k
+        g = c.g_mps2
+        truth = c.chain_source == "truth"
+        code = 0
+
+        # altitude (E2 estimates, E4 law) -> tau_z, T
+        zh = self._obs_z.xhat
+        tau_c, e_z1, s_z = altitude_tau(self._alt, rz, z, vz if truth else zh[1], zh[2])
+        mode = c.tau_derivs
+        if mode == "lumped":
+            tau, tau_d, tau_dd = tau_c, 0.0, 0.0
+        else:
+            w = c.tau_filter_omega_radps
+            tau_d = self._tau_fd
+            tau_dd = w * w * (tau_c - self._tau_f) - 2.0 * c.tau_filter_zeta * w * tau_d
+            tau = self._tau_f if mode == "extension" else tau_c
+        cph, cth = math.cos(phi), math.cos(theta)
+        ct = cph * cth
+        thrust = tau + g
+        t_lo, t_hi = c.u1_min_mps2 * ct, c.u1_max_mps2 * ct
+        thrust, sat_u1 = _clip(thrust, t_lo, t_hi)
+        if tau + g <= 0.0:
+            code |= FAULT_THRUST_NONPOSITIVE
+
+        # horizontal axes (FESO + §2.5) -> desired a''
+        ax, ay, axd, ayd = a_xy_rate(phi, theta, psi, p, q, r)
+        xh = self._obs_x.xhat
+        yh = self._obs_y.xhat
+        if truth:
+            p3x = thrust * ax + k_x * vx
+            p3y = thrust * ay + k_y * vy
+            cx = (vx, p3x, tau_d * ax + thrust * axd + k_x * p3x)
+            cy = (vy, p3y, tau_d * ay + thrust * ayd + k_y * p3y)
+        else:
+            cx = (xh[1], xh[2], xh[3])
+            cy = (yh[1], yh[2], yh[3])
+        v_x, s_x = position_v(rx, x, cx[0], cx[1], cx[2], xh[4], self._k_vec, self._m4, c.k_s, c.gamma)
+        v_y, s_y = position_v(ry, y, cy[0], cy[1], cy[2], yh[4], self._k_vec, self._m4, c.k_s, c.gamma)
+        axdd = (v_x - 2.0 * tau_d * axd - tau_dd * ax) / thrust
+        aydd = (v_y - 2.0 * tau_d * ayd - tau_dd * ay) / thrust
+
+        # yaw (F1)
+        u4, e_psi1, s_psi = yaw_u4(self._yaw, rpsi, psi, r, k_psi)
+        u4, sat_u4 = _clip(u4, -c.u4_max_radps2, c.u4_max_radps2)
+        psi_dd = u4 + k_psi * r
+
+        # inversion (§2.3) and limits
+        phi_dd, theta_dd = invert_accel(axdd, aydd, phi, theta, psi, p, q, r, psi_dd)
+        sat_tilt = False
+        tm = self._tilt_max
+        # Tilt guard: past max_tilt, a critically damped pull-back replaces the command
+        # whenever the command would tilt further.
+        if abs(theta) > tm and theta * theta_dd > 0.0:
+            theta_dd = -100.0 * (theta - math.copysign(tm, theta)) - 20.0 * q
+            sat_tilt = True
+        if abs(phi) > tm and phi * phi_dd > 0.0:
+            phi_dd = -100.0 * (phi - math.copysign(tm, phi)) - 20.0 * p
+            sat_tilt = True
+        lim = c.u2u3_max_radps2
+        u2, sat_u2 = _clip(phi_dd - k_phi * p, -lim, lim)
+        u3, sat_u3 = _clip(theta_dd - k_theta * q, -lim, lim)
+        u1 = thrust / ct
+        if not all(map(math.isfinite, (u1, u2, u3, u4))):
+            return self._safe(state, FAULT_SINGULAR | code)
+
+        # observers with the inputs as realised (anti-windup)
+        if sat_u2 or sat_u3 or sat_tilt:
+            axdd_r, aydd_r = a_xy_accel(phi, theta, psi, p, q, r, u2 + k_phi * p, u3 + k_theta * q, psi_dd)
+        else:
+            axdd_r, aydd_r = axdd, aydd
+        vx_known = thrust * axdd_r + 2.0 * tau_d * axd + tau_dd * ax
+        vy_known = thrust * aydd_r + 2.0 * tau_d * ayd + tau_dd * ay
+        self._obs_x.update(x, vx_known, dt_s)
+        self._obs_y.update(y, vy_known, dt_s)
+        self._obs_z.update(z, thrust - g, dt_s)
+        if mode != "lumped":
+            a11, a12, a21, a22, b1, b2 = self._filter_matrix(dt_s)
+            tf, tfd = self._tau_f, self._tau_fd
+            self._tau_f = a11 * tf + a12 * tfd + b1 * tau_c
+            self._tau_fd = a21 * tf + a22 * tfd + b2 * tau_c
+
+        wx_hat = xh[2] - thrust * ax
+        wy_hat = yh[2] - thrust * ay
+        phi_des, theta_des = attitude_from_flat(rx[2] - wx_hat, ry[2] - wy_hat, thrust, rpsi[0])
+        cmd = (u1, u2, u3, u4)
+        self._prev_cmd = cmd
+        if code:
+            self.fault_count += 1
+        self.record = ControllerRecord(
+            state.t_s, 1.0 if code else 0.0, float(code), float(sat_u1), float(sat_u2), float(sat_u3),
+            float(sat_u4), float(sat_tilt), xh[0], xh[1], xh[2], xh[3], xh[4],
+            yh[0], yh[1], yh[2], yh[3], yh[4], zh[0], zh[1], zh[2], rx[0] - x, s_x, ry[0] - y, s_y, e_z1, s_z,
+            e_psi1, s_psi, v_x, v_y, axdd, -aydd, thrust - g, tau_d, tau_dd, thrust, phi_des, theta_des,
+            u1, u2, u3, u4)
+        return cmd
+
+
+def with_gains(config: ControllerConfig, **changes: float | str | tuple[float, ...]) -> ControllerConfig:
+    """``dataclasses.replace`` re-exported for callers that tweak a preset."""
+    return replace(config, **changes)  # type: ignore[arg-type]

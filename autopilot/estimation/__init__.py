@@ -1,0 +1,1 @@
+"""The controller's state source (truth today, an estimator later)."""

@@ -1,0 +1,1 @@
+"""Guidance, pure: mission items and validation, trajectory segments, references, the navigator."""

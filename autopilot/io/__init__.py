@@ -1,0 +1,1 @@
+"""The autopilot's I/O shell: UDP links, the Zenoh bridge and its configuration, log pacing."""

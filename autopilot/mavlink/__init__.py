@@ -1,0 +1,1 @@
+"""MAVLink codecs of the autopilot: the HIL decoder and message signing."""

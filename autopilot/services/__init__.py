@@ -1,0 +1,1 @@
+"""Ground-facing vehicle services as pure state machines: commands, missions, parameters, telemetry, supervisor."""

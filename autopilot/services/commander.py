@@ -1,0 +1,460 @@
+"""MAVLink command protocol (COMMAND_LONG / COMMAND_INT) as a pure decision module (DESIGN §3).
+
+`Commander.handle(msg, status, now_s)` checks one command against the vehicle's status and
+returns a `CommandOutcome`: the outgoing messages (any STATUSTEXT explaining a refusal, then
+exactly one COMMAND_ACK addressed to the sender) and, when ACCEPTED, an *action* record the app
+executes (arming, navigator mode changes, stream changes...). Nothing here touches sockets,
+clocks or the navigator; like PX4's commander the protocol is apart from the execution.
+
+Result policy (MAV_RESULT as the common.xml text defines it)
+------------------------------------------------------------
+* ACCEPTED: valid and executed (or already true: arming an armed vehicle, no action).
+* UNSUPPORTED: a command this stack does not know.
+* DENIED: a known command with parameters this vehicle cannot use (bad arm flag, altitude or
+  speed out of the parameter limits, a mode with no equivalent here, seq out of range, a
+  message id we cannot send).
+* TEMPORARILY_REJECTED: waiting fixes it by itself (sensors still booting, no home yet,
+  disarming while still in the air).
+* FAILED: the operator must change something first (arm before takeoff / mission start,
+  upload a mission, land/fly first, unhealthy sensor, active failsafe).
+Every result other than ACCEPTED comes with a STATUSTEXT (UNSUPPORTED at NOTICE, the rest at
+WARNING). Commands addressed to another system, or to a component other than 0 / ours, are
+ignored without an ack (the spec's rule for commands that are not for us).
+
+Retransmissions: a COMMAND_LONG with ``confirmation > 0`` from the same sender, for the same
+command with the same parameters, within ``duplicate_window_s`` of the first one, is answered
+with the first ack again and no action (so a lost ack does not arm or start twice).
+
+DO_SET_MODE mapping (p1 must have MAV_MODE_FLAG_CUSTOM_MODE_ENABLED; arming bits ignored)
+----------------------------------------------------------------------------------------
+PX4 numbering (p2 = main mode, p3 = sub mode), what MAVSDK sends for a generic autopilot:
+  (4, 4) AUTO.MISSION -> StartMission (resume);  (4, 3) AUTO.LOITER -> SetMode(HOLD);
+  (4, 5) AUTO.RTL -> ReturnToLaunch;  (4, 6) AUTO.LAND -> Land;  (4, 2) AUTO.TAKEOFF -> Takeoff
+  at the default altitude.
+ArduCopter numbering (p2 = mode, p3 = 0), what MAVProxy sends (`mode AUTO` = 3):
+  3 AUTO -> StartMission;  4 GUIDED, 5 LOITER, 16 POSHOLD, 17 BRAKE -> SetMode(HOLD);
+  6 RTL, 21 SMART_RTL -> ReturnToLaunch;  9 LAND -> Land.
+p2 = 4 with p3 in 1..9 is read as PX4, anything else with p3 = 0 as ArduCopter; so PX4's
+POSCTL (3, 0) is read as ArduCopter AUTO — no MAVSDK call used with this stack sends POSCTL.
+Every other mode is DENIED. QGC cannot set modes of a generic autopilot at all (PEERS.md).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+from autopilot.services.telemetry import REQUESTABLE_MESSAGES, STREAMABLE_MESSAGES, TelemetryEncoder  # noqa: E402
+from autopilot.services.vehicle_status import (  # noqa: E402
+    PX4_AUTO_LAND,
+    PX4_AUTO_LOITER,
+    PX4_AUTO_MISSION,
+    PX4_AUTO_RTL,
+    PX4_AUTO_TAKEOFF,
+    PX4_MAIN_MODE_AUTO,
+    FlightMode,
+    VehicleStatus,
+    prearm_failure,
+)
+
+ARM_FORCE_MAGIC = 21196  # COMPONENT_ARM_DISARM p2: skip pre-arm / in-air checks (common.xml)
+
+R = mavlink  # MAV_RESULT_* and MAV_CMD_* live in the dialect module
+
+
+# ---------------------------------------------------------------- actions the app executes
+@dataclass(frozen=True, slots=True)
+class Arm:
+    force: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class Disarm:
+    force: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class Takeoff:
+    """Climb to ``alt_m`` above home."""
+
+    alt_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class Land:
+    pass
+
+
+@dataclass(frozen=True, slots=True)
+class ReturnToLaunch:
+    pass
+
+
+@dataclass(frozen=True, slots=True)
+class StartMission:
+    """Run the mission from ``first`` (None = resume at the current item) to ``last``
+    inclusive (None = to the end)."""
+
+    first: int | None = None
+    last: int | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class SetMissionCurrent:
+    seq: int
+
+
+@dataclass(frozen=True, slots=True)
+class ChangeSpeed:
+    """New horizontal cruise speed; None = back to the parameter default."""
+
+    speed_mps: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class RequestMessage:
+    """Send message ``msg_id`` once (after the ack); ``params`` = REQUEST_MESSAGE p2..p7."""
+
+    msg_id: int
+    params: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class SetMessageInterval:
+    """StreamScheduler.set_interval(msg_id, interval_us): 0 = default, -1 = off."""
+
+    msg_id: int
+    interval_us: int
+
+
+@dataclass(frozen=True, slots=True)
+class GetMessageInterval:
+    """Reply with MESSAGE_INTERVAL for ``msg_id`` (TelemetryEncoder.message_interval)."""
+
+    msg_id: int
+
+
+@dataclass(frozen=True, slots=True)
+class GetHomePosition:
+    pass
+
+
+@dataclass(frozen=True, slots=True)
+class SetMode:
+    mode: FlightMode
+
+
+Action = (Arm | Disarm | Takeoff | Land | ReturnToLaunch | StartMission | SetMissionCurrent
+          | ChangeSpeed | RequestMessage | SetMessageInterval | GetMessageInterval
+          | GetHomePosition | SetMode)
+
+
+@dataclass(frozen=True, slots=True)
+class CommanderConfig:
+    """Limits the commander checks parameters against (see docs/parameters.md: MIS_*)."""
+
+    default_takeoff_alt_m: float = 2.0
+    max_alt_m: float = 50.0
+    max_speed_mps: float = 5.0
+    duplicate_window_s: float = 3.0
+
+
+@dataclass(slots=True)
+class CommandOutcome:
+    """``result`` None = not for us (ignored, nothing to send). ``messages`` are to be sent
+    in order (STATUSTEXT first, then the one COMMAND_ACK). ``action`` only when ACCEPTED."""
+
+    result: int | None
+    messages: list[Any] = field(default_factory=list)
+    action: Action | None = None
+    command: int | None = None
+    duplicate: bool = False
+
+    @property
+    def ack(self) -> Any | None:
+        for m in self.messages:
+            if m.get_type() == "COMMAND_ACK":
+                return m
+        return None
+
+
+class _Refusal(Exception):
+    def __init__(self, result: int, text: str) -> None:
+        super().__init__(text)
+        self.result = result
+        self.text = text
+
+
+def _finite(x: float) -> bool:
+    return isinstance(x, (int, float)) and math.isfinite(x)
+
+
+def _same_params(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
+    return all((x == y) or (math.isnan(x) and math.isnan(y)) for x, y in zip(a, b, strict=True))
+
+
+def result_name(result: int) -> str:
+    """'MAV_RESULT_DENIED' for 2, etc."""
+    entry = mavlink.enums["MAV_RESULT"].get(result)
+    return entry.name if entry is not None else f"MAV_RESULT_{result}"
+
+
+# DO_SET_MODE targets: a factory of the equivalent command path, keyed by numbering.
+_PX4_AUTO_SUBMODES = {PX4_AUTO_MISSION: "mission", PX4_AUTO_LOITER: "hold", PX4_AUTO_RTL: "rtl",
+                      PX4_AUTO_LAND: "land", PX4_AUTO_TAKEOFF: "takeoff"}
+_ARDUCOPTER_MODES = {3: "mission", 4: "hold", 5: "hold", 16: "hold", 17: "hold",
+                     6: "rtl", 21: "rtl", 9: "land"}
+
+
+def decode_set_mode(p1: float, p2: float, p3: float) -> str | None:
+    """DO_SET_MODE params -> one of 'mission', 'hold', 'rtl', 'land', 'takeoff' (None = no
+    equivalent here). See the module docstring for the table."""
+    if not (_finite(p1) and _finite(p2)):
+        return None
+    if not int(p1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        return None
+    main = int(p2)
+    sub = int(p3) if _finite(p3) else 0
+    if main == PX4_MAIN_MODE_AUTO and 1 <= sub <= 9:
+        return _PX4_AUTO_SUBMODES.get(sub)
+    if sub == 0:
+        return _ARDUCOPTER_MODES.get(main)
+    return None
+
+
+class Commander:
+    """Command protocol endpoint of one vehicle.
+
+    Parameters
+    ----------
+    mav : pymavlink ``MAVLink`` codec of this vehicle (its srcSystem/srcComponent are ours).
+    config : limits (``commander.config = ...`` replaces them, e.g. after a PARAM_SET).
+    encoder : shared TelemetryEncoder for STATUSTEXT (so chunk ids stay unique); a private one
+        is created when omitted.
+    requestable / streamable : message ids REQUEST_MESSAGE / SET_MESSAGE_INTERVAL accept.
+    """
+
+    def __init__(self, mav: Any, config: CommanderConfig | None = None, *,
+                 encoder: TelemetryEncoder | None = None,
+                 requestable: frozenset[int] = REQUESTABLE_MESSAGES,
+                 streamable: frozenset[int] = STREAMABLE_MESSAGES) -> None:
+        self.mav = mav
+        self.config = config or CommanderConfig()
+        self.encoder = encoder or TelemetryEncoder(mav)
+        self.requestable = requestable
+        self.streamable = streamable
+        # (src sys, src comp, command) -> (params, time, ack message)
+        self._recent: dict[tuple[int, int, int], tuple[tuple[float, ...], float, Any]] = {}
+        self._handlers: dict[int, Callable[[tuple[float, ...], VehicleStatus, Any], Action | None]] = {
+            R.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm,
+            R.MAV_CMD_NAV_TAKEOFF: self._takeoff,
+            R.MAV_CMD_NAV_LAND: lambda p, s, m: self._land(s),
+            R.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda p, s, m: self._rtl(s),
+            R.MAV_CMD_MISSION_START: self._mission_start,
+            R.MAV_CMD_DO_SET_MODE: self._set_mode,
+            R.MAV_CMD_DO_SET_MISSION_CURRENT: self._set_mission_current,
+            R.MAV_CMD_DO_CHANGE_SPEED: self._change_speed,
+            R.MAV_CMD_GET_HOME_POSITION: lambda p, s, m: self._home(s),
+            R.MAV_CMD_REQUEST_MESSAGE: self._request_message,
+            R.MAV_CMD_SET_MESSAGE_INTERVAL: self._set_message_interval,
+            R.MAV_CMD_GET_MESSAGE_INTERVAL: self._get_message_interval,
+            R.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._capabilities,
+        }
+
+    # ------------------------------------------------------------------ entry point
+    def handle(self, msg: Any, status: VehicleStatus, now_s: float) -> CommandOutcome:
+        """Decide on one COMMAND_LONG or COMMAND_INT (anything else: result None)."""
+        kind = msg.get_type()
+        if kind not in ("COMMAND_LONG", "COMMAND_INT"):
+            return CommandOutcome(None)
+        if msg.target_system not in (0, self.mav.srcSystem):
+            return CommandOutcome(None, command=msg.command)
+        if msg.target_component not in (0, self.mav.srcComponent):
+            return CommandOutcome(None, command=msg.command)
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if kind == "COMMAND_LONG":
+            params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        else:
+            params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
+        key = (src[0], src[1], int(msg.command))
+        if kind == "COMMAND_LONG" and msg.confirmation > 0:
+            prev = self._recent.get(key)
+            if prev is not None and now_s - prev[1] <= self.config.duplicate_window_s \
+                    and _same_params(prev[0], params):
+                return CommandOutcome(prev[2].result, [prev[2]], None, msg.command, duplicate=True)
+
+        messages: list[Any] = []
+        action: Action | None = None
+        handler = self._handlers.get(int(msg.command))
+        if handler is None:
+            result = R.MAV_RESULT_UNSUPPORTED
+            messages += self.encoder.statustext(f"Command {msg.command} unsupported",
+                                                R.MAV_SEVERITY_NOTICE)
+        else:
+            try:
+                action = handler(params, status, msg)
+                result = R.MAV_RESULT_ACCEPTED
+            except _Refusal as refusal:
+                result = refusal.result
+                messages += self.encoder.statustext(refusal.text, R.MAV_SEVERITY_WARNING)
+            if result == R.MAV_RESULT_ACCEPTED and isinstance(action, Arm) and action.force:
+                why = prearm_failure(status)
+                if why is not None:
+                    messages += self.encoder.statustext(f"Arming forced: {why[1]}", R.MAV_SEVERITY_WARNING)
+        ack = self.mav.command_ack_encode(int(msg.command), result, 0, 0, src[0], src[1])
+        messages.append(ack)
+        if kind == "COMMAND_LONG":
+            self._recent[key] = (params, now_s, ack)
+        return CommandOutcome(result, messages, action, int(msg.command))
+
+    # ------------------------------------------------------------------ command paths
+    def _arm_disarm(self, p: tuple[float, ...], s: VehicleStatus, msg: Any) -> Action | None:
+        if not _finite(p[0]) or p[0] not in (0.0, 1.0):
+            raise _Refusal(R.MAV_RESULT_DENIED, "Arm refused: param1 must be 0 or 1")
+        force = _finite(p[1]) and int(round(p[1])) == ARM_FORCE_MAGIC
+        if p[0] == 1.0:
+            if s.armed:
+                return None
+            if not force:
+                if not s.on_ground:
+                    raise _Refusal(R.MAV_RESULT_TEMPORARILY_REJECTED, "Arm refused: not landed")
+                why = prearm_failure(s)
+                if why is not None:
+                    raise _Refusal(why[0], f"Arm refused: {why[1]}")
+            return Arm(force=force)
+        if not s.armed:
+            return None
+        if not force and not s.on_ground:
+            raise _Refusal(R.MAV_RESULT_TEMPORARILY_REJECTED, "Disarm refused: in air (force: 21196)")
+        return Disarm(force=force)
+
+    def _check_flyable(self, s: VehicleStatus, what: str) -> None:
+        if not s.armed:
+            raise _Refusal(R.MAV_RESULT_FAILED, f"{what} refused: arm first")
+        if s.failsafe is not None:
+            raise _Refusal(R.MAV_RESULT_FAILED, f"{what} refused: failsafe {s.failsafe}")
+
+    def _takeoff_to(self, alt_m: float, s: VehicleStatus) -> Action:
+        if not _finite(alt_m) or not 0.0 < alt_m <= self.config.max_alt_m:
+            raise _Refusal(R.MAV_RESULT_DENIED,
+                           f"Takeoff refused: alt {alt_m:g} m not in (0, {self.config.max_alt_m:g}]")
+        self._check_flyable(s, "Takeoff")
+        if not s.on_ground:
+            raise _Refusal(R.MAV_RESULT_FAILED, "Takeoff refused: already in air")
+        return Takeoff(alt_m=float(alt_m))
+
+    def _takeoff(self, p: tuple[float, ...], s: VehicleStatus, msg: Any) -> Action:
+        alt = p[6]
+        if msg.get_type() == "COMMAND_INT":
+            if msg.frame in (R.MAV_FRAME_GLOBAL, R.MAV_FRAME_GLOBAL_INT):
+                home_alt = s.home.alt_m if s.home is not None else s.origin.alt_m
+                alt = alt - home_alt
+            elif msg.frame not in (R.MAV_FRAME_GLOBAL_RELATIVE_ALT, R.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+                raise _Refusal(R.MAV_RESULT_DENIED, f"Takeoff refused: frame {msg.frame} unsupported")
+        # COMMAND_LONG p7 is read as metres above home (home altitude is 0 on Mars' areoid here).
+        if not math.isfinite(alt):
+            alt = self.config.default_takeoff_alt_m
+        return self._takeoff_to(alt, s)
+
+    def _land(self, s: VehicleStatus) -> Action:
+        self._check_flyable(s, "Land")
+        if s.on_ground:
+            raise _Refusal(R.MAV_RESULT_FAILED, "Land refused: not flying")
+        return Land()
+
+    def _rtl(self, s: VehicleStatus) -> Action:
+        if not s.armed or s.on_ground:
+            raise _Refusal(R.MAV_RESULT_FAILED, "RTL refused: not flying")
+        if s.home is None:
+            raise _Refusal(R.MAV_RESULT_FAILED, "RTL refused: no home position")
+        return ReturnToLaunch()
+
+    def _hold(self, s: VehicleStatus) -> Action:
+        if not s.armed or s.on_ground:
+            raise _Refusal(R.MAV_RESULT_FAILED, "Hold refused: not flying")
+        return SetMode(FlightMode.HOLD)
+
+    def _start(self, s: VehicleStatus, first: int | None, last: int | None) -> Action:
+        if s.mission_total <= 0:
+            raise _Refusal(R.MAV_RESULT_FAILED, "Mission refused: no mission uploaded")
+        if first is not None and not 0 <= first < s.mission_total:
+            raise _Refusal(R.MAV_RESULT_DENIED, f"Mission refused: item {first} not in mission")
+        self._check_flyable(s, "Mission")
+        return StartMission(first=first, last=last)
+
+    def _mission_start(self, p: tuple[float, ...], s: VehicleStatus, msg: Any) -> Action:
+        first = int(p[0]) if _finite(p[0]) and p[0] >= 0 else 0
+        last: int | None = int(p[1]) if _finite(p[1]) and p[1] > 0 and p[1] >= first else None
+        if last is not None and last >= s.mission_total:
+            last = None
+        return self._start(s, first, last)
+
+    def _set_mode(self, p: tuple[float, ...], s: VehicleStatus, msg: Any) -> Action:
+        target = decode_set_mode(p[0], p[1], p[2])
+        if target is None:
+            raise _Refusal(R.MAV_RESULT_DENIED, f"Mode refused: {p[1]:g}/{p[2]:g} not supported")
+        if target == "mission":
+            return self._start(s, None, None)
+        if target == "hold":
+            return self._hold(s)
+        if target == "rtl":
+            return self._rtl(s)
+        if target == "land":
+            return self._land(s)
+        return self._takeoff_to(self.config.default_takeoff_alt_m, s)
+
+    def _set_mission_current(self, p: tuple[float, ...], s: VehicleStatus, msg: Any) -> Action:
+        if s.mission_total <= 0:
+            raise _Refusal(R.MAV_RESULT_FAILED, "Set current refused: no mission")
+        if not _finite(p[0]) or not 0 <= int(p[0]) < s.mission_total:
+            raise _Refusal(R.MAV_RESULT_DENIED, f"Set current refused: {p[0]:g} not in mission")
+        return SetMissionCurrent(int(p[0]))
+
+    def _change_speed(self, p: tuple[float, ...], s: VehicleStatus, msg: Any) -> Action | None:
+        if not _finite(p[0]) or int(p[0]) not in (0, 1):
+            raise _Refusal(R.MAV_RESULT_DENIED, "Speed refused: only ground/air speed (type 0/1)")
+        v = p[1]
+        if v == -1.0:
+            return None  # "no change" per the spec
+        if v == -2.0:
+            return ChangeSpeed(None)
+        if not _finite(v) or not 0.0 < v <= self.config.max_speed_mps:
+            raise _Refusal(R.MAV_RESULT_DENIED,
+                           f"Speed refused: {v:g} m/s not in (0, {self.config.max_speed_mps:g}]")
+        return ChangeSpeed(float(v))
+
+    def _home(self, s: VehicleStatus) -> Action:
+        if s.home is None:
+            raise _Refusal(R.MAV_RESULT_TEMPORARILY_REJECTED, "Home refused: no home position yet")
+        return GetHomePosition()
+
+    def _msg_id(self, x: float, allowed: frozenset[int], what: str) -> int:
+        if not _finite(x) or int(x) != x or int(x) not in allowed:
+            raise _Refusal(R.MAV_RESULT_DENIED, f"{what} refused: message {x:g} not available")
+        return int(x)
+
+    def _request_message(self, p: tuple[float, ...], s: VehicleStatus, msg: Any) -> Action:
+        msg_id = self._msg_id(p[0], self.requestable, "Request")
+        if msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION and s.home is None:
+            raise _Refusal(R.MAV_RESULT_TEMPORARILY_REJECTED, "Request refused: no home position yet")
+        return RequestMessage(msg_id, tuple(p[1:]))
+
+    def _set_message_interval(self, p: tuple[float, ...], s: VehicleStatus, msg: Any) -> Action:
+        msg_id = self._msg_id(p[0], self.streamable, "Interval")
+        if not _finite(p[1]) or int(p[1]) != p[1] or p[1] < -1:
+            raise _Refusal(R.MAV_RESULT_DENIED, f"Interval refused: {p[1]:g} us invalid")
+        return SetMessageInterval(msg_id, int(p[1]))
+
+    def _get_message_interval(self, p: tuple[float, ...], s: VehicleStatus, msg: Any) -> Action:
+        return GetMessageInterval(self._msg_id(p[0], self.streamable, "Interval"))
+
+    def _capabilities(self, p: tuple[float, ...], s: VehicleStatus, msg: Any) -> Action | None:
+        if _finite(p[0]) and int(p[0]) == 1:
+            return RequestMessage(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, ())
+        return None

@@ -1,0 +1,335 @@
+"""Telemetry streams of the ground link: which message is due when, and how each is built
+from a `VehicleStatus` (DESIGN §1 frames, §3 wire). Pure: no sockets, no clocks.
+
+* `StreamScheduler` keeps one interval per streamed message (SET_MESSAGE_INTERVAL semantics:
+  0 = back to the default, -1 = disabled; legacy REQUEST_DATA_STREAM groups are mapped onto
+  the same table) and answers ``due(now_s)``.
+* `TelemetryEncoder` builds HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE, ATTITUDE,
+  LOCAL_POSITION_NED, GLOBAL_POSITION_INT, VFR_HUD, MISSION_CURRENT, HOME_POSITION,
+  AUTOPILOT_VERSION, MISSION_ITEM_REACHED, MESSAGE_INTERVAL and (chunked) STATUSTEXT.
+
+ENU -> NED happens here and only here on the ground side (DESIGN §1): pos_ned = (y, x, -z),
+vel likewise; roll = phi, pitch = -theta, yaw = wrap(pi/2 - psi); body rates: the A1 Euler
+rates go through the ZYX kinematic matrix to FLU (p, q, r), then FRD = (p, -q, -r).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+from autopilot.services.vehicle_status import FlightMode, VehicleStatus, prearm_failure  # noqa: E402
+from marscoax_base.geo import enu_to_geo, geo_to_enu, to_e7  # noqa: E402
+
+Vec3 = tuple[float, float, float]
+
+# Default stream intervals in seconds (DESIGN §3). HOME_POSITION is only built once home is set.
+DEFAULT_INTERVALS_S: dict[int, float] = {
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 0.1,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.1,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.1,
+    mavlink.MAVLINK_MSG_ID_VFR_HUD: 0.25,
+    mavlink.MAVLINK_MSG_ID_HOME_POSITION: 2.0,
+}
+STREAMABLE_MESSAGES: frozenset[int] = frozenset(DEFAULT_INTERVALS_S)
+REQUESTABLE_MESSAGES: frozenset[int] = STREAMABLE_MESSAGES | {mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
+
+# Legacy REQUEST_DATA_STREAM groups (ArduPilot's grouping, restricted to what we send).
+_EXT = (mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_MISSION_CURRENT,
+        mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE)
+_POS = (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
+DATA_STREAM_GROUPS: dict[int, tuple[int, ...]] = {
+    mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: _EXT,
+    mavlink.MAV_DATA_STREAM_POSITION: _POS,
+    mavlink.MAV_DATA_STREAM_EXTRA1: (mavlink.MAVLINK_MSG_ID_ATTITUDE,),
+    mavlink.MAV_DATA_STREAM_EXTRA2: (mavlink.MAVLINK_MSG_ID_VFR_HUD,),
+    mavlink.MAV_DATA_STREAM_ALL: _EXT + _POS + (mavlink.MAVLINK_MSG_ID_ATTITUDE,
+                                                mavlink.MAVLINK_MSG_ID_VFR_HUD),
+}
+
+# Capabilities that are true of this stack (tell the truth: QGC/MAVSDK pick protocols from it).
+# MISSION_FLOAT is *not* claimed: the mission protocol speaks MISSION_ITEM_INT; add the bit in
+# the app only if autopilot/services/mission_protocol.py also serves legacy MISSION_ITEM.
+DEFAULT_CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                        | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                        | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                        | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                        | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+
+STATUSTEXT_LEN = 50
+UINT16_MAX = 65535
+
+
+# ------------------------------------------------------------------ frames (DESIGN §1)
+def wrap_pi(a: float) -> float:
+    """Angle wrapped to [-pi, pi)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def enu_to_ned(v: Vec3) -> Vec3:
+    """(east, north, up) -> (north, east, down)."""
+    return (v[1], v[0], -v[2])
+
+
+def attitude_ned(euler_rad: Vec3) -> Vec3:
+    """A1 (phi, theta, psi) in ENU/FLU -> MAVLink (roll, pitch, yaw) in NED/FRD."""
+    phi, theta, psi = euler_rad
+    return (phi, -theta, wrap_pi(math.pi / 2.0 - psi))
+
+
+def body_rates_frd(euler_rad: Vec3, euler_rate_radps: Vec3) -> Vec3:
+    """A1 Euler-angle rates -> FRD body rates (rad/s): ZYX kinematics to FLU, then (p, -q, -r)."""
+    phi, theta, _ = euler_rad
+    dphi, dtheta, dpsi = euler_rate_radps
+    sphi, cphi = math.sin(phi), math.cos(phi)
+    stheta, ctheta = math.sin(theta), math.cos(theta)
+    p = dphi - stheta * dpsi
+    q = cphi * dtheta + sphi * ctheta * dpsi
+    r = -sphi * dtheta + cphi * ctheta * dpsi
+    return (p, -q, -r)
+
+
+def _heading_deg(psi_rad: float) -> float:
+    """Compass heading in [0, 360) degrees of ENU yaw psi (0 = east)."""
+    return math.degrees(math.pi / 2.0 - psi_rad) % 360.0
+
+
+def _i16(x: float) -> int:
+    return max(-32768, min(32767, int(round(x))))
+
+
+# ------------------------------------------------------------------ scheduling
+@dataclass(slots=True)
+class _Stream:
+    interval_s: float  # <= 0: disabled
+    next_s: float | None = None
+
+
+class StreamScheduler:
+    """Per-message intervals and due times.
+
+    ``due(now_s)`` returns the ids whose time has come (first call: all enabled streams) and
+    schedules the next send one interval later; after a gap longer than an interval the
+    stream restarts from ``now_s`` instead of bursting to catch up. Intervals are clamped
+    to ``min_interval_s`` (the fastest the app's loop is expected to send).
+    """
+
+    def __init__(self, defaults_s: dict[int, float] | None = None, min_interval_s: float = 0.01) -> None:
+        self.defaults_s = dict(DEFAULT_INTERVALS_S if defaults_s is None else defaults_s)
+        self.min_interval_s = min_interval_s
+        self._streams = {mid: _Stream(iv) for mid, iv in self.defaults_s.items()}
+
+    def set_interval(self, msg_id: int, interval_us: int) -> bool:
+        """SET_MESSAGE_INTERVAL semantics: >0 us interval, 0 = default, -1 = disable.
+        Returns False (and changes nothing) for a message this scheduler does not stream."""
+        stream = self._streams.get(msg_id)
+        if stream is None or interval_us < -1:
+            return False
+        if interval_us == 0:
+            stream.interval_s = self.defaults_s[msg_id]
+        elif interval_us == -1:
+            stream.interval_s = 0.0
+        else:
+            stream.interval_s = max(self.min_interval_s, interval_us * 1e-6)
+        stream.next_s = None  # restart the stream now at the new rate
+        return True
+
+    def interval_us(self, msg_id: int) -> int:
+        """MESSAGE_INTERVAL.interval_us: -1 disabled, 0 not available, else microseconds."""
+        stream = self._streams.get(msg_id)
+        if stream is None:
+            return 0
+        if stream.interval_s <= 0.0:
+            return -1
+        return int(round(stream.interval_s * 1e6))
+
+    def request_data_stream(self, stream_id: int, rate_hz: float, start: bool) -> list[int]:
+        """Legacy REQUEST_DATA_STREAM: set every message of the group to ``rate_hz`` (stop or
+        rate 0 disables them). Returns the message ids changed (empty for unknown groups)."""
+        ids = DATA_STREAM_GROUPS.get(stream_id, ())
+        for mid in ids:
+            if start and rate_hz > 0:
+                self.set_interval(mid, max(1, int(round(1e6 / rate_hz))))
+            else:
+                self.set_interval(mid, -1)
+        return list(ids)
+
+    def due(self, now_s: float) -> list[int]:
+        out: list[int] = []
+        for mid, s in self._streams.items():
+            if s.interval_s <= 0.0:
+                continue
+            if s.next_s is None or now_s >= s.next_s:
+                out.append(mid)
+                nxt = (now_s if s.next_s is None else s.next_s) + s.interval_s
+                s.next_s = nxt if nxt > now_s else now_s + s.interval_s
+        return out
+
+
+# ------------------------------------------------------------------ encoding
+class TelemetryEncoder:
+    """Builds outgoing messages with this vehicle's codec ``mav`` (MAVLink(None, sysid, 1)).
+
+    ``capabilities``: AUTOPILOT_VERSION bitmask (DEFAULT_CAPABILITIES: MISSION_INT,
+    COMMAND_INT, PARAM_FLOAT, PARAM_ENCODE_BYTEWISE, MAVLINK2). ``flight_sw_version`` is
+    encoded PX4-style (major << 24 | minor << 16 | patch << 8 | 255 = release).
+    """
+
+    def __init__(self, mav: Any, *, capabilities: int = DEFAULT_CAPABILITIES,
+                 flight_sw_version: tuple[int, int, int] = (0, 1, 0), uid: int | None = None) -> None:
+        self.mav = mav
+        self.capabilities = capabilities
+        self.flight_sw_version = flight_sw_version
+        self.uid = uid if uid is not None else 0x4D41525300000000 | int(mav.srcSystem)  # "MARS" + sysid
+        self._statustext_id = 0
+
+    def encode(self, msg_id: int, status: VehicleStatus) -> Any | None:
+        """The message ``msg_id`` for the current status (None if it cannot be built now,
+        e.g. HOME_POSITION before home is set, or an id this encoder does not know)."""
+        builder = {
+            mavlink.MAVLINK_MSG_ID_HEARTBEAT: self.heartbeat,
+            mavlink.MAVLINK_MSG_ID_SYS_STATUS: self.sys_status,
+            mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self.extended_sys_state,
+            mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: self.mission_current,
+            mavlink.MAVLINK_MSG_ID_ATTITUDE: self.attitude,
+            mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self.local_position_ned,
+            mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self.global_position_int,
+            mavlink.MAVLINK_MSG_ID_VFR_HUD: self.vfr_hud,
+            mavlink.MAVLINK_MSG_ID_HOME_POSITION: self.home_position,
+        }.get(msg_id)
+        if builder is not None:
+            return builder(status)
+        if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return self.autopilot_version()
+        return None
+
+    def heartbeat(self, s: VehicleStatus) -> Any:
+        return self.mav.heartbeat_encode(mavlink.MAV_TYPE_COAXIAL, mavlink.MAV_AUTOPILOT_GENERIC,
+                                         s.base_mode(), s.custom_mode(), s.effective_system_status(), 3)
+
+    def sys_status(self, s: VehicleStatus) -> Any:
+        """Sensor bits: IMU/mag/baro/GPS health from ``s.sensors``; the control loops are
+        present always, enabled when armed, unhealthy under a failsafe; PREARM_CHECK healthy
+        when :func:`prearm_failure` finds nothing (MAVSDK's ``is_armable``); GEOFENCE absent
+        but healthy (no fence to breach)."""
+        sensors = {
+            mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO: s.sensors.gyro,
+            mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL: s.sensors.accel,
+            mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG: s.sensors.mag,
+            mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE: s.sensors.baro,
+            mavlink.MAV_SYS_STATUS_SENSOR_GPS: s.sensors.gps,
+        }
+        loops = (mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+                 | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+                 | mavlink.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+                 | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+                 | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+                 | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+        present = loops | mavlink.MAV_SYS_STATUS_PREARM_CHECK
+        enabled = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+        # No geofence (not present, not enabled), hence never breached: MAVProxy's fence module
+        # reads the health bit alone and said "fence breach" on our first SYS_STATUS.
+        health = mavlink.MAV_SYS_STATUS_GEOFENCE
+        for bit, ok in sensors.items():
+            present |= bit
+            enabled |= bit
+            if ok:
+                health |= bit
+        if s.armed:
+            enabled |= loops
+        if s.failsafe is None:
+            health |= loops
+        if prearm_failure(s) is None:
+            health |= mavlink.MAV_SYS_STATUS_PREARM_CHECK
+        errors = min(UINT16_MAX, s.link.rx_errors)
+        return self.mav.sys_status_encode(present, enabled, health, 0, UINT16_MAX, -1, -1,
+                                          s.link.drop_rate_cpercent, errors, 0, 0, 0, 0)
+
+    def extended_sys_state(self, s: VehicleStatus) -> Any:
+        return self.mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, s.landed_state)
+
+    @staticmethod
+    def _time_boot_ms(s: VehicleStatus) -> int:
+        return max(0, int(round(s.state.t_s * 1e3))) & 0xFFFFFFFF
+
+    def attitude(self, s: VehicleStatus) -> Any:
+        roll, pitch, yaw = attitude_ned(s.state.euler_rad)
+        p, q, r = body_rates_frd(s.state.euler_rad, s.state.euler_rate_radps)
+        return self.mav.attitude_encode(self._time_boot_ms(s), roll, pitch, yaw, p, q, r)
+
+    def local_position_ned(self, s: VehicleStatus) -> Any:
+        x, y, z = enu_to_ned(s.state.pos_enu_m)
+        vx, vy, vz = enu_to_ned(s.state.vel_enu_mps)
+        return self.mav.local_position_ned_encode(self._time_boot_ms(s), x, y, z, vx, vy, vz)
+
+    def global_position_int(self, s: VehicleStatus) -> Any:
+        """lat/lon on the Mars sphere around the ENU origin (marscoax_base.geo); alt = origin
+        altitude + up (Mars has no MSL: altitude is relative to the areoid datum of ``origin``);
+        relative_alt above home; velocities in cm/s NED; hdg in cdeg."""
+        g = enu_to_geo(s.state.pos_enu_m, s.origin)
+        home_alt = s.home.alt_m if s.home is not None else s.origin.alt_m
+        vn, ve, vd = enu_to_ned(s.state.vel_enu_mps)
+        hdg = int(round(_heading_deg(s.state.euler_rad[2]) * 100.0)) % 36000
+        return self.mav.global_position_int_encode(
+            self._time_boot_ms(s), to_e7(g.lat_deg), to_e7(g.lon_deg), int(round(g.alt_m * 1e3)),
+            int(round((g.alt_m - home_alt) * 1e3)), _i16(vn * 100.0), _i16(ve * 100.0),
+            _i16(vd * 100.0), hdg)
+
+    def vfr_hud(self, s: VehicleStatus) -> Any:
+        """No air-data sensor exists: airspeed is reported equal to ground speed (no wind model
+        beyond the gust accelerations of H.5)."""
+        ve, vn, vu = s.state.vel_enu_mps
+        gs = math.hypot(ve, vn)
+        alt = s.origin.alt_m + s.state.pos_enu_m[2]
+        heading = int(round(_heading_deg(s.state.euler_rad[2]))) % 360
+        throttle = max(0, min(100, int(round(s.throttle_pct))))
+        return self.mav.vfr_hud_encode(gs, gs, heading, throttle, alt, vu)
+
+    def mission_current(self, s: VehicleStatus) -> Any:
+        total = s.mission_total if s.mission_total > 0 else UINT16_MAX
+        mode = 1 if s.mode is FlightMode.MISSION else 2
+        return self.mav.mission_current_encode(max(0, s.mission_seq), total,
+                                               s.effective_mission_state(), mode)
+
+    def home_position(self, s: VehicleStatus) -> Any | None:
+        if s.home is None:
+            return None
+        x, y, z = enu_to_ned(geo_to_enu(s.home, s.origin))
+        return self.mav.home_position_encode(
+            to_e7(s.home.lat_deg), to_e7(s.home.lon_deg), int(round(s.home.alt_m * 1e3)),
+            x, y, z, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, max(0, int(round(s.t_s * 1e6))))
+
+    def autopilot_version(self) -> Any:
+        major, minor, patch = self.flight_sw_version
+        version = (major & 0xFF) << 24 | (minor & 0xFF) << 16 | (patch & 0xFF) << 8 | 0xFF
+        return self.mav.autopilot_version_encode(self.capabilities, version, 0, 0, 0, [0] * 8, [0] * 8,
+                                                 [0] * 8, 0, 0, self.uid, [0] * 18)
+
+    def mission_item_reached(self, seq: int) -> Any:
+        return self.mav.mission_item_reached_encode(seq)
+
+    def message_interval(self, msg_id: int, interval_us: int) -> Any:
+        return self.mav.message_interval_encode(msg_id, interval_us)
+
+    def statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> list[Any]:
+        """STATUSTEXT(s) for ``text``: one message with id 0 when it fits 50 chars, else chunks
+        sharing a fresh non-zero id with chunk_seq 0, 1, ...; the last chunk always holds a
+        NUL (an empty chunk is added when the text is a multiple of 50), as the spec requires."""
+        data = text.encode("ascii", errors="replace")
+        if len(data) <= STATUSTEXT_LEN:
+            return [self.mav.statustext_encode(severity, data, 0, 0)]
+        self._statustext_id = self._statustext_id % UINT16_MAX + 1
+        chunks = [data[i:i + STATUSTEXT_LEN] for i in range(0, len(data), STATUSTEXT_LEN)]
+        if len(chunks[-1]) == STATUSTEXT_LEN:
+            chunks.append(b"")
+        chunks = chunks[:256]
+        return [self.mav.statustext_encode(severity, c, self._statustext_id, i) for i, c in enumerate(chunks)]

@@ -1,0 +1,1 @@
+"""Ground client library: the connection factory, the mission protocol client, mission files."""

@@ -1,0 +1,1 @@
+"""The `marscoax` sub-commands and the process orchestration behind `demo`."""

@@ -1,0 +1,113 @@
+"""``marscoax arm [--disarm] [--force]`` and ``marscoax start [--first N]`` (DESIGN §4).
+
+Both send one COMMAND_LONG to the autopilot and wait for its COMMAND_ACK, retransmitting with
+an increasing ``confirmation`` when no ack arrives (the autopilot acks a retransmission again
+without executing it twice). A refusal prints the MAV_RESULT name and the vehicle's STATUSTEXT
+reason and exits 1; no heartbeat exits 1 naming the URL.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from gcs_tools.client.connection import GcsError, add_connection_args, connect, url_from_args
+
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_MISSION_START = 300
+ARM_FORCE_MAGIC = 21196
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_NAMES = {0: "MAV_RESULT_ACCEPTED", 1: "MAV_RESULT_TEMPORARILY_REJECTED", 2: "MAV_RESULT_DENIED",
+                    3: "MAV_RESULT_UNSUPPORTED", 4: "MAV_RESULT_FAILED", 5: "MAV_RESULT_IN_PROGRESS",
+                    6: "MAV_RESULT_CANCELLED", 7: "MAV_RESULT_COMMAND_LONG_ONLY",
+                    8: "MAV_RESULT_COMMAND_INT_ONLY", 9: "MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME"}
+
+
+@dataclass
+class CommandReply:
+    result: int
+    texts: list[str] = field(default_factory=list)
+
+    @property
+    def name(self) -> str:
+        return MAV_RESULT_NAMES.get(self.result, f"MAV_RESULT_{self.result}")
+
+    @property
+    def accepted(self) -> bool:
+        return self.result == MAV_RESULT_ACCEPTED
+
+
+def command_long(conn: Any, command: int, params: tuple[float, ...], timeout_s: float = 1.0,
+                 retries: int = 3) -> CommandReply:
+    """Send COMMAND_LONG ``command`` with up to 7 ``params`` to the connection's target and
+    return its final ack (IN_PROGRESS acks extend the wait). STATUSTEXTs the vehicle sends
+    meanwhile are collected in ``texts``. Raises GcsError when no ack arrives."""
+    p = list(params) + [0.0] * (7 - len(params))
+    texts: list[str] = []
+    for confirmation in range(retries + 1):
+        conn.mav.command_long_send(conn.target_system, conn.target_component, command, confirmation, *p)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            msg = conn.recv_match(type=["COMMAND_ACK", "STATUSTEXT"], blocking=True, timeout=left)
+            if msg is None or msg.get_srcSystem() != conn.target_system:
+                continue
+            if msg.get_type() == "STATUSTEXT":
+                texts.append(str(msg.text))
+            elif msg.command == command:
+                if msg.result == 5:  # IN_PROGRESS: the final ack is still to come
+                    deadline = time.monotonic() + timeout_s
+                    continue
+                return CommandReply(int(msg.result), texts)
+    raise GcsError(f"no COMMAND_ACK for command {command} from system {conn.target_system} "
+                   f"after {retries + 1} tries")
+
+
+def _run_command(label: str, args: argparse.Namespace, command: int, params: tuple[float, ...],
+                 done: str) -> int:
+    url = url_from_args(args)
+    try:
+        conn = connect(url, args.timeout)
+        try:
+            reply = command_long(conn, command, params)
+        finally:
+            conn.close()
+    except (GcsError, OSError) as exc:
+        print(f"marscoax {label}: {exc}", file=sys.stderr)
+        return 1
+    if not reply.accepted:
+        reason = f": {'; '.join(reply.texts)}" if reply.texts else ""
+        print(f"marscoax {label}: refused by system {conn.target_system} with {reply.name}{reason}",
+              file=sys.stderr)
+        return 1
+    print(f"{done} (system {conn.target_system})")
+    return 0
+
+
+def configure_arm(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--disarm", action="store_true", help="disarm instead of arming")
+    parser.add_argument("--force", action="store_true",
+                        help="skip the vehicle's pre-arm checks / allow disarming in the air (21196)")
+    add_connection_args(parser)
+
+
+def run_arm(args: argparse.Namespace) -> int:
+    params = (0.0 if args.disarm else 1.0, float(ARM_FORCE_MAGIC) if args.force else 0.0)
+    label = "arm --disarm" if args.disarm else "arm"
+    return _run_command(label, args, MAV_CMD_COMPONENT_ARM_DISARM, params,
+                        "disarmed" if args.disarm else "armed")
+
+
+def configure_start(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--first", type=int, default=0, metavar="N",
+                        help="first mission item to fly (default 0)")
+    add_connection_args(parser)
+
+
+def run_start(args: argparse.Namespace) -> int:
+    return _run_command("start", args, MAV_CMD_MISSION_START, (float(args.first), 0.0), "mission started")

@@ -1,0 +1,1 @@
+"""Flight logs: the MCAP writer, the fleet logger, log tools and plots."""

@@ -1,0 +1,395 @@
+"""MCAP flight log writer and recovery (DESIGN §3, "MCAP").
+
+Pure I/O on a binary file object (tests round-trip through ``io.BytesIO``); used by the
+``marscoax-logger`` process, never by the autopilot's control loop. Every message's
+``log_time`` = ``publish_time`` = sim time in ns (``t_us * 1000``).
+
+Channels (``L`` = hil|gcs, ``D`` = rx|tx as seen by the autopilot):
+
+* ``/mavlink/L/D/raw`` - one MAVLink frame's wire bytes per message, no schema (schema id 0),
+  message encoding ``mavlink2`` (the frame is self-describing with the common dialect).
+* ``/mavlink/L/D/<MSGNAME>`` - the decoded message as JSON, schema ``mavlink.<MSGNAME>``
+  (jsonschema generated from pymavlink's field table), plus ``t_us``.
+* ``/<record>`` (e.g. ``/controller``) - one fixed-layout record per message as JSON
+  ``{"t_us", "timestamp", <field>: value...}``, schema ``marscoax.<record>``; the field order is
+  in the channel metadata ``fields``. ``CONTROLLER_FIELDS`` is the layout the log tools expect.
+* ``/truth`` - the sim's truth decoded from HIL_STATE_QUATERNION (hil rx), converted to ENU/FLU
+  (DESIGN §1), schema ``marscoax.truth``.
+* ``/telemetry/<topic>`` - the autopilot's JSON telemetry exactly as received.
+* ``/pose`` (``foxglove.PoseInFrame``, frame ``world``) and ``/tf`` (``foxglove.FrameTransform``
+  world -> base_link), from the controller record's state, decimated to ``pose_rate_hz``.
+* ``/reference_path`` (``foxglove.PosesInFrame``) - the recent reference trail (last 60 s at
+  2 Hz, re-sent every 2 s); ``/planned_path`` - a planned path when one is published.
+* Metadata records: ``marscoax`` (software version, sysid, seed, ... as given), and whatever the
+  caller adds (``mission``, ``parameters``, ``status``, ``logger``).
+
+Channel metadata ``zenoh_key`` gives the key suffix (after ``marscoax/<sysid>/``) the data came
+from, so ``marscoax log replay`` republishes on the original keys.
+
+Crash safety: the mcap writer keeps the open chunk in memory, so a kill -9 loses it. Chunks are
+small (``chunk_size``) and ``tick()`` (called on every write and by the logger's loop) closes
+the chunk and flushes the file at least every ``flush_period_s``; a kill loses at most that.
+``recover()`` stream-reads every complete record of a truncated file into a new indexed file.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from typing import IO, Any
+
+from mcap.writer import CompressionType, Writer
+
+from marscoax_base.geo import JEZERO_HOME, GeoPoint, geo_to_enu
+from marscoax_base.json_safe import dumps as _dumps
+from marscoax_base.json_safe import finite as _finite
+from marscoax_base.json_safe import sanitized_dumps as _sanitized_dumps
+from marscoax_base.json_safe import strict_dumps as _strict_dumps
+
+CONTROLLER_FIELDS: tuple[str, ...] = (
+    "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",
+    "phi_rad", "theta_rad", "psi_rad",
+    "ref_x_m", "ref_y_m", "ref_z_m", "ref_psi_rad",
+    "u1_mps2", "u2_radps2", "u3_radps2", "u4_radps2",
+    "dhat_x_mps2", "dhat_y_mps2", "dhat_z_mps2",
+)
+"""Recommended 'controller' record layout. The log tools need x/y/z_m, ref_x/y/z_m, phi/theta/
+psi_rad; u1..u4, dhat_* and optional true disturbances d_x/y/z_mps2 are used when present."""
+
+_TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
+_VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
+_QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}}
+_POSE = {"type": "object", "properties": {"position": _VEC3, "orientation": _QUAT}}
+FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
+    "foxglove.PoseInFrame": {"type": "object", "properties": {
+        "timestamp": _TIME, "frame_id": {"type": "string"}, "pose": _POSE}},
+    "foxglove.FrameTransform": {"type": "object", "properties": {
+        "timestamp": _TIME, "parent_frame_id": {"type": "string"},
+        "child_frame_id": {"type": "string"}, "translation": _VEC3, "rotation": _QUAT}},
+    "foxglove.PosesInFrame": {"type": "object", "properties": {
+        "timestamp": _TIME, "frame_id": {"type": "string"},
+        "poses": {"type": "array", "items": _POSE}}},
+}
+_MAV_JSON_TYPES = {"char": "string", "float": "number", "double": "number"}
+
+
+def foxglove_time(t_us: int) -> dict[str, int]:
+    return {"sec": t_us // 1_000_000, "nsec": (t_us % 1_000_000) * 1000}
+
+
+def quat_from_euler(phi: float, theta: float, psi: float) -> dict[str, float]:
+    """Quaternion (x, y, z, w) of R = Rz(psi) Ry(theta) Rx(phi), the rotation of (A1)."""
+    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
+    cp, sp = math.cos(theta / 2), math.sin(theta / 2)
+    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
+    return {"x": sr * cp * cy - cr * sp * sy, "y": cr * sp * cy + sr * cp * sy,
+            "z": cr * cp * sy - sr * sp * cy, "w": cr * cp * cy + sr * sp * sy}
+
+
+def _pose(pos: Sequence[float], euler: Sequence[float] = (0.0, 0.0, 0.0)) -> dict[str, Any]:
+    return {"position": {"x": pos[0], "y": pos[1], "z": pos[2]}, "orientation": quat_from_euler(*euler)}
+
+
+def mavlink_json_schema(msg: Any) -> dict[str, Any]:
+    """jsonschema of a pymavlink message type from its field table (arrays kept as arrays)."""
+    props: dict[str, Any] = {"t_us": {"type": "integer"}, "mavpackettype": {"type": "string"}}
+    for name, ftype in zip(msg.fieldnames, msg.fieldtypes, strict=True):
+        base = _MAV_JSON_TYPES.get(ftype, "integer")
+        length = msg.array_lengths[msg.ordered_fieldnames.index(name)] \
+            if name in msg.ordered_fieldnames else 0
+        if base == "string" or length == 0:
+            props[name] = {"type": base}
+        else:
+            props[name] = {"type": "array", "items": {"type": base}}
+    return {"type": "object", "title": msg.get_type(), "properties": props}
+
+
+def truth_from_hil_state(msg: Any, home: GeoPoint = JEZERO_HOME) -> dict[str, Any]:
+    """ENU/FLU truth from HIL_STATE_QUATERNION (NED/FRD on the wire, DESIGN §1)."""
+    w, x, y, z = msg.attitude_quaternion
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    psi = math.atan2(math.sin(math.pi / 2 - yaw), math.cos(math.pi / 2 - yaw))
+    pos = geo_to_enu(GeoPoint(msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0), home)
+    return {
+        "t_us": int(msg.time_usec),
+        "timestamp": foxglove_time(int(msg.time_usec)),
+        "pos_enu_m": list(pos),
+        "vel_enu_mps": [msg.vy / 100.0, msg.vx / 100.0, -msg.vz / 100.0],
+        "euler_rad": [roll, -pitch, psi],
+        "body_rate_flu_radps": [msg.rollspeed, -msg.pitchspeed, -msg.yawspeed],
+    }
+
+
+class FlightLogWriter:
+    """Write one flight's MCAP (see the module docstring for channels and crash safety).
+
+    Parameters
+    ----------
+    fileobj : binary, writable file object (a real file or ``io.BytesIO``).
+    metadata : written as the ``marscoax`` metadata record (str -> str).
+    chunk_size : bytes of uncompressed chunk data before a chunk is closed.
+    flush_period_s : upper bound on the time data stays in memory (wall clock, ``clock``).
+    pose_rate_hz : decimation of /pose and /tf from the controller record.
+    """
+
+    def __init__(self, fileobj: IO[bytes], metadata: dict[str, str], *, chunk_size: int = 256 * 1024,
+                 flush_period_s: float = 0.5, pose_rate_hz: float = 50.0,
+                 home: GeoPoint = JEZERO_HOME, clock: Callable[[], float] = time.monotonic,
+                 compression: str = "zstd") -> None:
+        self._file = fileobj
+        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+        self._w = Writer(fileobj, chunk_size=chunk_size, compression=comp[compression])
+        self._w.start(profile="", library="marscoax-flight-log")
+        self._w.add_metadata("marscoax", {str(k): str(v) for k, v in metadata.items()})
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._clock = clock
+        self._flush_period_s = flush_period_s
+        self._last_flush = clock()
+        self._pose_period_us = int(1e6 / pose_rate_hz)
+        self._last_pose_us = -(10**18)
+        self._home = home
+        self._trail: deque[dict[str, Any]] = deque(maxlen=120)
+        self._last_trail_us = -(10**18)
+        self._last_trail_sent_us = -(10**18)
+        self.counts: dict[str, int] = {}
+        self.closed = False
+        self._nonfinite_types: set[str] = set()  # MAVLink types seen with NaN/Inf (ODOMETRY's covariances)
+
+    # ---- channels ---------------------------------------------------------------------------
+    def _schema(self, name: str, schema: dict[str, Any] | None) -> int:
+        if schema is None:
+            return 0
+        sid = self._schemas.get(name)
+        if sid is None:
+            sid = self._w.register_schema(name, "jsonschema", _dumps(schema))
+            self._schemas[name] = sid
+        return sid
+
+    def _channel(self, topic: str, encoding: str, schema_name: str, schema: dict[str, Any] | None,
+                 meta: dict[str, str] | None = None) -> int:
+        cid = self._channels.get(topic)
+        if cid is None:
+            cid = self._w.register_channel(topic, encoding, self._schema(schema_name, schema), meta or {})
+            self._channels[topic] = cid
+        return cid
+
+    def _write(self, cid: int, topic: str, t_us: int, data: bytes) -> None:
+        t_ns = max(0, int(t_us)) * 1000
+        self._w.add_message(cid, log_time=t_ns, data=data, publish_time=t_ns)
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+        self.tick()
+
+    # ---- writers ----------------------------------------------------------------------------
+    def write_mavlink(self, t_us: int, link: str, direction: str, raw: bytes, msg: Any = None) -> None:
+        """One frame: raw bytes, and if ``msg`` (its pymavlink decode) is given, its JSON; a
+        HIL_STATE_QUATERNION received on the hil link also becomes a /truth sample."""
+        base = f"/mavlink/{link}/{direction}"
+        cid = self._channel(f"{base}/raw", "mavlink2", "", None,
+                            {"zenoh_key": "tap/mavlink", "link": link, "direction": direction})
+        self._write(cid, f"{base}/raw", t_us, bytes(raw))
+        if msg is None:
+            return
+        name = msg.get_type()
+        topic = f"{base}/{name}"
+        known = self._channels.get(topic)
+        cid = known if known is not None else self._channel(
+            topic, "json", f"mavlink.{name}", mavlink_json_schema(msg),
+            {"zenoh_key": f"mavlink/{name}", "link": link, "direction": direction})
+        body = msg.to_dict()
+        body["t_us"] = int(t_us)
+        self._write(cid, topic, t_us, self._mavlink_json(name, body))
+        if name == "HIL_STATE_QUATERNION" and link == "hil" and direction == "rx":
+            truth = truth_from_hil_state(msg, self._home)
+            cid = self._channel("/truth", "json", "marscoax.truth", {"type": "object"})
+            self._write(cid, "/truth", truth["t_us"], _dumps(truth))
+
+    def _mavlink_json(self, name: str, body: dict[str, Any]) -> bytes:
+        # A type that carried NaN/Inf once (ODOMETRY: "covariance unknown" in every frame) goes
+        # straight to the null-replacing path instead of failing a strict encode each time.
+        if name in self._nonfinite_types:
+            return _sanitized_dumps(body)
+        try:
+            return _strict_dumps(body)
+        except (ValueError, TypeError):
+            self._nonfinite_types.add(name)
+            return _sanitized_dumps(body)
+
+    def write_record(self, topic: str, t_us: int, fields: Sequence[str], values: Sequence[float]) -> None:
+        """One fixed-layout record on ``/<topic>``; 'controller' also feeds /pose, /tf, paths."""
+        chan = f"/{topic}"
+        cid = self._channels.get(chan)
+        if cid is None:
+            schema = {"type": "object", "properties": {
+                "t_us": {"type": "integer"}, "timestamp": _TIME, **{f: {"type": "number"} for f in fields}}}
+            cid = self._channel(chan, "json", f"marscoax.{topic}", schema,
+                                {"zenoh_key": f"tap/{topic}", "fields": ",".join(fields)})
+        body: dict[str, Any] = {"t_us": int(t_us), "timestamp": foxglove_time(int(t_us))}
+        body.update(zip(fields, values, strict=True))
+        self._write(cid, chan, t_us, _dumps(body))
+        if topic == "controller":
+            self._derive_from_controller(int(t_us), body)
+
+    def _derive_from_controller(self, t_us: int, rec: dict[str, Any]) -> None:
+        if all(k in rec for k in ("x_m", "y_m", "z_m")) and t_us - self._last_pose_us >= self._pose_period_us:
+            self._last_pose_us = t_us
+            euler = tuple(rec.get(k, 0.0) for k in ("phi_rad", "theta_rad", "psi_rad"))
+            self.write_pose(t_us, (rec["x_m"], rec["y_m"], rec["z_m"]), euler)
+        if all(k in rec for k in ("ref_x_m", "ref_y_m", "ref_z_m")):
+            if t_us - self._last_trail_us >= 500_000:
+                self._last_trail_us = t_us
+                self._trail.append(_pose((rec["ref_x_m"], rec["ref_y_m"], rec["ref_z_m"]),
+                                         (0.0, 0.0, rec.get("ref_psi_rad", 0.0))))
+            if t_us - self._last_trail_sent_us >= 2_000_000:
+                self._last_trail_sent_us = t_us
+                self._write_poses("/reference_path", t_us, list(self._trail))
+
+    def write_pose(self, t_us: int, pos_enu_m: Sequence[float], euler_rad: Sequence[float]) -> None:
+        """Vehicle pose as ``foxglove.PoseInFrame`` (/pose) and ``foxglove.FrameTransform`` (/tf)."""
+        pose = _pose(pos_enu_m, euler_rad)
+        ts = foxglove_time(t_us)
+        cid = self._channel("/pose", "json", "foxglove.PoseInFrame", FOXGLOVE_SCHEMAS["foxglove.PoseInFrame"])
+        self._write(cid, "/pose", t_us, _dumps({"timestamp": ts, "frame_id": "world", "pose": pose}))
+        cid = self._channel("/tf", "json", "foxglove.FrameTransform",
+                            FOXGLOVE_SCHEMAS["foxglove.FrameTransform"])
+        self._write(cid, "/tf", t_us, _dumps({
+            "timestamp": ts, "parent_frame_id": "world", "child_frame_id": "base_link",
+            "translation": pose["position"], "rotation": pose["orientation"]}))
+
+    def write_planned_path(self, t_us: int, points_enu_m: Iterable[Sequence[float]]) -> None:
+        """A planned path (e.g. the mission's waypoints) as ``foxglove.PosesInFrame``."""
+        self._write_poses("/planned_path", t_us, [_pose(p) for p in points_enu_m])
+
+    def _write_poses(self, chan: str, t_us: int, poses: list[dict[str, Any]]) -> None:
+        cid = self._channel(chan, "json", "foxglove.PosesInFrame", FOXGLOVE_SCHEMAS["foxglove.PosesInFrame"])
+        self._write(cid, chan, t_us, _dumps({"timestamp": foxglove_time(t_us), "frame_id": "world",
+                                             "poses": poses}))
+
+    def write_telemetry(self, topic: str, t_us: int, payload: bytes) -> None:
+        """A JSON telemetry sample of ``marscoax/S/<topic>``, stored byte for byte."""
+        chan = f"/telemetry/{topic}"
+        cid = self._channel(chan, "json", f"marscoax.{topic}", {"type": "object"}, {"zenoh_key": topic})
+        self._write(cid, chan, t_us, bytes(payload))
+
+    def add_metadata(self, name: str, data: dict[str, Any]) -> None:
+        """A metadata record; values are stringified (JSON for non-strings)."""
+        self._w.add_metadata(name, {str(k): v if isinstance(v, str) else json.dumps(_finite(v))
+                                    for k, v in data.items()})
+
+    # ---- flushing -----------------------------------------------------------------------
+    def tick(self) -> None:
+        """Close the chunk and flush the file if ``flush_period_s`` has passed."""
+        now = self._clock()
+        if now - self._last_flush >= self._flush_period_s:
+            self.flush()
+
+    def flush(self) -> None:
+        self._last_flush = self._clock()
+        self._w.flush()
+        self._file.flush()
+
+    def close(self) -> None:
+        """Write the summary and footer (the file object stays open)."""
+        if not self.closed:
+            self.closed = True
+            self._w.finish()
+            self._file.flush()
+
+
+@dataclass(frozen=True)
+class RecoverReport:
+    messages: int
+    channels: int
+    schemas: int
+    metadata: int
+    chunks: int
+    bytes_read: int
+    bytes_dropped: int
+    end_time_ns: int
+    had_footer: bool
+
+
+def _complete_prefix(data: bytes) -> tuple[int, bool]:
+    """Offset after the last complete MCAP record (records are opcode u8 + length u64)."""
+    import struct
+
+    off, n = 8, len(data)
+    while off + 9 <= n:
+        opcode, length = struct.unpack_from("<BQ", data, off)
+        end = off + 9 + length
+        if end > n:
+            break
+        off = end
+        if opcode == 0x02:  # footer
+            return off, True
+    return off, False
+
+
+def recover(src_path: str, dst_path: str) -> RecoverReport:
+    """Rebuild ``src_path`` (possibly truncated by a kill) into an indexed ``dst_path``.
+
+    Keeps every complete record in order (schemas, channels, messages, metadata, attachments);
+    the incomplete tail is dropped. Works on intact files too (a plain re-index).
+    """
+    from io import BytesIO
+
+    from mcap.records import Attachment, Channel, Chunk, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader, breakup_chunk
+
+    with open(src_path, "rb") as f:
+        data = f.read()
+    end, had_footer = _complete_prefix(data)
+    reader = StreamReader(BytesIO(data[8:end]), emit_chunks=True, skip_magic=True)
+    schema_map: dict[int, int] = {}
+    chan_map: dict[int, int] = {}
+    counts = {"messages": 0, "metadata": 0, "chunks": 0}
+    end_ns = 0
+    with open(dst_path, "wb") as out:
+        w = Writer(out)
+        w.start(profile="", library="marscoax-recover")
+
+        def handle(rec: Any) -> None:
+            nonlocal end_ns
+            if isinstance(rec, Schema):
+                if rec.id not in schema_map:
+                    schema_map[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
+            elif isinstance(rec, Channel):
+                if rec.id not in chan_map:
+                    chan_map[rec.id] = w.register_channel(
+                        rec.topic, rec.message_encoding, schema_map.get(rec.schema_id, 0), dict(rec.metadata))
+            elif isinstance(rec, Message):
+                if rec.channel_id in chan_map:
+                    w.add_message(chan_map[rec.channel_id], rec.log_time, rec.data, rec.publish_time,
+                                  rec.sequence)
+                    counts["messages"] += 1
+                    end_ns = max(end_ns, rec.log_time)
+            elif isinstance(rec, Metadata):
+                w.add_metadata(rec.name, dict(rec.metadata))
+                counts["metadata"] += 1
+            elif isinstance(rec, Attachment):
+                w.add_attachment(rec.create_time, rec.log_time, rec.name, rec.media_type, rec.data)
+
+        try:
+            for rec in reader.records:
+                if isinstance(rec, Chunk):
+                    try:
+                        inner = breakup_chunk(rec, validate_crc=True)
+                    except Exception:  # a corrupt chunk: skip it, keep the rest
+                        continue
+                    counts["chunks"] += 1
+                    for r in inner:
+                        handle(r)
+                else:
+                    handle(rec)
+        except Exception:  # the complete prefix can still end inside the summary section
+            pass
+        w.finish()
+    return RecoverReport(messages=counts["messages"], channels=len(chan_map), schemas=len(schema_map),
+                         metadata=counts["metadata"], chunks=counts["chunks"], bytes_read=end,
+                         bytes_dropped=len(data) - end, end_time_ns=end_ns, had_footer=had_footer)

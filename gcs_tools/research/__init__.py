@@ -1,0 +1,1 @@
+"""Research tools: the in-process co-simulation, the paper's experiments, FESO analysis."""

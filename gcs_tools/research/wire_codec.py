@@ -1,0 +1,44 @@
+"""The MAVLink HIL wire's numerics, for the in-process co-simulation.
+
+The SITL flight sends ODOMETRY (float32 fields) and HIL_ACTUATOR_CONTROLS (float32
+controls). Injecting these codecs into :class:`gcs_tools.research.cosim.CosimConfig` makes the
+in-process flight see exactly the numbers the two-process flight sees: the same encoder
+(sitl.hil_encode), float32 rounding as MAVLink packs it, the same decoder
+(autopilot.mavlink.hil_decode). That is what lets a test demand bit-identical results.
+"""
+
+from __future__ import annotations
+
+import struct
+from types import SimpleNamespace
+
+from autopilot.mavlink.hil_decode import state_from_odometry
+from autopilot.records import VehicleState
+from sitl.hil_encode import odometry_fields
+
+_F32 = struct.Struct("<f")
+_F32x4 = struct.Struct("<4f")
+
+
+def f32(x: float) -> float:
+    """Round to the nearest float32, as struct (and so pymavlink) packs a MAVLink float."""
+    return _F32.unpack(_F32.pack(x))[0]
+
+
+def wire_state_codec(state: list[float], t_s: float) -> VehicleState:
+    """Plant state -> ODOMETRY fields -> float32 -> the autopilot's decoded VehicleState."""
+    f = odometry_fields(state, int(round(t_s * 1e6)))
+    msg = SimpleNamespace(
+        time_usec=f["time_usec"],
+        x=f32(f["x"]), y=f32(f["y"]), z=f32(f["z"]),  # type: ignore[arg-type]
+        vx=f32(f["vx"]), vy=f32(f["vy"]), vz=f32(f["vz"]),  # type: ignore[arg-type]
+        q=list(_F32x4.unpack(_F32x4.pack(*f["q"]))),  # type: ignore[misc]
+        rollspeed=f32(f["rollspeed"]), pitchspeed=f32(f["pitchspeed"]),  # type: ignore[arg-type]
+        yawspeed=f32(f["yawspeed"]),  # type: ignore[arg-type]
+    )
+    return state_from_odometry(msg)
+
+
+def wire_command_codec(u: tuple[float, ...]) -> tuple[float, float, float, float]:
+    """u1..u4 as HIL_ACTUATOR_CONTROLS.controls[0..3] carry them (float32)."""
+    return (f32(u[0]), f32(u[1]), f32(u[2]), f32(u[3]))
