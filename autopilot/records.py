@@ -1,6 +1,6 @@
 """Records exchanged between the pure modules of the autopilot.
 
-Frames and units follow ../DESIGN §1: world ENU (x east, y north, z up) in metres,
+Frames and units follow ../design §1: world ENU (x east, y north, z up) in metres,
 Euler angles (phi, theta, psi) as in the paper's model (A1), Euler-angle *rates*
 (not body rates). NED/FRD appear only in the MAVLink adapters.
 """

@@ -11,7 +11,7 @@ class AirframeParams:
 
     The damping coefficients are per unit mass / inertia (k_i = K_i / m, A1), so
     k_x..k_z are in 1/s and k_phi..k_psi in 1/s. A1 prints them with a **+** sign
-    (``drag_sign = +1``, slightly anti-damping, DESIGN §2.1); ``drag_sign = -1``
+    (``drag_sign = +1``, slightly anti-damping, design §2.1); ``drag_sign = -1``
     makes them ordinary damping. The inertias are listed for completeness: A1's
     inputs u2..u4 are already per unit inertia.
     """

@@ -1,4 +1,4 @@
-"""Areographic coordinates <-> local ENU tangent plane on the Mars sphere (DESIGN §1).
+"""Areographic coordinates <-> local ENU tangent plane on the Mars sphere (design §1).
 
 A local tangent plane at the home point is accurate to well under a centimetre over
 the few hundred metres a Mars rotorcraft sortie covers, which is all this stack needs.

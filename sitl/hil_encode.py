@@ -1,6 +1,6 @@
 """Sim side of the HIL wire: plant state (ENU, A1 Euler angles) -> MAVLink field values (NED/FRD).
 
-Conventions (DESIGN §1): pos_ned = (y, x, -z); roll_ned = phi, pitch_ned = -theta,
+Conventions (design §1): pos_ned = (y, x, -z); roll_ned = phi, pitch_ned = -theta,
 yaw_ned = wrap(pi/2 - psi); body rates p_frd = p, q_frd = -q, r_frd = -r, where (p, q, r)
 are the FLU body rates obtained from the Euler-angle rates of (A1) by the ZYX kinematics.
 The autopilot's decoder (autopilot/mavlink/hil_decode.py) is written independently; the contract
@@ -30,7 +30,7 @@ def wrap_pi(angle_rad: float) -> float:
 
 
 def ned_euler_from_enu(phi: float, theta: float, psi: float) -> tuple[float, float, float]:
-    """(roll, pitch, yaw) of the FRD body in NED from the paper's (phi, theta, psi) (DESIGN §1)."""
+    """(roll, pitch, yaw) of the FRD body in NED from the paper's (phi, theta, psi) (design §1)."""
     return (phi, -theta, wrap_pi(0.5 * math.pi - psi))
 
 

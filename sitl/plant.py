@@ -2,7 +2,7 @@
 
 State: a plain list of 12 floats
 ``[x, y, z, vx, vy, vz, phi, theta, psi, phi_dot, theta_dot, psi_dot]`` in ENU metres,
-m/s, rad and Euler-angle rates rad/s (DESIGN §1, §2.1). Inputs u = (u1..u4): u1 in
+m/s, rad and Euler-angle rates rad/s (design §1, §2.1). Inputs u = (u1..u4): u1 in
 m/s^2 (thrust per unit mass), u2..u4 in rad/s^2. Pure Python floats and ``math``:
 the co-simulation calls this 4000 times per simulated second, and numpy's per-call
 overhead on 12-element arrays would dominate. No ground contact (the SITL adds it).
@@ -140,6 +140,6 @@ def rk4_step_reference(state: Sequence[float], u: Sequence[float], t_s: float, d
 
 
 def hover_state(pos_enu_m: Sequence[float], psi_rad: float = 0.0) -> list[float]:
-    """At rest at ``pos_enu_m``, level, heading ``psi_rad`` (DESIGN §2.7 initial state)."""
+    """At rest at ``pos_enu_m``, level, heading ``psi_rad`` (design §3.8 initial state)."""
     return [float(pos_enu_m[0]), float(pos_enu_m[1]), float(pos_enu_m[2]), 0.0, 0.0, 0.0,
             0.0, 0.0, float(psi_rad), 0.0, 0.0, 0.0]

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 HIL_BASE_PORT = 4560
-SIM_COMPONENT_ID = 200  # the simulator is its own component of the vehicle's system (DESIGN §1)
+SIM_COMPONENT_ID = 200  # the simulator is its own component of the vehicle's system (design §1)
 
 
 @dataclass(frozen=True, slots=True)

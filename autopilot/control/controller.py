@@ -1,6 +1,6 @@
 """The paper's flight controller: FESO + backstepping on the flat chain + inversion.
 
-Composes (DESIGN §2): altitude FESO (E2) and law (E4) -> tau_z -> T; per horizontal
+Composes (design §3): altitude FESO (E2) and law (E4) -> tau_z -> T; per horizontal
 axis a 5-state FESO (§2.6) and the position law (§2.5) -> v -> desired a'' ->
 inversion (§2.3) -> u2, u3; u1 = T / (c theta c phi); yaw law (F1) -> u4.
 
@@ -103,7 +103,7 @@ class ControllerConfig:
     def preset(name: str) -> ControllerConfig:
         """Named configurations.
 
-        'paper': Tables H2-H4 exactly (l_41 = 2500 as printed), DESIGN's open choices at
+        'paper': Tables H2-H4 exactly (l_41 = 2500 as printed), the open choices of design §3 at
         their defaults (tau_derivs 'lumped', chain 'feso', measured best at 250 Hz).
         'paper_h1': the same with l_41 = 3125 (H1 rule, all position-observer poles at -5).
         'tuned': observer gains only, controller gains unchanged: H1 rule with
@@ -233,7 +233,7 @@ def _clip(v: float, lo: float, hi: float) -> tuple[float, bool]:
 
 
 class FlatnessController:
-    """FESO + flatness + backstepping controller (DESIGN §2). See module docstring."""
+    """FESO + flatness + backstepping controller (design §3). See module docstring."""
 
     def __init__(self, config: ControllerConfig | None = None) -> None:
         self._cfg = config or ControllerConfig()

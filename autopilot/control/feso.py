@@ -42,7 +42,7 @@ import numpy as np
 KINDS = ("feso", "leso", "neso")
 
 # Table H2 (position FESO, 5 states per axis). l_41 is printed as 2500; the H1
-# bandwidth rule with omega_1 = 5 gives 5 * 5^4 = 3125 (see DESIGN §2.6).
+# bandwidth rule with omega_1 = 5 gives 5 * 5^4 = 3125 (see design §3.6).
 TABLE_H2_L_LIN: tuple[float, ...] = (25.0, 250.0, 1250.0, 2500.0, 3125.0)
 TABLE_H2_L_FRAC: tuple[float, ...] = (1.5, 2.5, 3.5, 4.5, 5.5)
 TABLE_H2_ALPHA = 0.5

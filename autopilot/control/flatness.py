@@ -1,4 +1,4 @@
-"""Differential-flatness maps of the Mars coaxial UAV (DESIGN §2.2, §2.3).
+"""Differential-flatness maps of the Mars coaxial UAV (design §3.1, §2.3).
 
 With T = tau_z + g_m > 0 and the lumped disturbances w = k v + d, (A1) gives
 

@@ -1,4 +1,4 @@
-"""Mission items: supported commands and frames, validation, positions (DESIGN §3 "Missions").
+"""Mission items: supported commands and frames, validation, positions (design §5 "Missions").
 
 Pure module (stdlib only): the MAVLink numbers it needs are defined here once and checked
 against pymavlink's common dialect by ``tests/unit/test_mission_validation.py``.
@@ -22,7 +22,7 @@ Semantics of the supported commands (this stack's documented meaning, multirotor
 
 Frames: global 0 (MAV_FRAME_GLOBAL: z on the same datum as home's altitude), 3 and 6 (z above
 home), 10 and 11 (z above terrain; flat terrain, so = above home), 5 (like 0); x/y always as
-degE7 (the MISSION_ITEM_INT scaling, DESIGN §3). Local 1 (LOCAL_NED: x north, y east in m x 1e4,
+degE7 (the MISSION_ITEM_INT scaling, design §5). Local 1 (LOCAL_NED: x north, y east in m x 1e4,
 z down in m). Frame 2 (MAV_FRAME_MISSION) only for commands without a position.
 
 Planned-home rule (MAVProxy's ``wp load`` uploads a WPL file's line 0, the planned home, as

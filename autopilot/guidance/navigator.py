@@ -1,9 +1,9 @@
-"""Navigator: mission items and flight modes -> one smooth flat-output reference (DESIGN §3).
+"""Navigator: mission items and flight modes -> one smooth flat-output reference (design §5).
 
 Every control step :meth:`Navigator.update` returns a :class:`~autopilot.records.Reference`
 whose x, y are continuous up to the 3rd derivative with a bounded 4th (continuous too,
 except at a braking join, see :class:`~autopilot.guidance.trajectory.BrakeSegment`), as the
-flatness controller of DESIGN §2.5 needs. Plans are queues of *legs*; a leg is one
+flatness controller of design §3.4 needs. Plans are queues of *legs*; a leg is one
 :mod:`autopilot.guidance.trajectory` segment plus a completion rule:
 
 * the segment's time is over, **and** the vehicle is inside the leg's acceptance radius
@@ -25,7 +25,7 @@ spiral x = 3 cos 0.4t, y = 3 sin 0.4t is p1 = 0.8, p3 = -3 centred at home. A sp
 starts on the circle at the vehicle's bearing from the centre (flying there first if the
 vehicle is off the circle) and climbs linearly in the swept angle. Yaw parameters (p4)
 are MAVLink headings in degrees (0 = north, clockwise); the reference uses the ENU yaw
-psi = pi/2 - heading (DESIGN §1), reached by the shortest turn. psi_rad is kept
+psi = pi/2 - heading (design §1), reached by the shortest turn. psi_rad is kept
 *continuous* (unwrapped) so it never steps at +-pi: the controller wraps its error.
 Events are drained with :meth:`Navigator.pop_events`; ItemReached is emitted for every
 executed item, DO_CHANGE_SPEED included. A mission ends with MissionFinished, after
@@ -159,7 +159,7 @@ def _nan_or(v: float, default: float) -> float:
 
 
 class Navigator:
-    """Turns mission items and mode commands into a smooth :class:`Reference` (DESIGN §3)."""
+    """Turns mission items and mode commands into a smooth :class:`Reference` (design §5)."""
 
     def __init__(self, config: NavigatorConfig, home: GeoPoint,
                  converter: Converter = item_position_enu) -> None:

@@ -1,8 +1,8 @@
-"""Flat-output references of the paper's experiments (H.3, H.5), DESIGN §2.7.
+"""Flat-output references of the paper's experiments (H.3, H.5), design §3.8.
 
 Each ``sample(t_s)`` returns a :class:`autopilot.records.Reference` with x, y up to the
 4th derivative and z, psi up to the 2nd, from the piecewise analytic derivatives
-(the impulses at the H.3 position jumps are ignored, as DESIGN §2.7 prescribes).
+(the impulses at the H.3 position jumps are ignored, as design §3.8 prescribes).
 """
 
 from __future__ import annotations

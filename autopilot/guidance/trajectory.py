@@ -1,4 +1,4 @@
-"""Smooth time-parameterised trajectory segments for the navigator (DESIGN §3, §2.5).
+"""Smooth time-parameterised trajectory segments for the navigator (design §5, §2.5).
 
 The flatness controller (§2.5) feeds x_r..x_r^(4) straight into its virtual input, so
 every segment here returns, per axis, the value and its 1st..4th time derivatives, and
@@ -275,7 +275,7 @@ class LineSegment:
 class SpiralSegment:
     """Circle arc of ``radius_m`` about ``centre_xy`` from angle ``start_angle_rad``,
     sweeping ``sweep_rad`` (> 0 counter-clockwise seen from above in ENU, < 0 clockwise),
-    altitude linear in the swept angle from ``z0_m`` to ``z1_m`` (DESIGN §3: the climb is
+    altitude linear in the swept angle from ``z0_m`` to ``z1_m`` (design §5: the climb is
     spread evenly over the turns, so it is linear in time while the rate is constant).
 
     The swept angle follows :func:`smooth_profile`, so the angular rate ramps in from and

@@ -1,6 +1,6 @@
 """The autopilot's UDP MAVLink links: the only module that owns its sockets.
 
-Two links (DESIGN §3): the HIL link to the simulator (UDP 127.0.0.1:4560+i) and the
+Two links (design §5): the HIL link to the simulator (UDP 127.0.0.1:4560+i) and the
 ground link, bound to 127.0.0.1:18570+i, sending to the GCS port 14550 and the API port
 14540+i and answering any peer that writes to it. Every datagram is parsed on its own;
 rejected bytes are counted, never raised.

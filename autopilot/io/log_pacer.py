@@ -5,7 +5,7 @@ MCAP) costs about as much CPU per frame as the sim and the autopilot together. O
 machine (the 10-vehicle soak, issue 7) one logger fell behind and dropped ~65 % of the batches.
 Sim time does not care about wall time in lockstep, so the autopilot can afford to wait for
 its logger; in real time it must not (the sim would fly stale commands), so pacing is only on
-when the simulator says it runs lockstep (its HEARTBEAT, DESIGN §3).
+when the simulator says it runs lockstep (its HEARTBEAT, design §5).
 
 Protocol: the autopilot publishes frame batches on ``marscoax/S/tap/mavlink`` with a per-key
 ``seq``; ``marscoax-logger`` publishes the seq of the last batch it has *written* on

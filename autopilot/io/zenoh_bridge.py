@@ -1,4 +1,4 @@
-"""Zenoh telemetry bridge embedded in the autopilot (DESIGN §3).
+"""Zenoh telemetry bridge embedded in the autopilot (design §5).
 
 Why it looks like this: the autopilot must not pay for logging inside its control loop (the
 lockstep step is ~100-200 us; logging may add at most ~10 %). So the hot-path methods only

@@ -1,4 +1,4 @@
-"""Zenoh session configuration for the autopilot and the ground tools (DESIGN §3).
+"""Zenoh session configuration for the autopilot and the ground tools (design §5).
 
 Topology (peer mode, the default; multicast and gossip scouting off so nothing leaves loopback
 unless asked):

@@ -1,6 +1,6 @@
 """Autopilot side of the HIL wire: MAVLink truth (NED/FRD) -> VehicleState (ENU, A1 Euler angles).
 
-The inverse of the sim's encoder, written independently (DESIGN §1): ENU = (y_ned, x_ned, -z_ned),
+The inverse of the sim's encoder, written independently (design §1): ENU = (y_ned, x_ned, -z_ned),
 phi = roll, theta = -pitch, psi = wrap(pi/2 - yaw); FLU body rates (p, -q_frd, -r_frd) are
 turned into Euler-angle rates with the ZYX kinematic matrix.
 """
@@ -12,7 +12,7 @@ from typing import Any
 
 from autopilot.records import VehicleState
 
-SIM_LOCKSTEP_BIT = 1  # the simulator's HEARTBEAT.custom_mode bit 0: lockstep (DESIGN §3)
+SIM_LOCKSTEP_BIT = 1  # the simulator's HEARTBEAT.custom_mode bit 0: lockstep (design §5)
 
 
 def sim_is_lockstep(heartbeat: Any) -> bool:

@@ -1,4 +1,4 @@
-"""MAVLink command protocol (COMMAND_LONG / COMMAND_INT) as a pure decision module (DESIGN §3).
+"""MAVLink command protocol (COMMAND_LONG / COMMAND_INT) as a pure decision module (design §5).
 
 `Commander.handle(msg, status, now_s)` checks one command against the vehicle's status and
 returns a `CommandOutcome`: the outgoing messages (any STATUSTEXT explaining a refusal, then
@@ -36,7 +36,7 @@ ArduCopter numbering (p2 = mode, p3 = 0), what MAVProxy sends (`mode AUTO` = 3):
   6 RTL, 21 SMART_RTL -> ReturnToLaunch;  9 LAND -> Land.
 p2 = 4 with p3 in 1..9 is read as PX4, anything else with p3 = 0 as ArduCopter; so PX4's
 POSCTL (3, 0) is read as ArduCopter AUTO — no MAVSDK call used with this stack sends POSCTL.
-Every other mode is DENIED. QGC cannot set modes of a generic autopilot at all (PEERS.md).
+Every other mode is DENIED. QGC cannot set modes of a generic autopilot at all (design §9).
 """
 
 from __future__ import annotations

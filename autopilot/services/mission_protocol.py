@@ -1,4 +1,4 @@
-"""Vehicle side of the MAVLink mission protocol as a pure state machine (DESIGN §3).
+"""Vehicle side of the MAVLink mission protocol as a pure state machine (design §5).
 
 No sockets, no clock: the shell (``autopilot.io.links``/``app``) passes every mission message to
 :meth:`MissionProtocol.handle` with its receive time and an opaque ``sender`` (e.g. the peer's

@@ -1,5 +1,5 @@
 """Telemetry streams of the ground link: which message is due when, and how each is built
-from a `VehicleStatus` (DESIGN §1 frames, §3 wire). Pure: no sockets, no clocks.
+from a `VehicleStatus` (design §1 frames, §3 wire). Pure: no sockets, no clocks.
 
 * `StreamScheduler` keeps one interval per streamed message (SET_MESSAGE_INTERVAL semantics:
   0 = back to the default, -1 = disabled; legacy REQUEST_DATA_STREAM groups are mapped onto
@@ -8,7 +8,7 @@ from a `VehicleStatus` (DESIGN §1 frames, §3 wire). Pure: no sockets, no clock
   LOCAL_POSITION_NED, GLOBAL_POSITION_INT, VFR_HUD, MISSION_CURRENT, HOME_POSITION,
   AUTOPILOT_VERSION, MISSION_ITEM_REACHED, MESSAGE_INTERVAL and (chunked) STATUSTEXT.
 
-ENU -> NED happens here and only here on the ground side (DESIGN §1): pos_ned = (y, x, -z),
+ENU -> NED happens here and only here on the ground side (design §1): pos_ned = (y, x, -z),
 vel likewise; roll = phi, pitch = -theta, yaw = wrap(pi/2 - psi); body rates: the A1 Euler
 rates go through the ZYX kinematic matrix to FLU (p, q, r), then FRD = (p, -q, -r).
 """
@@ -28,7 +28,7 @@ from marscoax_base.geo import enu_to_geo, geo_to_enu, to_e7  # noqa: E402
 
 Vec3 = tuple[float, float, float]
 
-# Default stream intervals in seconds (DESIGN §3). HOME_POSITION is only built once home is set.
+# Default stream intervals in seconds (design §5). HOME_POSITION is only built once home is set.
 DEFAULT_INTERVALS_S: dict[int, float] = {
     mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
@@ -69,7 +69,7 @@ STATUSTEXT_LEN = 50
 UINT16_MAX = 65535
 
 
-# ------------------------------------------------------------------ frames (DESIGN §1)
+# ------------------------------------------------------------------ frames (design §1)
 def wrap_pi(a: float) -> float:
     """Angle wrapped to [-pi, pi)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi

@@ -1,4 +1,4 @@
-"""What the ground link reports about the vehicle, and how modes look on the wire (DESIGN §3).
+"""What the ground link reports about the vehicle, and how modes look on the wire (design §5).
 
 `VehicleStatus` is the one record the ground-station services read: the commander checks
 preconditions against it, the telemetry encoder turns it into HEARTBEAT, SYS_STATUS,
@@ -70,7 +70,7 @@ _FLYING_FLAGS = (mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUID
 
 
 class FlightMode(enum.Enum):
-    """The navigator's modes (DESIGN §3) with their PX4-style wire encoding (module docstring)."""
+    """The navigator's modes (design §5) with their PX4-style wire encoding (module docstring)."""
 
     IDLE = "idle"
     TAKEOFF = "takeoff"
@@ -173,7 +173,7 @@ class VehicleStatus:
 
     ``t_s`` is time since boot (sim time in lockstep). ``state`` is the controller's state in
     ENU / A1 Euler angles (records.VehicleState); NED appears only in the encoders.
-    ``origin`` is the ENU origin (DESIGN §1: home on the ground); ``home`` is the reported
+    ``origin`` is the ENU origin (design §1: home on the ground); ``home`` is the reported
     home position, None until the app has set it (from the first valid HIL_GPS). ``failsafe``
     holds the active failsafe's reason, None when none is active. ``system_status`` None lets
     :meth:`effective_system_status` derive MAV_STATE. ``mission_state`` None derives

@@ -1,4 +1,4 @@
-"""One connection factory for the ground tools (DESIGN §3 "Ground link").
+"""One connection factory for the ground tools (design §5 "Ground link").
 
 The autopilot of instance i sends from UDP 127.0.0.1:18570+i to 14550 (GCS) and 14540+i (API),
 so our tools listen on ``udpin:0.0.0.0:14540+i`` by default; ``--connect URL`` takes any
@@ -24,7 +24,7 @@ class GcsError(RuntimeError):
 
 
 def instance_url(instance: int) -> str:
-    """Default URL for autopilot instance ``instance`` (DESIGN §3)."""
+    """Default URL for autopilot instance ``instance`` (design §5)."""
     return f"udpin:0.0.0.0:{API_PORT_BASE + instance}"
 
 

@@ -1,6 +1,6 @@
 """QGC ``.plan`` JSON and ``QGC WPL 110`` ``.waypoints`` <-> (planned home, mission items).
 
-Formats as PEERS.md describes them (QGroundControl's writers):
+Formats as design §9 describes them (QGroundControl's writers):
 
 * ``.plan``: ``mission.plannedHomePosition = [lat, lon, alt]`` and ``mission.items`` of
   ``SimpleItem`` with ``params`` always 7 entries, NaN written as ``null``; ``doJumpId`` =
@@ -11,7 +11,7 @@ Formats as PEERS.md describes them (QGroundControl's writers):
   (A file whose line 0 is not such a line has no home: see :func:`waypoints_from_text`.)
 
 Both loaders return the same thing: ``(home GeoPoint, items with seq 0..n-1)``, the items being
-what our ``gcs_tools`` upload (seq 0 = first real item, DESIGN §3). A mission downloaded from a
+what our ``gcs_tools`` upload (seq 0 = first real item, design §5). A mission downloaded from a
 vehicle that holds a home line at seq 0 (uploaded by MAVProxy's ``wp load``) is saved with that
 line as the file's home. Params 5/6 are degrees for positional items in global frames, metres
 in the local frame, and the raw integer otherwise (as MAVProxy converts them).

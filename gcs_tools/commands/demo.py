@@ -5,7 +5,7 @@ processes, waits until the logger is subscribed, uploads
 ``missions/takeoff_spiral_cruise_land.plan`` over MAVLink, arms, starts it, follows it with a
 progress bar (lockstep by default; ``--realtime`` flies at wall-clock speed so a ground station
 can watch), waits for landing and disarm, stops every process it started (also on Ctrl-C or a
-failure), reads the flight log back and prints the summary (DESIGN §4; ``--json``: one object).
+failure), reads the flight log back and prints the summary (design §7; ``--json``: one object).
 ``--paper h3|h5`` flies the paper's exact reference instead of a mission (no upload).
 """
 

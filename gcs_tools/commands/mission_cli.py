@@ -1,4 +1,4 @@
-"""``marscoax mission upload|download|clear [FILE]`` (DESIGN §4).
+"""``marscoax mission upload|download|clear [FILE]`` (design §7).
 
 FILE is a QGC ``.plan`` or a ``QGC WPL 110`` ``.waypoints`` file (gcs_tools.client.plan_files). Upload
 sends the file's items as seq 0.. (the planned home stays on the ground); download writes the

@@ -1,4 +1,4 @@
-"""``marscoax monitor``: live terminal view of vehicles from Zenoh, or raw samples (DESIGN §3).
+"""``marscoax monitor``: live terminal view of vehicles from Zenoh, or raw samples (design §5).
 
     marscoax monitor [--instance N ...] [--raw KEYEXPR] [--once] [zenoh args]
 

@@ -1,4 +1,4 @@
-"""``marscoax param get NAME | set NAME VALUE | list`` (DESIGN §4, docs/parameters.md).
+"""``marscoax param get NAME | set NAME VALUE | list`` (design §7, docs/parameters.md).
 
 Integer parameters travel bytewise (the autopilot advertises PARAM_ENCODE_BYTEWISE), so this
 tool decodes and encodes INT32 values that way. ``set`` first reads the parameter to learn its

@@ -1,4 +1,4 @@
-"""``marscoax-router``: a Python Zenoh session in router mode, standing in for zenohd (DESIGN §3).
+"""``marscoax-router``: a Python Zenoh session in router mode, standing in for zenohd (design §5).
 
     marscoax-router [--listen tcp/0.0.0.0:7447 ...] [--zenoh-config FILE]
 

@@ -1,4 +1,4 @@
-"""``marscoax arm [--disarm] [--force]`` and ``marscoax start [--first N]`` (DESIGN §4).
+"""``marscoax arm [--disarm] [--force]`` and ``marscoax start [--first N]`` (design §7).
 
 Both send one COMMAND_LONG to the autopilot and wait for its COMMAND_ACK, retransmitting with
 an increasing ``confirmation`` when no ack arrives (the autopilot acks a retransmission again

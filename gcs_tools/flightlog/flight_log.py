@@ -1,4 +1,4 @@
-"""MCAP flight log writer and recovery (DESIGN §3, "MCAP").
+"""MCAP flight log writer and recovery (design §5, "MCAP").
 
 Pure I/O on a binary file object (tests round-trip through ``io.BytesIO``); used by the
 ``marscoax-logger`` process, never by the autopilot's control loop. Every message's
@@ -14,7 +14,7 @@ Channels (``L`` = hil|gcs, ``D`` = rx|tx as seen by the autopilot):
   ``{"t_us", "timestamp", <field>: value...}``, schema ``marscoax.<record>``; the field order is
   in the channel metadata ``fields``. ``CONTROLLER_FIELDS`` is the layout the log tools expect.
 * ``/truth`` - the sim's truth decoded from HIL_STATE_QUATERNION (hil rx), converted to ENU/FLU
-  (DESIGN §1), schema ``marscoax.truth``.
+  (design §1), schema ``marscoax.truth``.
 * ``/telemetry/<topic>`` - the autopilot's JSON telemetry exactly as received.
 * ``/pose`` (``foxglove.PoseInFrame``, frame ``world``) and ``/tf`` (``foxglove.FrameTransform``
   world -> base_link), from the controller record's state, decimated to ``pose_rate_hz``.
@@ -109,7 +109,7 @@ def mavlink_json_schema(msg: Any) -> dict[str, Any]:
 
 
 def truth_from_hil_state(msg: Any, home: GeoPoint = JEZERO_HOME) -> dict[str, Any]:
-    """ENU/FLU truth from HIL_STATE_QUATERNION (NED/FRD on the wire, DESIGN §1)."""
+    """ENU/FLU truth from HIL_STATE_QUATERNION (NED/FRD on the wire, design §1)."""
     w, x, y, z = msg.attitude_quaternion
     roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))

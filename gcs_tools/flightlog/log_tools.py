@@ -1,4 +1,4 @@
-"""``marscoax log summary|plot|replay|recover LOG.mcap`` (DESIGN §3, §4).
+"""``marscoax log summary|plot|replay|recover LOG.mcap`` (design §5, §4).
 
 * ``summary LOG [--json]`` - duration, messages per channel, IAE (H.4) total and per axis
   recomputed from the ``/controller`` records (reference vs the state the controller used,

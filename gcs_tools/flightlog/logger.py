@@ -1,4 +1,4 @@
-"""``marscoax-logger``: record vehicles' Zenoh telemetry into MCAP flight logs (DESIGN §3).
+"""``marscoax-logger``: record vehicles' Zenoh telemetry into MCAP flight logs (design §5).
 
     marscoax-logger --instance 0 [--instance 1 ...] [--out logs/] [--republish gcs|all|none]
                     [--zenoh-mode/--zenoh-listen/--zenoh-connect/--zenoh-config ...]

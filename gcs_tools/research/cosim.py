@@ -60,7 +60,7 @@ def exact_command_codec(u: tuple[float, ...]) -> tuple[float, float, float, floa
 @dataclass(frozen=True)
 class CosimConfig:
     """One co-simulated flight. ``initial_state`` None = hover at rest at the reference
-    start, zero attitude (DESIGN §2.7). ``duration_s`` None = the reference's."""
+    start, zero attitude (design §3.8). ``duration_s`` None = the reference's."""
 
     plant_rate_hz: int = 1000
     control_rate_hz: int = 250

@@ -1,4 +1,4 @@
-"""Convergence analysis of the paper's FESO gains (DESIGN §2.6, Tables H2/H3, H.2).
+"""Convergence analysis of the paper's FESO gains (design §3.6, Tables H2/H3, H.2).
 
 The estimation-error dynamics of (D1)/(E3), written for an (n+1)-state observer with
 e = (x_1 - xh_1, ..., x_{n+1} - xh_{n+1}) and h = d'(t), are

@@ -6,7 +6,7 @@ prints sits beside ours under a ``paper_`` name.
 
 * :func:`h2`  - H.2: FESO (H2) vs linear ESO vs Guo-Zhao-class NESO on x1' = x2,
   x2' = u + d(t).
-* :func:`h3`  - H.3 flight (cosim), plus the reconstruction variants of DESIGN §2
+* :func:`h3`  - H.3 flight (cosim), plus the reconstruction variants of design §3
   (:func:`h3_variants`).
 * :func:`h4`  - Tables H5 (FESO parameters x0.6 / x1.4) and H6 (controller x0.8 / x1.2).
 * :func:`h5`  - H.5 circle.
@@ -161,7 +161,7 @@ def _cosim(controller: ControllerConfig, reference: Any, **cosim: Any) -> CosimR
 
 
 def h3(preset: str = "paper", **cosim: Any) -> dict[str, Any]:
-    """H.3 flight (H3Reference, sinusoidal gusts, DESIGN §2.7 initial state)."""
+    """H.3 flight (H3Reference, sinusoidal gusts, design §3.8 initial state)."""
     t0 = time.perf_counter()
     res = _cosim(ControllerConfig.preset(preset), H3Reference(), **cosim)
     return {"preset": preset, **_summary(res), "paper_iae_m_s": PAPER_H3_IAE_M_S,
@@ -169,7 +169,7 @@ def h3(preset: str = "paper", **cosim: Any) -> dict[str, Any]:
 
 
 def h3_variants(preset: str = "paper") -> dict[str, Any]:
-    """H.3 IAE under each reconstruction choice of DESIGN §2 (one change at a time)."""
+    """H.3 IAE under each reconstruction choice of design §3 (one change at a time)."""
     base = ControllerConfig.preset(preset)
     ref = H3Reference()
     r0 = ref.sample(0.0)

@@ -1,5 +1,5 @@
 """Command protocol contract: every path's exact MAV_RESULT, exactly one COMMAND_ACK per command,
-a STATUSTEXT for each refusal, and DO_SET_MODE as MAVSDK and MAVProxy send it (PEERS.md).
+a STATUSTEXT for each refusal, and DO_SET_MODE as MAVSDK and MAVProxy send it (design §9).
 
 Incoming commands are built with a GCS-side codec MAVLink(None, 255, 190), put on the wire and
 decoded by the vehicle side; replies are decoded again by the GCS side.

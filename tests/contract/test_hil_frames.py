@@ -1,5 +1,5 @@
 """Contract: the sim's HIL encoder and the autopilot's decoder invert each other through real
-pymavlink framing, and the NED/FRD mapping of DESIGN §1 is the rotation it claims to be."""
+pymavlink framing, and the NED/FRD mapping of design §1 is the rotation it claims to be."""
 
 from __future__ import annotations
 
@@ -33,7 +33,7 @@ def _random_state(rng: random.Random) -> list[float]:
 
 
 def test_ned_mapping_is_the_frame_change_of_the_enu_rotation():
-    """R_ned_frd = T R_enu_flu F with T = ENU->NED, F = FRD->FLU: its ZYX angles are DESIGN's."""
+    """R_ned_frd = T R_enu_flu F with T = ENU->NED, F = FRD->FLU: its ZYX angles are those of design §1."""
     t_enu_ned = np.array([[0, 1, 0], [1, 0, 0], [0, 0, -1]])
     f_frd_flu = np.diag([1, -1, -1])
     rng = random.Random(1)

@@ -267,7 +267,7 @@ def _wait(cond: Callable[[], bool], timeout_s: float) -> bool:
 
 @pytest.mark.slow
 def test_mavproxy_wp_load_sends_the_home_line_and_wp_list_reads_it_back(tmp_path: Path) -> None:
-    """MAVProxy (a real peer, PEERS.md): ``wp load`` uploads WPL line 0 as seq 0."""
+    """MAVProxy (a real peer, design §9): ``wp load`` uploads WPL line 0 as seq 0."""
     import shutil
     import subprocess
     import sys

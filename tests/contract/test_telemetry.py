@@ -1,5 +1,5 @@
 """Telemetry contract: stream intervals (set / disable / default / legacy data streams) and the
-encoders' bits, modes and ENU -> NED conversions (DESIGN §1), decoded as a GCS sees them."""
+encoders' bits, modes and ENU -> NED conversions (design §1), decoded as a GCS sees them."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""High-order PID baseline on the flat chain (DESIGN §2.6 "Baselines"; the paper's Fig. H3).
+"""High-order PID baseline on the flat chain (design §3.6 "Baselines"; the paper's Fig. H3).
 
 The supplement compares against "a high-order PID controller" without defining it or
 giving gains. Our definition, chosen so that the *only* difference from the proposed
@@ -178,7 +178,7 @@ class PidFlatController:
         phi, theta, psi = state.euler_rad
         phi_d, theta_d, psi_d = state.euler_rate_radps
 
-        # z: PID -> commanded tau_z -> 2nd-order filter (DESIGN §2.4 (c)).
+        # z: PID -> commanded tau_z -> 2nd-order filter (design §3.3 (c)).
         kdz, kpz, kiz = cfg.z_gains()
         ez = ref.z_m[0] - z
         self._iz = _clamp(self._iz + ez * dt_s, cfg.integral_limit_m_s)

@@ -1,0 +1,43 @@
+"""The wire contract between the simulator, the autopilot and the ground tools (design §5).
+
+Ports per instance N (PX4's conventions), system and component ids, and the meaning of the flag
+bits the two lockstep ends exchange. Every process takes these from here, under these names.
+"""
+
+from __future__ import annotations
+
+HIL_BASE_PORT = 4560          # the sim binds UDP 127.0.0.1:4560+N (HIL link)
+GROUND_BASE_PORT = 18570      # the autopilot binds UDP 127.0.0.1:18570+N (ground link)
+API_BASE_PORT = 14540         # the autopilot also sends to 14540+N (MAVSDK / API clients)
+GCS_PORT = 14550              # ... and to 14550 (QGC, MAVProxy)
+ZENOH_BASE_PORT = 7450        # the autopilot's Zenoh peer listens on tcp/127.0.0.1:7450+N
+MAX_INSTANCE = 99             # instances 0..99 keep every port family apart
+
+AUTOPILOT_COMPONENT_ID = 1    # MAV_COMP_ID_AUTOPILOT1
+SIM_COMPONENT_ID = 200        # the simulator is its own component of the vehicle's system
+GCS_COMPONENT_ID = 190        # MAV_COMP_ID_MISSIONPLANNER, as QGC uses
+
+SIM_LOCKSTEP_BIT = 1          # the sim's HEARTBEAT.custom_mode bit 0: the sim runs lockstep
+ACTUATOR_LOCKSTEP_FLAG = 1    # HIL_ACTUATOR_CONTROLS.flags bit 0: lockstep (as PX4 sets it)
+ACTUATOR_ARMED_FLAG = 128     # HIL_ACTUATOR_CONTROLS.mode: MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def sysid_of(instance: int) -> int:
+    """The vehicle's MAVLink system id for instance N: N + 1."""
+    return instance + 1
+
+
+def hil_port(instance: int) -> int:
+    return HIL_BASE_PORT + instance
+
+
+def ground_port(instance: int) -> int:
+    return GROUND_BASE_PORT + instance
+
+
+def api_port(instance: int) -> int:
+    return API_BASE_PORT + instance
+
+
+def zenoh_port(instance: int) -> int:
+    return ZENOH_BASE_PORT + instance
