@@ -22,6 +22,7 @@ from autopilot.control import feso as fe
 from autopilot.control.backstepping import AltitudeLaw, YawLaw, altitude_tau, position_gains, position_v, yaw_u4
 from autopilot.control.flatness import a_xy_accel, a_xy_rate, attitude_from_flat, invert_accel
 from autopilot.records import Reference, VehicleState
+from marscoax_base.airframe import AirframeParams
 
 TAU_DERIVS = ("lumped", "numeric", "extension")
 CHAIN_SOURCES = ("feso", "truth")
@@ -46,6 +47,11 @@ class ControllerConfig:
     extension only pays off when the control rate is high enough for its 40 rad/s
     filter (held over 4 ms at 250 Hz). chain 'truth' gives 141 m s: the model chain has
     no gust term, and the backstepping law (no integral action) then keeps an offset.
+
+    The controller's model (g, the damping k_x..k_psi of A1) is ``airframe`` (Table H1, the
+    one statement of the airframe the plant also uses); ``model_drag_sign`` is the sign the
+    *model* gives those dampings (design §2.1: A1 prints +), independent of the plant's
+    ``airframe.drag_sign``, so a run can fly a plant and a model that disagree.
     """
 
     observer_kind: str = "feso"
@@ -80,13 +86,7 @@ class ControllerConfig:
     u1_max_mps2: float = 20.0
     u2u3_max_radps2: float = 200.0
     u4_max_radps2: float = 20.0
-    g_mps2: float = 3.71
-    k_x_per_s: float = 0.1
-    k_y_per_s: float = 0.1
-    k_z_per_s: float = 0.1
-    k_phi_per_s: float = 0.05
-    k_theta_per_s: float = 0.05
-    k_psi_per_s: float = 0.05
+    airframe: AirframeParams = AirframeParams()
     model_drag_sign: float = 1.0
 
     def __post_init__(self) -> None:
@@ -244,7 +244,7 @@ class FlatnessController:
         self._zoh: dict[float, tuple[float, ...]] = {}
         self._tau_f = 0.0
         self._tau_fd = 0.0
-        self._prev_cmd: tuple[float, float, float, float] = (c.g_mps2, 0.0, 0.0, 0.0)
+        self._prev_cmd: tuple[float, float, float, float] = (c.airframe.g_mps2, 0.0, 0.0, 0.0)
         self.record = ControllerRecord()
         self.fault_count = 0
         self.set_config(c)
@@ -264,9 +264,7 @@ class FlatnessController:
         self._k_vec, self._m4 = position_gains(c.c1, c.c2, c.c3, c.k5)
         self._alt = AltitudeLaw(c.c_z1, c.k_z_gain, c.k_sz, c.gamma_z)
         self._yaw = YawLaw(c.c_psi1, c.c_psi2, c.k_s_psi, c.gamma_psi)
-        s = c.model_drag_sign
-        self._k = (s * c.k_x_per_s, s * c.k_y_per_s, s * c.k_z_per_s,
-                   s * c.k_phi_per_s, s * c.k_theta_per_s, s * c.k_psi_per_s)
+        self._k = replace(c.airframe, drag_sign=c.model_drag_sign).effective_damping()
         self._tilt_max = math.radians(c.max_tilt_deg)
         self._zoh.clear()
 
@@ -279,7 +277,7 @@ class FlatnessController:
         self._obs_z.reset(z, (vz,))
         self._tau_f = 0.0
         self._tau_fd = 0.0
-        self._prev_cmd = (self._cfg.g_mps2, 0.0, 0.0, 0.0)
+        self._prev_cmd = (self._cfg.airframe.g_mps2, 0.0, 0.0, 0.0)
         self.record = ControllerRecord(t_s=state.t_s)
         self.fault_count = 0
 
@@ -294,7 +292,7 @@ class FlatnessController:
         vals = (phi, theta, p, q, r)
         if all(math.isfinite(v) for v in vals):
             ct = math.cos(theta) * math.cos(phi)
-            u1 = c.u1_min_mps2 if ct <= 0.1 else _clip(c.g_mps2 / ct, c.u1_min_mps2, c.u1_max_mps2)[0]
+            u1 = c.u1_min_mps2 if ct <= 0.1 else _clip(c.airframe.g_mps2 / ct, c.u1_min_mps2, c.u1_max_mps2)[0]
             lim = c.u2u3_max_radps2
             u2 = _clip(-25.0 * phi - (10.0 + self._k[3]) * p, -lim, lim)[0]
             u3 = _clip(-25.0 * theta - (10.0 + self._k[4]) * q, -lim, lim)[0]
@@ -303,7 +301,7 @@ class FlatnessController:
         elif all(math.isfinite(v) for v in self._prev_cmd):
             cmd = self._prev_cmd
         else:
-            cmd = (c.g_mps2, 0.0, 0.0, 0.0)
+            cmd = (c.airframe.g_mps2, 0.0, 0.0, 0.0)
         rec = ControllerRecord(t_s=state.t_s if math.isfinite(state.t_s) else self.record.t_s,
                                fault=1.0, fault_code=float(code), u1=cmd[0], u2=cmd[1], u3=cmd[2],
                                u4=cmd[3])
@@ -337,7 +335,7 @@ class FlatnessController:
         if (sum(rx) + sum(ry) + sum(rz) + sum(rpsi)) * 0.0 != 0.0 or not dt_s > 0.0:
             return self._safe(state, FAULT_NONFINITE_REF)
         k_x, k_y, _k_z, k_phi, k_theta, k_psi = self._k
-        g = c.g_mps2
+        g = c.airframe.g_mps2
         truth = c.chain_source == "truth"
         code = 0
 

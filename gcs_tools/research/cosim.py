@@ -136,8 +136,7 @@ def run_cosim(config: CosimConfig, reference: ReferenceLike) -> CosimResult:
     tracking = TrackingError()
     flatness = isinstance(ctrl, FlatnessController)
     keep = config.keep_records and flatness
-    k_x, k_y, k_z = (air.drag_sign * air.k_x_per_s, air.drag_sign * air.k_y_per_s,
-                     air.drag_sign * air.k_z_per_s)
+    k_x, k_y, k_z = air.effective_damping()[:3]
     ts: list[float] = []
     states: list[list[float]] = []
     refs: list[tuple[float, float, float]] = []
