@@ -5,11 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-HIL_BASE_PORT = 4560
-GROUND_BASE_PORT = 18570
-API_BASE_PORT = 14540
-GCS_PORT = 14550
-AUTOPILOT_COMPONENT_ID = 1
+from marscoax_base.wire import GCS_PORT, api_port, ground_port, hil_port, sysid_of
 
 
 @dataclass(frozen=True, slots=True)
@@ -47,18 +43,18 @@ class AutopilotConfig:
 
     @property
     def sysid(self) -> int:
-        return self.instance + 1
+        return sysid_of(self.instance)
 
     @property
     def sim_addr(self) -> tuple[str, int]:
-        return (self.sim_host, self.sim_port if self.sim_port is not None else HIL_BASE_PORT + self.instance)
+        return (self.sim_host, self.sim_port if self.sim_port is not None else hil_port(self.instance))
 
     @property
     def ground_addr(self) -> tuple[str, int]:
-        return self.ground_bind or ("127.0.0.1", GROUND_BASE_PORT + self.instance)
+        return self.ground_bind or ("127.0.0.1", ground_port(self.instance))
 
     @property
     def targets(self) -> tuple[tuple[str, int], ...]:
         if self.gcs_targets is not None:
             return self.gcs_targets
-        return (("127.0.0.1", GCS_PORT), ("127.0.0.1", API_BASE_PORT + self.instance))
+        return (("127.0.0.1", GCS_PORT), ("127.0.0.1", api_port(self.instance)))

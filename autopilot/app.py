@@ -23,7 +23,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from autopilot import __version__  # noqa: E402
-from autopilot.ap_config import AUTOPILOT_COMPONENT_ID, AutopilotConfig  # noqa: E402
+from autopilot.ap_config import AutopilotConfig  # noqa: E402
 from autopilot.control.controller import ControllerConfig, FlatnessController  # noqa: E402
 from autopilot.estimation.state_source import StateSource  # noqa: E402
 from autopilot.guidance.reference import CircleReference, H3Reference  # noqa: E402
@@ -33,11 +33,14 @@ from autopilot.mavlink.hil_decode import sim_is_lockstep, state_from_odometry  #
 from autopilot.mavlink.signing import GroundSigning  # noqa: E402
 from autopilot.records import Reference, TrackingError, VehicleState  # noqa: E402
 from autopilot.services.supervisor import Supervisor  # noqa: E402
+from marscoax_base.wire import (  # noqa: E402
+    ACTUATOR_ARMED_FLAG,
+    ACTUATOR_LOCKSTEP_FLAG,
+    AUTOPILOT_COMPONENT_ID,
+    SIM_COMPONENT_ID,
+)
 
-ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
-SIM_COMPID = 200              # the simulator's component id (sitl.sim_config.SIM_COMPONENT_ID)
 SIM_RESTART_BACKSTEP_US = 1_000_000  # time going back further than this (or to 0) = a new sim run
-LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS.flags bit 0: lockstep (as PX4 sets it)
 ZERO16 = [0.0] * 16
 GROUND_PERIOD_S = 0.005  # service the ground link at least this often (wall)
 ZENOH_PERIOD_S = 0.05    # live JSON telemetry on Zenoh (wall)
@@ -253,9 +256,9 @@ class Autopilot:
             self.account(state, ref, u, dt_s)
         self.last_u = u
         self.last_step_t_us = t_us
-        mode = ARMED if self.armed else 0
+        mode = ACTUATOR_ARMED_FLAG if self.armed else 0
         controls = [u[0], u[1], u[2], u[3]] + ZERO16[4:]
-        act = self.hil.mav.hil_actuator_controls_encode(t_us, controls, mode, LOCKSTEP_FLAG)
+        act = self.hil.mav.hil_actuator_controls_encode(t_us, controls, mode, ACTUATOR_LOCKSTEP_FLAG)
         self.last_actuator_raw = self.hil.send(act)
         if self.pacer is not None and self.sim_lockstep and self.logger_alive():
             # after the answer went out: the sim integrates its step while we wait for the logger
@@ -344,7 +347,8 @@ class Autopilot:
         if now - self._last_sim_hb >= (1.0 if self.hil_alive else 0.5):
             self._last_sim_hb = now
             hb = self.hil.mav.heartbeat_encode(mavlink2.MAV_TYPE_COAXIAL, mavlink2.MAV_AUTOPILOT_GENERIC,
-                                               ARMED if self.armed else 0, 0, mavlink2.MAV_STATE_ACTIVE)
+                                               mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0, 0,
+                                               mavlink2.MAV_STATE_ACTIVE)
             self.hil.send(hb)
         alive = self.hil.stats.last_rx_wall_s >= 0 and now - self.hil.stats.last_rx_wall_s < self.cfg.hil_timeout_s
         if alive != self.hil_alive:
@@ -387,7 +391,8 @@ class Autopilot:
                     # only our simulator may drive the HIL link: its address, our system, its component
                     from_sim = addr == sim_addr
                     for msg in msgs:
-                        if from_sim and msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == SIM_COMPID:
+                        if (from_sim and msg.get_srcSystem() == self.sysid
+                                and msg.get_srcComponent() == SIM_COMPONENT_ID):
                             hil.stats.note_seq(msg)
                             self.on_hil(msg)
                         else:

@@ -45,11 +45,17 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from marscoax_base.wire import (  # noqa: E402
+    ACTUATOR_ARMED_FLAG,
+    ACTUATOR_LOCKSTEP_FLAG,
+    AUTOPILOT_COMPONENT_ID,
+    SIM_COMPONENT_ID,
+    hil_port,
+)
 from tests.integration.harness import Procs, free_instances, processes  # noqa: E402
 
 NAN, INF = math.nan, math.inf
 TARGETS = ("sim", "ap_hil", "ground")
-SIM_COMPID = 200
 AP_LINE = re.compile(r"from UDP port (\d+); ground link on [\d.]+:(\d+)")
 SIM_LINE = re.compile(r"stopped at t=([\d.]+)s frames=(\d+) resends=(\d+) rx=(\d+) rejected=(\d+) "
                       r"foreign=(\d+) stale=(\d+)")
@@ -163,7 +169,7 @@ REPLAYS = ("sim_stale_actuators", "ap_replayed_odometry", "ap_nan_odometry")
 
 def _replay_frame(rng: random.Random, sysid: int, kind: str) -> bytes:
     """A right-sysid HIL frame sent from the fuzzer's (foreign) address."""
-    mav = _codec(sysid, 1 if kind == "sim_stale_actuators" else SIM_COMPID, rng)
+    mav = _codec(sysid, AUTOPILOT_COMPONENT_ID if kind == "sim_stale_actuators" else SIM_COMPONENT_ID, rng)
     t = rng.randrange(0, 50) * 4000  # an old, already-flown step of the first 0.2 s
     if kind == "sim_stale_actuators":
         msg = mav.hil_actuator_controls_encode(t, [_f(rng) for _ in range(16)], 128, 1)
@@ -201,7 +207,7 @@ def build_hostile(sysid: int, n_total: int, seed: int = 0, replay: str | None = 
                 else:
                     h.add("valid", frame)
                 continue
-            own_compid = 1 if target == "sim" else SIM_COMPID
+            own_compid = AUTOPILOT_COMPONENT_ID if target == "sim" else SIM_COMPONENT_ID
             if r < 0.6:
                 h.add("malformed", _malformed(rng, _hil_frame(rng, sysid, own_compid, target)))
             elif target == replay_target and r >= 1.0 - replay_fraction:
@@ -323,8 +329,9 @@ def _wait_both(ap: Any, sim: Any, timeout_s: float, grace_s: float = 5.0) -> Non
 def injected_actuators(sysid: int, n: int = 10) -> list[bytes]:
     """Right-sysid HIL_ACTUATOR_CONTROLS for t = 0 with absurd finite controls (3.4e38 m/s^2):
     sent before the autopilot starts, they are *current*, not stale, for the waiting sim."""
-    mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)
-    return [bytes(mav.hil_actuator_controls_encode(0, [3.4e38, -3.4e38, 3.4e38, 0.0] + [0.0] * 12, 128, 1)
+    mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=AUTOPILOT_COMPONENT_ID)
+    return [bytes(mav.hil_actuator_controls_encode(0, [3.4e38, -3.4e38, 3.4e38, 0.0] + [0.0] * 12,
+                                                   ACTUATOR_ARMED_FLAG, ACTUATOR_LOCKSTEP_FLAG)
                   .pack(mav)) for _ in range(n)]
 
 
@@ -343,7 +350,7 @@ def fly(procs: Procs, instance: int, tag: str, hostile: dict[str, Hostile] | Non
     if early:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             for data in early:
-                s.sendto(data, ("127.0.0.1", 4560 + instance))
+                s.sendto(data, ("127.0.0.1", hil_port(instance)))
         _wait_for(procs, f"sitl-{tag}", re.compile("autopilot connected"), 20)
     ap = procs.start(f"autopilot-{tag}", ["-m", "autopilot", "--instance", str(instance), "--paper", "h3",
                                           "--exit-when-done", "--no-zenoh", "--summary", str(summary_path)])
@@ -354,7 +361,7 @@ def fly(procs: Procs, instance: int, tag: str, hostile: dict[str, Hostile] | Non
         if settle_s > 0:
             _wait_for(procs, f"autopilot-{tag}", re.compile("simulator link up"), 30)
             time.sleep(settle_s)
-        ports = {"sim": 4560 + instance, "ap_hil": int(m.group(1)), "ground": int(m.group(2))}
+        ports = {"sim": hil_port(instance), "ap_hil": int(m.group(1)), "ground": int(m.group(2))}
         box: dict[str, SendReport] = {}
         th = threading.Thread(target=lambda: box.setdefault("r", send_hostile(hostile, ports)), daemon=True)
         th.start()

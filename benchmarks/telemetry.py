@@ -26,8 +26,9 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from autopilot.io.zenoh_bridge import ZenohBridge, decode_record_batch  # noqa: E402
+from autopilot.io.zenoh_bridge import ZenohBridge  # noqa: E402
 from autopilot.io.zenoh_config import config_dict, to_zenoh_config  # noqa: E402
+from marscoax_base.zenoh_batch import decode_record_batch  # noqa: E402
 
 N_FIELDS = 20
 

@@ -19,10 +19,6 @@ Quat = tuple[float, float, float, float]
 MAV_FRAME_LOCAL_NED = 1
 MAV_ESTIMATOR_TYPE_MOCAP = 6  # truth from the simulator, like a motion-capture system
 
-# HEARTBEAT.custom_mode of the simulator (1 Hz wall): bit 0 set = lockstep (sim time waits for
-# the autopilot's answers), clear = real time. Read by autopilot.mavlink.hil_decode.sim_is_lockstep.
-SIM_HEARTBEAT_LOCKSTEP = 1
-
 
 def wrap_pi(angle_rad: float) -> float:
     """Wrap an angle to [-pi, pi)."""

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-HIL_BASE_PORT = 4560
-SIM_COMPONENT_ID = 200  # the simulator is its own component of the vehicle's system (design §1)
+from marscoax_base.wire import MAX_INSTANCE, hil_port, sysid_of
 
 
 @dataclass(frozen=True, slots=True)
@@ -31,11 +30,11 @@ class SimConfig:
 
     @property
     def hil_port(self) -> int:
-        return self.bind_port if self.bind_port is not None else HIL_BASE_PORT + self.instance
+        return self.bind_port if self.bind_port is not None else hil_port(self.instance)
 
     @property
     def sysid(self) -> int:
-        return self.instance + 1
+        return sysid_of(self.instance)
 
     @property
     def step_us(self) -> int:
@@ -46,8 +45,8 @@ class SimConfig:
         return self.plant_rate_hz // self.hil_rate_hz
 
     def validate(self) -> None:
-        if not 0 <= self.instance <= 99:
-            raise ValueError(f"instance must be 0..99, got {self.instance}")
+        if not 0 <= self.instance <= MAX_INSTANCE:
+            raise ValueError(f"instance must be 0..{MAX_INSTANCE}, got {self.instance}")
         if 1_000_000 % self.hil_rate_hz or self.plant_rate_hz % self.hil_rate_hz:
             raise ValueError("hil rate must divide 1 MHz and the plant rate")
         if self.speed <= 0:

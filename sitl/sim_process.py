@@ -27,18 +27,17 @@ from marscoax_base.airframe import AirframeParams
 from marscoax_base.geo import JEZERO_HOME
 from marscoax_base.mavlink_frames import decode_datagram
 from marscoax_base.udp_poll import PollingReceiver
+from marscoax_base.wire import ACTUATOR_ARMED_FLAG, AUTOPILOT_COMPONENT_ID, SIM_COMPONENT_ID, SIM_LOCKSTEP_BIT
 from sitl.gusts import NoGust, SinusoidalGust, StochasticMarsGust
-from sitl.hil_encode import SIM_HEARTBEAT_LOCKSTEP, hil_state_quaternion_fields, odometry_fields
+from sitl.hil_encode import hil_state_quaternion_fields, odometry_fields
 from sitl.plant import hover_state
 from sitl.sensors import SensorParams, hil_gps_fields, hil_sensor_fields
-from sitl.sim_config import SIM_COMPONENT_ID, SimConfig
+from sitl.sim_config import SimConfig
 from sitl.simulator import World
 
-ARMED_FLAG = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
 ZERO_U = (0.0, 0.0, 0.0, 0.0)
 LOCKSTEP_SPIN_S = 0.0005  # poll this long for the actuator answer before sleeping
 REALTIME_GRACE_S = 0.002  # real time: wait at least this long (wall) for the answer to a frame
-AUTOPILOT_COMPID = 1
 MAX_U1_MPS2 = 1000.0       # physical plausibility of HIL_ACTUATOR_CONTROLS (A1 inputs per unit mass)
 MAX_U234_RADPS2 = 1.0e4
 
@@ -148,7 +147,7 @@ class SimProcess:
         now = time.monotonic()
         for msg in msgs:
             # only the vehicle's autopilot component may drive the sim
-            if msg.get_srcSystem() != self.cfg.sysid or msg.get_srcComponent() != AUTOPILOT_COMPID:
+            if msg.get_srcSystem() != self.cfg.sysid or msg.get_srcComponent() != AUTOPILOT_COMPONENT_ID:
                 self.counters.rx_foreign += 1
                 continue
             if addr != self.peer:
@@ -185,7 +184,7 @@ class SimProcess:
             self.counters.invalid_actuators += 1
             return
         self.u = (u[0], u[1], u[2], u[3])
-        self.armed = bool(msg.mode & ARMED_FLAG)
+        self.armed = bool(msg.mode & ACTUATOR_ARMED_FLAG)
         self.last_actuator_t_us = msg.time_usec
 
     # ------------------------------------------------------------------- loop
@@ -194,7 +193,7 @@ class SimProcess:
         if now - self._last_heartbeat_wall >= 1.0:
             self._last_heartbeat_wall = now
             # custom_mode says how time runs: the autopilot may wait for its logger only in lockstep
-            mode = SIM_HEARTBEAT_LOCKSTEP if self.cfg.lockstep else 0
+            mode = SIM_LOCKSTEP_BIT if self.cfg.lockstep else 0
             hb = self.tx.heartbeat_encode(mavlink2.MAV_TYPE_GENERIC, mavlink2.MAV_AUTOPILOT_INVALID,
                                           0, mode, mavlink2.MAV_STATE_ACTIVE)
             self._send(hb.pack(self.tx))

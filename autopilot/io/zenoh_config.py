@@ -28,7 +28,8 @@ import json
 from collections.abc import Sequence
 from typing import Any
 
-PEER_BASE_PORT = 7450
+from marscoax_base.wire import zenoh_port
+
 ROUTER_DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 # Tools follow vehicles that come and go (one autopilot process per flight): Zenoh's default
 # reconnect back-off (1 s doubling to 4 s) missed up to 4 s of each new flight. Loopback
@@ -44,7 +45,7 @@ MODES = ("peer", "client", "router")
 
 def instance_endpoint(instance: int, host: str = "127.0.0.1") -> str:
     """The endpoint the autopilot of ``instance`` listens on in peer mode (7450 + instance)."""
-    return f"tcp/{host}:{PEER_BASE_PORT + instance}"
+    return f"tcp/{host}:{zenoh_port(instance)}"
 
 
 def config_dict(mode: str = "peer", listen: Sequence[str] = (), connect: Sequence[str] = (),

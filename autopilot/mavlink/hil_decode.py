@@ -11,8 +11,7 @@ import math
 from typing import Any
 
 from autopilot.records import VehicleState
-
-SIM_LOCKSTEP_BIT = 1  # the simulator's HEARTBEAT.custom_mode bit 0: lockstep (design §5)
+from marscoax_base.wire import SIM_LOCKSTEP_BIT
 
 
 def sim_is_lockstep(heartbeat: Any) -> bool:

@@ -12,11 +12,10 @@ import os
 import time
 from typing import Any
 
-API_PORT_BASE = 14540
-DEFAULT_URL = f"udpin:0.0.0.0:{API_PORT_BASE}"  # instance 0
-GCS_SOURCE_COMPONENT = 190  # MAV_COMP_ID_MISSIONPLANNER, as QGC uses
+from marscoax_base.wire import AUTOPILOT_COMPONENT_ID, GCS_COMPONENT_ID, api_port
+
+DEFAULT_URL = f"udpin:0.0.0.0:{api_port(0)}"  # instance 0
 MAV_TYPE_GCS = 6
-MAV_COMP_ID_AUTOPILOT1 = 1
 
 
 class GcsError(RuntimeError):
@@ -25,7 +24,7 @@ class GcsError(RuntimeError):
 
 def instance_url(instance: int) -> str:
     """Default URL for autopilot instance ``instance`` (design §5)."""
-    return f"udpin:0.0.0.0:{API_PORT_BASE + instance}"
+    return f"udpin:0.0.0.0:{api_port(instance)}"
 
 
 def add_connection_args(parser: argparse.ArgumentParser) -> None:
@@ -43,7 +42,7 @@ def url_from_args(args: argparse.Namespace) -> str:
 
 
 def connect(url: str, timeout_s: float = 10.0, source_system: int = 255,
-            source_component: int = GCS_SOURCE_COMPONENT) -> Any:
+            source_component: int = GCS_COMPONENT_ID) -> Any:
     """Open ``url`` and wait for an autopilot's HEARTBEAT (compid 1, type != GCS).
 
     Returns the pymavlink connection with ``target_system``/``target_component`` set to that
@@ -69,7 +68,7 @@ def connect(url: str, timeout_s: float = 10.0, source_system: int = 255,
             conn.mav.heartbeat_send(MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
             next_hb = now + 1.0
         msg = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=min(0.5, deadline - now))
-        if (msg is not None and msg.get_srcComponent() == MAV_COMP_ID_AUTOPILOT1
+        if (msg is not None and msg.get_srcComponent() == AUTOPILOT_COMPONENT_ID
                 and msg.type != MAV_TYPE_GCS):
             conn.target_system = msg.get_srcSystem()
             conn.target_component = msg.get_srcComponent()

@@ -81,7 +81,7 @@ def _is_vec3(v: Any) -> bool:
 
 def describe_raw(key: str, payload: bytes) -> str:
     """One line for a raw sample: JSON as text, tap batches decoded to a summary."""
-    from autopilot.io.zenoh_bridge import BatchFormatError, decode_frame_batch, decode_record_batch
+    from marscoax_base.zenoh_batch import BatchFormatError, decode_frame_batch, decode_record_batch
 
     if key.endswith("/tap/mavlink"):
         try:

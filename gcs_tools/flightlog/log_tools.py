@@ -256,8 +256,8 @@ def _run_replay(args: argparse.Namespace) -> int:
 
     import zenoh
 
-    from autopilot.io.zenoh_bridge import encode_frame_batch, encode_record_batch
     from autopilot.io.zenoh_config import config_from_args
+    from marscoax_base.zenoh_batch import encode_frame_batch, encode_record_batch
 
     with open(args.log, "rb") as f:
         meta = {m.name: dict(m.metadata) for m in _open_reader(f).iter_metadata()}

@@ -41,9 +41,9 @@ from collections.abc import Callable
 from datetime import UTC, datetime
 from typing import IO, Any
 
-from autopilot.io.zenoh_bridge import BatchFormatError, decode_frame_batch, decode_record_batch
 from autopilot.io.zenoh_config import add_zenoh_args, tool_config_from_args
 from gcs_tools.flightlog.flight_log import FlightLogWriter
+from marscoax_base.zenoh_batch import BatchFormatError, decode_frame_batch, decode_record_batch
 
 QUEUE_DEFAULT = 1000   # samples per vehicle (~8 s of a real-time vehicle's batches and telemetry)
 # Samples taken from one vehicle before serving the next and acking: a lockstep batch can hold

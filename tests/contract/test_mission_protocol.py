@@ -20,9 +20,11 @@ from marscoax_base.geo import JEZERO_HOME, to_e7
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
+from marscoax_base.wire import api_port
+
 SYSID, COMPID = 1, 1
 GCS_SYS, GCS_COMP = 255, 190
-ADDR = ("127.0.0.1", 14540)
+ADDR = ("127.0.0.1", api_port(0))
 NAN = math.nan
 
 

@@ -14,6 +14,8 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
+from marscoax_base.wire import MAX_INSTANCE, api_port, ground_port, hil_port, zenoh_port
+
 PY = sys.executable
 
 
@@ -29,13 +31,13 @@ def _port_free(port: int, kind: socket.SocketKind) -> bool:
 
 
 def free_instances(n: int = 1) -> list[int]:
-    """``n`` instance numbers in 10..99 whose HIL, ground, API and Zenoh ports are all free."""
-    candidates = list(range(10, 100))
+    """``n`` instance numbers in 10..MAX_INSTANCE whose HIL, ground, API and Zenoh ports are all free."""
+    candidates = list(range(10, MAX_INSTANCE + 1))
     random.shuffle(candidates)
     out: list[int] = []
     for i in candidates:
-        if (all(_port_free(p, socket.SOCK_DGRAM) for p in (4560 + i, 18570 + i, 14540 + i))
-                and _port_free(7450 + i, socket.SOCK_STREAM)):
+        if (all(_port_free(p, socket.SOCK_DGRAM) for p in (hil_port(i), ground_port(i), api_port(i)))
+                and _port_free(zenoh_port(i), socket.SOCK_STREAM)):
             out.append(i)
             if len(out) == n:
                 return out

@@ -17,6 +17,7 @@ from gcs_tools.client.connection import connect
 from gcs_tools.client.mission_client import MissionClient
 from gcs_tools.client.plan_files import load_mission_file
 from gcs_tools.commands.vehicle_cli import command_long
+from marscoax_base.wire import ground_port
 from tests.integration.harness import free_instances, processes
 
 pytestmark = pytest.mark.slow
@@ -57,7 +58,7 @@ def test_ground_link_loss_holds_then_lands_and_does_not_resume(tmp_path):
     with processes(tmp_path) as procs:
         procs.start("sitl", ["-m", "sitl", "--instance", str(inst), "--realtime", "--speed", "4"])
         procs.start("autopilot", ["-m", "autopilot", "--instance", str(inst), "--no-zenoh"])
-        conn = connect(f"udpout:127.0.0.1:{18570 + inst}", 15.0)
+        conn = connect(f"udpout:127.0.0.1:{ground_port(inst)}", 15.0)
         assert _set_param(conn, "FS_GCS_TIMEOUT", 1.0) == pytest.approx(1.0)
         # a bad value is refused: the vehicle answers with the value it keeps
         assert _set_param(conn, "FS_GCS_TIMEOUT", -5.0) == pytest.approx(1.0)
@@ -83,7 +84,7 @@ def test_every_command_gets_exactly_one_ack(tmp_path):
     with processes(tmp_path) as procs:
         procs.start("sitl", ["-m", "sitl", "--instance", str(inst)])
         procs.start("autopilot", ["-m", "autopilot", "--instance", str(inst), "--no-zenoh"])
-        conn = connect(f"udpout:127.0.0.1:{18570 + inst}", 15.0)
+        conn = connect(f"udpout:127.0.0.1:{ground_port(inst)}", 15.0)
         time.sleep(1.5)
         sent = [(400, (1.0,)), (400, (0.0,)), (21, ()), (31000, ()), (512, (242.0,)), (410, ()),
                 (511, (30.0, 200000.0)), (300, ())]
@@ -116,7 +117,7 @@ def test_kill9_of_the_ground_tool_mid_flight_triggers_the_failsafe(tmp_path):
     with processes(tmp_path) as procs:
         procs.start("sitl", ["-m", "sitl", "--instance", str(inst), "--realtime", "--speed", "4"])
         procs.start("autopilot", ["-m", "autopilot", "--instance", str(inst), "--no-zenoh"])
-        conn = connect(f"udpout:127.0.0.1:{18570 + inst}", 15.0)
+        conn = connect(f"udpout:127.0.0.1:{ground_port(inst)}", 15.0)
         assert _set_param(conn, "FS_GCS_TIMEOUT", 1.0) == pytest.approx(1.0)
         conn.close()
         fly = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "fly", "--instance", str(inst),

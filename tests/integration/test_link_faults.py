@@ -26,6 +26,7 @@ from pathlib import Path
 
 import pytest
 
+from marscoax_base.wire import hil_port
 from tests.integration.fault_proxy import FaultProfile, FaultProxy
 from tests.integration.harness import free_instances, processes, wait_exit, wait_line
 
@@ -63,7 +64,7 @@ def faulty_flights() -> dict[str, dict]:
             aps = {}
             for (name, prof), inst in zip(PROFILES.items(), insts, strict=True):
                 port = _free_udp_port()
-                proxies[name] = FaultProxy(("127.0.0.1", 4560 + inst), ("127.0.0.1", port), prof).start()
+                proxies[name] = FaultProxy(("127.0.0.1", hil_port(inst)), ("127.0.0.1", port), prof).start()
                 procs.start(f"sitl-{name}", ["-m", "sitl", "--instance", str(inst), "--hil-port", str(port),
                                              "--initial-pos", "3,0,1", "--gust", "paper", "--realtime",
                                              "--speed", "1", "--duration-s", str(FLIGHT_S)])

@@ -18,9 +18,11 @@ from pathlib import Path
 
 import pytest
 
-from autopilot.io.zenoh_bridge import ZenohBridge, decode_frame_batch, decode_record_batch
+from autopilot.io.zenoh_bridge import ZenohBridge
 from autopilot.io.zenoh_config import config_dict, to_zenoh_config
 from gcs_tools.flightlog.flight_log import CONTROLLER_FIELDS
+from marscoax_base.wire import ZENOH_BASE_PORT
+from marscoax_base.zenoh_batch import decode_frame_batch, decode_record_batch
 from tests.integration.test_zenoh_bridge import Collector, free_port
 
 pytestmark = pytest.mark.slow
@@ -210,7 +212,7 @@ def test_replay_delivers_same_samples_in_order(logged) -> None:
     gcs.bind(("127.0.0.1", 0))
     gcs.settimeout(0.2)
     proc = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "log", "replay", str(path),
-                             "--speed", "2", "--instance", str(port - 7450),
+                             "--speed", "2", "--instance", str(port - ZENOH_BASE_PORT),
                              "--mavlink-out", f"udp:127.0.0.1:{gcs.getsockname()[1]}"],
                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     got = Collector()

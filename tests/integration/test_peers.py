@@ -14,6 +14,7 @@ import pytest
 
 from gcs_tools.client.plan_files import load_mission_file
 from marscoax_base.geo import JEZERO_HOME, GeoPoint, geo_to_enu
+from marscoax_base.wire import api_port
 from tests.integration.harness import free_instances, processes, run_mavproxy
 
 pytestmark = pytest.mark.slow
@@ -46,7 +47,7 @@ def test_mavsdk_round_trips_every_mission_and_flies_the_demo_mission():
         _start_stack(procs, inst)
         sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION))
         try:
-            sdk.add_any_connection(f"udpin://0.0.0.0:{14540 + inst}")
+            sdk.add_any_connection(f"udpin://0.0.0.0:{api_port(inst)}")
             system = sdk.first_autopilot(15.0)
             assert system is not None
             raw = MissionRaw(system)
@@ -86,7 +87,7 @@ def test_mavproxy_loads_arms_starts_and_lists_the_mission(tmp_path):
     _home, items = load_mission_file(wp)
     with processes(tmp_path) as procs:
         _start_stack(procs, inst)
-        out = run_mavproxy(f"udpin:127.0.0.1:{14540 + inst}", tmp_path,
+        out = run_mavproxy(f"udpin:127.0.0.1:{api_port(inst)}", tmp_path,
                            [(f"wp load {wp}", 4.0), ("arm throttle", 2.0), ("mode AUTO", 15.0), ("wp list", 4.0)])
         ap_log = procs.log("autopilot")
         assert f"mission accepted: {len(items)} items" in ap_log, out

@@ -15,6 +15,7 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 
 from gcs_tools.client.connection import connect
+from marscoax_base.wire import api_port, ground_port
 from tests.integration.harness import free_instances, processes, run_mavproxy
 
 pytestmark = pytest.mark.slow
@@ -28,7 +29,7 @@ def _stack(procs, inst: int, key: Path, *extra: str) -> None:
 
 
 def _client(inst: int, key: bytes | None):
-    conn = connect(f"udpout:127.0.0.1:{18570 + inst}", 15.0)
+    conn = connect(f"udpout:127.0.0.1:{ground_port(inst)}", 15.0)
     if key is not None:
         conn.setup_signing(key, sign_outgoing=True)
     return conn
@@ -112,7 +113,7 @@ def test_mavproxy_signing_module_interoperates(tmp_path):
     (inst,) = free_instances(1)
     with processes(tmp_path) as procs:
         _stack(procs, inst, key_file)
-        out = run_mavproxy(f"udpin:127.0.0.1:{14540 + inst}", tmp_path,
+        out = run_mavproxy(f"udpin:127.0.0.1:{api_port(inst)}", tmp_path,
                            [("arm throttle", 3.0), (f"signing key {PASSPHRASE}", 3.0), ("arm throttle", 3.0)])
         log = procs.log("autopilot")
         # the unsigned attempt was rejected; after `signing key`, the same command armed the vehicle

@@ -11,15 +11,15 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from pymavlink.dialects.v20 import common as mavlink2
 
-from autopilot.io.zenoh_bridge import (
+from gcs_tools.flightlog.flight_log import CONTROLLER_FIELDS, FlightLogWriter, quat_from_euler, recover
+from marscoax_base.geo import JEZERO_HOME, enu_to_geo, to_e7
+from marscoax_base.zenoh_batch import (
     BatchFormatError,
     decode_frame_batch,
     decode_record_batch,
     encode_frame_batch,
     encode_record_batch,
 )
-from gcs_tools.flightlog.flight_log import CONTROLLER_FIELDS, FlightLogWriter, quat_from_euler, recover
-from marscoax_base.geo import JEZERO_HOME, enu_to_geo, to_e7
 
 
 class FakeClock:

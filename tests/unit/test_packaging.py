@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from marscoax_base.wire import hil_port
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -84,7 +86,7 @@ def test_bind_failure_names_the_port():
     import socket
 
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 4560 + 97))
+    s.bind(("127.0.0.1", hil_port(97)))
     try:
         out = _run("sitl", "--instance", "97")
     finally:

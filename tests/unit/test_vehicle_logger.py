@@ -7,9 +7,9 @@ import io
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from autopilot.io.zenoh_bridge import encode_frame_batch
 from gcs_tools.flightlog.flight_log import FlightLogWriter
 from gcs_tools.flightlog.logger import AckPublisher, VehicleLogger, build_parser
+from marscoax_base.zenoh_batch import encode_frame_batch
 
 MAV = mavlink2.MAVLink(None, 1, 1)
 
