@@ -33,6 +33,8 @@ from autopilot.mavlink.hil_decode import sim_is_lockstep, state_from_odometry  #
 from autopilot.mavlink.signing import GroundSigning  # noqa: E402
 from autopilot.records import Reference, TrackingError, VehicleState  # noqa: E402
 from autopilot.services.supervisor import Supervisor  # noqa: E402
+from marscoax_base.controller_record import CONTROLLER_FIELDS, ControllerRecord, controller_values  # noqa: E402
+from marscoax_base.controller_record import TOPIC as CONTROLLER_TOPIC  # noqa: E402
 from marscoax_base.wire import (  # noqa: E402
     ACTUATOR_ARMED_FLAG,
     ACTUATOR_LOCKSTEP_FLAG,
@@ -46,12 +48,13 @@ GROUND_PERIOD_S = 0.005  # service the ground link at least this often (wall)
 ZENOH_PERIOD_S = 0.05    # live JSON telemetry on Zenoh (wall)
 DEFAULT_PERIOD_S = 0.004  # the sim's default control period (250 Hz), until two frames tell it
 HIL_SPIN_S = 0.0005      # poll the HIL socket this long before sleeping (lockstep answers come fast)
-# Layout of the 'controller' record (MCAP /controller): the state and reference the
-# controller used at this step, the step length counted into the IAE (0 when the step
-# is not part of the scored flight), then ControllerRecord.FIELDS.
-STATE_REF_FIELDS = ("x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",
-                    "phi_rad", "theta_rad", "psi_rad",
-                    "ref_x_m", "ref_y_m", "ref_z_m", "ref_psi_rad", "iae_dt_s")
+
+
+def controller_sample(state: VehicleState, ref: Reference, iae_dt_s: float, rec: ControllerRecord
+                      ) -> tuple[float, ...]:
+    """The values of the record published each control step (``CONTROLLER_FIELDS`` order)."""
+    return controller_values(state.pos_enu_m, state.vel_enu_mps, state.euler_rad,
+                             (ref.x_m[0], ref.y_m[0], ref.z_m[0], ref.psi_rad[0]), iae_dt_s, rec)
 
 
 @dataclass(slots=True)
@@ -141,9 +144,8 @@ class Autopilot:
         self._last_sim_hb = 0.0
         self._next_ground = 0.0
         if self.bridge is not None:
-            from autopilot.control.controller import ControllerRecord
 
-            self.bridge.declare_record("controller", STATE_REF_FIELDS + ControllerRecord.FIELDS)
+            self.bridge.declare_record(CONTROLLER_TOPIC, CONTROLLER_FIELDS)
 
     # ------------------------------------------------------------------ status
     @property
@@ -302,10 +304,7 @@ class Autopilot:
         if rec.fault:
             st.faults += 1
         if self.bridge is not None:
-            self.bridge.record("controller", self.t_us,
-                               state.pos_enu_m + state.vel_enu_mps + state.euler_rad
-                               + (ref.x_m[0], ref.y_m[0], ref.z_m[0], ref.psi_rad[0], dt_s if scored else 0.0)
-                               + rec.as_tuple())
+            self.bridge.record(CONTROLLER_TOPIC, self.t_us, controller_sample(state, ref, dt_s if scored else 0.0, rec))
 
     def on_sim_restart(self, t_us: int) -> None:
         self.stats.sim_restarts += 1

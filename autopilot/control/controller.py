@@ -13,16 +13,14 @@ after saturation (anti-windup: the observer never sees a command the plant did n
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass, fields, replace
-from operator import attrgetter
-from typing import Any, ClassVar
+from dataclasses import dataclass, replace
 
 from autopilot.control import feso as fe
 from autopilot.control.backstepping import AltitudeLaw, YawLaw, altitude_tau, position_gains, position_v, yaw_u4
 from autopilot.control.flatness import a_xy_accel, a_xy_rate, attitude_from_flat, invert_accel
 from autopilot.records import Reference, VehicleState
 from marscoax_base.airframe import AirframeParams
+from marscoax_base.controller_record import ControllerRecord
 
 TAU_DERIVS = ("lumped", "numeric", "extension")
 CHAIN_SOURCES = ("feso", "truth")
@@ -135,68 +133,6 @@ TUNED_OMEGA_RADPS = 10.0
 TUNED_FRAC_RATIO = 0.01  # l_i2 / l_i1 of the 'tuned' preset
 PRESETS = ("paper", "paper_h1", "tuned")
 
-
-@dataclass(slots=True)
-class ControllerRecord:
-    """Controller internals of one step (MCAP topic ``controller``). Units: SI; angles rad."""
-
-    t_s: float = 0.0
-    fault: float = 0.0
-    fault_code: float = 0.0
-    sat_u1: float = 0.0
-    sat_u2: float = 0.0
-    sat_u3: float = 0.0
-    sat_u4: float = 0.0
-    sat_tilt: float = 0.0
-    px1_hat: float = 0.0
-    px2_hat: float = 0.0
-    px3_hat: float = 0.0
-    px4_hat: float = 0.0
-    px5_hat: float = 0.0
-    py1_hat: float = 0.0
-    py2_hat: float = 0.0
-    py3_hat: float = 0.0
-    py4_hat: float = 0.0
-    py5_hat: float = 0.0
-    z1_hat: float = 0.0
-    z2_hat: float = 0.0
-    z3_hat: float = 0.0
-    e_x1: float = 0.0
-    s_x: float = 0.0
-    e_y1: float = 0.0
-    s_y: float = 0.0
-    e_z1: float = 0.0
-    s_z: float = 0.0
-    e_psi1: float = 0.0
-    s_psi: float = 0.0
-    v_x: float = 0.0
-    v_y: float = 0.0
-    tau_1: float = 0.0
-    tau_2: float = 0.0
-    tau_z: float = 0.0
-    tau_z_dot: float = 0.0
-    tau_z_ddot: float = 0.0
-    thrust_T_mps2: float = 0.0
-    phi_des_rad: float = 0.0
-    theta_des_rad: float = 0.0
-    u1: float = 0.0
-    u2: float = 0.0
-    u3: float = 0.0
-    u4: float = 0.0
-
-    FIELDS: ClassVar[tuple[str, ...]] = ()
-    _GETTER: ClassVar[Callable[[Any], tuple[float, ...]]]
-
-    def as_tuple(self) -> tuple[float, ...]:
-        """All fields in ``FIELDS`` order."""
-        return ControllerRecord._GETTER(self)
-
-    def as_dict(self) -> dict[str, float]:
-        return {n: float(getattr(self, n)) for n in self.FIELDS}
-
-
-ControllerRecord.FIELDS = tuple(f.name for f in fields(ControllerRecord))
-ControllerRecord._GETTER = attrgetter(*ControllerRecord.FIELDS)
 
 # fault_code values (bit flags)
 FAULT_NONFINITE_STATE = 1

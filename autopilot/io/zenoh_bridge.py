@@ -15,7 +15,7 @@ Hot path (called from the control loop):
 * ``record(topic, t_us, values)`` - a fixed-layout float record declared once with
   ``declare_record(topic, field_names)`` (e.g. 'controller' at the control rate, holding the
   reference and the state the controller used so the IAE of (H.4) can be recomputed from a log;
-  ``gcs_tools.flightlog.log_tools`` expects the names of ``gcs_tools.flightlog.flight_log.CONTROLLER_FIELDS``).
+  its layout is ``marscoax_base.controller_record.CONTROLLER_FIELDS``, the names the log tools read).
 * ``publish(topic, t_us, data)`` - low-rate JSON telemetry (pose, velocity, attitude, mission,
   status at ~10-50 Hz). ``data`` is kept by reference until drained: pass a fresh dict.
 

@@ -12,7 +12,8 @@ Channels (``L`` = hil|gcs, ``D`` = rx|tx as seen by the autopilot):
   (jsonschema generated from pymavlink's field table), plus ``t_us``.
 * ``/<record>`` (e.g. ``/controller``) - one fixed-layout record per message as JSON
   ``{"t_us", "timestamp", <field>: value...}``, schema ``marscoax.<record>``; the field order is
-  in the channel metadata ``fields``. ``CONTROLLER_FIELDS`` is the layout the log tools expect.
+  in the channel metadata ``fields``. The autopilot's ``/controller`` layout is
+  ``marscoax_base.controller_record.CONTROLLER_FIELDS`` (the one the log tools read).
 * ``/truth`` - the sim's truth decoded from HIL_STATE_QUATERNION (hil rx), converted to ENU/FLU
   (design §1), schema ``marscoax.truth``.
 * ``/telemetry/<topic>`` - the autopilot's JSON telemetry exactly as received.
@@ -44,21 +45,13 @@ from typing import IO, Any
 
 from mcap.writer import CompressionType, Writer
 
+from marscoax_base.controller_record import EULER_FIELDS, POSITION_FIELDS, REFERENCE_FIELDS
+from marscoax_base.controller_record import TOPIC as CONTROLLER_TOPIC
 from marscoax_base.geo import JEZERO_HOME, GeoPoint, geo_to_enu
 from marscoax_base.json_safe import dumps as _dumps
 from marscoax_base.json_safe import finite as _finite
 from marscoax_base.json_safe import sanitized_dumps as _sanitized_dumps
 from marscoax_base.json_safe import strict_dumps as _strict_dumps
-
-CONTROLLER_FIELDS: tuple[str, ...] = (
-    "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",
-    "phi_rad", "theta_rad", "psi_rad",
-    "ref_x_m", "ref_y_m", "ref_z_m", "ref_psi_rad",
-    "u1_mps2", "u2_radps2", "u3_radps2", "u4_radps2",
-    "dhat_x_mps2", "dhat_y_mps2", "dhat_z_mps2",
-)
-"""Recommended 'controller' record layout. The log tools need x/y/z_m, ref_x/y/z_m, phi/theta/
-psi_rad; u1..u4, dhat_* and optional true disturbances d_x/y/z_mps2 are used when present."""
 
 _TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
 _VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
@@ -222,7 +215,7 @@ class FlightLogWriter:
             return _sanitized_dumps(body)
 
     def write_record(self, topic: str, t_us: int, fields: Sequence[str], values: Sequence[float]) -> None:
-        """One fixed-layout record on ``/<topic>``; 'controller' also feeds /pose, /tf, paths."""
+        """One fixed-layout record on ``/<topic>``; the controller record also feeds /pose, /tf, paths."""
         chan = f"/{topic}"
         cid = self._channels.get(chan)
         if cid is None:
@@ -233,19 +226,19 @@ class FlightLogWriter:
         body: dict[str, Any] = {"t_us": int(t_us), "timestamp": foxglove_time(int(t_us))}
         body.update(zip(fields, values, strict=True))
         self._write(cid, chan, t_us, _dumps(body))
-        if topic == "controller":
+        if topic == CONTROLLER_TOPIC:
             self._derive_from_controller(int(t_us), body)
 
     def _derive_from_controller(self, t_us: int, rec: dict[str, Any]) -> None:
-        if all(k in rec for k in ("x_m", "y_m", "z_m")) and t_us - self._last_pose_us >= self._pose_period_us:
+        if all(k in rec for k in POSITION_FIELDS) and t_us - self._last_pose_us >= self._pose_period_us:
             self._last_pose_us = t_us
-            euler = tuple(rec.get(k, 0.0) for k in ("phi_rad", "theta_rad", "psi_rad"))
-            self.write_pose(t_us, (rec["x_m"], rec["y_m"], rec["z_m"]), euler)
-        if all(k in rec for k in ("ref_x_m", "ref_y_m", "ref_z_m")):
+            euler = tuple(rec.get(k, 0.0) for k in EULER_FIELDS)
+            self.write_pose(t_us, tuple(rec[k] for k in POSITION_FIELDS), euler)
+        if all(k in rec for k in REFERENCE_FIELDS[:3]):
             if t_us - self._last_trail_us >= 500_000:
                 self._last_trail_us = t_us
-                self._trail.append(_pose((rec["ref_x_m"], rec["ref_y_m"], rec["ref_z_m"]),
-                                         (0.0, 0.0, rec.get("ref_psi_rad", 0.0))))
+                self._trail.append(_pose(tuple(rec[k] for k in REFERENCE_FIELDS[:3]),
+                                         (0.0, 0.0, rec.get(REFERENCE_FIELDS[3], 0.0))))
             if t_us - self._last_trail_sent_us >= 2_000_000:
                 self._last_trail_sent_us = t_us
                 self._write_poses("/reference_path", t_us, list(self._trail))

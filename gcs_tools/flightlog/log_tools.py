@@ -24,10 +24,22 @@ import json
 import math
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 from autopilot.io.zenoh_config import add_zenoh_args
+from marscoax_base.controller_record import (
+    DISTURBANCE_ESTIMATE_FIELDS,
+    EULER_FIELDS,
+    INPUT_FIELDS,
+    POSITION_FIELDS,
+    REFERENCE_FIELDS,
+)
+from marscoax_base.controller_record import TOPIC as CONTROLLER_TOPIC
+
+CONTROLLER_CHANNEL = f"/{CONTROLLER_TOPIC}"
+# y-axis labels of the disturbance figure, one per DISTURBANCE_ESTIMATE_FIELDS entry
+DISTURBANCE_LABELS = ("p5_x (x lumped) [m/s^4]", "p5_y (y lumped) [m/s^4]", "w_z = z3 [m/s^2]")
 
 
 def configure_log(parser: argparse.ArgumentParser) -> None:
@@ -86,7 +98,7 @@ def controller_series(path: str) -> dict[str, list[float]]:
     """Columns of the ``/controller`` records: ``t_us`` and every declared field."""
     cols: dict[str, list[float]] = {}
     with open(path, "rb") as f:
-        msgs = _open_reader(f).iter_messages(topics=["/controller"], log_time_order=True)
+        msgs = _open_reader(f).iter_messages(topics=[CONTROLLER_CHANNEL], log_time_order=True)
         for _s, channel, message in msgs:
             body = json.loads(message.data)
             declared = channel.metadata.get("fields")
@@ -105,8 +117,8 @@ def iae_from_series(cols: dict[str, list[float]]) -> dict[str, float]:
     scored = cols.get("iae_dt_s")  # the autopilot's own weights: the step it counted, 0 if unscored
     if scored is not None or len(t) >= 2:
         dts = scored if scored is not None else [t[1] - t[0]] + [t[k] - t[k - 1] for k in range(1, len(t))]
-        for axis in "xyz":
-            ref, pos = cols.get(f"ref_{axis}_m"), cols.get(f"{axis}_m")
+        for axis, ref_name, pos_name in zip("xyz", REFERENCE_FIELDS, POSITION_FIELDS, strict=False):
+            ref, pos = cols.get(ref_name), cols.get(pos_name)
             if ref is None or pos is None:
                 out[f"iae_{axis}_m_s"] = math.nan
                 continue
@@ -135,7 +147,7 @@ def summarize(path: str) -> dict[str, Any]:
     cols = controller_series(path)
     iae = iae_from_series(cols)
     max_tilt = 0.0
-    for phi, theta in zip(cols.get("phi_rad", []), cols.get("theta_rad", []), strict=True):
+    for phi, theta in zip(cols.get(EULER_FIELDS[0], []), cols.get(EULER_FIELDS[1], []), strict=True):
         c = max(-1.0, min(1.0, math.cos(phi) * math.cos(theta)))
         max_tilt = max(max_tilt, math.degrees(math.acos(c)))
     logger = meta.get("logger", {})
@@ -183,30 +195,32 @@ def _run_summary(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_plot(args: argparse.Namespace) -> int:
+def plot_arrays(cols: dict[str, list[float]]) -> dict[str, Any]:
+    """The arrays ``log plot`` hands to ``plots.plot_flight`` from the ``/controller`` columns
+    (``marscoax_base.controller_record`` layout); a group the log lacks is None (zeros for the
+    attitude), so a partial log still plots."""
     import numpy as np
 
+    def stack(names: Sequence[str]) -> Any:
+        if not all(n in cols for n in names):
+            return None
+        return np.column_stack([cols[n] for n in names])
+
+    euler = stack(EULER_FIELDS)
+    return {"t_s": np.asarray(cols["t_us"]) / 1e6, "pos_enu_m": stack(POSITION_FIELDS),
+            "ref_enu_m": stack(REFERENCE_FIELDS[:3]),
+            "euler_rad": euler if euler is not None else np.zeros((len(cols["t_us"]), 3)),
+            "u": stack(INPUT_FIELDS), "dist_est": stack(DISTURBANCE_ESTIMATE_FIELDS)}
+
+
+def _run_plot(args: argparse.Namespace) -> int:
     from gcs_tools.flightlog.plots import plot_flight
 
     cols = controller_series(args.log)
     if not cols:
         print("marscoax log plot: no /controller records in the log", file=sys.stderr)
         return 2
-
-    def stack(names: tuple[str, ...]) -> Any:
-        if not all(n in cols for n in names):
-            return None
-        return np.column_stack([cols[n] for n in names])
-
-    zeros3 = np.zeros((len(cols["t_us"]), 3))
-    paths = plot_flight(
-        args.out, np.asarray(cols["t_us"]) / 1e6, stack(("x_m", "y_m", "z_m")),
-        stack(("ref_x_m", "ref_y_m", "ref_z_m")),
-        stack(("phi_rad", "theta_rad", "psi_rad")) if "phi_rad" in cols else zeros3,
-        stack(("u1_mps2", "u2_radps2", "u3_radps2", "u4_radps2")) if "u1_mps2" in cols
-        else stack(("u1", "u2", "u3", "u4")),
-        dist_true=stack(("d_x_mps2", "d_y_mps2", "d_z_mps2")),
-        dist_est=stack(("dhat_x_mps2", "dhat_y_mps2", "dhat_z_mps2")), prefix=args.prefix)
+    paths = plot_flight(args.out, **plot_arrays(cols), dist_labels=DISTURBANCE_LABELS, prefix=args.prefix)
     for p in paths:
         print(p)
     return 0

@@ -49,7 +49,7 @@ def _arr(a: Any, cols: int | None = None) -> np.ndarray:
 
 def plot_flight(out_dir: str | Path, t_s: Sequence[float] | np.ndarray, pos_enu_m: Any, ref_enu_m: Any,
                 euler_rad: Any, u: Any, dist_true: Any = None, dist_est: Any = None,
-                prefix: str = "") -> list[Path]:
+                dist_labels: Sequence[str] | None = None, prefix: str = "") -> list[Path]:
     """Write the flight figures; returns the PNG paths in the order written.
 
     Parameters
@@ -61,6 +61,7 @@ def plot_flight(out_dir: str | Path, t_s: Sequence[float] | np.ndarray, pos_enu_
     u : (N, 4) u1 (m/s^2), u2..u4 (rad/s^2).
     dist_true, dist_est : optional (N, k) disturbance truth / estimate (same columns,
         e.g. the lumped w_x, w_y, w_z in m/s^2); a figure is added if either is given.
+    dist_labels : y-axis label per disturbance column (default ``w_x [m/s^2]``, ...).
     prefix : file-name prefix, e.g. ``"h3_"``.
     """
     out = Path(out_dir)
@@ -134,7 +135,7 @@ def plot_flight(out_dir: str | Path, t_s: Sequence[float] | np.ndarray, pos_enu_
                 a.plot(t, _arr(dist_true).reshape(len(t), -1)[:, i], "r--", lw=1.2, label="true")
             if dist_est is not None:
                 a.plot(t, _arr(dist_est).reshape(len(t), -1)[:, i], "b-", lw=0.8, label="estimate")
-            a.set_ylabel(f"w_{AXES[i] if i < 3 else i} [m/s^2]")
+            a.set_ylabel(dist_labels[i] if dist_labels else f"w_{AXES[i] if i < 3 else i} [m/s^2]")
             a.legend(loc="best", fontsize=8)
             a.grid(alpha=0.3)
         axs[k - 1][0].set_xlabel("t [s]")

@@ -29,9 +29,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from autopilot.control.controller import ControllerConfig, ControllerRecord, FlatnessController
+from autopilot.control.controller import ControllerConfig, FlatnessController
 from autopilot.records import Reference, TrackingError, Vec3, VehicleState
 from marscoax_base.airframe import AirframeParams
+from marscoax_base.controller_record import ControllerRecord
 from sitl.gusts import SinusoidalGust
 from sitl.plant import Gust, hover_state
 from sitl.simulator import advance

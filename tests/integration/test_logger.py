@@ -20,7 +20,7 @@ import pytest
 
 from autopilot.io.zenoh_bridge import ZenohBridge
 from autopilot.io.zenoh_config import config_dict, to_zenoh_config
-from gcs_tools.flightlog.flight_log import CONTROLLER_FIELDS
+from marscoax_base.controller_record import CONTROLLER_FIELDS
 from marscoax_base.wire import ZENOH_BASE_PORT
 from marscoax_base.zenoh_batch import decode_frame_batch, decode_record_batch
 from tests.integration.test_zenoh_bridge import Collector, free_port
@@ -35,7 +35,7 @@ def controller_values(k: int) -> tuple[float, ...]:
     v.update(x_m=3 * math.cos(0.4 * t), y_m=3 * math.sin(0.4 * t), z_m=1.0 + 0.01 * math.sin(t),
              ref_x_m=3 * math.cos(0.4 * t) + 0.02 * math.sin(3 * t), ref_y_m=3 * math.sin(0.4 * t) - 0.01,
              ref_z_m=1.0, phi_rad=0.05 * math.sin(t), theta_rad=0.08 * math.cos(2 * t), psi_rad=0.1,
-             u1_mps2=3.71, dhat_x_mps2=0.1 * t)
+             u1=3.71, px5_hat=0.1 * t, iae_dt_s=0.01)  # every step scored, as in a paper flight
     return tuple(v[f] for f in CONTROLLER_FIELDS)
 
 

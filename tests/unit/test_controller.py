@@ -14,10 +14,10 @@ from autopilot.control.controller import (
     FAULT_THRUST_NONPOSITIVE,
     FAULT_TILT_90,
     ControllerConfig,
-    ControllerRecord,
     FlatnessController,
 )
 from autopilot.records import Reference, VehicleState
+from marscoax_base.controller_record import ControllerRecord
 
 HOVER = VehicleState(0.0, (3.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 HOLD = Reference.hold(0.0, (3.0, 0.0, 1.0))

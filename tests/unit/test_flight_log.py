@@ -11,7 +11,8 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from pymavlink.dialects.v20 import common as mavlink2
 
-from gcs_tools.flightlog.flight_log import CONTROLLER_FIELDS, FlightLogWriter, quat_from_euler, recover
+from gcs_tools.flightlog.flight_log import FlightLogWriter, quat_from_euler, recover
+from marscoax_base.controller_record import CONTROLLER_FIELDS
 from marscoax_base.geo import JEZERO_HOME, enu_to_geo, to_e7
 from marscoax_base.zenoh_batch import (
     BatchFormatError,
