@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from marscoax_base.numeric import clamp_i32
+
 MARS_MEAN_RADIUS_M = 3_389_500.0
 
 
@@ -42,12 +44,6 @@ def enu_to_geo(pos_enu_m: tuple[float, float, float], home: GeoPoint = JEZERO_HO
     return GeoPoint(lat_deg, lon_deg, home.alt_m + up_m)
 
 
-INT32_MAX = 2**31 - 1
-
-
 def to_e7(deg: float) -> int:
     """Degrees to MAVLink's scaled int (degE7), clamped to int32 (NaN -> 0)."""
-    v = deg * 1e7
-    if not math.isfinite(v):
-        return 0 if math.isnan(v) else (INT32_MAX if v > 0 else -INT32_MAX)
-    return int(max(-INT32_MAX, min(INT32_MAX, round(v))))
+    return clamp_i32(deg * 1e7)

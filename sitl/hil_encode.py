@@ -4,7 +4,10 @@ Conventions (design §1): pos_ned = (y, x, -z); roll_ned = phi, pitch_ned = -the
 yaw_ned = wrap(pi/2 - psi); body rates p_frd = p, q_frd = -q, r_frd = -r, where (p, q, r)
 are the FLU body rates obtained from the Euler-angle rates of (A1) by the ZYX kinematics.
 The autopilot's decoder (autopilot/mavlink/hil_decode.py) is written independently; the contract
-test checks that the two invert each other.
+test checks that the two invert each other. That is why this module keeps its own wrap, Euler,
+quaternion and body-rate conversions instead of marscoax_base.frames (which everything else
+uses): one shared definition would make the contract test check a function against itself.
+Integer clamps are not conventions and come from marscoax_base.numeric.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ from __future__ import annotations
 import math
 
 from marscoax_base.geo import GeoPoint, enu_to_geo, to_e7
+from marscoax_base.numeric import UINT16_MAX, clamp_i16, clamp_i32
 
 Quat = tuple[float, float, float, float]
 
@@ -87,28 +91,18 @@ def hil_state_quaternion_fields(state: list[float], accel_enu_mps2: tuple[float,
     p, qr, r = body_rates_flu(phi, theta, dphi, dtheta, dpsi)
     geo = enu_to_geo((x, y, z), home)
     speed = 100.0 * math.sqrt(vx * vx + vy * vy + vz * vz)
-    speed_cmps = int(min(65535, round(speed))) if math.isfinite(speed) else 65535
+    speed_cmps = int(min(UINT16_MAX, round(speed))) if math.isfinite(speed) else UINT16_MAX
     ax, ay, az = accel_enu_mps2
     return {
         "time_usec": time_usec,
         "attitude_quaternion": list(q),
         "rollspeed": p, "pitchspeed": -qr, "yawspeed": -r,
         "lat": to_e7(geo.lat_deg), "lon": to_e7(geo.lon_deg), "alt": clamp_i32(geo.alt_m * 1000.0),
-        "vx": _i16(100.0 * vy), "vy": _i16(100.0 * vx), "vz": _i16(-100.0 * vz),
+        "vx": clamp_i16(100.0 * vy), "vy": clamp_i16(100.0 * vx), "vz": clamp_i16(-100.0 * vz),
         "ind_airspeed": speed_cmps, "true_airspeed": speed_cmps,
         # mG, NED, coordinate acceleration (documented: not specific force)
-        "xacc": _i16(ay / 9.80665 * 1000.0), "yacc": _i16(ax / 9.80665 * 1000.0),
-        "zacc": _i16(-az / 9.80665 * 1000.0),
+        "xacc": clamp_i16(ay / 9.80665 * 1000.0), "yacc": clamp_i16(ax / 9.80665 * 1000.0),
+        "zacc": clamp_i16(-az / 9.80665 * 1000.0),
     }
 
 
-def _i16(v: float) -> int:
-    if not math.isfinite(v):
-        return 0 if math.isnan(v) else (32767 if v > 0 else -32768)
-    return int(max(-32768, min(32767, round(v))))
-
-
-def clamp_i32(v: float) -> int:
-    if not math.isfinite(v):
-        return 0 if math.isnan(v) else (2**31 - 1 if v > 0 else -(2**31 - 1))
-    return int(max(-(2**31 - 1), min(2**31 - 1, round(v))))

@@ -19,7 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from marscoax_base.geo import GeoPoint, enu_to_geo, to_e7
-from sitl.hil_encode import body_rates_flu, clamp_i32
+from marscoax_base.numeric import clamp_i16, clamp_i32
+from sitl.hil_encode import body_rates_flu
 
 # HIL_SENSOR fields_updated bits: acc(0-2), gyro(3-5), mag(6-8), abs_p(9), diff_p(10), p_alt(11), temp(12)
 FIELDS_ALL = 0x1FFF
@@ -101,13 +102,9 @@ def hil_gps_fields(state: list[float], time_usec: int, home: GeoPoint, params: S
         "lat": to_e7(geo.lat_deg), "lon": to_e7(geo.lon_deg), "alt": clamp_i32(geo.alt_m * 1000.0),
         "eph": 30, "epv": 50,
         "vel": int(min(65534, round(ground_speed * 100.0))) if math.isfinite(ground_speed) else 65534,
-        "vn": _i16(vn * 100.0), "ve": _i16(ve * 100.0), "vd": _i16(vd * 100.0),
+        "vn": clamp_i16(vn * 100.0), "ve": clamp_i16(ve * 100.0), "vd": clamp_i16(vd * 100.0),
         "cog": cog_cdeg if ground_speed > 0.05 else 65535,
         "satellites_visible": 255, "id": 0, "yaw": 0,
     }
 
 
-def _i16(v: float) -> int:
-    if not math.isfinite(v):
-        return 0 if math.isnan(v) else (32767 if v > 0 else -32768)
-    return int(max(-32768, min(32767, round(v))))

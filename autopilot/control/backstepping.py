@@ -7,9 +7,9 @@ sliding variable, [x]^g = |x|^g sign(x). Pure floats.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from math import pi, remainder
 
 from autopilot.control.feso import sig
+from marscoax_base.frames import wrap_pi
 
 
 def _shift(m: list[float]) -> list[float]:
@@ -104,11 +104,11 @@ def yaw_u4(law: YawLaw, ref: tuple[float, float, float], psi: float, psi_d: floa
            k_psi_model: float) -> tuple[float, float, float]:
     """(F1): u4 = (1 - c1^2) e1 + (c1 + c2) e2 + k_s [e2]^gamma - k_psi psi' + psi_r''.
 
-    e1 = psi_r - psi (wrapped to (-pi, pi]), e2 = c1 e1 + psi_r' - psi'. ``k_psi_model`` is
+    e1 = psi_r - psi (wrapped to [-pi, pi), marscoax_base.frames), e2 = c1 e1 + psi_r' - psi'. ``k_psi_model`` is
     the model's yaw damping of (A1) (with its sign), not a gain. Returns (u4, e1, s_psi).
     """
     c1 = law.c_psi1
-    e1 = remainder(ref[0] - psi, 2.0 * pi)
+    e1 = wrap_pi(ref[0] - psi)
     e2 = c1 * e1 + ref[1] - psi_d
     u4 = ((1.0 - c1 * c1) * e1 + (c1 + law.c_psi2) * e2 + law.k_s_psi * sig(e2, law.gamma_psi)
           - k_psi_model * psi_d + ref[2])

@@ -31,6 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from marscoax_base.frames import wrap_pi
+
 State5 = tuple[float, float, float, float, float]
 Sample = tuple[State5, State5, State5]
 
@@ -479,7 +481,7 @@ class Heading:
             (brake,), t_b = _fit_duration(lambda d: (_brake_poly(cur, d),), t_b, ratio)
             pieces.append((t, brake))
             start, t = brake.eval(t_b)[0], t + t_b
-        delta = (psi_rad - start + math.pi) % (2.0 * math.pi) - math.pi
+        delta = wrap_pi(psi_rad - start)
         if abs(delta) > 1e-9:
             dur = rest_to_rest_duration(delta, lim)
             pieces.append((t, to_rest_poly((start, 0.0, 0.0, 0.0), start + delta, dur)))

@@ -2,7 +2,9 @@
 
 The inverse of the sim's encoder, written independently (design §1): ENU = (y_ned, x_ned, -z_ned),
 phi = roll, theta = -pitch, psi = wrap(pi/2 - yaw); FLU body rates (p, -q_frd, -r_frd) are
-turned into Euler-angle rates with the ZYX kinematic matrix.
+turned into Euler-angle rates with the ZYX kinematic matrix. The conversions here are kept apart
+from marscoax_base.frames on purpose (the contract test checks this decoder against the sim's
+independent encoder; a shared definition would check a function against itself).
 """
 
 from __future__ import annotations

@@ -61,11 +61,10 @@ from autopilot.guidance.mission import (
 )
 from autopilot.records import MissionItem
 from marscoax_base.geo import GeoPoint
+from marscoax_base.numeric import INT32_MAX, UINT16_MAX
 
 MISSION = mavlink2.MAV_MISSION_TYPE_MISSION
 MISSION_TYPE_ALL = mavlink2.MAV_MISSION_TYPE_ALL
-UINT16_MAX = 65535
-INT32_MAX = 2**31 - 1
 STATUSTEXT_LEN = 50
 
 

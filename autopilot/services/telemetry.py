@@ -8,9 +8,9 @@ from a `VehicleStatus` (design §1 frames, §3 wire). Pure: no sockets, no clock
   LOCAL_POSITION_NED, GLOBAL_POSITION_INT, VFR_HUD, MISSION_CURRENT, HOME_POSITION,
   AUTOPILOT_VERSION, MISSION_ITEM_REACHED, MESSAGE_INTERVAL and (chunked) STATUSTEXT.
 
-ENU -> NED happens here and only here on the ground side (design §1): pos_ned = (y, x, -z),
-vel likewise; roll = phi, pitch = -theta, yaw = wrap(pi/2 - psi); body rates: the A1 Euler
-rates go through the ZYX kinematic matrix to FLU (p, q, r), then FRD = (p, -q, -r).
+ENU -> NED happens here and only here on the ground side, with the conventions of
+marscoax_base.frames (design §1): pos_ned = (y, x, -z), vel likewise; roll = phi, pitch = -theta,
+yaw = wrap(pi/2 - psi); body rates: the A1 Euler rates through the ZYX kinematics to FLU, then FRD.
 """
 
 from __future__ import annotations
@@ -24,7 +24,9 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from autopilot.services.vehicle_status import FlightMode, VehicleStatus, prearm_failure  # noqa: E402
+from marscoax_base.frames import body_rates_flu, enu_to_ned, euler_ned_from_enu, flu_to_frd  # noqa: E402
 from marscoax_base.geo import enu_to_geo, geo_to_enu, to_e7  # noqa: E402
+from marscoax_base.numeric import UINT16_MAX, clamp_i16  # noqa: E402
 
 Vec3 = tuple[float, float, float]
 
@@ -66,45 +68,11 @@ DEFAULT_CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                         | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
 
 STATUSTEXT_LEN = 50
-UINT16_MAX = 65535
-
-
-# ------------------------------------------------------------------ frames (design §1)
-def wrap_pi(a: float) -> float:
-    """Angle wrapped to [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def enu_to_ned(v: Vec3) -> Vec3:
-    """(east, north, up) -> (north, east, down)."""
-    return (v[1], v[0], -v[2])
-
-
-def attitude_ned(euler_rad: Vec3) -> Vec3:
-    """A1 (phi, theta, psi) in ENU/FLU -> MAVLink (roll, pitch, yaw) in NED/FRD."""
-    phi, theta, psi = euler_rad
-    return (phi, -theta, wrap_pi(math.pi / 2.0 - psi))
-
-
-def body_rates_frd(euler_rad: Vec3, euler_rate_radps: Vec3) -> Vec3:
-    """A1 Euler-angle rates -> FRD body rates (rad/s): ZYX kinematics to FLU, then (p, -q, -r)."""
-    phi, theta, _ = euler_rad
-    dphi, dtheta, dpsi = euler_rate_radps
-    sphi, cphi = math.sin(phi), math.cos(phi)
-    stheta, ctheta = math.sin(theta), math.cos(theta)
-    p = dphi - stheta * dpsi
-    q = cphi * dtheta + sphi * ctheta * dpsi
-    r = -sphi * dtheta + cphi * ctheta * dpsi
-    return (p, -q, -r)
 
 
 def _heading_deg(psi_rad: float) -> float:
     """Compass heading in [0, 360) degrees of ENU yaw psi (0 = east)."""
     return math.degrees(math.pi / 2.0 - psi_rad) % 360.0
-
-
-def _i16(x: float) -> int:
-    return max(-32768, min(32767, int(round(x))))
 
 
 # ------------------------------------------------------------------ scheduling
@@ -262,8 +230,8 @@ class TelemetryEncoder:
         return max(0, int(round(s.state.t_s * 1e3))) & 0xFFFFFFFF
 
     def attitude(self, s: VehicleStatus) -> Any:
-        roll, pitch, yaw = attitude_ned(s.state.euler_rad)
-        p, q, r = body_rates_frd(s.state.euler_rad, s.state.euler_rate_radps)
+        roll, pitch, yaw = euler_ned_from_enu(s.state.euler_rad)
+        p, q, r = flu_to_frd(body_rates_flu(s.state.euler_rad, s.state.euler_rate_radps))
         return self.mav.attitude_encode(self._time_boot_ms(s), roll, pitch, yaw, p, q, r)
 
     def local_position_ned(self, s: VehicleStatus) -> Any:
@@ -281,8 +249,8 @@ class TelemetryEncoder:
         hdg = int(round(_heading_deg(s.state.euler_rad[2]) * 100.0)) % 36000
         return self.mav.global_position_int_encode(
             self._time_boot_ms(s), to_e7(g.lat_deg), to_e7(g.lon_deg), int(round(g.alt_m * 1e3)),
-            int(round((g.alt_m - home_alt) * 1e3)), _i16(vn * 100.0), _i16(ve * 100.0),
-            _i16(vd * 100.0), hdg)
+            int(round((g.alt_m - home_alt) * 1e3)), clamp_i16(vn * 100.0), clamp_i16(ve * 100.0),
+            clamp_i16(vd * 100.0), hdg)
 
     def vfr_hud(self, s: VehicleStatus) -> Any:
         """No air-data sensor exists: airspeed is reported equal to ground speed (no wind model

@@ -36,7 +36,6 @@ the chunk and flushes the file at least every ``flush_period_s``; a kill loses a
 from __future__ import annotations
 
 import json
-import math
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
@@ -47,6 +46,7 @@ from mcap.writer import CompressionType, Writer
 
 from marscoax_base.controller_record import EULER_FIELDS, POSITION_FIELDS, REFERENCE_FIELDS
 from marscoax_base.controller_record import TOPIC as CONTROLLER_TOPIC
+from marscoax_base.frames import euler_enu_from_ned, euler_zyx_from_quat, frd_to_flu, ned_to_enu, quat_from_euler_zyx
 from marscoax_base.geo import JEZERO_HOME, GeoPoint, geo_to_enu
 from marscoax_base.json_safe import dumps as _dumps
 from marscoax_base.json_safe import finite as _finite
@@ -75,12 +75,9 @@ def foxglove_time(t_us: int) -> dict[str, int]:
 
 
 def quat_from_euler(phi: float, theta: float, psi: float) -> dict[str, float]:
-    """Quaternion (x, y, z, w) of R = Rz(psi) Ry(theta) Rx(phi), the rotation of (A1)."""
-    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
-    cp, sp = math.cos(theta / 2), math.sin(theta / 2)
-    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
-    return {"x": sr * cp * cy - cr * sp * sy, "y": cr * sp * cy + sr * cp * sy,
-            "z": cr * cp * sy - sr * sp * cy, "w": cr * cp * cy + sr * sp * sy}
+    """Foxglove quaternion {x, y, z, w} of R = Rz(psi) Ry(theta) Rx(phi), the rotation of (A1)."""
+    w, x, y, z = quat_from_euler_zyx(phi, theta, psi)
+    return {"x": x, "y": y, "z": z, "w": w}
 
 
 def _pose(pos: Sequence[float], euler: Sequence[float] = (0.0, 0.0, 0.0)) -> dict[str, Any]:
@@ -103,19 +100,15 @@ def mavlink_json_schema(msg: Any) -> dict[str, Any]:
 
 def truth_from_hil_state(msg: Any, home: GeoPoint = JEZERO_HOME) -> dict[str, Any]:
     """ENU/FLU truth from HIL_STATE_QUATERNION (NED/FRD on the wire, design §1)."""
-    w, x, y, z = msg.attitude_quaternion
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    psi = math.atan2(math.sin(math.pi / 2 - yaw), math.cos(math.pi / 2 - yaw))
+    euler = euler_enu_from_ned(euler_zyx_from_quat(*msg.attitude_quaternion))
     pos = geo_to_enu(GeoPoint(msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0), home)
     return {
         "t_us": int(msg.time_usec),
         "timestamp": foxglove_time(int(msg.time_usec)),
         "pos_enu_m": list(pos),
-        "vel_enu_mps": [msg.vy / 100.0, msg.vx / 100.0, -msg.vz / 100.0],
-        "euler_rad": [roll, -pitch, psi],
-        "body_rate_flu_radps": [msg.rollspeed, -msg.pitchspeed, -msg.yawspeed],
+        "vel_enu_mps": list(ned_to_enu((msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0))),
+        "euler_rad": list(euler),
+        "body_rate_flu_radps": list(frd_to_flu((msg.rollspeed, msg.pitchspeed, msg.yawspeed))),
     }
 
 

@@ -54,6 +54,7 @@ from autopilot.control.backstepping import position_gains
 from autopilot.control.flatness import a_xy_rate, invert_accel, thrust_to_u1
 from autopilot.records import Reference, VehicleState
 from marscoax_base.airframe import AirframeParams
+from marscoax_base.frames import wrap_pi
 
 
 def matched_bandwidths(c1: float = 0.5, c2: float = 1.0, c3: float = 2.0, k5: float = 5.0,
@@ -197,7 +198,7 @@ class PidFlatController:
 
         # yaw: PID, model damping cancelled (as F1).
         kdp, kpp, kip = cfg.psi_gains()
-        epsi = math.remainder(ref.psi_rad[0] - psi, 2.0 * math.pi)
+        epsi = wrap_pi(ref.psi_rad[0] - psi)
         self._ipsi = _clamp(self._ipsi + epsi * dt_s, cfg.integral_limit_m_s)
         psi_dd = ref.psi_rad[2] + kdp * (ref.psi_rad[1] - psi_d) + kpp * epsi + kip * self._ipsi
         u4 = _clamp(psi_dd - k_psi * psi_d, cfg.u4_max_radps2)
