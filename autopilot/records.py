@@ -49,19 +49,6 @@ class Reference:
                          (z, 0.0, 0.0), (psi_rad, 0.0, 0.0))
 
 
-@dataclass(frozen=True, slots=True)
-class Command:
-    """Physical inputs of (A1): u1 in m/s^2 (thrust per unit mass), u2..u4 in rad/s^2."""
-
-    u1_mps2: float
-    u2_radps2: float
-    u3_radps2: float
-    u4_radps2: float
-
-    def as_tuple(self) -> tuple[float, float, float, float]:
-        return (self.u1_mps2, self.u2_radps2, self.u3_radps2, self.u4_radps2)
-
-
 @dataclass(slots=True)
 class TrackingError:
     """Accumulates IAE = integral of (|e_x| + |e_y| + |e_z|) dt (H.4), rectangle rule

@@ -38,21 +38,6 @@ def position_gains(c1: float, c2: float, c3: float, k5: float
     return (k[0], k[1], k[2], k[3]), (e4[0], e4[1], e4[2], e4[3])
 
 
-@dataclass(frozen=True, slots=True)
-class PositionLaw:
-    """§2.5 for one horizontal axis (Table H2: c1..c3 = 0.5, 1, 2; k5 = 5; k_s = 5; gamma = 0.6)."""
-
-    c1: float = 0.5
-    c2: float = 1.0
-    c3: float = 2.0
-    k5: float = 5.0
-    k_s: float = 5.0
-    gamma: float = 0.6
-
-    def compile(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
-        return position_gains(self.c1, self.c2, self.c3, self.k5)
-
-
 def position_v(ref: tuple[float, float, float, float, float], p1: float, p2: float, p3: float,
                p4: float, p5_hat: float, k_vec: tuple[float, ...], m4: tuple[float, ...],
                k_s: float, gamma: float) -> tuple[float, float]:

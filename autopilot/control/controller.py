@@ -366,7 +366,3 @@ class FlatnessController:
             u1, u2, u3, u4)
         return cmd
 
-
-def with_gains(config: ControllerConfig, **changes: float | str | tuple[float, ...]) -> ControllerConfig:
-    """``dataclasses.replace`` re-exported for callers that tweak a preset."""
-    return replace(config, **changes)  # type: ignore[arg-type]

@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -107,39 +106,6 @@ def characteristic_roots(l_lin: Sequence[float]) -> list[complex]:
 def is_hurwitz(l_lin: Sequence[float]) -> bool:
     """True when every root of s^(n+1) + l_1 s^n + ... has a negative real part."""
     return all(r.real < 0.0 for r in characteristic_roots(l_lin))
-
-
-@dataclass(frozen=True, slots=True)
-class ObserverGains:
-    """A complete observer specification (gains, exponent, kind)."""
-
-    l_lin: tuple[float, ...]
-    l_frac: tuple[float, ...]
-    alpha: float
-    kind: str = "feso"
-    delta: float = 0.01
-
-    def build(self, substeps: int = 1) -> ExtendedStateObserver:
-        return ExtendedStateObserver(self.l_lin, self.l_frac, self.alpha, kind=self.kind,
-                                     delta=self.delta, substeps=substeps)
-
-
-def position_preset(kind: str = "feso", l41_rule: str = "table") -> ObserverGains:
-    """Table H2 position observer; ``l41_rule='h1'`` replaces l_41 = 2500 by the H1 rule's 3125.
-
-    ``kind='leso'`` zeroes l_i2; ``'neso'`` uses l_lin with Han's fal.
-    """
-    l_lin = TABLE_H2_L_LIN if l41_rule == "table" else h1_position_gains(5.0)
-    if l41_rule not in ("table", "h1"):
-        raise ValueError(f"l41_rule must be 'table' or 'h1', not {l41_rule!r}")
-    l_frac = TABLE_H2_L_FRAC if kind == "feso" else (0.0,) * 5
-    return ObserverGains(tuple(l_lin), l_frac, TABLE_H2_ALPHA, kind)
-
-
-def altitude_preset(kind: str = "feso") -> ObserverGains:
-    """Table H3 altitude observer (E2)."""
-    l_frac = TABLE_H3_L_FRAC if kind == "feso" else (0.0,) * 3
-    return ObserverGains(TABLE_H3_L_LIN, l_frac, TABLE_H3_ALPHA, kind)
 
 
 class ExtendedStateObserver:

@@ -15,15 +15,6 @@ from __future__ import annotations
 from math import asin, atan, cos, sin, sqrt, tan
 
 
-def a_xy(phi: float, theta: float, psi: float) -> tuple[float, float]:
-    """(a_x, a_y) of §2.2: a_x = c psi tan theta + s psi tan phi / cos theta, a_y likewise."""
-    q0 = tan(theta)
-    q1 = tan(phi) / cos(theta)
-    c = cos(psi)
-    s = sin(psi)
-    return (c * q0 + s * q1, s * q0 - c * q1)
-
-
 def q_and_rate(phi: float, theta: float, phi_d: float, theta_d: float
                ) -> tuple[float, float, float, float]:
     """q = (tan theta, tan phi sec theta) and its time derivative."""

@@ -31,6 +31,12 @@ def accels(t: float) -> tuple[float, ...]:
     return tuple(fd(lambda s, i=i: traj(s)[i], t, order=2) for i in range(3))
 
 
+def a_of(phi: float, theta: float, psi: float) -> tuple[float, float]:
+    """(a_x, a_y) = H(psi) q of §2.2, from the live a_xy_rate (angle rates zero)."""
+    ax, ay, _, _ = fl.a_xy_rate(phi, theta, psi, 0.0, 0.0, 0.0)
+    return ax, ay
+
+
 def rel(a: float, b: float) -> float:
     return abs(a - b) / max(1.0, abs(b))
 
@@ -39,12 +45,15 @@ def rel(a: float, b: float) -> float:
 def test_a_rate_and_accel_match_finite_differences(t: float) -> None:
     ang, rt, ac = traj(t), rates(t), accels(t)
     ax, ay, axd, ayd = fl.a_xy_rate(*ang, *rt)
-    assert (ax, ay) == pytest.approx(fl.a_xy(*ang), rel=1e-15)
-    assert rel(axd, fd(lambda s: fl.a_xy(*traj(s))[0], t)) < 1e-6
-    assert rel(ayd, fd(lambda s: fl.a_xy(*traj(s))[1], t)) < 1e-6
+    phi, theta, psi = ang  # a = H(psi) q, q = (tan theta, tan phi / cos theta)
+    q0, q1 = math.tan(theta), math.tan(phi) / math.cos(theta)
+    assert (ax, ay) == pytest.approx((math.cos(psi) * q0 + math.sin(psi) * q1,
+                                      math.sin(psi) * q0 - math.cos(psi) * q1), rel=1e-15)
+    assert rel(axd, fd(lambda s: a_of(*traj(s))[0], t)) < 1e-6
+    assert rel(ayd, fd(lambda s: a_of(*traj(s))[1], t)) < 1e-6
     axdd, aydd = fl.a_xy_accel(*ang, *rt, *ac)
-    assert rel(axdd, fd(lambda s: fl.a_xy(*traj(s))[0], t, order=2)) < 1e-6
-    assert rel(aydd, fd(lambda s: fl.a_xy(*traj(s))[1], t, order=2)) < 1e-6
+    assert rel(axdd, fd(lambda s: a_of(*traj(s))[0], t, order=2)) < 1e-6
+    assert rel(aydd, fd(lambda s: a_of(*traj(s))[1], t, order=2)) < 1e-6
 
 
 @pytest.mark.parametrize("t", [0.2, 1.4, 3.3])
@@ -62,7 +71,7 @@ def test_c1_fourth_derivative_identity() -> None:
         return 3.71 + 0.8 * math.sin(1.1 * s)
     t = 1.3
     def xdd(s: float) -> float:
-        return thrust(s) * fl.a_xy(*traj(s))[0]
+        return thrust(s) * a_of(*traj(s))[0]
     x4 = fd(xdd, t, order=2)  # xdd is x'' already
     ax, _, axd, _ = fl.a_xy_rate(*traj(t), *rates(t))
     axdd, _ = fl.a_xy_accel(*traj(t), *rates(t), *accels(t))
@@ -79,7 +88,7 @@ def test_c2_recovers_attitude_from_plant_acceleration(phi: float, theta: float, 
     d = derivative(s, (u1, 0, 0, 0), (0, 0, 0), params)
     thrust = d[5] + params.g_mps2  # T = z'' + g with w = 0
     assert thrust == pytest.approx(math.cos(theta) * math.cos(phi) * u1)
-    ax, ay = fl.a_xy(phi, theta, psi)
+    ax, ay = a_of(phi, theta, psi)
     assert d[3] == pytest.approx(thrust * ax) and d[4] == pytest.approx(thrust * ay)
     got_phi, got_theta = fl.attitude_from_flat(d[3], d[4], thrust, psi)
     assert (got_phi, got_theta) == pytest.approx((phi, theta), abs=1e-12)
