@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
 import socket
 import sys
@@ -19,23 +18,22 @@ import time
 from dataclasses import dataclass, field
 from typing import IO, Any
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink2
 
-from autopilot import __version__  # noqa: E402
-from autopilot.ap_config import AutopilotConfig  # noqa: E402
-from autopilot.control.controller import ControllerConfig, FlatnessController  # noqa: E402
-from autopilot.estimation.state_source import StateSource  # noqa: E402
-from autopilot.guidance.reference import CircleReference, H3Reference  # noqa: E402
-from autopilot.io.links import GroundLink, HilLink  # noqa: E402
-from autopilot.io.log_pacer import LogPacer  # noqa: E402
-from autopilot.mavlink.hil_decode import sim_is_lockstep, state_from_odometry  # noqa: E402
-from autopilot.mavlink.signing import GroundSigning  # noqa: E402
-from autopilot.records import Reference, TrackingError, VehicleState  # noqa: E402
-from autopilot.services.supervisor import Supervisor  # noqa: E402
-from marscoax_base.controller_record import CONTROLLER_FIELDS, ControllerRecord, controller_values  # noqa: E402
-from marscoax_base.controller_record import TOPIC as CONTROLLER_TOPIC  # noqa: E402
-from marscoax_base.wire import (  # noqa: E402
+from autopilot import __version__
+from autopilot.ap_config import AutopilotConfig
+from autopilot.control.controller import ControllerConfig, FlatnessController
+from autopilot.estimation.state_source import StateSource
+from autopilot.guidance.reference import CircleReference, H3Reference
+from autopilot.io.links import GroundLink, HilLink
+from autopilot.io.log_pacer import LogPacer
+from autopilot.mavlink.hil_decode import sim_is_lockstep, state_from_odometry
+from autopilot.mavlink.signing import GroundSigning
+from autopilot.records import Reference, TrackingError, VehicleState
+from autopilot.services.supervisor import Supervisor
+from marscoax_base.controller_record import CONTROLLER_FIELDS, ControllerRecord, controller_values
+from marscoax_base.controller_record import TOPIC as CONTROLLER_TOPIC
+from marscoax_base.wire import (
     ACTUATOR_ARMED_FLAG,
     ACTUATOR_LOCKSTEP_FLAG,
     AUTOPILOT_COMPONENT_ID,

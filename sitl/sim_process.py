@@ -10,15 +10,12 @@ paces real-time mode and drives link-recovery timeouts (resend, silent autopilot
 from __future__ import annotations
 
 import math
-import os
 import signal
 import socket
 import sys
 import time
 from dataclasses import dataclass
 from typing import IO, Any
-
-os.environ.setdefault("MAVLINK20", "1")
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2

@@ -8,18 +8,16 @@ rejected bytes are counted, never raised.
 
 from __future__ import annotations
 
-import os
 import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink2
 
-from marscoax_base.mavlink_frames import decode_datagram  # noqa: E402
-from marscoax_base.udp_poll import PollingReceiver  # noqa: E402
+from marscoax_base.mavlink_frames import decode_datagram
+from marscoax_base.udp_poll import PollingReceiver
 
 Addr = tuple[str, int]
 Tap = Callable[[str, bytes], None]  # (direction 'rx'|'tx', raw frame)

@@ -42,16 +42,14 @@ Every other mode is DENIED. QGC cannot set modes of a generic autopilot at all (
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.services.telemetry import REQUESTABLE_MESSAGES, STREAMABLE_MESSAGES, TelemetryEncoder  # noqa: E402
-from autopilot.services.vehicle_status import (  # noqa: E402
+from autopilot.services.telemetry import REQUESTABLE_MESSAGES, STREAMABLE_MESSAGES, TelemetryEncoder
+from autopilot.services.vehicle_status import (
     PX4_AUTO_LAND,
     PX4_AUTO_LOITER,
     PX4_AUTO_MISSION,

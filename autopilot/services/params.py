@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import re
 import struct
 from collections import deque
@@ -36,12 +35,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.control.controller import PRESETS, ControllerConfig  # noqa: E402
-from autopilot.services.commander import CommanderConfig  # noqa: E402
-from autopilot.services.telemetry import TelemetryEncoder  # noqa: E402
+from autopilot.control.controller import PRESETS, ControllerConfig
+from autopilot.services.commander import CommanderConfig
+from autopilot.services.telemetry import TelemetryEncoder
 
 REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 INT32 = mavlink.MAV_PARAM_TYPE_INT32

@@ -13,18 +13,16 @@ protocols' timeouts and stream pacing use (ground stations live in wall time).
 from __future__ import annotations
 
 import math
-import os
 import struct
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink2
 
-from autopilot.control.controller import ControllerConfig  # noqa: E402
-from autopilot.guidance.mission import MissionLimits, flight_items, item_position_enu  # noqa: E402
-from autopilot.guidance.navigator import (  # noqa: E402
+from autopilot.control.controller import ControllerConfig
+from autopilot.guidance.mission import MissionLimits, flight_items, item_position_enu
+from autopilot.guidance.navigator import (
     CurrentItemChanged,
     ItemReached,
     ItemSkipped,
@@ -35,13 +33,13 @@ from autopilot.guidance.navigator import (  # noqa: E402
     NavMode,
     TouchedDown,
 )
-from autopilot.records import MissionItem, Reference, VehicleState  # noqa: E402
-from autopilot.services import commander as cmd  # noqa: E402
-from autopilot.services.mission_protocol import MissionProtocol  # noqa: E402
-from autopilot.services.params import ParamStore  # noqa: E402
-from autopilot.services.telemetry import DEFAULT_INTERVALS_S, StreamScheduler, TelemetryEncoder  # noqa: E402
-from autopilot.services.vehicle_status import FlightMode, LinkCounters, SensorHealth, VehicleStatus  # noqa: E402
-from marscoax_base.geo import JEZERO_HOME, GeoPoint  # noqa: E402
+from autopilot.records import MissionItem, Reference, VehicleState
+from autopilot.services import commander as cmd
+from autopilot.services.mission_protocol import MissionProtocol
+from autopilot.services.params import ParamStore
+from autopilot.services.telemetry import DEFAULT_INTERVALS_S, StreamScheduler, TelemetryEncoder
+from autopilot.services.vehicle_status import FlightMode, LinkCounters, SensorHealth, VehicleStatus
+from marscoax_base.geo import JEZERO_HOME, GeoPoint
 
 Out = tuple[Any, Hashable | None]
 MAV_TYPE_GCS = mavlink2.MAV_TYPE_GCS

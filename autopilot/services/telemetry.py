@@ -16,17 +16,15 @@ yaw = wrap(pi/2 - psi); body rates: the A1 Euler rates through the ZYX kinematic
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.services.vehicle_status import FlightMode, VehicleStatus, prearm_failure  # noqa: E402
-from marscoax_base.frames import body_rates_flu, enu_to_ned, euler_ned_from_enu, flu_to_frd  # noqa: E402
-from marscoax_base.geo import enu_to_geo, geo_to_enu, to_e7  # noqa: E402
-from marscoax_base.numeric import UINT16_MAX, clamp_i16  # noqa: E402
+from autopilot.services.vehicle_status import FlightMode, VehicleStatus, prearm_failure
+from marscoax_base.frames import body_rates_flu, enu_to_ned, euler_ned_from_enu, flu_to_frd
+from marscoax_base.geo import enu_to_geo, geo_to_enu, to_e7
+from marscoax_base.numeric import UINT16_MAX, clamp_i16
 
 Vec3 = tuple[float, float, float]
 

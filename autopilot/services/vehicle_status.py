@@ -34,14 +34,12 @@ meaningless for this stack; MAVSDK and QGC (PX4 decoding off for generic) are wh
 from __future__ import annotations
 
 import enum
-import os
 from dataclasses import dataclass, field
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.records import VehicleState  # noqa: E402
-from marscoax_base.geo import JEZERO_HOME, GeoPoint  # noqa: E402
+from autopilot.records import VehicleState
+from marscoax_base.geo import JEZERO_HOME, GeoPoint
 
 # PX4 main modes (px4_custom_mode.h) that appear on our wire or in DO_SET_MODE decoding.
 PX4_MAIN_MODE_POSCTL = 3

@@ -8,14 +8,11 @@ decoded by the vehicle side; replies are decoded again by the GCS side.
 from __future__ import annotations
 
 import math
-import os
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
-
-from autopilot.services.commander import (  # noqa: E402
+from autopilot.services.commander import (
     ARM_FORCE_MAGIC,
     Arm,
     ChangeSpeed,
@@ -33,8 +30,8 @@ from autopilot.services.commander import (  # noqa: E402
     StartMission,
     Takeoff,
 )
-from autopilot.services.vehicle_status import FlightMode, SensorHealth, VehicleStatus  # noqa: E402
-from marscoax_base.geo import JEZERO_HOME  # noqa: E402
+from autopilot.services.vehicle_status import FlightMode, SensorHealth, VehicleStatus
+from marscoax_base.geo import JEZERO_HOME
 
 NAN = math.nan
 ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND

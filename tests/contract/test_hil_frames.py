@@ -4,10 +4,7 @@ pymavlink framing, and the NED/FRD mapping of design §1 is the rotation it clai
 from __future__ import annotations
 
 import math
-import os
 import random
-
-os.environ.setdefault("MAVLINK20", "1")
 
 import numpy as np
 import pytest

@@ -20,6 +20,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot.guidance.mission import MissionLimits
 from autopilot.records import MissionItem
@@ -29,9 +30,6 @@ from gcs_tools.client.mission_client import ClientTiming, MissionClient
 from gcs_tools.client.plan_files import load_mission_file
 from gcs_tools.commands import mission_cli
 from marscoax_base.geo import JEZERO_HOME, to_e7
-
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 MISSIONS_DIR = Path(__file__).resolve().parents[2] / "missions"
 PLANS = sorted(MISSIONS_DIR.glob("*.plan"))

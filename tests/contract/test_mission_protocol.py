@@ -8,18 +8,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot.guidance.mission import Cmd, Frame, MissionLimits, MissionResult, item_at_enu
 from autopilot.records import MissionItem
 from autopilot.services.mission_protocol import MissionProtocol, ProtocolTiming
 from marscoax_base.geo import JEZERO_HOME, to_e7
-
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
-
 from marscoax_base.wire import api_port
 
 SYSID, COMPID = 1, 1

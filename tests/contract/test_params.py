@@ -4,18 +4,15 @@
 from __future__ import annotations
 
 import math
-import os
 import struct
 from pathlib import Path
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
-
-from autopilot.control.controller import ControllerConfig  # noqa: E402
-from autopilot.services.commander import CommanderConfig  # noqa: E402
-from autopilot.services.params import INT32, PARAM_SPECS, REAL32, ParamSpec, ParamStore  # noqa: E402
+from autopilot.control.controller import ControllerConfig
+from autopilot.services.commander import CommanderConfig
+from autopilot.services.params import INT32, PARAM_SPECS, REAL32, ParamSpec, ParamStore
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "parameters.md"
 

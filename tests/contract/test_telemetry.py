@@ -4,18 +4,15 @@ encoders' bits, modes and ENU -> NED conversions (design §1), decoded as a GCS 
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
-
-from autopilot.records import VehicleState  # noqa: E402
-from autopilot.services.telemetry import StreamScheduler, TelemetryEncoder  # noqa: E402
-from autopilot.services.vehicle_status import FlightMode, LinkCounters, SensorHealth, VehicleStatus  # noqa: E402
-from marscoax_base.geo import JEZERO_HOME, MARS_MEAN_RADIUS_M, GeoPoint  # noqa: E402
+from autopilot.records import VehicleState
+from autopilot.services.telemetry import StreamScheduler, TelemetryEncoder
+from autopilot.services.vehicle_status import FlightMode, LinkCounters, SensorHealth, VehicleStatus
+from marscoax_base.geo import JEZERO_HOME, MARS_MEAN_RADIUS_M, GeoPoint
 
 HB = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 ATT = mavlink.MAVLINK_MSG_ID_ATTITUDE

@@ -10,8 +10,6 @@ from pathlib import Path
 
 import pytest
 
-os.environ.setdefault("MAVLINK20", "1")
-
 from autopilot.services.vehicle_status import FlightMode
 from gcs_tools.client.connection import connect
 from gcs_tools.client.mission_client import MissionClient

@@ -6,13 +6,10 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import time
 from pathlib import Path
 
 import pytest
-
-os.environ.setdefault("MAVLINK20", "1")
 
 from gcs_tools.client.connection import connect
 from marscoax_base.wire import api_port, ground_port

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot.guidance.mission import (
     Cmd,
@@ -26,9 +26,6 @@ from autopilot.guidance.mission import (
 )
 from autopilot.records import MissionItem
 from marscoax_base.geo import JEZERO_HOME, GeoPoint, enu_to_geo, to_e7
-
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 LIMITS = MissionLimits()
 HOME = JEZERO_HOME

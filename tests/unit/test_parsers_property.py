@@ -10,20 +10,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
+from pymavlink.dialects.v20 import common as mavlink2
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
-
-from autopilot.control.controller import ControllerConfig, FlatnessController  # noqa: E402
-from autopilot.guidance.reference import H3Reference  # noqa: E402
-from autopilot.mavlink.hil_decode import state_from_odometry  # noqa: E402
-from autopilot.records import MissionItem, VehicleState  # noqa: E402
-from marscoax_base.geo import JEZERO_HOME  # noqa: E402
-from marscoax_base.mavlink_frames import decode_datagram  # noqa: E402
+from autopilot.control.controller import ControllerConfig, FlatnessController
+from autopilot.guidance.reference import H3Reference
+from autopilot.mavlink.hil_decode import state_from_odometry
+from autopilot.records import MissionItem, VehicleState
+from marscoax_base.geo import JEZERO_HOME
+from marscoax_base.mavlink_frames import decode_datagram
 
 SETTINGS = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 any_float = st.floats(allow_nan=True, allow_infinity=True, width=32)
