@@ -22,6 +22,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "param": ("gcs_tools.commands.param_cli", "Get, set or list the vehicle's MAVLink parameters."),
     "monitor": ("gcs_tools.commands.monitor", "Show live vehicle state from Zenoh, or print raw samples."),
     "log": ("gcs_tools.flightlog.log_tools", "Summarise, plot, replay or recover an MCAP flight log."),
+    "campaign": ("gcs_tools.commands.campaign",
+                 "Run, report or replay flight campaigns (Monte-Carlo, sweeps) on Dask."),
 }
 
 

@@ -1,0 +1,210 @@
+"""Run a campaign's flights on Dask distributed and write one Parquet row per flight.
+
+Engine: ``dask.distributed``. Without a scheduler address an embedded ``LocalCluster`` (process
+workers, one thread each, sized to the machine) starts and stops inside the call; with one, the
+flights run on that cluster (``dask scheduler`` + ``dask worker tcp://HOST:8786``; dask-jobqueue
+or dask-kubernetes start such workers on HPC or Kubernetes). A flight is a pure function of its
+row, so a row's result does not depend on the worker that flew it; each task has retries, so a
+worker killed mid-flight costs that flight a retry, not the campaign.
+
+Output: ``DIR/parts/part-NNNNNN.parquet`` files, each written to a temporary name and renamed, so
+a kill -9 leaves only complete parts; a rerun reads them and flies only the missing rows
+(resume). ``DIR/flights.parquet`` (all rows, sorted by ``row_id``) and ``DIR/spec.toml`` (a copy
+of the spec; a rerun with a different spec into the same DIR is refused) close a run.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from gcs_tools.research.campaign.flight import RESULT_FIELDS, fly_row, judge
+from gcs_tools.research.campaign.spec import AXES, CampaignSpec, SpecError
+
+PART_FLUSH_S = 1.0     # write a part at least this often while flights finish
+PART_MAX_ROWS = 200
+TASK_RETRIES = 2
+SETTING_COLUMNS = ("row_id", "experiment", *AXES)
+
+
+def _columns() -> list[str]:
+    return [*SETTING_COLUMNS, *RESULT_FIELDS, "passed", "reason", "wall_s", "worker"]
+
+
+def _schema() -> pa.Schema:
+    types: dict[str, pa.DataType] = {"row_id": pa.int64(), "experiment": pa.string(), "passed": pa.bool_(),
+                                     "reason": pa.string(), "wall_s": pa.float64(), "worker": pa.string(),
+                                     "diverged": pa.bool_(), "error": pa.string(),
+                                     "fault_count": pa.int64(), "saturated_steps": pa.int64()}
+    for name, kind in AXES.items():
+        types[name] = {int: pa.int64(), float: pa.float64(), str: pa.string()}[kind.type]
+    return pa.schema([(c, types.get(c, pa.float64())) for c in _columns()])
+
+
+def _flight_task(row: dict[str, Any]) -> dict[str, Any]:
+    """What a worker runs: the flight plus the worker's name (for the table, never for the result)."""
+    res = fly_row(row)
+    try:
+        from distributed import get_worker
+        res["worker"] = get_worker().name if not isinstance(get_worker().name, int) else str(get_worker().name)
+    except (ImportError, ValueError):
+        res["worker"] = f"pid{os.getpid()}"
+    return res
+
+
+@dataclass
+class Progress:
+    """done / total, flights/s, ETA and failures so far: a live line on a TTY, else the last line only."""
+
+    total: int
+    live: bool
+    started: float = 0.0
+    done: int = 0
+    failed: int = 0
+
+    def update(self, done: int, failed: int, force: bool = False) -> None:
+        self.done, self.failed = done, failed
+        if not self.live and not force:
+            return
+        el = time.monotonic() - self.started
+        rate = done / el if el > 0 else 0.0
+        eta = (self.total - done) / rate if rate > 0 else math.inf
+        bar_n = int(30 * done / self.total) if self.total else 30
+        line = (f"[{'#' * bar_n}{'.' * (30 - bar_n)}] {done}/{self.total} flights, {rate:.2f}/s, "
+                f"ETA {eta:.0f} s, {failed} failed")
+        end = "\n" if force else ""
+        print(("\r" if self.live else "") + line, end=end, file=sys.stderr, flush=True)
+
+
+def read_rows(out_dir: Path) -> list[dict[str, Any]]:
+    """Every row written so far (parts and/or the final table), sorted by row_id, duplicates dropped."""
+    tables = []
+    final = out_dir / "flights.parquet"
+    if final.exists():
+        tables.append(pq.read_table(final))
+    parts = out_dir / "parts"
+    if parts.is_dir():
+        tables += [pq.read_table(p) for p in sorted(parts.glob("part-*.parquet"))]
+    seen: dict[int, dict[str, Any]] = {}
+    for t in tables:
+        for r in t.to_pylist():
+            seen.setdefault(int(r["row_id"]), r)
+    return [seen[k] for k in sorted(seen)]
+
+
+def _write_part(parts: Path, index: int, rows: list[dict[str, Any]]) -> None:
+    parts.mkdir(parents=True, exist_ok=True)
+    tmp = parts / f".part-{index:06d}.parquet.tmp"
+    pq.write_table(pa.Table.from_pylist(rows, schema=_schema()), tmp)
+    os.replace(tmp, parts / f"part-{index:06d}.parquet")
+
+
+def _check_spec_copy(spec_path: Path, out_dir: Path) -> None:
+    copy = out_dir / "spec.toml"
+    if copy.exists():
+        if copy.read_bytes() != spec_path.read_bytes():
+            raise SpecError("--out", f"{out_dir} holds flights of a different spec ({copy}); use another --out")
+    else:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(spec_path, copy)
+
+
+def _make_client(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        return Client(scheduler, timeout="20s"), None
+    n = workers or os.cpu_count() or 1
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                           silence_logs=40)
+    return Client(cluster), cluster
+
+
+def run_campaign(spec: CampaignSpec, spec_path: Path, out_dir: Path, *, scheduler: str | None = None,
+                 workers: int | None = None, limit: int | None = None, progress: bool = True,
+                 on_row: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+    """Fly the spec's first ``limit`` flights (all by default) not yet in ``out_dir``; return the summary."""
+    from distributed import as_completed
+
+    rows = spec.rows(limit)
+    _check_spec_copy(spec_path, out_dir)
+    done_ids = {r["row_id"] for r in read_rows(out_dir)}
+    todo = [r for r in rows if r["row_id"] not in done_ids]
+    parts = out_dir / "parts"
+    next_part = 1 + max([int(p.stem.split("-")[1]) for p in parts.glob("part-*.parquet")], default=-1)
+    t0 = time.monotonic()
+    prog = Progress(total=len(rows), live=progress and sys.stderr.isatty(), started=t0)
+    prior = [r for r in read_rows(out_dir) if r["row_id"] < len(rows)]
+    failed = sum(1 for r in prior if not r["passed"])
+    n_done = len(rows) - len(todo)
+    if todo:
+        client, cluster = _make_client(scheduler, workers)
+        try:
+            futures = [client.submit(_flight_task, r, key=f"flight-{spec.name}-{r['row_id']}", pure=False,
+                                     retries=TASK_RETRIES) for r in todo]
+            by_key = {f.key: r for f, r in zip(futures, todo, strict=True)}
+            buf: list[dict[str, Any]] = []
+            last_flush = time.monotonic()
+            for fut in as_completed(futures):
+                row = by_key[fut.key]
+                res = fut.result()
+                ok, reason = judge(res, spec.criteria)
+                rec = {**{c: row.get(c) for c in SETTING_COLUMNS}, **res, "passed": ok, "reason": reason}
+                buf.append(rec)
+                n_done += 1
+                failed += not ok
+                if on_row is not None:
+                    on_row(rec)
+                prog.update(n_done, failed)
+                if len(buf) >= PART_MAX_ROWS or time.monotonic() - last_flush >= PART_FLUSH_S:
+                    _write_part(parts, next_part, buf)
+                    next_part += 1
+                    buf = []
+                    last_flush = time.monotonic()
+            if buf:
+                _write_part(parts, next_part, buf)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    all_rows = [r for r in read_rows(out_dir) if r["row_id"] < spec.n_flights()]
+    tmp = out_dir / ".flights.parquet.tmp"
+    pq.write_table(pa.Table.from_pylist(all_rows, schema=_schema()), tmp)
+    os.replace(tmp, out_dir / "flights.parquet")
+    if parts.is_dir():
+        shutil.rmtree(parts)
+    wall = time.monotonic() - t0
+    prog.update(n_done, failed, force=True)
+    return summarize(all_rows[:len(rows)], wall_s=wall, flown=len(todo))
+
+
+def quantiles(values: list[float]) -> dict[str, float | None]:
+    import numpy as np
+
+    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=float)
+    if not len(v):
+        return {"p50": None, "p90": None, "p99": None, "max": None}
+    return {"p50": float(np.quantile(v, 0.5)), "p90": float(np.quantile(v, 0.9)),
+            "p99": float(np.quantile(v, 0.99)), "max": float(v.max())}
+
+
+def summarize(rows: list[dict[str, Any]], wall_s: float | None = None, flown: int | None = None) -> dict[str, Any]:
+    passed = sum(1 for r in rows if r["passed"])
+    out: dict[str, Any] = {"flights": len(rows), "passed": passed, "failed": len(rows) - passed}
+    if wall_s is not None:
+        out["wall_s"] = wall_s
+        out["flights_per_s"] = (flown if flown is not None else len(rows)) / wall_s if wall_s > 0 else None
+        out["flown_now"] = flown
+    out["iae_m_s"] = quantiles([r["iae_m_s"] for r in rows])
+    out["max_tilt_deg"] = quantiles([r["max_tilt_deg"] for r in rows])
+    return out
