@@ -1,0 +1,109 @@
+"""Campaign specs: expansion is a pure function of the spec and the row id; bad specs are refused
+before any flight with a message naming the key, and nothing is written."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from gcs_tools.research.campaign.flight import fly_row, judge
+from gcs_tools.research.campaign.spec import PassCriteria, SpecError, load_spec, parse_spec
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _spec(**extra: object) -> dict[str, object]:
+    base: dict[str, object] = {"experiment": "h3", "gust": "stochastic",
+                               "axes": {"preset": {"values": ["paper", "tuned"]}, "seed": {"range": [0, 5]}}}
+    base.update(extra)
+    return base
+
+
+def test_grid_order_first_axis_outermost() -> None:
+    spec = parse_spec(_spec())
+    rows = spec.rows()
+    assert spec.n_flights() == 10
+    assert [(r["preset"], r["seed"]) for r in rows[:6]] == [
+        ("paper", 0), ("paper", 1), ("paper", 2), ("paper", 3), ("paper", 4), ("tuned", 0)]
+    assert [r["row_id"] for r in rows] == list(range(10))
+
+
+def test_random_draws_depend_only_on_row_id() -> None:
+    spec = parse_spec({"experiment": "h3", "repeat": 50,
+                       "axes": {"mass_scale": {"random": {"distribution": "normal", "mean": 1.0, "std": 0.1,
+                                                          "seed": 3}}}})
+    full = spec.rows()
+    assert spec.rows(limit=7) == full[:7]
+    assert spec.row(33) == full[33]
+    masses = [r["mass_scale"] for r in full]
+    assert len(set(masses)) == 50 and 0.8 < sum(masses) / 50 < 1.2
+
+
+@pytest.mark.parametrize(("data", "key"), [
+    ({"experiment": "h9"}, "experiment"),
+    (_spec(axes={"wind": {"values": [1]}}), "axes.wind"),
+    (_spec(axes={"seed": {"values": ["x"]}}), "axes.seed.values"),
+    (_spec(axes={"seed": {"range": [5, 5]}}), "axes.seed.range"),
+    (_spec(axes={"feso_scale": {"values": []}}), "axes.feso_scale.values"),
+    (_spec(axes={"feso_scale": {"values": [0.0]}}), "axes.feso_scale.values"),
+    (_spec(axes={"feso_scale": {"range": [1, 3]}}), "axes.feso_scale.range"),
+    (_spec(axes={"mass_scale": {"random": {"distribution": "cauchy"}}}), "axes.mass_scale.random.distribution"),
+    (_spec(axes={"mass_scale": {"random": {"distribution": "uniform", "low": 2, "high": 1}}}),
+     "axes.mass_scale.random.high"),
+    (_spec(preset="nope"), "preset"),
+    (_spec(repeat=0), "repeat"),
+    (_spec(bogus=1), "bogus"),
+    (_spec(**{"pass": {"max_tilt": 3}}), "pass.max_tilt"),
+    (_spec(max_flights=9), "max_flights"),
+    ({"experiment": "h3", "gust": "paper", "axes": {"seed": {"range": [0, 3]}}}, "gust"),
+])
+def test_bad_specs_name_their_key(data: dict[str, object], key: str) -> None:
+    with pytest.raises(SpecError) as exc:
+        parse_spec(data)
+    assert exc.value.key == key
+
+
+def test_shipped_specs_parse() -> None:
+    sizes = {p.stem: load_spec(p).n_flights() for p in sorted((ROOT / "campaigns").glob("*.toml"))}
+    assert sizes == {"dispersions": 500, "h3_stochastic_gusts": 2000, "h4_sensitivity": 150}
+
+
+def test_cli_refuses_a_bad_spec_before_writing_anything(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text('experiment = "h3"\n[axes.seed]\nrange = [3, 1]\n')
+    out = tmp_path / "out"
+    res = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "campaign", "run", str(bad), "--out", str(out)],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 1
+    assert "axes.seed.range" in res.stderr and "Traceback" not in res.stderr
+    assert not out.exists()
+
+
+def test_a_failing_flight_is_a_row_not_a_dead_campaign() -> None:
+    spec = parse_spec({"experiment": "h3", "duration_s": 2.0, "controller_scale": 1.0,
+                       "axes": {"feso_scale": {"values": [1.0]}}})
+    row = dict(spec.row(0), preset="no-such-preset")  # what a corrupted row would carry
+    res = fly_row(row)
+    assert res["error"] and res["diverged"]
+    ok, reason = judge(res, PassCriteria())
+    assert not ok and reason.startswith("error: ValueError")
+
+
+def test_nominal_row_is_the_paper_flight() -> None:
+    """A nominal h3 row flies exactly `reproduce h3` (same cosim, same wire numerics), over 5 s."""
+    from dataclasses import replace
+
+    from autopilot.control.controller import ControllerConfig
+    from autopilot.guidance.reference import H3Reference
+    from gcs_tools.research.cosim import CosimConfig, run_cosim
+    from gcs_tools.research.paper_experiments import WIRE
+
+    spec = parse_spec({"experiment": "h3", "gust": "paper", "duration_s": 5.0,
+                       "axes": {"preset": {"values": ["paper"]}}})
+    res = fly_row(spec.row(0))
+    want = run_cosim(replace(CosimConfig(controller=ControllerConfig.preset("paper"), **WIRE), duration_s=5.0),
+                     H3Reference())
+    assert res["iae_m_s"] == want.iae_m_s
