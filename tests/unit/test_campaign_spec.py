@@ -107,3 +107,26 @@ def test_nominal_row_is_the_paper_flight() -> None:
     want = run_cosim(replace(CosimConfig(controller=ControllerConfig.preset("paper"), **WIRE), duration_s=5.0),
                      H3Reference())
     assert res["iae_m_s"] == want.iae_m_s
+
+
+@pytest.mark.slow
+def test_h4_spec_at_the_papers_five_points_equals_reproduce_h4() -> None:
+    from gcs_tools.research import paper_experiments as pe
+
+    spec = load_spec(ROOT / "campaigns" / "h4_sensitivity.toml")
+    rows = {(r["feso_scale"], r["controller_scale"]): r for r in spec.rows()
+            if r["gust"] == "paper" and r["seed"] == 0}
+    h4 = pe.h4("paper")
+    for entry in h4["table_h5_feso"]:
+        assert fly_row(rows[(entry["factor"], 1.0)])["iae_m_s"] == entry["iae_m_s"]
+    for entry in h4["table_h6_controller"]:
+        assert fly_row(rows[(1.0, entry["factor"])])["iae_m_s"] == entry["iae_m_s"]
+
+
+def test_rows_differing_only_in_an_irrelevant_seed_share_one_flight() -> None:
+    from gcs_tools.research.campaign.flight import effective_key
+
+    spec = load_spec(ROOT / "campaigns" / "h4_sensitivity.toml")
+    rows = spec.rows()
+    keys = {effective_key(r) for r in rows}
+    assert len(rows) == 150 and len(keys) == 25 + 75

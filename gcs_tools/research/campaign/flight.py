@@ -41,6 +41,17 @@ RESULT_FIELDS = ("iae_m_s", "iae_x_m_s", "iae_y_m_s", "iae_z_m_s", "max_tilt_deg
                  "final_pos_err_m", "diverged", "error")
 
 
+def effective_key(row: Mapping[str, Any]) -> tuple[tuple[str, Any], ...]:
+    """The settings that change the flight: rows with equal keys fly the same flight (a seed is
+    irrelevant without stochastic gusts, a noise seed without noise), so a campaign flies it once."""
+    eff = {k: v for k, v in row.items() if k != "row_id"}
+    if eff.get("gust") != "stochastic":
+        eff["seed"], eff["gust_sigma_scale"] = 0, 1.0
+    if not (eff.get("pos_noise_m") or eff.get("vel_noise_mps") or eff.get("att_noise_rad")):
+        eff["noise_seed"] = 0
+    return tuple(sorted(eff.items()))
+
+
 def controller_config(row: Mapping[str, Any]) -> ControllerConfig:
     cfg = ControllerConfig.preset(row["preset"])
     if row["feso_scale"] != 1.0:

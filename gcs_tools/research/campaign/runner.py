@@ -4,7 +4,8 @@ Engine: ``dask.distributed``. Without a scheduler address an embedded ``LocalClu
 workers, one thread each, sized to the machine) starts and stops inside the call; with one, the
 flights run on that cluster (``dask scheduler`` + ``dask worker tcp://HOST:8786``; dask-jobqueue
 or dask-kubernetes start such workers on HPC or Kubernetes). A flight is a pure function of its
-row, so a row's result does not depend on the worker that flew it; each task has retries, so a
+row, so a row's result does not depend on the worker that flew it (rows whose settings differ
+only in an irrelevant seed share one flight: ``flight.effective_key``); each task has retries, so a
 worker killed mid-flight costs that flight a retry, not the campaign.
 
 Output: ``DIR/parts/part-NNNNNN.parquet`` files, each written to a temporary name and renamed, so
@@ -28,7 +29,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from gcs_tools.research.campaign.flight import RESULT_FIELDS, fly_row, judge
+from gcs_tools.research.campaign.flight import RESULT_FIELDS, effective_key, fly_row, judge
 from gcs_tools.research.campaign.spec import AXES, CampaignSpec, SpecError
 
 PART_FLUSH_S = 1.0     # write a part at least this often while flights finish
@@ -150,21 +151,24 @@ def run_campaign(spec: CampaignSpec, spec_path: Path, out_dir: Path, *, schedule
     if todo:
         client, cluster = _make_client(scheduler, workers)
         try:
-            futures = [client.submit(_flight_task, r, key=f"flight-{spec.name}-{r['row_id']}", pure=False,
-                                     retries=TASK_RETRIES) for r in todo]
-            by_key = {f.key: r for f, r in zip(futures, todo, strict=True)}
+            groups: dict[tuple[tuple[str, Any], ...], list[dict[str, Any]]] = {}
+            for r in todo:
+                groups.setdefault(effective_key(r), []).append(r)
+            futures = [client.submit(_flight_task, rs[0], key=f"flight-{spec.name}-{rs[0]['row_id']}", pure=False,
+                                     retries=TASK_RETRIES) for rs in groups.values()]
+            by_key = {f.key: rs for f, rs in zip(futures, groups.values(), strict=True)}
             buf: list[dict[str, Any]] = []
             last_flush = time.monotonic()
             for fut in as_completed(futures):
-                row = by_key[fut.key]
                 res = fut.result()
                 ok, reason = judge(res, spec.criteria)
-                rec = {**{c: row.get(c) for c in SETTING_COLUMNS}, **res, "passed": ok, "reason": reason}
-                buf.append(rec)
-                n_done += 1
-                failed += not ok
-                if on_row is not None:
-                    on_row(rec)
+                for row in by_key[fut.key]:
+                    rec = {**{c: row.get(c) for c in SETTING_COLUMNS}, **res, "passed": ok, "reason": reason}
+                    buf.append(rec)
+                    n_done += 1
+                    failed += not ok
+                    if on_row is not None:
+                        on_row(rec)
                 prog.update(n_done, failed)
                 if len(buf) >= PART_MAX_ROWS or time.monotonic() - last_flush >= PART_FLUSH_S:
                     _write_part(parts, next_part, buf)
