@@ -29,7 +29,7 @@ STATE_REF_FIELDS: tuple[str, ...] = (POSITION_FIELDS + VELOCITY_FIELDS + EULER_F
 class ControllerRecord:
     """Controller internals of one step (the tail of ``CONTROLLER_FIELDS``). Units: SI; angles rad.
 
-    ``px*_hat``/``py*_hat`` estimate the horizontal flat chains p1..p5 (design §3.1: p1 = x ..
+    ``px*_hat``/``py*_hat`` estimate the horizontal flat chains p1..p5 (design §3.4: p1 = x ..
     p4 = x''', p5 = the lumped term of x'''' in m/s^4 that the position law cancels);
     ``z*_hat`` the altitude chain (z, z', z3 = the lumped altitude disturbance in m/s^2).
     """
@@ -95,7 +95,7 @@ ControllerRecord._GETTER = attrgetter(*ControllerRecord.FIELDS)
 INPUT_FIELDS = ("u1", "u2", "u3", "u4")
 """A1's inputs as commanded: u1 in m/s^2, u2..u4 in rad/s^2."""
 DISTURBANCE_ESTIMATE_FIELDS = ("px5_hat", "py5_hat", "z3_hat")
-"""The observers' lumped-disturbance estimates: x and y (m/s^4, design §3.1), altitude (m/s^2)."""
+"""The observers' lumped-disturbance estimates: x and y (m/s^4, design §3.4), altitude (m/s^2)."""
 CONTROLLER_FIELDS: tuple[str, ...] = STATE_REF_FIELDS + ControllerRecord.FIELDS
 
 
