@@ -33,6 +33,7 @@ from autopilot.mavlink.hil_decode import sim_is_lockstep, state_from_odometry  #
 from autopilot.mavlink.signing import GroundSigning  # noqa: E402
 from autopilot.records import Reference, TrackingError, VehicleState  # noqa: E402
 from autopilot.services.supervisor import Supervisor  # noqa: E402
+from marscoax_base.frames import tilt_rad  # noqa: E402
 
 ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
 SIM_COMPID = 200              # the simulator's component id (sitl.sim_config.SIM_COMPONENT_ID)
@@ -57,7 +58,7 @@ class FlightStats:
 
     control_steps: int = 0
     flight_steps: int = 0
-    max_tilt_rad: float = 0.0      # angle of the thrust axis from vertical, acos(cos phi cos theta)
+    max_tilt_rad: float = 0.0      # marscoax_base.frames.tilt_rad: body z axis from world up
     max_abs_phi_rad: float = 0.0
     max_abs_theta_rad: float = 0.0
     u1_min: float = math.inf
@@ -285,7 +286,7 @@ class Autopilot:
             st.tracking.add(ref, state.pos_enu_m, dt_s)
             st.flight_steps += 1
             phi, theta, _ = state.euler_rad
-            tilt = math.acos(max(-1.0, min(1.0, math.cos(phi) * math.cos(theta))))
+            tilt = tilt_rad(phi, theta)
             if tilt > st.max_tilt_rad:
                 st.max_tilt_rad = tilt
             if abs(phi) > st.max_abs_phi_rad:

@@ -6,7 +6,6 @@ COPY marscoax_base marscoax_base
 COPY sitl sitl
 COPY autopilot autopilot
 COPY gcs_tools gcs_tools
-COPY missions missions
 RUN pip install --no-cache-dir . && pip install --no-cache-dir --no-deps MAVProxy \
     && pip install --no-cache-dir pyserial pynmeagps defusedxml
 ENV PYTHONUNBUFFERED=1

@@ -121,7 +121,8 @@ class MissionFinished:
 @dataclass(frozen=True, slots=True)
 class TouchedDown:
     t_s: float
-    pos_enu_m: Vec3
+    pos_enu_m: Vec3                      # where the landing leg ends (the planned touchdown)
+    measured_enu_m: Vec3 | None = None   # where the vehicle is when it touched down
 
 
 @dataclass(frozen=True, slots=True)
@@ -310,7 +311,7 @@ class Navigator:
             return False
         self._touch_since = None
         e = leg.segment.end_pos
-        self._events.append(TouchedDown(t, (e[0], e[1], e[2])))
+        self._events.append(TouchedDown(t, (e[0], e[1], e[2]), (pos[0], pos[1], pos[2])))
         if leg.seq is not None:
             self._events.append(ItemReached(leg.seq, t))
         if self._mode == NavMode.MISSION:

@@ -232,7 +232,11 @@ class ZenohBridge:
         if self._session is None:
             import zenoh
 
-            self._session = zenoh.open(self._config if self._config is not None else zenoh.Config())
+            try:
+                self._session = zenoh.open(self._config if self._config is not None else zenoh.Config())
+            except zenoh.ZError as exc:  # e.g. the listen port is taken: say so, no traceback
+                raise OSError(f"cannot open the Zenoh session for sysid {self.sysid} ({exc}); is another "
+                              f"autopilot running on this instance?") from exc
         prefix = key_prefix(self.sysid)
         self._token = self._session.liveliness().declare_token(f"{prefix}/alive")
         if self._status_provider is not None:

@@ -212,8 +212,10 @@ class Supervisor:
             self.text(f"mode {str(ev.mode).upper()}")
         elif isinstance(ev, TouchedDown):
             self.touchdowns += 1
-            x, y, _z = ev.pos_enu_m
-            self.disarm(f"landed at E{x:.2f} N{y:.2f}: disarmed")
+            # where the vehicle is, not where the leg ended (that is "planned")
+            px, py, _pz = ev.pos_enu_m
+            x, y, _z = ev.measured_enu_m or ev.pos_enu_m
+            self.disarm(f"landed at E{x:.2f} N{y:.2f} (planned E{px:.2f} N{py:.2f}): disarmed")
 
     # ------------------------------------------------------------ execution
     def arm(self) -> None:

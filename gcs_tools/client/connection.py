@@ -3,6 +3,13 @@
 The autopilot of instance i sends from UDP 127.0.0.1:18570+i to 14550 (GCS) and 14540+i (API),
 so our tools listen on ``udpin:0.0.0.0:14540+i`` by default; ``--connect URL`` takes any
 pymavlink URL (``udpout:127.0.0.1:18570`` writes to the autopilot directly).
+
+``--signing-key FILE`` (the autopilot's key formats, ``autopilot.mavlink.signing.load_key``)
+signs everything we send, so a vehicle started with ``--signing-key`` obeys us. Incoming frames
+are accepted signed or not: the key protects the vehicle's commands, and an unsigned vehicle's
+STATUSTEXT is still worth showing. Every connection keeps the vehicle's recent STATUSTEXTs
+(``vehicle_texts``) so that a request that gets no answer can say what the vehicle said
+(``no_answer``): a signing vehicle explains its silence that way ("signing: rejected ...").
 """
 
 from __future__ import annotations
@@ -10,6 +17,8 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from collections import deque
+from pathlib import Path
 from typing import Any
 
 API_PORT_BASE = 14540
@@ -17,6 +26,9 @@ DEFAULT_URL = f"udpin:0.0.0.0:{API_PORT_BASE}"  # instance 0
 GCS_SOURCE_COMPONENT = 190  # MAV_COMP_ID_MISSIONPLANNER, as QGC uses
 MAV_TYPE_GCS = 6
 MAV_COMP_ID_AUTOPILOT1 = 1
+MAV_SEVERITY_WARNING = 4
+STATUSTEXT_LEN = 50
+KEPT_TEXTS = 20
 
 
 class GcsError(RuntimeError):
@@ -36,19 +48,85 @@ def add_connection_args(parser: argparse.ArgumentParser) -> None:
                         help="autopilot instance number (listens on 14540+N; default 0)")
     parser.add_argument("--timeout", metavar="S", type=float, default=10.0,
                         help="seconds to wait for the vehicle's heartbeat (default 10)")
+    add_signing_arg(parser)
+
+
+def add_signing_arg(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--signing-key", metavar="FILE", type=Path, default=None,
+                        help="MAVLink 2 signing key: 32 raw bytes, 64 hex digits or a passphrase "
+                             "(the autopilot's --signing-key formats; default: do not sign)")
 
 
 def url_from_args(args: argparse.Namespace) -> str:
     return args.connect or instance_url(getattr(args, "instance", 0) or 0)
 
 
+def signing_key_from_args(args: argparse.Namespace) -> bytes | None:
+    """The key of ``--signing-key`` (GcsError naming the file when it is unusable)."""
+    path = getattr(args, "signing_key", None)
+    if path is None:
+        return None
+    from autopilot.mavlink.signing import SigningError, load_key
+
+    try:
+        return load_key(Path(path))
+    except (SigningError, UnicodeDecodeError) as exc:
+        raise GcsError(str(exc)) from exc
+
+
+def connect_from_args(args: argparse.Namespace) -> Any:
+    """``connect`` with the sub-command's ``--connect/--instance``, ``--timeout`` and ``--signing-key``."""
+    return connect(url_from_args(args), args.timeout, signing_key=signing_key_from_args(args))
+
+
+def _keep_statustext(conn: Any, msg: Any) -> None:
+    """message hook: the vehicle's STATUSTEXTs, MAVLink 2 chunks joined (id != 0, short = last)."""
+    if msg.get_type() != "STATUSTEXT" or msg.get_srcSystem() != getattr(conn, "target_system", 0):
+        return
+    text = str(msg.text).rstrip("\x00")
+    text_id = getattr(msg, "id", 0)
+    if text_id:
+        parts = conn.statustext_chunks.setdefault(text_id, {})
+        parts[getattr(msg, "chunk_seq", 0)] = text
+        if len(text) >= STATUSTEXT_LEN:
+            return
+        del conn.statustext_chunks[text_id]
+        text = "".join(parts[k] for k in sorted(parts))
+    conn.vehicle_texts.append((int(msg.severity), text))
+    conn.vehicle_text_count += 1
+
+
+def last_vehicle_text(conn: Any) -> str | None:
+    """The vehicle's most recent STATUSTEXT of severity WARNING or worse (else its latest)."""
+    texts = list(getattr(conn, "vehicle_texts", ()))
+    for severity, text in reversed(texts):
+        if severity <= MAV_SEVERITY_WARNING:
+            return text
+    return texts[-1][1] if texts else None
+
+
+def new_vehicle_texts(conn: Any, seen: int) -> tuple[list[tuple[int, str]], int]:
+    """Whole STATUSTEXTs (severity, text) received since ``seen`` texts; returns them and the new count."""
+    count = conn.vehicle_text_count
+    fresh = list(conn.vehicle_texts)[-(count - seen):] if count > seen else []
+    return fresh, count
+
+
+def no_answer(conn: Any, what: str) -> GcsError:
+    """The error for a request the vehicle did not answer, with what the vehicle last said."""
+    said = last_vehicle_text(conn)
+    return GcsError(what + (f"; the vehicle last said: {said!r}" if said else
+                            "; the vehicle said nothing (a signing vehicle needs --signing-key)"))
+
+
 def connect(url: str, timeout_s: float = 10.0, source_system: int = 255,
-            source_component: int = GCS_SOURCE_COMPONENT) -> Any:
+            source_component: int = GCS_SOURCE_COMPONENT, signing_key: bytes | None = None) -> Any:
     """Open ``url`` and wait for an autopilot's HEARTBEAT (compid 1, type != GCS).
 
     Returns the pymavlink connection with ``target_system``/``target_component`` set to that
-    autopilot. Sends a GCS heartbeat each second while waiting, so an ``udpout:`` link makes
-    itself known. Raises :class:`GcsError` when nothing arrives in ``timeout_s``.
+    autopilot, signing with ``signing_key`` when given. Sends a GCS heartbeat each second while
+    waiting, so an ``udpout:`` link makes itself known. Raises :class:`GcsError` when nothing
+    arrives in ``timeout_s``.
     """
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil  # heavy; imported on use
@@ -58,6 +136,12 @@ def connect(url: str, timeout_s: float = 10.0, source_system: int = 255,
                                           source_component=source_component)
     except OSError as exc:
         raise GcsError(f"cannot open {url}: {exc}") from exc
+    conn.vehicle_texts = deque(maxlen=KEPT_TEXTS)
+    conn.statustext_chunks = {}
+    conn.vehicle_text_count = 0
+    conn.message_hooks.append(_keep_statustext)
+    if signing_key is not None:
+        conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=lambda _m, _id: True)
     deadline = time.monotonic() + timeout_s
     next_hb = 0.0
     while True:

@@ -17,7 +17,7 @@ from typing import Any
 
 from autopilot.guidance.mission import E7, GLOBAL_FRAMES, LOCAL_SCALE, MissionResult, command_has_position
 from autopilot.records import MissionItem
-from gcs_tools.client.connection import GcsError
+from gcs_tools.client.connection import GcsError, no_answer
 
 MISSION = 0
 MAV_MISSION_ACCEPTED = 0
@@ -124,7 +124,7 @@ class MissionClient:
             if msg is None:
                 retries += 1
                 if retries > t.max_retries:
-                    raise GcsError(f"mission upload timed out (last item sent: {last_sent})")
+                    raise no_answer(self.conn, f"mission upload timed out (last item sent: {last_sent})")
                 if last_sent is None:
                     self.conn.mav.mission_count_send(self.ts, self.tc, len(items), MISSION)
                 elif last_sent == len(items) - 1:
@@ -190,7 +190,7 @@ class MissionClient:
                 raise GcsError(f"set current {seq} refused: {self.status_texts[-1]}")
             if msg is None:
                 if last is None:
-                    raise GcsError(f"no MISSION_CURRENT after setting item {seq}")
+                    raise no_answer(self.conn, f"no MISSION_CURRENT after setting item {seq}")
                 return last  # the vehicle chose another item (e.g. past a home line)
             last = int(msg.seq)
             if last == seq:
@@ -210,4 +210,4 @@ class MissionClient:
                 return msg
         if seq is not None:
             self.conn.mav.mission_ack_send(self.ts, self.tc, int(MissionResult.OPERATION_CANCELLED), MISSION)
-        raise GcsError(f"timed out waiting for {what} after {self.timing.max_retries} retries")
+        raise no_answer(self.conn, f"timed out waiting for {what} after {self.timing.max_retries} retries")

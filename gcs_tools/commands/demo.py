@@ -1,9 +1,9 @@
 """``marscoax demo``: the whole stack end to end with no configuration.
 
 Starts the autopilot (embedded Zenoh peer), the MCAP logger and the simulator as real
-processes, waits until the logger is subscribed, uploads
-``missions/takeoff_spiral_cruise_land.plan`` over MAVLink, arms, starts it, follows it with a
-progress bar (lockstep by default; ``--realtime`` flies at wall-clock speed so a ground station
+processes, waits until the logger is subscribed, uploads the bundled
+``takeoff_spiral_cruise_land.plan`` (gcs_tools.commands.missions) over MAVLink, arms, starts it,
+follows it with a progress bar (lockstep by default; ``--realtime`` flies at wall-clock speed so a ground station
 can watch), waits for landing and disarm, stops every process it started (also on Ctrl-C or a
 failure), reads the flight log back and prints the summary (design §7; ``--json``: one object).
 ``--paper h3|h5`` flies the paper's exact reference instead of a mission (no upload).
@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
+import socket
 import sys
 import time
 from datetime import UTC, datetime
@@ -25,30 +25,66 @@ from gcs_tools.client.connection import GcsError
 from gcs_tools.commands.stack import Stack, StackError
 
 DEMO_MISSION = "takeoff_spiral_cruise_land.plan"
-
-
-def find_missions_dir() -> Path:
-    """missions/ of the checkout: $MARSCOAX_MISSIONS, ./missions, or beside the package."""
-    candidates = [os.environ.get("MARSCOAX_MISSIONS"), "missions",
-                  str(Path(__file__).resolve().parents[2] / "missions")]
-    for c in candidates:
-        if c and (Path(c) / DEMO_MISSION).is_file():
-            return Path(c)
-    raise GcsError("cannot find missions/ (run from the repository, or set MARSCOAX_MISSIONS)")
+MAX_INSTANCE = 99  # ports 4560+N .. 18570+N stay in their PX4 ranges (design §1)
+PAPER_DURATION_S = 50.0  # H.3 and H.5 references (autopilot.guidance.reference)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
+    parser.formatter_class = argparse.ArgumentDefaultsHelpFormatter
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     parser.add_argument("--realtime", action="store_true", help="fly at wall-clock speed (lockstep otherwise)")
-    parser.add_argument("--speed", type=float, default=1.0, help="with --realtime: sim seconds per wall second")
+    parser.add_argument("--speed", type=float, default=None,
+                        help="with --realtime: sim seconds per wall second (1 when not given)")
     parser.add_argument("--paper", choices=("h3", "h5"), default=None,
                         help="fly the paper's reference (H.3 / H.5) instead of the mission")
-    parser.add_argument("--mission", type=Path, default=None, help="mission file (default: the demo mission)")
-    parser.add_argument("--instance", type=int, default=0, help="vehicle instance N (ports 4560+N, 14540+N, ...)")
+    parser.add_argument("--mission", default=None,
+                        help=f"mission file or bundled mission name (default {DEMO_MISSION})")
+    parser.add_argument("--instance", type=int, default=0,
+                        help=f"vehicle instance N in 0..{MAX_INSTANCE} (sysid N+1; ports 4560+N, 14540+N, ...)")
     parser.add_argument("--preset", default="paper", help="controller preset (paper, paper_h1, tuned)")
     parser.add_argument("--logs", type=Path, default=Path("logs"), help="directory for flight logs")
     parser.add_argument("--timeout", type=float, default=600.0, help="give up after this many wall seconds")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def check_args(args: argparse.Namespace) -> str | None:
+    """What is wrong with the demo's arguments (None when nothing), checked before anything starts."""
+    from autopilot.control.controller import PRESETS
+
+    if not 0 <= args.instance <= MAX_INSTANCE:
+        return f"--instance {args.instance}: must be in 0..{MAX_INSTANCE}"
+    if args.preset not in PRESETS:
+        return f"--preset {args.preset!r}: must be one of {', '.join(PRESETS)}"
+    if args.speed is not None and not args.realtime:
+        return "--speed needs --realtime (a lockstep flight runs as fast as the machine allows)"
+    if args.speed is not None and not (math.isfinite(args.speed) and args.speed > 0):
+        return f"--speed {args.speed:g}: must be a positive number"
+    if args.paper and args.mission:
+        return "--paper flies the paper's reference, not a mission: give one of --paper, --mission"
+    if not (math.isfinite(args.timeout) and args.timeout > 0):
+        return f"--timeout {args.timeout:g}: must be a positive number of seconds"
+    return busy_ports(args.instance)
+
+
+def busy_ports(instance: int) -> str | None:
+    """Which of instance ``instance``'s ports another process holds (None when all are free)."""
+    from marscoax_base import wire
+
+    checks = [(socket.SOCK_DGRAM, wire.hil_port(instance), "HIL"),
+              (socket.SOCK_DGRAM, wire.ground_port(instance), "ground link"),
+              (socket.SOCK_DGRAM, wire.api_port(instance), "API"),
+              (socket.SOCK_STREAM, wire.zenoh_port(instance), "Zenoh")]
+    for kind, port, what in checks:
+        s = socket.socket(socket.AF_INET, kind)
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return (f"instance {instance} (sysid {instance + 1}) is busy: its {what} port "
+                    f"{'UDP' if kind == socket.SOCK_DGRAM else 'TCP'} {port} is in use (another stack?); "
+                    f"pick another --instance")
+        finally:
+            s.close()
+    return None
 
 
 def _wait_logger(instance: int, timeout_s: float) -> None:
@@ -73,14 +109,36 @@ def _wait_logger(instance: int, timeout_s: float) -> None:
     raise StackError(f"the autopilot did not see its logger within {timeout_s:g}s (asked {key})")
 
 
-def _progress_paper(stack: Stack, ap: Any, duration_s: float, timeout_s: float, show: bool) -> None:
-    """Wait for a --paper autopilot to finish; the progress comes from its sim-time log lines."""
+def _progress_paper(stack: Stack, ap: Any, inst: int, timeout_s: float, show: bool) -> None:
+    """Wait for a --paper autopilot to finish, showing sim time of the reference from its telemetry."""
+    from gcs_tools.client.connection import connect, instance_url
+    from gcs_tools.client.progress import Progress, eta_text
+
     deadline = time.monotonic() + timeout_s
-    while ap.proc.poll() is None:
-        if time.monotonic() > deadline:
-            raise StackError(f"paper flight did not finish within {timeout_s:g}s")
-        stack.check_alive(allow_exited=("autopilot",))
-        time.sleep(0.1)
+    bar = Progress(sys.stderr, show)
+    conn = None
+    try:
+        if show:
+            try:
+                conn = connect(instance_url(inst), 20.0)
+            except GcsError:
+                conn = None  # progress is a courtesy; the flight goes on without it
+        while ap.proc.poll() is None:
+            if time.monotonic() > deadline:
+                raise StackError(f"paper flight did not finish within {timeout_s:g}s")
+            stack.check_alive(allow_exited=("autopilot",))
+            msg = conn.recv_match(type="ATTITUDE", blocking=True, timeout=0.2) if conn is not None else None
+            if msg is None:
+                if conn is None:
+                    time.sleep(0.1)
+                continue
+            t_s = msg.time_boot_ms / 1000.0
+            bar.show(t_s / PAPER_DURATION_S, f"reference t {t_s:5.1f} / {PAPER_DURATION_S:.0f} s, "
+                     f"{eta_text(t_s, PAPER_DURATION_S)}", key=int(t_s // 5))
+    finally:
+        bar.close()
+        if conn is not None:
+            conn.close()
     if ap.proc.returncode != 0:
         raise StackError(f"autopilot exited with {ap.proc.returncode}:\n{ap.tail()}")
 
@@ -89,29 +147,46 @@ def _sigterm_as_interrupt(_signum: int, _frame: object) -> None:
     raise KeyboardInterrupt  # the same clean-up path as Ctrl-C: every child is stopped
 
 
+def _mark_failed(log_path: str | None) -> str | None:
+    """Rename a failed demo's flight log to ``*.FAILED.mcap`` so it cannot pass for a flight."""
+    if not log_path or not Path(log_path).is_file():
+        return log_path
+    target = Path(log_path).with_suffix(".FAILED.mcap")
+    try:
+        Path(log_path).rename(target)
+    except OSError:
+        return log_path
+    return str(target)
+
+
 def run(args: argparse.Namespace) -> int:
     import signal
 
+    from gcs_tools.commands.fly import FlyResult, print_summary, result_summary
     from gcs_tools.flightlog.log_tools import summarize
 
+    problem = check_args(args)
+    if problem is not None:
+        print(f"marscoax demo: error: {problem}", file=sys.stderr)
+        return 2
     signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
 
     started = time.monotonic()
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     inst = args.instance
-    args.logs.mkdir(parents=True, exist_ok=True)
     run_dir = args.logs / f"run-{stamp}-i{inst}"
     summary_path = run_dir / "autopilot-summary.json"
-    planned = None
     items: list[Any] = []
+    home = None
+    log_path: str | None = None
+    res: FlyResult | None = None
     try:
         if args.paper is None:
             from gcs_tools.client.plan_files import load_mission_file
-            from gcs_tools.commands.fly import planned_touchdown_enu
+            from gcs_tools.commands.missions import resolve_mission
 
-            mission = args.mission or (find_missions_dir() / DEMO_MISSION)
-            home, items = load_mission_file(mission)
-            planned = planned_touchdown_enu(items, home)
+            home, items = load_mission_file(resolve_mission(args.mission or DEMO_MISSION))
+        args.logs.mkdir(parents=True, exist_ok=True)
         with Stack(inst, run_dir) as stack:
             ap_args = ["--instance", str(inst), "--preset", args.preset, "--summary", str(summary_path)]
             if args.paper:
@@ -125,24 +200,22 @@ def run(args: argparse.Namespace) -> int:
             _wait_logger(inst, 20.0)
             sim_args = ["--instance", str(inst), "--gust", "paper"]
             if args.realtime:
-                sim_args += ["--realtime", "--speed", str(args.speed)]
+                sim_args += ["--realtime", "--speed", str(args.speed or 1.0)]
             if args.paper:
                 sim_args += ["--initial-pos", "3,0,1"]
             stack.start("sitl", "sitl", sim_args)
+            show = not args.no_progress and not args.json
             if args.paper:
-                _progress_paper(stack, ap, 50.0, args.timeout, not args.no_progress)
-                fly_ok, reason = True, "paper reference flown"
+                _progress_paper(stack, ap, inst, args.timeout, show)
             else:
                 from gcs_tools.client.connection import connect, instance_url
                 from gcs_tools.commands.fly import fly_mission
 
                 conn = connect(instance_url(inst), 20.0)
                 try:
-                    res = fly_mission(conn, items, progress=not args.no_progress and not args.json,
-                                      timeout_s=args.timeout)
+                    res = fly_mission(conn, items, home=home, progress=show, timeout_s=args.timeout)
                 finally:
                     conn.close()
-                fly_ok, reason = res.landed, res.reason
                 stack.check_alive()
             stack.stop()
         ap_summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
@@ -153,49 +226,49 @@ def run(args: argparse.Namespace) -> int:
     except (GcsError, StackError, OSError) as exc:
         print(f"marscoax demo: {exc}", file=sys.stderr)
         print(f"marscoax demo: process logs are in {run_dir}", file=sys.stderr)
+        marked = _mark_failed(log_path)
+        if marked:
+            print(f"marscoax demo: the flight log of this failed run is {marked}", file=sys.stderr)
         return 1
+    # landed = what the vehicle says: touched down and disarmed (a --paper flight ends hovering)
+    vehicle_landed = ap_summary.get("touchdowns", 0) > 0 and ap_summary.get("armed") is False
+    if args.paper:
+        done = bool(ap_summary.get("paper_done"))
+        summary: dict[str, Any] = {
+            "landed": vehicle_landed, "completed": done,
+            "reason": ("paper reference flown" if done else "paper reference NOT finished")
+            + ("" if vehicle_landed else "; the vehicle is still in the air (the reference ends hovering)"),
+        }
+    else:
+        assert res is not None
+        summary = result_summary(res)
+        summary["landed"] = bool(res.landed and vehicle_landed)
+        summary["completed"] = bool(res.completed and vehicle_landed)
     final = ap_summary.get("final_pos_enu_m")
-    touchdown_err = None
-    if planned is not None and final:
-        touchdown_err = math.hypot(final[0] - planned[0], final[1] - planned[1])
-    summary = {
-        "landed": bool(fly_ok and (args.paper is not None or not ap_summary.get("armed", True))),
-        "reason": reason,
+    summary.update({
         "mode": "paper-" + args.paper if args.paper else "mission",
+        "vehicle": f"instance {inst} (sysid {inst + 1})",
         "iae_m_s": ap_summary.get("iae_m_s"),
         "iae_x_m_s": ap_summary.get("iae_x_m_s"), "iae_y_m_s": ap_summary.get("iae_y_m_s"),
         "iae_z_m_s": ap_summary.get("iae_z_m_s"),
         "log_iae_m_s": log_summary.get("iae_m_s"),
-        "max_tilt_deg": ap_summary.get("max_tilt_deg"),
+        "max_tilt_deg": ap_summary.get("max_tilt_deg"),  # the vehicle's, at the control rate
+        "touchdowns": ap_summary.get("touchdowns"),
         "sim_s": ap_summary.get("sim_s"), "flight_s": ap_summary.get("flight_steps", 0) / 250.0,
         "wall_s": time.monotonic() - started, "loop_wall_s": ap_summary.get("wall_s"),
         "rtf": ap_summary.get("rtf"),
-        "touchdown_error_m": touchdown_err,
         "final_pos_enu_m": final,
         "log": log_path, "log_messages": log_summary.get("messages"),
         "process_logs": str(run_dir),
-    }
+    })
+    if not args.paper and final and home is not None:
+        from gcs_tools.client.mission_plan import planned_touchdown_enu
+
+        planned = planned_touchdown_enu(items, home)
+        if planned is not None and summary["landed"]:
+            summary["touchdown_error_m"] = math.hypot(final[0] - planned[0], final[1] - planned[1])
     if args.json:
         print(json.dumps(summary))
     else:
-        _print_table(summary)
-    return 0 if summary["landed"] else 1
-
-
-def _fmt(v: Any, spec: str) -> str:
-    return "n/a" if v is None else format(v, spec)
-
-
-def _print_table(s: dict[str, Any]) -> None:
-    print("marscoax demo summary")
-    print(f"  result          {'landed' if s['landed'] else 'NOT landed'} ({s['reason']})")
-    print(f"  IAE             {_fmt(s['iae_m_s'], '.4f')} m*s  (x {_fmt(s['iae_x_m_s'], '.3f')}, "
-          f"y {_fmt(s['iae_y_m_s'], '.3f')}, z {_fmt(s['iae_z_m_s'], '.3f')}); from the log "
-          f"{_fmt(s['log_iae_m_s'], '.4f')}")
-    print(f"  max tilt        {_fmt(s['max_tilt_deg'], '.1f')} deg")
-    if s["touchdown_error_m"] is not None:
-        print(f"  touchdown       {s['touchdown_error_m']:.3f} m from the planned point")
-    print(f"  sim time        {_fmt(s['sim_s'], '.1f')} s   wall {s['wall_s']:.1f} s   "
-          f"real-time factor {_fmt(s['rtf'], '.1f')}x (control loop)")
-    print(f"  flight log      {s['log']}  ({_fmt(s['log_messages'], 'd')} messages)")
-    print(f"  process logs    {s['process_logs']}")
+        print_summary("marscoax demo summary", summary)
+    return 0 if summary["completed"] else 1

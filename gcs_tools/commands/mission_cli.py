@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from gcs_tools.client.connection import GcsError, add_connection_args, connect, url_from_args
+from gcs_tools.client.connection import GcsError, add_connection_args, connect_from_args
 
 MAV_CMD_REQUEST_MESSAGE = 512
 HOME_POSITION_ID = 242
@@ -42,12 +42,11 @@ def run(args: argparse.Namespace) -> int:
     if args.action in ("upload", "download") and not args.file:
         print(f"marscoax mission {args.action}: FILE is required", file=sys.stderr)
         return 2
-    url = url_from_args(args)
     try:
         items = []
         if args.action == "upload":
             _, items = load_mission_file(args.file)  # read before connecting: fail fast
-        conn = connect(url, args.timeout)
+        conn = connect_from_args(args)
         try:
             client = MissionClient(conn)
             if args.action == "upload":

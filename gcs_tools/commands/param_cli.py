@@ -15,7 +15,7 @@ import sys
 import time
 from typing import Any
 
-from gcs_tools.client.connection import GcsError, add_connection_args, connect, url_from_args
+from gcs_tools.client.connection import GcsError, add_connection_args, connect_from_args, no_answer
 
 REAL32 = 9
 INT_TYPES = {1: ("<B", 1), 2: ("<b", 1), 3: ("<H", 2), 4: ("<h", 2), 5: ("<I", 4), 6: ("<i", 4)}
@@ -68,8 +68,7 @@ def read_param(conn: Any, name: str, timeout_s: float = 1.0, retries: int = 3) -
             raise GcsError(f"parameter {name}: {reason}")
         if msg is not None:
             return msg
-    raise GcsError(f"no PARAM_VALUE for {name} from system {conn.target_system}"
-                   + (f" ({'; '.join(texts)})" if texts else ""))
+    raise no_answer(conn, f"no PARAM_VALUE for {name} from system {conn.target_system}")
 
 
 def set_param(conn: Any, name: str, value: float, timeout_s: float = 1.0, retries: int = 3) -> float | int:
@@ -94,7 +93,7 @@ def set_param(conn: Any, name: str, value: float, timeout_s: float = 1.0, retrie
             return got
         raise GcsError(f"{name} = {value:g} refused (still {_fmt(got)})"
                        + (f": {'; '.join(texts)}" if texts else ""))
-    raise GcsError(f"no PARAM_VALUE echo for {name} from system {conn.target_system}")
+    raise no_answer(conn, f"no PARAM_VALUE echo for {name} from system {conn.target_system}")
 
 
 def list_params(conn: Any, idle_s: float = 1.0, retries: int = 3) -> dict[str, float | int]:
@@ -112,7 +111,7 @@ def list_params(conn: Any, idle_s: float = 1.0, retries: int = 3) -> dict[str, f
         if len(values) >= count:
             break
     if count is None:
-        raise GcsError(f"no PARAM_VALUE from system {conn.target_system}")
+        raise no_answer(conn, f"no PARAM_VALUE from system {conn.target_system}")
     for index in range(count):
         for _ in range(retries):
             if index in values:
@@ -124,7 +123,7 @@ def list_params(conn: Any, idle_s: float = 1.0, retries: int = 3) -> dict[str, f
                                                 decode_value(msg.param_value, int(msg.param_type)))
     missing = [i for i in range(count) if i not in values]
     if missing:
-        raise GcsError(f"parameters {missing} of {count} never arrived")
+        raise no_answer(conn, f"parameters {missing} of {count} never arrived")
     return dict(values[i] for i in range(count))
 
 
@@ -141,11 +140,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    url = url_from_args(args)
     try:
         if args.param_action == "set" and not math.isfinite(args.value):
             raise GcsError(f"{args.value} is not a finite number")
-        conn = connect(url, args.timeout)
+        conn = connect_from_args(args)
         try:
             if args.param_action == "get":
                 msg = read_param(conn, args.name.upper())

@@ -104,6 +104,7 @@ def _table(results: dict[str, dict[str, Any]]) -> list[str]:
         rows.append(("  IAE total [m s]", r["iae_m_s"], r["paper_iae_m_s"]))
         for ax in "xyz":
             rows.append((f"  IAE {ax} [m s]", r[f"iae_{ax}_m_s"], None))
+        rows.append(("  max tilt acos(cos phi cos theta) [deg]", r["max_tilt_deg"], None))
         rows.append(("  max |phi|, |theta| [deg]", f"{_f(r['max_abs_phi_deg'])}, "
                      f"{_f(r['max_abs_theta_deg'])}", "bounded (Fig. H4)"))
         rows.append(("  u1 range [m/s^2]", f"{_f(r['u1_min_mps2'])} .. {_f(r['u1_max_mps2'])}", None))
@@ -122,6 +123,7 @@ def _table(results: dict[str, dict[str, Any]]) -> list[str]:
         r = results["h5"]
         rows.append(("H.5 circle", None, None))
         rows.append(("  IAE total [m s]", r["iae_m_s"], "(not printed)"))
+        rows.append(("  max tilt acos(cos phi cos theta) [deg]", r["max_tilt_deg"], None))
         rows.append(("  max |phi|, |theta| [deg]", f"{_f(r['max_abs_phi_deg'])}, "
                      f"{_f(r['max_abs_theta_deg'])}", "bounded (Fig. H8)"))
         rows.append(("  u1 range [m/s^2]", f"{_f(r['u1_min_mps2'])} .. {_f(r['u1_max_mps2'])}", None))

@@ -1,4 +1,9 @@
-"""``marscoax arm [--disarm] [--force]`` and ``marscoax start [--first N]`` (design §7).
+"""``marscoax arm [--disarm] [--force]``, ``start [--first N]``, ``rtl``, ``land``, ``hold`` and
+``takeoff ALT`` (design §7).
+
+``rtl``, ``land`` and ``takeoff`` send MAV_CMD_NAV_RETURN_TO_LAUNCH / NAV_LAND / NAV_TAKEOFF
+(ALT metres above home in param 7); ``hold`` sends DO_SET_MODE with PX4's AUTO.LOITER (main 4,
+sub 3), the autopilot's hold (design §5.5).
 
 Both send one COMMAND_LONG to the autopilot and wait for its COMMAND_ACK, retransmitting with
 an increasing ``confirmation`` when no ack arrives (the autopilot acks a retransmission again
@@ -9,15 +14,23 @@ reason and exits 1; no heartbeat exits 1 naming the URL.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from gcs_tools.client.connection import GcsError, add_connection_args, connect, url_from_args
+from gcs_tools.client.connection import GcsError, add_connection_args, connect_from_args, no_answer
 
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_MISSION_START = 300
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_SET_MODE = 176
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+PX4_MAIN_AUTO, PX4_SUB_LOITER = 4, 3
+HOLD_PARAMS = (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(PX4_MAIN_AUTO), float(PX4_SUB_LOITER))
 ARM_FORCE_MAGIC = 21196
 MAV_RESULT_ACCEPTED = 0
 MAV_RESULT_NAMES = {0: "MAV_RESULT_ACCEPTED", 1: "MAV_RESULT_TEMPORARILY_REJECTED", 2: "MAV_RESULT_DENIED",
@@ -64,15 +77,14 @@ def command_long(conn: Any, command: int, params: tuple[float, ...], timeout_s: 
                     deadline = time.monotonic() + timeout_s
                     continue
                 return CommandReply(int(msg.result), texts)
-    raise GcsError(f"no COMMAND_ACK for command {command} from system {conn.target_system} "
-                   f"after {retries + 1} tries")
+    raise no_answer(conn, f"no COMMAND_ACK for command {command} from system {conn.target_system} "
+                          f"after {retries + 1} tries")
 
 
 def _run_command(label: str, args: argparse.Namespace, command: int, params: tuple[float, ...],
                  done: str) -> int:
-    url = url_from_args(args)
     try:
-        conn = connect(url, args.timeout)
+        conn = connect_from_args(args)
         try:
             reply = command_long(conn, command, params)
         finally:
@@ -111,3 +123,42 @@ def configure_start(parser: argparse.ArgumentParser) -> None:
 
 def run_start(args: argparse.Namespace) -> int:
     return _run_command("start", args, MAV_CMD_MISSION_START, (float(args.first), 0.0), "mission started")
+
+
+def configure_rtl(parser: argparse.ArgumentParser) -> None:
+    add_connection_args(parser)
+
+
+def run_rtl(args: argparse.Namespace) -> int:
+    return _run_command("rtl", args, MAV_CMD_NAV_RETURN_TO_LAUNCH, (), "returning to launch")
+
+
+def configure_land(parser: argparse.ArgumentParser) -> None:
+    add_connection_args(parser)
+
+
+def run_land(args: argparse.Namespace) -> int:
+    return _run_command("land", args, MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, math.nan),
+                        "landing")
+
+
+def configure_hold(parser: argparse.ArgumentParser) -> None:
+    add_connection_args(parser)
+
+
+def run_hold(args: argparse.Namespace) -> int:
+    return _run_command("hold", args, MAV_CMD_DO_SET_MODE, HOLD_PARAMS, "holding")
+
+
+def configure_takeoff(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("alt", metavar="ALT", type=float, help="take-off altitude, metres above home")
+    add_connection_args(parser)
+
+
+def run_takeoff(args: argparse.Namespace) -> int:
+    if not (math.isfinite(args.alt) and args.alt > 0):
+        print(f"marscoax takeoff: ALT must be a positive number of metres, not {args.alt:g}", file=sys.stderr)
+        return 2
+    return _run_command("takeoff", args, MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, math.nan, math.nan, math.nan,
+                                                               float(args.alt)),
+                        f"taking off to {args.alt:g} m")

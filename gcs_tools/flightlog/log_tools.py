@@ -28,13 +28,17 @@ from collections.abc import Iterator
 from typing import Any
 
 from autopilot.io.zenoh_config import add_zenoh_args
+from marscoax_base.frames import tilt_rad
 
 
 def configure_log(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="log_command", metavar="ACTION", required=True)
-    p = sub.add_parser("summary", help="print what a log holds, IAE, max tilt, failsafes")
-    p.add_argument("log")
-    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p = sub.add_parser("summary", help="print what a log holds, IAE, max tilt, failsafes",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("log", nargs="*", help="one or more .mcap logs (each is summarised)")
+    p.add_argument("--latest", action="store_true", help="summarise the newest log in --dir")
+    p.add_argument("--dir", default="logs", help="where --latest looks for marscoax-sys*-*.mcap")
+    p.add_argument("--json", action="store_true", help="one JSON object per log on stdout")
     p = sub.add_parser("plot", help="write the flight figures")
     p.add_argument("log")
     p.add_argument("--out", required=True, help="output directory")
@@ -42,12 +46,15 @@ def configure_log(parser: argparse.ArgumentParser) -> None:
     p = sub.add_parser("replay", help="republish a log on Zenoh with its original keys and timing")
     p.add_argument("log")
     p.add_argument("--speed", type=float, default=1.0, help="time factor; 0 = as fast as possible")
-    p.add_argument("--mavlink-out", default=None, metavar="udp:HOST:PORT",
-                   help="also send the gcs-link tx frames to this UDP ground station")
+    p.add_argument("--mavlink-out", default=None, metavar="[udp:]HOST:PORT",
+                   help="also send the gcs-link tx frames to this UDP ground station (default: none)")
     p.add_argument("--instance", type=int, default=None,
                    help="listen on 7450+instance (default: the logged instance)")
+    p.add_argument("--sysid", type=int, default=None,
+                   help="republish under marscoax/<sysid>/ (default: the log's sysid)")
+    p.add_argument("--no-progress", action="store_true", help="no progress line")
     p.add_argument("--wait-s", type=float, default=5.0,
-                   help="wait up to this long for a peer to connect before starting")
+                   help="wait up to this long for a Zenoh peer to connect before starting (default 5)")
     add_zenoh_args(p)
     p = sub.add_parser("recover", help="rebuild a truncated log into a new indexed file")
     p.add_argument("log")
@@ -125,19 +132,14 @@ def summarize(path: str) -> dict[str, Any]:
         for cid, n in stats.channel_message_counts.items():
             topic = summary.channels[cid].topic
             per_channel[topic] = per_channel.get(topic, 0) + n
-        texts = []
         msgs = reader.iter_messages(topics=["/mavlink/gcs/tx/STATUSTEXT"], log_time_order=True)
-        for _s, _c, message in msgs:
-            body = json.loads(message.data)
-            texts.append({"t_s": message.log_time / 1e9, "severity": body.get("severity"),
-                          "text": body.get("text", "")})
+        texts = join_statustexts((message.log_time / 1e9, json.loads(message.data)) for _s, _c, message in msgs)
         meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
     cols = controller_series(path)
     iae = iae_from_series(cols)
     max_tilt = 0.0
     for phi, theta in zip(cols.get("phi_rad", []), cols.get("theta_rad", []), strict=True):
-        c = max(-1.0, min(1.0, math.cos(phi) * math.cos(theta)))
-        max_tilt = max(max_tilt, math.degrees(math.acos(c)))
+        max_tilt = max(max_tilt, math.degrees(tilt_rad(phi, theta)))
     logger = meta.get("logger", {})
     span_ns = stats.message_end_time - stats.message_start_time if stats.message_count else 0
     return {
@@ -151,6 +153,7 @@ def summarize(path: str) -> dict[str, Any]:
         "max_tilt_deg": max_tilt,
         "statustexts": texts,
         "failsafes": [t for t in texts if "failsafe" in str(t["text"]).lower()],
+        "outcome": flight_outcome(texts),
         "lost_batches": json.loads(logger.get("lost_batches", "{}")),
         "bad_frames": int(logger.get("bad_frames", "0")),
         "metadata": meta.get("marscoax", {}),
@@ -158,16 +161,39 @@ def summarize(path: str) -> dict[str, Any]:
 
 
 def _run_summary(args: argparse.Namespace) -> int:
+    logs = list(args.log)
     try:
-        s = summarize(args.log)
-    except LogNotIndexed as exc:
-        print(f"marscoax log summary: {args.log} is not indexed ({exc}); "
-              f"run `marscoax log recover {args.log}` first", file=sys.stderr)
+        if args.latest:
+            logs.append(latest_log(args.dir))
+    except FileNotFoundError as exc:
+        print(f"marscoax log summary: {exc}", file=sys.stderr)
         return 2
-    if args.json:
+    if not logs:
+        print("marscoax log summary: give one or more LOG files, or --latest", file=sys.stderr)
+        return 2
+    rc = 0
+    for i, path in enumerate(logs):
+        if i and not args.json:
+            print()
+        rc = max(rc, _summary_one(path, args.json))
+    return rc
+
+
+def _summary_one(path: str, as_json: bool) -> int:
+    try:
+        s = summarize(path)
+    except LogNotIndexed as exc:
+        print(f"marscoax log summary: {path} is not indexed ({exc}); "
+              f"run `marscoax log recover {path}` first", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"marscoax log summary: {exc}", file=sys.stderr)
+        return 2
+    if as_json:
         print(json.dumps(s, allow_nan=True))
         return 0
     print(f"log        {s['log']}")
+    print(f"outcome    {s['outcome']}")
     print(f"duration   {s['duration_s']:.3f} s (sim), {s['messages']} messages")
     print(f"IAE        {s['iae_m_s']:.4f} m*s  (x {s['iae_x_m_s']:.4f}, y {s['iae_y_m_s']:.4f}, "
           f"z {s['iae_z_m_s']:.4f}) from {s['controller_samples']} controller samples")
@@ -223,6 +249,63 @@ def _run_recover(args: argparse.Namespace) -> int:
     return 0
 
 
+STATUSTEXT_LEN = 50
+
+
+def join_statustexts(bodies: Iterator[tuple[float, dict[str, Any]]]) -> list[dict[str, Any]]:
+    """STATUSTEXT bodies (time, decoded JSON) -> whole texts: MAVLink 2 splits a long text into
+    50-character chunks with one ``id`` (!= 0) and ``chunk_seq``; the chunk shorter than 50
+    characters is the last. A text is timed by its first chunk."""
+    out: list[dict[str, Any]] = []
+    open_: dict[int, tuple[float, int, dict[int, str]]] = {}
+    for t_s, body in bodies:
+        text = str(body.get("text", "")).rstrip("\x00")
+        text_id = int(body.get("id", 0) or 0)
+        if not text_id:
+            out.append({"t_s": t_s, "severity": body.get("severity"), "text": text})
+            continue
+        t0, sev, parts = open_.setdefault(text_id, (t_s, body.get("severity"), {}))
+        parts[int(body.get("chunk_seq", 0) or 0)] = text
+        if len(text) < STATUSTEXT_LEN:
+            del open_[text_id]
+            out.append({"t_s": t0, "severity": sev, "text": "".join(parts[k] for k in sorted(parts))})
+    for t0, sev, parts in open_.values():  # a text whose last chunk never came
+        out.append({"t_s": t0, "severity": sev, "text": "".join(parts[k] for k in sorted(parts))})
+    return sorted(out, key=lambda d: d["t_s"])
+
+
+def flight_outcome(texts: list[dict[str, Any]]) -> str:
+    """What the vehicle's own STATUSTEXTs say about the end of the flight in this log."""
+    said = [str(t["text"]) for t in texts]
+    landed = [s for s in said if s.startswith("landed at")]
+    if any("mission complete" in s for s in said) and landed:
+        return f"mission complete, {landed[-1]}"
+    if landed:
+        return landed[-1]
+    if any(s == "armed" for s in said):
+        return "NOT landed: armed and no touchdown in this log"
+    return "no flight: the vehicle was never armed in this log"
+
+
+def latest_log(directory: str) -> str:
+    """The newest ``marscoax-sys*-*.mcap`` in ``directory`` (by modification time)."""
+    from pathlib import Path
+
+    logs = sorted(Path(directory).glob("marscoax-sys*-*.mcap"), key=lambda p: p.stat().st_mtime)
+    if not logs:
+        raise FileNotFoundError(f"no marscoax-sys*-*.mcap in {directory}")
+    return str(logs[-1])
+
+
+def parse_udp_target(text: str) -> tuple[str, int]:
+    """``udp:HOST:PORT``, ``udpout:HOST:PORT`` or ``HOST:PORT`` -> (host, port); ValueError otherwise."""
+    rest = text.split(":", 1)[1] if text.split(":", 1)[0] in ("udp", "udpout") else text
+    host, sep, port = rest.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"--mavlink-out {text!r}: expected [udp:]HOST:PORT, e.g. 127.0.0.1:14550")
+    return host, int(port)
+
+
 # ---- replay -----------------------------------------------------------------------------------
 def replay_items(path: str) -> Iterator[tuple[int, str, Any]]:
     """Log messages as ``(t_us, kind, item)`` in log-time order, for what has a Zenoh key.
@@ -261,12 +344,18 @@ def _run_replay(args: argparse.Namespace) -> int:
 
     with open(args.log, "rb") as f:
         meta = {m.name: dict(m.metadata) for m in _open_reader(f).iter_metadata()}
-    sysid = int(meta.get("marscoax", {}).get("sysid", "1"))
+    log_sysid = int(meta.get("marscoax", {}).get("sysid", "1"))
+    sysid = args.sysid if args.sysid is not None else log_sysid
     instance = args.instance if args.instance is not None else sysid - 1
     udp = None
     if args.mavlink_out:
-        _, host, port = args.mavlink_out.split(":")
-        udp = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM), (host, int(port)))
+        try:
+            target = parse_udp_target(args.mavlink_out)
+            socket.getaddrinfo(target[0], target[1], socket.AF_INET, socket.SOCK_DGRAM)
+        except (ValueError, OSError) as exc:
+            print(f"marscoax log replay: {exc}", file=sys.stderr)
+            return 2
+        udp = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM), target)
     prefix = f"marscoax/{sysid}/"
     seqs: dict[str, int] = {}
     counts = {"frames": 0, "records": 0, "json": 0}
@@ -275,11 +364,15 @@ def _run_replay(args: argparse.Namespace) -> int:
         status = meta.get("status")
         queryable = session.declare_queryable(
             f"{prefix}status", lambda q: q.reply(q.key_expr, json.dumps(status or {}).encode()))
+        print(f"marscoax log replay: waiting up to {args.wait_s:g} s for a Zenoh peer on instance {instance}",
+              file=sys.stderr, flush=True)
         deadline = time.monotonic() + args.wait_s
         while time.monotonic() < deadline and not (session.info.peers_zid() or session.info.routers_zid()):
             time.sleep(0.05)
         time.sleep(0.5)  # let the peer's subscriptions arrive
-        print(f"marscoax log replay: {args.log} as sysid {sysid} on instance {instance}", flush=True)
+        source = "the log's sysid" if args.sysid is None else f"given; the log's is {log_sysid}"
+        print(f"marscoax log replay: {args.log} as instance {instance} (sysid {sysid}, {source})"
+              f" on marscoax/{sysid}/", flush=True)
         pubs: dict[str, Any] = {}
 
         def put(key: str, payload: bytes) -> None:

@@ -32,6 +32,7 @@ import numpy as np
 from autopilot.control.controller import ControllerConfig, ControllerRecord, FlatnessController
 from autopilot.records import Reference, TrackingError, Vec3, VehicleState
 from marscoax_base.airframe import AirframeParams
+from marscoax_base.frames import tilt_rad
 from sitl.gusts import SinusoidalGust
 from sitl.plant import Gust, hover_state
 from sitl.simulator import advance
@@ -96,6 +97,7 @@ class CosimResult:
     iae_z_m_s: float
     max_abs_phi_deg: float
     max_abs_theta_deg: float
+    max_tilt_deg: float  # marscoax_base.frames.tilt_rad, the one definition of tilt
     u1_min_mps2: float
     u1_max_mps2: float
     fault_count: int
@@ -105,7 +107,7 @@ class CosimResult:
     def summary(self) -> dict[str, Any]:
         """The scalar numbers, JSON-ready."""
         keys = ("iae_m_s", "iae_x_m_s", "iae_y_m_s", "iae_z_m_s", "max_abs_phi_deg",
-                "max_abs_theta_deg", "u1_min_mps2", "u1_max_mps2", "fault_count", "saturated_steps")
+                "max_abs_theta_deg", "max_tilt_deg", "u1_min_mps2", "u1_max_mps2", "fault_count", "saturated_steps")
         return {k: getattr(self, k) for k in keys}
 
     def record(self, name: str) -> np.ndarray:
@@ -190,6 +192,7 @@ def run_cosim(config: CosimConfig, reference: ReferenceLike) -> CosimResult:
         iae_z_m_s=tracking.iae_z_m_s,
         max_abs_phi_deg=float(np.degrees(np.max(np.abs(euler[:, 0])))) if len(euler) else 0.0,
         max_abs_theta_deg=float(np.degrees(np.max(np.abs(euler[:, 1])))) if len(euler) else 0.0,
+        max_tilt_deg=math.degrees(max((tilt_rad(a, b) for a, b in euler[:, 0:2]), default=0.0)),
         u1_min_mps2=float(u_arr[:, 0].min()) if len(u_arr) else math.nan,
         u1_max_mps2=float(u_arr[:, 0].max()) if len(u_arr) else math.nan,
         fault_count=getattr(ctrl, "fault_count", 0), saturated_steps=sat, final_state=list(s))

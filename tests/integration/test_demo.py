@@ -1,4 +1,5 @@
-"""README quick-start line 1 proven: `marscoax demo --json` flies the demo mission end to end
+"""README quick-start line 1 proven: `marscoax demo --json`, run from a folder outside the
+repository, flies the bundled demo mission end to end
 (sim + autopilot + Zenoh + logger + mission upload) and leaves a readable, indexed MCAP log;
 `--paper h3` through the same processes gives reproduce's H.3 IAE to the last digit."""
 
@@ -14,14 +15,13 @@ import pytest
 from tests.integration.harness import free_instances
 
 pytestmark = pytest.mark.slow
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def _demo(tmp_path: Path, *extra: str) -> dict:
     (inst,) = free_instances(1)
     out = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "demo", "--json", "--instance", str(inst),
                           "--logs", str(tmp_path / "logs"), *extra],
-                         capture_output=True, text=True, timeout=300, cwd=ROOT)
+                         capture_output=True, text=True, timeout=300, cwd=tmp_path)  # outside the repository
     if out.returncode != 0:
         print(out.stdout, out.stderr, sep="\n", file=sys.stderr)
         for log in (tmp_path / "logs").glob("run-*/*.log"):
@@ -43,8 +43,9 @@ def _indexed_read(path: str) -> tuple[int, set[str]]:
 
 
 def test_demo_flies_the_mission_and_logs_it(tmp_path):
-    s = _demo(tmp_path)
-    assert s["landed"] is True
+    s = _demo(tmp_path)  # from a folder outside the repository: the bundled mission is package data
+    assert s["landed"] is True and s["completed"] is True
+    assert s["items_reached"] == s["items_total"] > 0
     assert s["touchdown_error_m"] is not None and s["touchdown_error_m"] < 0.3
     assert s["max_tilt_deg"] < 80.0
     for key in ("iae_m_s", "max_tilt_deg", "sim_s", "wall_s", "rtf", "log"):
@@ -61,6 +62,7 @@ def test_demo_paper_h3_equals_reproduce(tmp_path):
     from gcs_tools.research import paper_experiments as pe
 
     s = _demo(tmp_path, "--paper", "h3")
-    assert s["landed"] is True
+    # the H.3 reference ends hovering at 1 m: flown, not landed (main claimed "landed": true)
+    assert s["completed"] is True and s["landed"] is False and s["touchdowns"] == 0
     assert s["iae_m_s"] == pe.h3()["iae_m_s"]
     assert s["log_iae_m_s"] == pytest.approx(s["iae_m_s"], rel=1e-12)
