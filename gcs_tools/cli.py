@@ -39,7 +39,8 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     if argv:
         wanted = next((a for a in argv if not a.startswith("-")), None)
     for name, (module_name, help_text) in COMMANDS.items():
-        p = sub.add_parser(name, help=help_text, description=help_text)
+        p = sub.add_parser(name, help=help_text, description=help_text,
+                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)  # every default shown
         p.set_defaults(_module=module_name, _name=name)
         # Only the chosen sub-command's module is imported (keeps --help and startup fast).
         if name == wanted:

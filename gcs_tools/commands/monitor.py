@@ -71,7 +71,8 @@ class VehicleView:
         armed_s = "-" if armed is None else ("ARMED" if armed else "disarmed")
         t_s = f"{f['t_us'] / 1e6:8.2f}" if isinstance(f.get("t_us"), (int, float)) else "-"
         age = f"{time.monotonic() - self.last_wall:5.1f}s" if self.last_wall else "never"
-        return (f"sys{self.sysid:<3d} {'alive' if self.alive else 'LOST ':5s} {str(f.get('mode', '-')):>10s} "
+        name = f"instance {self.sysid - 1} (sysid {self.sysid})"
+        return (f"{name} {'alive' if self.alive else 'LOST ':5s} {str(f.get('mode', '-')):>10s} "
                 f"{armed_s:>8s} pos_enu {pos_s} alt {alt} item {cur}/{cnt} t {t_s} age {age}")
 
 

@@ -129,12 +129,13 @@ def list_params(conn: Any, idle_s: float = 1.0, retries: int = 3) -> dict[str, f
 
 def configure(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="param_action", metavar="ACTION", required=True)
-    g = sub.add_parser("get", help="print one parameter")
-    g.add_argument("name", metavar="NAME")
-    s = sub.add_parser("set", help="set one parameter")
-    s.add_argument("name", metavar="NAME")
-    s.add_argument("value", metavar="VALUE", type=float)
-    sub.add_parser("list", help="print all parameters")
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+    g = sub.add_parser("get", help="print one parameter", formatter_class=fmt)
+    g.add_argument("name", metavar="NAME", help="parameter name (docs/parameters.md), case-insensitive")
+    s = sub.add_parser("set", help="set one parameter", formatter_class=fmt)
+    s.add_argument("name", metavar="NAME", help="parameter name (docs/parameters.md), case-insensitive")
+    s.add_argument("value", metavar="VALUE", type=float, help="new value (integers for integer parameters)")
+    sub.add_parser("list", help="print all parameters", formatter_class=fmt)
     for p in (g, s, sub.choices["list"]):
         add_connection_args(p)
 

@@ -33,18 +33,20 @@ from marscoax_base.frames import tilt_rad
 
 def configure_log(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="log_command", metavar="ACTION", required=True)
+    fmt = argparse.ArgumentDefaultsHelpFormatter
     p = sub.add_parser("summary", help="print what a log holds, IAE, max tilt, failsafes",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                       formatter_class=fmt)
     p.add_argument("log", nargs="*", help="one or more .mcap logs (each is summarised)")
     p.add_argument("--latest", action="store_true", help="summarise the newest log in --dir")
     p.add_argument("--dir", default="logs", help="where --latest looks for marscoax-sys*-*.mcap")
     p.add_argument("--json", action="store_true", help="one JSON object per log on stdout")
-    p = sub.add_parser("plot", help="write the flight figures")
-    p.add_argument("log")
+    p = sub.add_parser("plot", help="write the flight figures", formatter_class=fmt)
+    p.add_argument("log", help="the .mcap flight log")
     p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--prefix", default="")
-    p = sub.add_parser("replay", help="republish a log on Zenoh with its original keys and timing")
-    p.add_argument("log")
+    p.add_argument("--prefix", default="", help="prefix for the figure file names")
+    p = sub.add_parser("replay", help="republish a log on Zenoh with its original keys and timing",
+                       formatter_class=fmt)
+    p.add_argument("log", help="the .mcap flight log")
     p.add_argument("--speed", type=float, default=1.0, help="time factor; 0 = as fast as possible")
     p.add_argument("--mavlink-out", default=None, metavar="[udp:]HOST:PORT",
                    help="also send the gcs-link tx frames to this UDP ground station (default: none)")
@@ -56,8 +58,8 @@ def configure_log(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--wait-s", type=float, default=5.0,
                    help="wait up to this long for a Zenoh peer to connect before starting (default 5)")
     add_zenoh_args(p)
-    p = sub.add_parser("recover", help="rebuild a truncated log into a new indexed file")
-    p.add_argument("log")
+    p = sub.add_parser("recover", help="rebuild a truncated log into a new indexed file", formatter_class=fmt)
+    p.add_argument("log", help="the truncated .mcap flight log")
     p.add_argument("-o", "--out", default=None, help="output (default: LOG with .recovered.mcap)")
 
 

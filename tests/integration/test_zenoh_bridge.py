@@ -302,7 +302,7 @@ def test_router_client_mode_and_monitor_once() -> None:
                 th.join()
         assert out.returncode == 0, out.stderr
         line = out.stdout.strip()
-        assert line.startswith("sys5") and "alive" in line and "MISSION" in line and "ARMED" in line
+        assert line.startswith("instance 4 (sysid 5)") and "alive" in line and "MISSION" in line and "ARMED" in line
         assert "1.50" in line and "-2.25" in line and "item 3/7" in line
     finally:
         router.send_signal(signal.SIGTERM)

@@ -65,7 +65,8 @@ def test_help_lists_every_subcommand_with_one_line():
         assert "\n" not in help_text and len(help_text) < 100
 
 
-@pytest.mark.parametrize("sub", ["demo", "reproduce", "mission", "arm", "start", "fly", "param", "monitor", "log"])
+@pytest.mark.parametrize("sub", ["demo", "reproduce", "mission", "arm", "start", "fly", "param", "monitor", "log",
+                                 "takeoff", "hold", "rtl", "land"])
 def test_each_subcommand_help(sub):
     out = _run("gcs_tools.cli", sub, "--help")
     assert out.returncode == 0, out.stderr
