@@ -21,13 +21,14 @@ from collections import deque
 from pathlib import Path
 from typing import Any
 
+from gcs_tools.client.statustext import StatusTextJoiner
+
 API_PORT_BASE = 14540
 DEFAULT_URL = f"udpin:0.0.0.0:{API_PORT_BASE}"  # instance 0
 GCS_SOURCE_COMPONENT = 190  # MAV_COMP_ID_MISSIONPLANNER, as QGC uses
 MAV_TYPE_GCS = 6
 MAV_COMP_ID_AUTOPILOT1 = 1
 MAV_SEVERITY_WARNING = 4
-STATUSTEXT_LEN = 50
 KEPT_TEXTS = 20
 
 
@@ -83,15 +84,9 @@ def _keep_statustext(conn: Any, msg: Any) -> None:
     """message hook: the vehicle's STATUSTEXTs, MAVLink 2 chunks joined (id != 0, short = last)."""
     if msg.get_type() != "STATUSTEXT" or msg.get_srcSystem() != getattr(conn, "target_system", 0):
         return
-    text = str(msg.text).rstrip("\x00")
-    text_id = getattr(msg, "id", 0)
-    if text_id:
-        parts = conn.statustext_chunks.setdefault(text_id, {})
-        parts[getattr(msg, "chunk_seq", 0)] = text
-        if len(text) >= STATUSTEXT_LEN:
-            return
-        del conn.statustext_chunks[text_id]
-        text = "".join(parts[k] for k in sorted(parts))
+    text = conn.statustext_joiner.add(getattr(msg, "id", 0), getattr(msg, "chunk_seq", 0), str(msg.text))
+    if text is None:
+        return
     conn.vehicle_texts.append((int(msg.severity), text))
     conn.vehicle_text_count += 1
 
@@ -137,7 +132,7 @@ def connect(url: str, timeout_s: float = 10.0, source_system: int = 255,
     except OSError as exc:
         raise GcsError(f"cannot open {url}: {exc}") from exc
     conn.vehicle_texts = deque(maxlen=KEPT_TEXTS)
-    conn.statustext_chunks = {}
+    conn.statustext_joiner = StatusTextJoiner()
     conn.vehicle_text_count = 0
     conn.message_hooks.append(_keep_statustext)
     if signing_key is not None:

@@ -18,10 +18,10 @@ from typing import Any
 from autopilot.guidance.mission import E7, GLOBAL_FRAMES, LOCAL_SCALE, MissionResult, command_has_position
 from autopilot.records import MissionItem
 from gcs_tools.client.connection import GcsError, no_answer
+from gcs_tools.client.statustext import StatusTextJoiner
 
 MISSION = 0
 MAV_MISSION_ACCEPTED = 0
-STATUSTEXT_LEN = 50
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,7 +48,7 @@ class MissionClient:
         self.tc = target_component
         self.timing = timing or ClientTiming()
         self.status_texts: list[str] = []
-        self._chunks: dict[int, dict[int, str]] = {}
+        self._joiner = StatusTextJoiner()
 
     # ------------------------------------------------------------- helpers
     def _recv(self, types: list[str], deadline: float) -> Any:
@@ -75,15 +75,9 @@ class MissionClient:
 
     def _add_statustext(self, msg: Any) -> None:
         """Collect STATUSTEXT, joining MAVLink 2 chunks (id != 0; a chunk with a NUL is the last)."""
-        text_id = getattr(msg, "id", 0)
-        if not text_id:
-            self.status_texts.append(msg.text)
-            return
-        parts = self._chunks.setdefault(text_id, {})
-        parts[getattr(msg, "chunk_seq", 0)] = msg.text
-        if len(msg.text) < STATUSTEXT_LEN:
-            del self._chunks[text_id]
-            self.status_texts.append("".join(parts[k] for k in sorted(parts)))
+        text = self._joiner.add(getattr(msg, "id", 0), getattr(msg, "chunk_seq", 0), str(msg.text))
+        if text is not None:
+            self.status_texts.append(text)
 
     def _rejected(self, what: str, code: int) -> GcsError:
         recent = f" ({self.status_texts[-1]})" if self.status_texts else ""

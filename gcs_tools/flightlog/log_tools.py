@@ -251,28 +251,24 @@ def _run_recover(args: argparse.Namespace) -> int:
     return 0
 
 
-STATUSTEXT_LEN = 50
-
-
 def join_statustexts(bodies: Iterator[tuple[float, dict[str, Any]]]) -> list[dict[str, Any]]:
-    """STATUSTEXT bodies (time, decoded JSON) -> whole texts: MAVLink 2 splits a long text into
-    50-character chunks with one ``id`` (!= 0) and ``chunk_seq``; the chunk shorter than 50
-    characters is the last. A text is timed by its first chunk."""
+    """STATUSTEXT bodies (time, decoded JSON) -> whole texts (gcs_tools.client.statustext),
+    each timed by its first chunk; a text whose last chunk never came is kept as it arrived."""
+    from gcs_tools.client.statustext import StatusTextJoiner
+
+    joiner = StatusTextJoiner()
     out: list[dict[str, Any]] = []
-    open_: dict[int, tuple[float, int, dict[int, str]]] = {}
+    first: dict[int, tuple[float, Any]] = {}
     for t_s, body in bodies:
-        text = str(body.get("text", "")).rstrip("\x00")
         text_id = int(body.get("id", 0) or 0)
-        if not text_id:
-            out.append({"t_s": t_s, "severity": body.get("severity"), "text": text})
-            continue
-        t0, sev, parts = open_.setdefault(text_id, (t_s, body.get("severity"), {}))
-        parts[int(body.get("chunk_seq", 0) or 0)] = text
-        if len(text) < STATUSTEXT_LEN:
-            del open_[text_id]
-            out.append({"t_s": t0, "severity": sev, "text": "".join(parts[k] for k in sorted(parts))})
-    for t0, sev, parts in open_.values():  # a text whose last chunk never came
-        out.append({"t_s": t0, "severity": sev, "text": "".join(parts[k] for k in sorted(parts))})
+        t0, sev = first.setdefault(text_id, (t_s, body.get("severity"))) if text_id else (t_s, body.get("severity"))
+        text = joiner.add(text_id, int(body.get("chunk_seq", 0) or 0), str(body.get("text", "")))
+        if text is not None:
+            first.pop(text_id, None)
+            out.append({"t_s": t0, "severity": sev, "text": text})
+    for text_id, text in joiner.unfinished():
+        t0, sev = first[text_id]
+        out.append({"t_s": t0, "severity": sev, "text": text})
     return sorted(out, key=lambda d: d["t_s"])
 
 

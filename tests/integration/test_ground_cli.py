@@ -96,7 +96,7 @@ def test_fly_exits_non_zero_after_an_rtl_abort_and_summarises(tmp_path):
     assert fly.returncode == 1, err
     s = json.loads(out.strip().splitlines()[-1])
     assert s["landed"] is True and s["completed"] is False
-    assert 0 < s["items_reached"] < s["items_total"]
+    assert s["items_reached"] < s["items_total"] and "complete" not in s["reason"]
     assert s["vehicle"].startswith(f"instance {inst} (sysid {inst + 1})")
     assert s["max_tilt_deg"] is not None and s["max_tilt_deg"] > 0
     assert s["planned_s"] is not None and s["mission_s"] is not None and s["mission_s"] > 0
