@@ -9,6 +9,7 @@ for the flight); the wall clock only drives link timeouts and ground-station pac
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -128,6 +129,8 @@ class Autopilot:
         self.period_s: float | None = None
         self._next_zenoh = 0.0
         self._path_version = -1
+        self._published_params: dict[str, float] | None = None
+        self._published_armed = False
         self.paper_ref: Any = None
         self.paper_done = False
         if cfg.paper == "h3":
@@ -367,6 +370,23 @@ class Autopilot:
         if self.sup.mission_version != self._path_version:
             self._path_version = self.sup.mission_version
             b.publish("path", self.t_us, {"poses_enu_m": [list(p) for p in self.sup.mission_path_enu()]})
+        self._publish_params(b, st.armed)
+
+    def _publish_params(self, b: Any, armed: bool) -> None:
+        """``params``: every parameter value and the controller's gains as used, at boot, at each
+        arming and whenever a value changed (the logger keeps them in the log's metadata)."""
+        store = self.sup.params
+        values = {n: store.get(n) for n in store.names()}
+        prev = self._published_params
+        arming = armed and not self._published_armed
+        self._published_armed = armed
+        if prev is not None and values == prev and not arming:
+            return
+        changed = {n: v for n, v in values.items() if prev is None or prev.get(n) != v}
+        event = "arming" if arming else ("boot" if prev is None else "change")
+        self._published_params = values
+        b.publish("params", self.t_us, {"event": event, "changed": changed, "values": values,
+                                        "gains": dataclasses.asdict(self.controller.config)})
 
     def run(self) -> int:
         sim_host, sim_port = self.cfg.sim_addr

@@ -108,6 +108,7 @@ class VehicleLogger:
         self.samples = 0
         self._params: dict[str, float] = {}
         self._mission: dict[str, str] = {}
+        self._param_events: list[dict[str, Any]] = []   # the autopilot's ``params`` samples
 
     def handle(self, key: str, payload: bytes) -> None:
         if not key.startswith(self.prefix):
@@ -181,10 +182,27 @@ class VehicleLogger:
         self.writer.write_telemetry(topic, t_us, payload)
         if topic == "path" and "poses_enu_m" in body:
             self.writer.write_planned_path(t_us, body["poses_enu_m"])
+        elif topic == "params" and isinstance(body.get("values"), dict):
+            self._param_events.append(body)
+
+    def _param_metadata(self) -> None:
+        """``parameters_at_arming`` (every value at each arming, by time), ``parameter_changes``
+        (time -> changed values) and ``gains`` (the controller config last in use)."""
+        ev = self._param_events
+        if not ev:
+            return
+        at_arming = {f"{e.get('t_us', 0) / 1e6:.3f}": e["values"] for e in ev if e.get("event") == "arming"}
+        changes = {f"{e.get('t_us', 0) / 1e6:.3f}": e.get("changed", {}) for e in ev if e.get("event") == "change"}
+        self.writer.add_metadata("parameters_at_arming", at_arming)
+        self.writer.add_metadata("parameter_changes", changes)
+        self.writer.add_metadata("parameters_at_start", ev[0]["values"])
+        if isinstance(ev[-1].get("gains"), dict):
+            self.writer.add_metadata("gains", ev[-1]["gains"])
 
     def close(self, extra_status: dict[str, Any] | None = None) -> None:
         if self._params:
             self.writer.add_metadata("parameters", self._params)
+        self._param_metadata()
         if self._mission:
             self.writer.add_metadata("mission", self._mission)
         if extra_status:

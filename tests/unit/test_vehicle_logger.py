@@ -100,3 +100,27 @@ def test_a_new_autopilot_process_starts_a_new_log_file() -> None:
     assert t2 == [0, 0, 10_000, 10_000]
     assert m1["lost_batches"] == '{"tap/mavlink": 2}' and m2["lost_batches"] == "{}"
     assert m1["publisher_restarts"] == "0" and m2["publisher_restarts"] == "0"
+
+
+def test_parameter_values_at_arming_and_changes_go_to_the_metadata() -> None:
+    """Issue 19: the log held parameters only when a ground station had downloaded them."""
+    import json as _json
+
+    from mcap.reader import make_reader
+
+    buf = io.BytesIO()
+    v = VehicleLogger(1, FlightLogWriter(buf, {}), None, ())
+    boot = {"values": {"POS_C1": 0.5, "MAX_TILT_DEG": 75.0}, "changed": {}, "gains": {"c1": 0.5}}
+    for t_us, event, values, changed in ((0, "boot", boot["values"], boot["values"]),
+                                         (2_000_000, "change", {"POS_C1": 0.6, "MAX_TILT_DEG": 75.0},
+                                          {"POS_C1": 0.6}),
+                                         (3_500_000, "arming", {"POS_C1": 0.6, "MAX_TILT_DEG": 75.0}, {})):
+        body = {"t_us": t_us, "event": event, "values": values, "changed": changed, "gains": {"c1": values["POS_C1"]}}
+        v.handle("marscoax/1/params", _json.dumps(body).encode())
+    v.close()
+    buf.seek(0)
+    meta = {m.name: dict(m.metadata) for m in make_reader(buf).iter_metadata()}
+    assert _json.loads(meta["parameters_at_arming"]["3.500"]) == {"POS_C1": 0.6, "MAX_TILT_DEG": 75.0}
+    assert _json.loads(meta["parameter_changes"]["2.000"]) == {"POS_C1": 0.6}
+    assert _json.loads(meta["parameters_at_start"]["POS_C1"]) == 0.5
+    assert _json.loads(meta["gains"]["c1"]) == 0.6
