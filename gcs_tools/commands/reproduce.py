@@ -4,10 +4,11 @@ Runs the paper's experiments in process (gcs_tools.research.paper_experiments) a
 numbers beside the paper's. ``--json`` prints one object keyed by experiment
 ('h2', 'h3', 'h4', 'h5', 'pid'). ``--plots DIR`` writes PNGs equivalent to Figs. H1-H9:
 
-    H1  h1_eso_comparison.png          H2/H6  h3_path_3d.png / h5_path_3d.png
-    H3  h3_tracking.png, h3_tracking_vs_pid.png    H7  h5_tracking.png
-    H4  h3_attitude.png / H8 h5_attitude.png       H5  h3_inputs.png / H9 h5_inputs.png
-    (plus h3_/h5_disturbance.png: lumped disturbance truth vs FESO estimate)
+    H1  figH1_eso_comparison.png    H2/H6  h3_figH2_path_3d.png / h5_figH6_path_3d.png
+    H3  h3_figH3_tracking.png, h3_figH3_tracking_vs_pid.png    H7  h5_figH7_tracking.png
+    H4  h3_figH4_attitude.png / H8 h5_figH8_attitude.png       H5  h3_figH5_inputs.png / H9 h5_figH9_inputs.png
+    (plus h3_/h5_disturbance.png: lumped disturbance truth vs FESO estimate, and h3_/h5_tilt.png:
+    the tilt acos(cos phi cos theta) with the MAX_TILT_DEG line; no paper figure)
 """
 
 from __future__ import annotations
@@ -54,19 +55,22 @@ def _run_one(name: str, args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _plots(results: dict[str, dict[str, Any]], out_dir: str) -> list[str]:
+    from autopilot.control.controller import ControllerConfig
     from gcs_tools.flightlog import plots
 
     written: list[str] = []
     if "h2" in results:
         r = results["h2"]
         written.append(str(plots.plot_eso_comparison(out_dir, r["_t_s"], r["_d_true"],
-                                                     r["_estimates"])))
+                                                     r["_estimates"], name="figH1_eso_comparison.png")))
     for key in ("h3", "h5"):
         if key in results and "_result" in results[key]:
             c = results[key]["_result"]
             paths = plots.plot_flight(out_dir, c.t_s, c.pos_enu_m, c.ref_enu_m, c.euler_rad, c.u,
                                       dist_true=c.lumped_w_true_enu_mps2,
-                                      dist_est=c.lumped_w_hat_enu_mps2, prefix=f"{key}_")
+                                      dist_est=c.lumped_w_hat_enu_mps2, prefix=f"{key}_",
+                                      paper_figs=(2, 3, 4, 5) if key == "h3" else (6, 7, 8, 9),
+                                      max_tilt_deg=ControllerConfig().max_tilt_deg)
             written.extend(str(p) for p in paths)
     if "pid" in results:
         for key in ("h3", "h5"):
@@ -74,7 +78,8 @@ def _plots(results: dict[str, dict[str, Any]], out_dir: str) -> list[str]:
             p = plots.plot_tracking_comparison(
                 out_dir, r["_proposed"]["_t_s"], r["_proposed"]["_ref_enu_m"],
                 {"proposed (FESO + backstepping)": r["_proposed"]["_pos_enu_m"],
-                 "high-order PID": r["_pid"]["_pos_enu_m"]}, name=f"{key}_tracking_vs_pid.png")
+                 "high-order PID": r["_pid"]["_pos_enu_m"]},
+                name=f"{key}_figH3_tracking_vs_pid.png" if key == "h3" else f"{key}_tracking_vs_pid.png")
             written.append(str(p))
     return written
 

@@ -234,10 +234,36 @@ def _run_plot(args: argparse.Namespace) -> int:
         stack(("u1_mps2", "u2_radps2", "u3_radps2", "u4_radps2")) if "u1_mps2" in cols
         else stack(("u1", "u2", "u3", "u4")),
         dist_true=stack(("d_x_mps2", "d_y_mps2", "d_z_mps2")),
-        dist_est=stack(("dhat_x_mps2", "dhat_y_mps2", "dhat_z_mps2")), prefix=args.prefix)
+        dist_est=stack(("dhat_x_mps2", "dhat_y_mps2", "dhat_z_mps2")), prefix=args.prefix,
+        max_tilt_deg=_max_tilt_param(args.log), events=_plot_events(args.log))
     for p in paths:
         print(p)
     return 0
+
+
+def _max_tilt_param(path: str) -> float:
+    """MAX_TILT_DEG as the log records it (parameters_at_start), else the controller default."""
+    from autopilot.control.controller import ControllerConfig
+
+    with open(path, "rb") as f:
+        meta = {m.name: dict(m.metadata) for m in _open_reader(f).iter_metadata()}
+    for name in ("parameters_at_start", "parameters"):
+        value = meta.get(name, {}).get("MAX_TILT_DEG")
+        if value is not None:
+            return float(value)
+    return ControllerConfig().max_tilt_deg
+
+
+def _plot_events(path: str) -> list[tuple[float, str]]:
+    """Mode changes (the vehicle's "mode X" STATUSTEXTs) and reached mission items, by log time."""
+    with open(path, "rb") as f:
+        reader = _open_reader(f)
+        texts = join_statustexts((m.log_time / 1e9, json.loads(m.data)) for _s, _c, m in
+                                 reader.iter_messages(topics=["/mavlink/gcs/tx/STATUSTEXT"], log_time_order=True))
+        items = [(m.log_time / 1e9, f"item {json.loads(m.data).get('seq')}") for _s, _c, m in
+                 reader.iter_messages(topics=["/mavlink/gcs/tx/MISSION_ITEM_REACHED"], log_time_order=True)]
+    modes = [(t["t_s"], str(t["text"])) for t in texts if str(t["text"]).startswith("mode ")]
+    return sorted(modes + items)
 
 
 def _run_recover(args: argparse.Namespace) -> int:

@@ -47,9 +47,31 @@ def _arr(a: Any, cols: int | None = None) -> np.ndarray:
     return out
 
 
+def _smooth(x: np.ndarray, t: np.ndarray, window_s: float = 0.2) -> np.ndarray:
+    """Centred moving average over ``window_s`` (the readable line over a noisy input's band)."""
+    if len(t) < 3:
+        return x
+    dt = float(np.median(np.diff(t)))
+    n = max(1, int(round(window_s / dt))) if dt > 0 else 1
+    if n <= 1 or n >= len(x):
+        return x
+    kernel = np.ones(n) / n
+    pad = np.pad(x, (n // 2, n - 1 - n // 2), mode="edge")
+    return np.convolve(pad, kernel, mode="valid")
+
+
+def _mark_events(ax: Any, events: Sequence[tuple[float, str]]) -> None:
+    """Vertical lines with short labels at mode changes and reached mission items."""
+    y1 = ax.get_ylim()[1]
+    for t_ev, label in events:
+        ax.axvline(t_ev, color="0.5", lw=0.6, ls=":")
+        ax.text(t_ev, y1, label, rotation=90, fontsize=6, va="top", ha="right", color="0.3")
+
+
 def plot_flight(out_dir: str | Path, t_s: Sequence[float] | np.ndarray, pos_enu_m: Any, ref_enu_m: Any,
                 euler_rad: Any, u: Any, dist_true: Any = None, dist_est: Any = None,
-                prefix: str = "") -> list[Path]:
+                prefix: str = "", paper_figs: Sequence[int] | None = None, max_tilt_deg: float | None = None,
+                events: Sequence[tuple[float, str]] = ()) -> list[Path]:
     """Write the flight figures; returns the PNG paths in the order written.
 
     Parameters
@@ -62,6 +84,12 @@ def plot_flight(out_dir: str | Path, t_s: Sequence[float] | np.ndarray, pos_enu_
     dist_true, dist_est : optional (N, k) disturbance truth / estimate (same columns,
         e.g. the lumped w_x, w_y, w_z in m/s^2); a figure is added if either is given.
     prefix : file-name prefix, e.g. ``"h3_"``.
+    paper_figs : the paper's figure numbers of the path, tracking, attitude and inputs figures
+        (H.3: 2, 3, 4, 5; H.5: 6, 7, 8, 9); the file names then say so (``h3_figH2_path_3d.png``).
+    max_tilt_deg : the MAX_TILT_DEG limit drawn on the tilt figure (none drawn if None).
+    events : (t_s, label) markers (mode changes, reached items) on the tracking and tilt figures.
+
+    The tilt figure (last) plots marscoax_base.frames.tilt_rad, the one tilt of the project.
     """
     out = Path(out_dir)
     t = _arr(t_s)
@@ -70,6 +98,10 @@ def plot_flight(out_dir: str | Path, t_s: Sequence[float] | np.ndarray, pos_enu_
     eul = _arr(euler_rad, 3)
     uu = _arr(u, 4)
     paths: list[Path] = []
+    figs = list(paper_figs) if paper_figs is not None else [None] * 4
+
+    def fname(i: int, base: str) -> str:
+        return f"{prefix}figH{figs[i]}_{base}.png" if figs[i] is not None else f"{prefix}{base}.png"
 
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -85,7 +117,7 @@ def plot_flight(out_dir: str | Path, t_s: Sequence[float] | np.ndarray, pos_enu_
     ax3.set_zlabel("z up [m]")
     ax3.legend(loc="upper left")
     ax3.set_title("Trajectory tracking in 3-D")
-    paths.append(_save(fig, out / f"{prefix}path_3d.png"))
+    paths.append(_save(fig, out / fname(0, "path_3d")))
 
     fig, axs = _figure(3, 2, (11.0, 8.0))
     for i, name in enumerate(AXES):
@@ -101,8 +133,10 @@ def plot_flight(out_dir: str | Path, t_s: Sequence[float] | np.ndarray, pos_enu_
         b.grid(alpha=0.3)
     axs[2][0].set_xlabel("t [s]")
     axs[2][1].set_xlabel("t [s]")
+    if events:
+        _mark_events(axs[0][0], events)
     fig.suptitle("Tracking per axis (left) and tracking error (right)")
-    paths.append(_save(fig, out / f"{prefix}tracking.png"))
+    paths.append(_save(fig, out / fname(1, "tracking")))
 
     fig, axs = _figure(3, 1, (8.0, 7.0))
     for i, name in enumerate(("phi", "theta", "psi")):
@@ -111,17 +145,20 @@ def plot_flight(out_dir: str | Path, t_s: Sequence[float] | np.ndarray, pos_enu_
         axs[i][0].grid(alpha=0.3)
     axs[2][0].set_xlabel("t [s]")
     fig.suptitle("Attitude angles")
-    paths.append(_save(fig, out / f"{prefix}attitude.png"))
+    paths.append(_save(fig, out / fname(2, "attitude")))
 
     fig, axs = _figure(4, 1, (8.0, 8.0))
     labels = ("u1 [m/s^2]", "u2 [rad/s^2]", "u3 [rad/s^2]", "u4 [rad/s^2]")
     for i in range(4):
-        axs[i][0].plot(t, uu[:, i], "b-", lw=0.8)
+        # the raw input as a light band, a 0.2 s moving average on top (u4 chatters at the step rate)
+        axs[i][0].plot(t, uu[:, i], "-", color="tab:blue", lw=0.5, alpha=0.3, label="raw")
+        axs[i][0].plot(t, _smooth(uu[:, i], t), "b-", lw=1.1, label="0.2 s mean")
         axs[i][0].set_ylabel(labels[i])
         axs[i][0].grid(alpha=0.3)
+    axs[3][0].legend(loc="best", fontsize=7)
     axs[3][0].set_xlabel("t [s]")
     fig.suptitle("Control inputs")
-    paths.append(_save(fig, out / f"{prefix}inputs.png"))
+    paths.append(_save(fig, out / fname(3, "inputs")))
 
     if dist_true is not None or dist_est is not None:
         ref_arr = _arr(dist_true if dist_true is not None else dist_est)
@@ -140,6 +177,25 @@ def plot_flight(out_dir: str | Path, t_s: Sequence[float] | np.ndarray, pos_enu_
         axs[k - 1][0].set_xlabel("t [s]")
         fig.suptitle("Lumped disturbance and its estimate")
         paths.append(_save(fig, out / f"{prefix}disturbance.png"))
+
+    from marscoax_base.frames import tilt_rad
+
+    fig, axs = _figure(1, 1, (9.0, 4.0))
+    a = axs[0][0]
+    tilt = np.degrees([tilt_rad(p, q) for p, q in eul[:, 0:2]])
+    a.plot(t, np.degrees(np.abs(eul[:, 0])), "-", color="tab:green", lw=0.6, alpha=0.6, label="|phi|")
+    a.plot(t, np.degrees(np.abs(eul[:, 1])), "-", color="tab:orange", lw=0.6, alpha=0.6, label="|theta|")
+    a.plot(t, tilt, "b-", lw=1.1, label="tilt acos(cos phi cos theta)")
+    if max_tilt_deg is not None:
+        a.axhline(max_tilt_deg, color="r", ls="--", lw=1.0, label=f"MAX_TILT_DEG {max_tilt_deg:g}")
+    a.set_ylabel("[deg]")
+    a.set_xlabel("t [s]")
+    a.grid(alpha=0.3)
+    a.legend(loc="upper right", fontsize=7)
+    if events:
+        _mark_events(a, events)
+    fig.suptitle("Tilt of the body z axis from vertical")
+    paths.append(_save(fig, out / f"{prefix}tilt.png"))
     return paths
 
 

@@ -31,14 +31,14 @@ def test_plot_flight_writes_all_figures(tmp_path: Path) -> None:
     paths = plot_flight(tmp_path / "out", t, pos, ref, eul, u, dist_true=w, dist_est=0.9 * w,
                         prefix="h3_")
     assert [p.name for p in paths] == ["h3_path_3d.png", "h3_tracking.png", "h3_attitude.png",
-                                       "h3_inputs.png", "h3_disturbance.png"]
+                                       "h3_inputs.png", "h3_disturbance.png", "h3_tilt.png"]
     assert all(_is_png(p) for p in paths)
 
 
 def test_plot_flight_without_disturbance_and_from_lists(tmp_path: Path) -> None:
     t, pos, ref, eul, u = _data(50)
     paths = plot_flight(tmp_path, t.tolist(), pos.tolist(), ref.tolist(), eul.tolist(), u.tolist())
-    assert len(paths) == 4 and all(_is_png(p) for p in paths)
+    assert len(paths) == 5 and all(_is_png(p) for p in paths)
 
 
 def test_plot_flight_rejects_wrong_shapes(tmp_path: Path) -> None:
