@@ -365,9 +365,13 @@ def _run_replay(args: argparse.Namespace) -> int:
 
     from autopilot.io.zenoh_bridge import encode_frame_batch, encode_record_batch
     from autopilot.io.zenoh_config import config_from_args
+    from gcs_tools.client.progress import Progress, eta_text
 
     with open(args.log, "rb") as f:
-        meta = {m.name: dict(m.metadata) for m in _open_reader(f).iter_metadata()}
+        reader = _open_reader(f)
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        stats = reader.get_summary().statistics if reader.get_summary() is not None else None
+    span_s = (stats.message_end_time - stats.message_start_time) / 1e9 if stats and stats.message_count else 0.0
     log_sysid = int(meta.get("marscoax", {}).get("sysid", "1"))
     sysid = args.sysid if args.sysid is not None else log_sysid
     instance = args.instance if args.instance is not None else sysid - 1
@@ -428,6 +432,7 @@ def _run_replay(args: argparse.Namespace) -> int:
             counts["json"] += len(jsons)
             jsons.clear()
 
+        bar = Progress(sys.stderr, not args.no_progress)
         wall0 = time.monotonic()
         t0_us: int | None = None
         window_end = 0
@@ -441,6 +446,10 @@ def _run_replay(args: argparse.Namespace) -> int:
                     delay = wall0 + (t_us - t0_us) / 1e6 / args.speed - time.monotonic()
                     if delay > 0:
                         time.sleep(delay)
+                done_s = (t_us - t0_us) / 1e6
+                eta = eta_text(done_s / args.speed, span_s / args.speed) if args.speed > 0 else "as fast as possible"
+                bar.show(done_s / span_s if span_s > 0 else 1.0, f"log t {done_s:6.1f} / {span_s:.1f} s, {eta}",
+                         key=int(done_s // 5))
             if kind == "frame":
                 link, direction, raw = item
                 frames.append((t_us, link, direction, raw))
@@ -452,6 +461,7 @@ def _run_replay(args: argparse.Namespace) -> int:
             else:
                 jsons.append(item)
         flush()
+        bar.close()
         time.sleep(0.2)
         queryable.undeclare()
         token.undeclare()

@@ -149,3 +149,15 @@ def test_logger_republished_mavlink_keys_reach_another_process(tmp_path):
     assert "MAX_TILT_DEG" in meta["parameters_at_start"] and "gains" in meta
     assert f"marscoax/{sysid}/pose" in keys_autopilot, keys_autopilot
     assert not any("/mavlink/" in k for k in keys_autopilot), keys_autopilot  # what README now says
+
+
+def test_a_second_autopilot_on_a_busy_instance_says_so_without_a_traceback(tmp_path):
+    """On main the second autopilot died with a raw zenoh.ZError traceback."""
+    (inst,) = free_instances(1)
+    with processes(tmp_path) as procs:
+        procs.start("autopilot", ["-m", "autopilot", "--instance", str(inst)])
+        wait_line(procs, "autopilot", "ground link on", 20.0)
+        second = subprocess.run([sys.executable, "-m", "autopilot", "--instance", str(inst)], capture_output=True,
+                                text=True, timeout=60, cwd=tmp_path)
+    assert second.returncode == 1
+    assert "Traceback" not in second.stderr and "another autopilot" in second.stderr, second.stderr
