@@ -131,6 +131,7 @@ class Autopilot:
         self._path_version = -1
         self._published_params: dict[str, float] | None = None
         self._published_armed = False
+        self._params_for_logger = False
         self.paper_ref: Any = None
         self.paper_done = False
         if cfg.paper == "h3":
@@ -373,17 +374,21 @@ class Autopilot:
         self._publish_params(b, st.armed)
 
     def _publish_params(self, b: Any, armed: bool) -> None:
-        """``params``: every parameter value and the controller's gains as used, at boot, at each
-        arming and whenever a value changed (the logger keeps them in the log's metadata)."""
+        """``params``: every parameter value and the controller's gains as used, at boot, when a
+        logger appears (Zenoh keeps no history: it missed the boot sample), at each arming and
+        whenever a value changed (the logger keeps them in the log's metadata)."""
         store = self.sup.params
         values = {n: store.get(n) for n in store.names()}
         prev = self._published_params
         arming = armed and not self._published_armed
         self._published_armed = armed
-        if prev is not None and values == prev and not arming:
+        logger = bool(self.logger_alive())
+        new_logger = logger and not self._params_for_logger
+        self._params_for_logger = logger
+        if prev is not None and values == prev and not arming and not new_logger:
             return
         changed = {n: v for n, v in values.items() if prev is None or prev.get(n) != v}
-        event = "arming" if arming else ("boot" if prev is None else "change")
+        event = ("arming" if arming else "boot" if prev is None else "change" if changed else "snapshot")
         self._published_params = values
         b.publish("params", self.t_us, {"event": event, "changed": changed, "values": values,
                                         "gains": dataclasses.asdict(self.controller.config)})

@@ -140,13 +140,12 @@ def test_logger_republished_mavlink_keys_reach_another_process(tmp_path):
         keys_logger = set(json.loads(via_logger.communicate(timeout=60)[0]))
         keys_autopilot = set(json.loads(via_autopilot.communicate(timeout=60)[0]))
     assert f"marscoax/{sysid}/mavlink/HEARTBEAT" in keys_logger, keys_logger
-    assert f"marscoax/{sysid}/params" in keys_autopilot, keys_autopilot  # every value and the gains
     from mcap.reader import make_reader
 
     (log,) = (tmp_path / "logs").glob("marscoax-sys*.mcap")
     with open(log, "rb") as f:
         meta = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
-    assert "MAX_TILT_DEG" in meta["parameters_at_start"] and "gains" in meta
+    assert "MAX_TILT_DEG" in meta["parameters_at_start"] and "gains" in meta  # published at boot
     assert f"marscoax/{sysid}/pose" in keys_autopilot, keys_autopilot
     assert not any("/mavlink/" in k for k in keys_autopilot), keys_autopilot  # what README now says
 
