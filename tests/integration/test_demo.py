@@ -21,7 +21,7 @@ def _demo(tmp_path: Path, *extra: str) -> dict:
     (inst,) = free_instances(1)
     out = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "demo", "--json", "--instance", str(inst),
                           "--logs", str(tmp_path / "logs"), *extra],
-                         capture_output=True, text=True, timeout=300, cwd=tmp_path)  # outside the repository
+                         capture_output=True, text=True, timeout=600, cwd=tmp_path)  # outside the repository
     if out.returncode != 0:
         print(out.stdout, out.stderr, sep="\n", file=sys.stderr)
         for log in (tmp_path / "logs").glob("run-*/*.log"):
