@@ -18,6 +18,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "mission": ("gcs_tools.commands.mission_cli", "Upload, download or clear the vehicle's mission."),
     "arm": ("gcs_tools.commands.vehicle_cli", "Arm (or --disarm) the vehicle."),
     "start": ("gcs_tools.commands.vehicle_cli", "Start the uploaded mission."),
+    "takeoff": ("gcs_tools.commands.vehicle_cli", "Take off to ALT metres above home (armed, on the ground)."),
+    "hold": ("gcs_tools.commands.vehicle_cli", "Hold position (PX4 AUTO.LOITER)."),
+    "rtl": ("gcs_tools.commands.vehicle_cli", "Return to launch and land."),
+    "land": ("gcs_tools.commands.vehicle_cli", "Land where the vehicle is."),
     "fly": ("gcs_tools.commands.fly", "Upload a mission, arm, start and follow it until landed and disarmed."),
     "param": ("gcs_tools.commands.param_cli", "Get, set or list the vehicle's MAVLink parameters."),
     "monitor": ("gcs_tools.commands.monitor", "Show live vehicle state from Zenoh, or print raw samples."),
@@ -37,7 +41,8 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     if argv:
         wanted = next((a for a in argv if not a.startswith("-")), None)
     for name, (module_name, help_text) in COMMANDS.items():
-        p = sub.add_parser(name, help=help_text, description=help_text)
+        p = sub.add_parser(name, help=help_text, description=help_text,
+                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)  # every default shown
         p.set_defaults(_module=module_name, _name=name)
         # Only the chosen sub-command's module is imported (keeps --help and startup fast).
         if name == wanted:

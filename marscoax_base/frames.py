@@ -9,6 +9,11 @@ Deliberately NOT used by the HIL wire pair: the simulator's encoder (``sitl/hil_
 and the autopilot's decoder (``autopilot/mavlink/hil_decode.py``) carry their own, independent
 implementations, so that ``tests/contract/test_hil_frames.py`` checking one against the other
 can catch a convention error in either; everything else takes the conventions from here.
+
+**Tilt** (the one definition the project uses, everywhere it says "tilt"): the angle between the
+body z axis (the rotors' thrust axis) and world up, ``acos(cos φ cos θ)`` for the A1 Euler
+angles (yaw does not tilt). It is at least max(|φ|, |θ|) and is the quantity a tilt limit
+(MAX_TILT_DEG) is meant to bound.
 """
 
 from __future__ import annotations
@@ -88,3 +93,9 @@ def euler_zyx_from_quat(w: float, x: float, y: float, z: float) -> Vec3:
     return (math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
             math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
             math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+def tilt_rad(phi_rad: float, theta_rad: float) -> float:
+    """Tilt [rad] of the body z axis from world up: acos(cos φ cos θ), in [0, π]."""
+    c = math.cos(phi_rad) * math.cos(theta_rad)
+    return math.acos(max(-1.0, min(1.0, c)))
