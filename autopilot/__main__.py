@@ -32,7 +32,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ground link bind address (default 127.0.0.1:18570+N)")
     p.add_argument("--gcs", type=_hostport, action="append", default=None, metavar="HOST:PORT",
                    help="ground station target(s) (default 127.0.0.1:14550 and 127.0.0.1:14540+N)")
-    p.add_argument("--hil-timeout-s", type=float, default=1.0, help="simulator silence before failsafe (wall s)")
+    p.add_argument("--hil-timeout-s", type=float, default=1.0,
+                   help="simulator silence before failsafe (wall s; start value of FS_HIL_TIMEOUT)")
     p.add_argument("--state-noise", type=float, nargs=4, default=None,
                    metavar=("POS_M", "VEL_MPS", "ATT_RAD", "RATE_RADPS"),
                    help="seeded white noise on the truth state source")

@@ -34,7 +34,7 @@ class AutopilotConfig:
     gcs_targets: tuple[tuple[str, int], ...] | None = None
     sim_host: str = "127.0.0.1"
     sim_port: int | None = None          # default 4560 + instance
-    hil_timeout_s: float = 1.0           # wall seconds without HIL data -> failsafe state
+    hil_timeout_s: float = 1.0           # start value of FS_HIL_TIMEOUT (wall s without HIL data -> failsafe)
     state_source: StateSourceConfig = field(default_factory=StateSourceConfig)
     zenoh: bool = True
     zenoh_args: object = None            # argparse namespace for autopilot.io.zenoh_config

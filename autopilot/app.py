@@ -41,7 +41,6 @@ LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS.flags bit 0: lockstep (as PX4 sets it
 ZERO16 = [0.0] * 16
 GROUND_PERIOD_S = 0.005  # service the ground link at least this often (wall)
 ZENOH_PERIOD_S = 0.05    # live JSON telemetry on Zenoh (wall)
-DEFAULT_PERIOD_S = 0.004  # the sim's default control period (250 Hz), until two frames tell it
 HIL_SPIN_S = 0.0005      # poll the HIL socket this long before sleeping (lockstep answers come fast)
 # Layout of the 'controller' record (MCAP /controller): the state and reference the
 # controller used at this step, the step length counted into the IAE (0 when the step
@@ -116,7 +115,8 @@ class Autopilot:
         base = ControllerConfig.preset(cfg.preset)
         self.controller = FlatnessController(base)
         self.sup = Supervisor(self.sysid, AUTOPILOT_COMPONENT_ID, base, cfg.preset,
-                              on_controller_config=self.controller.set_config, say=self._log_line)
+                              on_controller_config=self.controller.set_config, say=self._log_line,
+                              param_values={"FS_HIL_TIMEOUT": cfg.hil_timeout_s})
         self.source = StateSource(cfg.state_source)
         self.t_us = 0
         self.last_step_t_us = -1
@@ -223,6 +223,7 @@ class Autopilot:
         dt_s = (t_us - self.last_step_t_us) / 1e6 if self.last_step_t_us >= 0 else 0.0
         if self.last_step_t_us >= 0 and self.period_s is None:
             self.period_s = dt_s  # the sim's control period, learned from its first two frames
+            self.sup.note_control_period(dt_s)
         self.t_us = t_us
         st = self.stats
         if st.first_t_us is None:
@@ -248,7 +249,7 @@ class Autopilot:
             if not self.flying:
                 self.start_flight(state)
                 # the first step of a flight integrates the observers over one nominal period
-                dt_s = self.period_s if self.period_s is not None else DEFAULT_PERIOD_S
+                dt_s = self.period_s if self.period_s is not None else self.sup.config.control_period_s
             u = self.controller.update(state, ref, dt_s)
             self.account(state, ref, u, dt_s)
         self.last_u = u
@@ -346,14 +347,15 @@ class Autopilot:
             hb = self.hil.mav.heartbeat_encode(mavlink2.MAV_TYPE_COAXIAL, mavlink2.MAV_AUTOPILOT_GENERIC,
                                                ARMED if self.armed else 0, 0, mavlink2.MAV_STATE_ACTIVE)
             self.hil.send(hb)
-        alive = self.hil.stats.last_rx_wall_s >= 0 and now - self.hil.stats.last_rx_wall_s < self.cfg.hil_timeout_s
+        alive = self.sup.hil_link_alive(now, self.hil.stats.last_rx_wall_s)
         if alive != self.hil_alive:
             self.hil_alive = alive
             if alive:
                 self.say("simulator link up")
             else:
                 self.stats.hil_losses += 1
-                self.say(f"simulator silent >{self.cfg.hil_timeout_s:g}s: failsafe", mavlink2.MAV_SEVERITY_CRITICAL)
+                self.say(f"simulator silent >{self.sup.config.hil_timeout_s:g}s: failsafe",
+                         mavlink2.MAV_SEVERITY_CRITICAL)
 
     def publish_telemetry(self) -> None:
         """Low-rate JSON telemetry for live tools (marscoax monitor, Foxglove over Zenoh)."""

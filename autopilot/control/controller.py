@@ -21,6 +21,7 @@ from typing import Any, ClassVar
 from autopilot.control import feso as fe
 from autopilot.control.backstepping import AltitudeLaw, YawLaw, altitude_tau, position_gains, position_v, yaw_u4
 from autopilot.control.flatness import a_xy_accel, a_xy_rate, attitude_from_flat, invert_accel
+from autopilot.param_registry import INT32, REAL32, Binding, ParamSpec, field_value
 from autopilot.records import Reference, VehicleState
 
 TAU_DERIVS = ("lumped", "numeric", "extension")
@@ -134,6 +135,75 @@ class ControllerConfig:
 TUNED_OMEGA_RADPS = 10.0
 TUNED_FRAC_RATIO = 0.01  # l_i2 / l_i1 of the 'tuned' preset
 PRESETS = ("paper", "paper_h1", "tuned")
+
+# ---------------------------------------------------------------- parameters (docs/parameters.md)
+# Declared beside the config they drive; defaults are the 'paper' preset's (the app overrides
+# them with the preset it starts with). A change takes effect at the next control step
+# (FlatnessController.set_config keeps observer and filter states).
+_PAPER = ControllerConfig()
+_NEXT_STEP = "next control step"
+
+
+def _c(name: str, path: str, lo: float, hi: float, unit: str, desc: str) -> ParamSpec:
+    return ParamSpec(name, float(field_value(_PAPER, path)), lo, hi, unit, desc, REAL32, path, effect=_NEXT_STEP)
+
+
+def _enum(name: str, path: str, choices: tuple[str, ...], desc: str) -> ParamSpec:
+    return ParamSpec(name, float(choices.index(field_value(_PAPER, path))), 0, len(choices) - 1, "enum", desc,
+                     INT32, path, choices, effect=_NEXT_STEP)
+
+
+def _preset_values(index: int) -> dict[str, float]:
+    return BINDING.values(ControllerConfig.preset(PRESETS[index]), PARAMS)
+
+
+PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("CTRL_PRESET", 0, 0, len(PRESETS) - 1, "enum",
+              "Controller preset; setting it loads all controller-mapped parameters from that preset "
+              "(" + ", ".join(f"{i} {p}" for i, p in enumerate(PRESETS)) + ")", INT32, None, PRESETS,
+              effect=_NEXT_STEP, loads=_preset_values),
+    _enum("OBS_KIND", "observer_kind", fe.KINDS, "Observer kind: 0 feso (paper), 1 leso, 2 neso (design §3.6)"),
+    ParamSpec("OBS_SUBSTEPS", 1, 1, 20, "-", "Euler substeps per control step of the observers",
+              INT32, "observer_substeps", effect=_NEXT_STEP),
+    _c("OBS_NESO_DELTA", "neso_delta_m", 1e-6, 10.0, "m", "Linear zone half-width of the neso baseline"),
+    *(_c(f"POS_L{i + 1}1", f"pos_l_lin[{i}]", 0.0, 1e6, "-",
+         f"Position FESO linear gain l_{i + 1}1 (2.6, H2)") for i in range(5)),
+    *(_c(f"POS_L{i + 1}2", f"pos_l_frac[{i}]", 0.0, 1e4, "-",
+         f"Position FESO fractional gain l_{i + 1}2 (2.6, H2)") for i in range(5)),
+    _c("POS_ALPHA", "pos_alpha", 0.01, 0.99, "-", "Position FESO exponent alpha (H2)"),
+    _c("POS_C1", "c1", 0.0, 100.0, "1/s", "Position backstepping gain c_1 (2.5, H2)"),
+    _c("POS_C2", "c2", 0.0, 100.0, "1/s", "Position backstepping gain c_2 (2.5, H2)"),
+    _c("POS_C3", "c3", 0.0, 100.0, "1/s", "Position backstepping gain c_3 (2.5, H2)"),
+    _c("POS_K5", "k5", 0.0, 100.0, "1/s", "Position sliding-surface gain k_5 (2.5, H2)"),
+    _c("POS_KS", "k_s", 0.0, 100.0, "-", "Position switching gain k_s (2.5, H2)"),
+    _c("POS_GAMMA", "gamma", 0.01, 0.99, "-", "Position switching exponent gamma (2.5, H2)"),
+    *(_c(f"ALT_LZ{2 * i + 1}", f"alt_l_lin[{i}]", 0.0, 1e6, "-",
+         f"Altitude FESO linear gain l_z{2 * i + 1} (E2, H3)") for i in range(3)),
+    *(_c(f"ALT_LZ{2 * i + 2}", f"alt_l_frac[{i}]", 0.0, 1e4, "-",
+         f"Altitude FESO fractional gain l_z{2 * i + 2} (E2, H3)") for i in range(3)),
+    _c("ALT_ALPHA", "alt_alpha", 0.01, 0.99, "-", "Altitude FESO exponent alpha_z (E2, H3)"),
+    _c("ALT_C1", "c_z1", 0.0, 100.0, "1/s", "Altitude backstepping gain c_z1 (E4, H3)"),
+    _c("ALT_KZ", "k_z_gain", 0.0, 100.0, "1/s", "Altitude gain k_z of E4 (a controller gain, not drag; H3)"),
+    _c("ALT_KSZ", "k_sz", 0.0, 100.0, "-", "Altitude switching gain k_sz (E4, H3)"),
+    _c("ALT_GAMMA", "gamma_z", 0.01, 0.99, "-", "Altitude switching exponent gamma_z (E4, H3)"),
+    _c("YAW_C1", "c_psi1", 0.0, 100.0, "1/s", "Yaw backstepping gain c_psi1 (F1, H4)"),
+    _c("YAW_C2", "c_psi2", 0.0, 100.0, "1/s", "Yaw backstepping gain c_psi2 (F1, H4)"),
+    _c("YAW_KS", "k_s_psi", 0.0, 100.0, "-", "Yaw switching gain k_s_psi (F1, H4)"),
+    _c("YAW_GAMMA", "gamma_psi", 0.01, 0.99, "-", "Yaw switching exponent gamma_psi (F1, H4)"),
+    _enum("TAU_OPT", "tau_derivs", TAU_DERIVS,
+          "tau_z derivative handling: 0 lumped, 1 numeric, 2 extension (design §3.3)"),
+    _c("TAU_WF", "tau_filter_omega_radps", 1.0, 1000.0, "rad/s", "tau_z filter natural frequency omega_f (2.4)"),
+    _c("TAU_ZETA", "tau_filter_zeta", 0.1, 2.0, "-", "tau_z filter damping zeta (2.4)"),
+    _enum("CHAIN_SRC", "chain_source", CHAIN_SOURCES,
+          "Source of p2..p4: 0 feso, 1 truth (measured + model; design §3.4)"),
+    _c("MAX_TILT_DEG", "max_tilt_deg", 1.0, 89.0, "deg", "Tilt limit applied to the attitude command"),
+    ParamSpec("U1_MIN", _PAPER.u1_min_mps2, 0.0, 100.0, "m/s^2", "Minimum thrust per unit mass u1", REAL32,
+              "u1_min_mps2", at_most="U1_MAX", effect=_NEXT_STEP),
+    _c("U1_MAX", "u1_max_mps2", 0.1, 100.0, "m/s^2", "Maximum thrust per unit mass u1"),
+    _c("U23_MAX", "u2u3_max_radps2", 0.1, 1e4, "rad/s^2", "Roll/pitch input limit |u2|, |u3|"),
+    _c("U4_MAX", "u4_max_radps2", 0.1, 1e4, "rad/s^2", "Yaw input limit |u4|"),
+)
+BINDING = Binding.of(ControllerConfig, PARAMS)
 
 
 @dataclass(slots=True)

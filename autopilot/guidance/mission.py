@@ -41,6 +41,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 
+from autopilot.param_registry import Binding, ParamSpec
 from autopilot.records import MissionItem
 from marscoax_base.geo import GeoPoint, enu_to_geo, geo_to_enu, to_e7
 
@@ -115,6 +116,20 @@ class MissionLimits:
     max_loiter_radius_m: float = 50.0
     max_loiter_turns: float = 20.0
     max_items: int = 500
+
+
+# Parameters (docs/parameters.md) that set the vehicle's MissionLimits; a change applies to the
+# next item uploaded (a mission already stored was checked against the limits of its upload).
+_UPLOAD = "next mission upload (and commands at once)"
+PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("MIS_MAX_ALT", 50.0, 1.0, 1000.0, "m", "Highest altitude above home a mission/command may ask",
+              field="max_alt_m", effect=_UPLOAD),
+    ParamSpec("MIS_MAX_DIST", 500.0, 1.0, 10000.0, "m", "Farthest horizontal distance from home of an item",
+              field="max_distance_m", effect="next mission upload"),
+    ParamSpec("MIS_MAX_SPEED", 5.0, 0.1, 50.0, "m/s", "Highest horizontal speed a mission/command may ask",
+              field="max_speed_mps", effect="at once (navigator, commands); next mission upload"),
+)
+BINDING = Binding.of(MissionLimits, PARAMS)
 
 
 @dataclass(frozen=True, slots=True)

@@ -51,6 +51,7 @@ from autopilot.guidance.trajectory import (
     Segment,
     SpiralSegment,
 )
+from autopilot.param_registry import Binding, ParamSpec
 from autopilot.records import MissionItem, Reference, Vec3
 from marscoax_base.geo import GeoPoint
 
@@ -90,6 +91,25 @@ class NavigatorConfig:
     touchdown_altitude_m: float = 0.1
     touchdown_speed_mps: float = 0.1
     touchdown_time_s: float = 0.5
+
+
+_DEFAULT = NavigatorConfig()
+_NOW = "at once: the leg being flown is re-timed (Navigator.set_config)"
+# Parameters (docs/parameters.md), declared beside the config they drive.
+PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("MIS_SPEED", _DEFAULT.cruise_speed_mps, 0.05, 50.0, "m/s", "Default horizontal cruise speed",
+              field="cruise_speed_mps", at_most="MIS_MAX_SPEED", effect=_NOW),
+    ParamSpec("MIS_CLIMB_SPD", _DEFAULT.takeoff_speed_mps, 0.05, 10.0, "m/s",
+              "Climb speed of takeoff and altitude changes", field="takeoff_speed_mps", effect=_NOW),
+    ParamSpec("MIS_DESC_SPD", _DEFAULT.land_speed_mps, 0.05, 10.0, "m/s", "Descent speed of landing",
+              field="land_speed_mps", effect=_NOW),
+    ParamSpec("MIS_ACC_RAD", _DEFAULT.acceptance_radius_m, 0.01, 50.0, "m", "Waypoint acceptance radius",
+              field="acceptance_radius_m", effect="at once (legs with an item radius keep theirs)"),
+    ParamSpec("RTL_ALT", _DEFAULT.rtl_altitude_m, 0.5, 100.0, "m", "Return altitude above home",
+              field="rtl_altitude_m", at_most="MIS_MAX_ALT",
+              effect="at the next return to launch (one under way keeps its altitude)"),
+)
+BINDING = Binding.of(NavigatorConfig, PARAMS, also=(("MIS_MAX_SPEED", "max_horizontal_speed_mps"),))
 
 
 @dataclass(frozen=True, slots=True)
@@ -133,18 +153,23 @@ class ModeChanged:
 NavEvent = ItemReached | CurrentItemChanged | ItemSkipped | MissionFinished | TouchedDown | ModeChanged
 
 _MOVING, _ACCEPT, _HOLDING = 0, 1, 2
+# The configured speed a leg is planned with -> its NavigatorConfig field (Navigator.set_config).
+_SPEED_FIELDS = {"cruise": "cruise_speed_mps", "climb": "takeoff_speed_mps", "descend": "land_speed_mps"}
 
 
 class _Leg:
     """One segment plus its completion rule (module docstring); ``seq`` = item it completes."""
 
     __slots__ = ("segment", "accept_radius_m", "hold_s", "land", "seq", "yaw_rad", "t0_s", "phase",
-                 "until_s")
+                 "until_s", "speed", "default_radius")
 
     def __init__(self, segment: Segment, accept_radius_m: float | None = None, hold_s: float = 0.0,
-                 land: bool = False, seq: int | None = None, yaw_rad: float | None = None) -> None:
+                 land: bool = False, seq: int | None = None, yaw_rad: float | None = None,
+                 speed: str | None = None, default_radius: bool = False) -> None:
         self.segment = segment
         self.accept_radius_m = accept_radius_m
+        self.speed = speed                    # the configured speed it was planned with (_SPEEDS)
+        self.default_radius = default_radius  # accept_radius_m is the configured default
         self.hold_s = hold_s
         self.land = land
         self.seq = seq
@@ -202,6 +227,39 @@ class Navigator:
         if mps > 0.0:
             self._cruise_mps = min(mps, self.config.max_horizontal_speed_mps)
 
+    def set_config(self, config: NavigatorConfig, t_s: float) -> None:
+        """New limits (a parameter change, docs/parameters.md), effective at once: a new cruise
+        speed replaces the current one (whatever set it, the latest change wins, as
+        ArduPilot's WPNAV_SPEED does); the straight leg being flown is re-timed from the
+        reference's current state (:meth:`LineSegment.retimed`: no stop, continuous to snap)
+        and the queued legs re-planned, for the cruise, climb and descent speeds and the
+        horizontal maximum; legs using the default acceptance radius get the new one. Kept:
+        a spiral or brake under way, a move too near its end to re-time (both finish at the
+        old speed), and the RTL altitude of a return already planned (the next return uses it)."""
+        old, self.config = self.config, config
+        if config.cruise_speed_mps != old.cruise_speed_mps:
+            self._cruise_mps = config.cruise_speed_mps
+        self._cruise_mps = min(self._cruise_mps, config.max_horizontal_speed_mps)
+        kinds = {k for k, f in _SPEED_FIELDS.items() if getattr(config, f) != getattr(old, f)}
+        if config.max_horizontal_speed_mps != old.max_horizontal_speed_mps:
+            kinds.add("cruise")
+        radius = config.acceptance_radius_m != old.acceptance_radius_m
+        for i, leg in enumerate((self._leg, *self._legs)):
+            if leg is None:
+                continue
+            if radius and leg.default_radius:
+                leg.accept_radius_m = config.acceptance_radius_m
+            seg = leg.segment
+            if leg.speed not in kinds or not isinstance(seg, LineSegment):
+                continue
+            lim = self._speed_limits(leg.speed)
+            if i > 0:
+                leg.segment = LineSegment(seg.start_pos, seg.end_pos, lim)
+            elif leg.phase == _MOVING:
+                new = seg.retimed(t_s - leg.t0_s, lim)
+                if new is not None:
+                    leg.segment, leg.t0_s = new, t_s
+
     def start_mission(self, items: Sequence[MissionItem], t_s: float, pos_enu_m: Vec3,
                       start_seq: int = 0) -> None:
         """Fly ``items`` (a planned-home line is dropped) from the first item whose
@@ -226,7 +284,7 @@ class Navigator:
         brake, start = self._stop(t_s, pos_enu_m)
         legs = [brake]
         if alt_m > start[2]:
-            legs.append(self._climb_leg(start, alt_m, self.config.takeoff_speed_mps))
+            legs.append(self._climb_leg(start, alt_m, self.config.takeoff_speed_mps, "climb"))
         self._begin(NavMode.TAKEOFF, legs, t_s)
 
     def land(self, t_s: float, pos_enu_m: Vec3) -> None:
@@ -406,25 +464,25 @@ class Navigator:
                 return None
             legs = []
             if tz > start[2]:
-                legs.append(self._climb_leg(start, tz, c.takeoff_speed_mps))
+                legs.append(self._climb_leg(start, tz, c.takeoff_speed_mps, "climb"))
             else:
                 legs.append(_Leg(HoldSegment(start, 0.0)))
             legs[-1].seq, legs[-1].yaw_rad = item.seq, yaw
             return legs
         if cmd in (Cmd.NAV_WAYPOINT, Cmd.NAV_LOITER_TIME):
-            radius = c.acceptance_radius_m
-            if cmd == Cmd.NAV_WAYPOINT and not math.isnan(p2) and p2 > 0.0:
-                radius = p2
+            own_radius = cmd == Cmd.NAV_WAYPOINT and not math.isnan(p2) and p2 > 0.0
+            radius = p2 if own_radius else c.acceptance_radius_m
             hold = max(_nan_or(p1, 0.0), 0.0)
-            seg = LineSegment(start, (tx, ty, tz), self._limits(self._cruise_mps, self._vspeed_mps))
-            return [_Leg(seg, radius, hold, seq=item.seq, yaw_rad=yaw)]
+            seg = LineSegment(start, (tx, ty, tz), self._speed_limits("cruise"))
+            return [_Leg(seg, radius, hold, seq=item.seq, yaw_rad=yaw, speed="cruise",
+                         default_radius=not own_radius)]
         if cmd == Cmd.NAV_LOITER_TURNS:
             return self._spiral_legs(item, start, (tx, ty), tz, p1, p3)
         if cmd == Cmd.NAV_LAND:
             legs = []
             if math.hypot(tx - start[0], ty - start[1]) > 1e-6:
-                seg = LineSegment(start, (tx, ty, start[2]), self._limits(self._cruise_mps))
-                legs.append(_Leg(seg, c.acceptance_radius_m))
+                seg = LineSegment(start, (tx, ty, start[2]), self._speed_limits("cruise"))
+                legs.append(_Leg(seg, c.acceptance_radius_m, speed="cruise", default_radius=True))
                 start = seg.end_pos
             land = self._descend_leg(start, item.seq)
             land.yaw_rad = yaw
@@ -446,7 +504,7 @@ class Navigator:
         lim = self._limits(self._cruise_mps, self._vspeed_mps)
         if abs(d - r) > c.circle_tolerance_m:
             approach = LineSegment(start, entry, lim)
-            legs.append(_Leg(approach, c.acceptance_radius_m))
+            legs.append(_Leg(approach, c.acceptance_radius_m, speed="cruise", default_radius=True))
         else:
             entry = start  # already on the circle (within tolerance): no step to the exact circle
             ang = math.atan2(dy, dx)
@@ -456,7 +514,7 @@ class Navigator:
             seg: Segment = SpiralSegment(centre, r_eff, ang, sense * sweep, entry[2], z1, lim)
         else:
             seg = LineSegment(entry, (entry[0], entry[1], z1), lim)
-        legs.append(_Leg(seg, c.acceptance_radius_m, seq=item.seq))
+        legs.append(_Leg(seg, c.acceptance_radius_m, seq=item.seq, speed="cruise", default_radius=True))
         return legs
 
     def _rtl_legs(self, start: Vec3, seq: int | None) -> list[_Leg]:
@@ -466,19 +524,28 @@ class Navigator:
             legs.append(self._climb_leg(start, c.rtl_altitude_m, self._vspeed_mps))
             start = legs[-1].segment.end_pos
         if math.hypot(start[0], start[1]) > 1e-6:
-            seg = LineSegment(start, (0.0, 0.0, start[2]), self._limits(self._cruise_mps))
-            legs.append(_Leg(seg, c.acceptance_radius_m))
+            seg = LineSegment(start, (0.0, 0.0, start[2]), self._speed_limits("cruise"))
+            legs.append(_Leg(seg, c.acceptance_radius_m, speed="cruise", default_radius=True))
             start = seg.end_pos
         legs.append(self._descend_leg(start, seq))
         return legs
 
-    def _climb_leg(self, start: Vec3, alt_m: float, speed_mps: float) -> _Leg:
+    def _climb_leg(self, start: Vec3, alt_m: float, speed_mps: float, speed: str | None = None) -> _Leg:
         seg = LineSegment(start, (start[0], start[1], alt_m), self._limits(v_mps=speed_mps))
-        return _Leg(seg, self.config.acceptance_radius_m)
+        return _Leg(seg, self.config.acceptance_radius_m, speed=speed, default_radius=True)
 
     def _descend_leg(self, start: Vec3, seq: int | None) -> _Leg:
-        seg = LineSegment(start, (start[0], start[1], 0.0), self._limits(v_mps=self.config.land_speed_mps))
-        return _Leg(seg, None, land=True, seq=seq)
+        seg = LineSegment(start, (start[0], start[1], 0.0), self._speed_limits("descend"))
+        return _Leg(seg, None, land=True, seq=seq, speed="descend")
+
+    def _speed_limits(self, speed: str | None) -> MotionLimits:
+        """Limits of a leg planned with the configured ``speed`` (_SPEED_FIELDS)."""
+        c = self.config
+        if speed == "climb":
+            return self._limits(v_mps=c.takeoff_speed_mps)
+        if speed == "descend":
+            return self._limits(v_mps=c.land_speed_mps)
+        return self._limits(self._cruise_mps, self._vspeed_mps)
 
     def _change_speed(self, speed_type: int, mps: float) -> None:
         c = self.config

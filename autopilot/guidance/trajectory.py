@@ -119,15 +119,29 @@ class AxisLimits:
     snap: float = math.inf
 
 
+def _ramp_s(v: float, limits: AxisLimits) -> float:
+    """Duration of an S7 velocity ramp between rest and ``v`` under the accel, jerk and snap
+    limits (peak a = v S7_PEAK_D1 / T_a, peak j = v S7_PEAK_D2 / T_a^2, peak snap =
+    v S7_PEAK_D3 / T_a^3)."""
+    return max(S7_PEAK_D1 * v / limits.accel, math.sqrt(S7_PEAK_D2 * v / limits.jerk),
+               (S7_PEAK_D3 * v / limits.snap) ** (1.0 / 3.0))
+
+
+def _ramp_down(d_end: float, v_c: float, t_a: float) -> Poly1D:
+    """The S7 ramp from ``v_c`` to rest ending at ``d_end``: velocity v_c (1 - S7(s)),
+    position d_end - v_c T_a / 2 + v_c T_a (s - integral of S7)."""
+    k = v_c * t_a
+    return Poly1D((d_end - 0.5 * k, k, 0.0, 0.0, 0.0, -7.0 * k, 14.0 * k, -10.0 * k, 2.5 * k), t_a)
+
+
 def smooth_profile(distance: float, limits: AxisLimits) -> Profile1D:
     """Rest-to-rest motion from 0 to ``distance`` (>= 0) under ``limits``.
 
     Velocity v(t) = v_c S7(t/T_a) on the ramp up, v_c while cruising, v_c (1 - S7) on
-    the ramp down, so |v| <= speed, |a| <= accel and |j| <= jerk by construction:
-    peak a = v_c S7_PEAK_D1 / T_a, peak j = v_c S7_PEAK_D2 / T_a^2, peak snap =
-    v_c S7_PEAK_D3 / T_a^3 (so |snap| <= snap as well), ramp distance
-    v_c T_a / 2 each. If the distance is too short to reach ``speed`` the cruise speed
-    drops to the largest v_c for which the two ramps fit (closed form per limit).
+    the ramp down, so |v| <= speed, |a| <= accel and |j| <= jerk by construction
+    (:func:`_ramp_s`), ramp distance v_c T_a / 2 each. If the distance is too short to
+    reach ``speed`` the cruise speed drops to the largest v_c for which the two ramps fit
+    (closed form per limit).
     """
     d = float(distance)
     if d <= 1e-12:
@@ -135,13 +149,8 @@ def smooth_profile(distance: float, limits: AxisLimits) -> Profile1D:
     v_lim, a_lim, j_lim, s_lim = limits.speed, limits.accel, limits.jerk, limits.snap
     if v_lim <= 0.0 or a_lim <= 0.0 or j_lim <= 0.0 or s_lim <= 0.0:
         raise ValueError(f"limits must be positive: {limits}")
-
-    def ramp_s(v: float) -> float:
-        return max(S7_PEAK_D1 * v / a_lim, math.sqrt(S7_PEAK_D2 * v / j_lim),
-                   (S7_PEAK_D3 * v / s_lim) ** (1.0 / 3.0))
-
     v_c = v_lim
-    t_a = ramp_s(v_c)
+    t_a = _ramp_s(v_c, limits)
     if v_c * t_a > d:
         v_c = min(math.sqrt(d * a_lim / S7_PEAK_D1), (d * d * j_lim / S7_PEAK_D2) ** (1.0 / 3.0),
                   d ** 0.75 * (s_lim / S7_PEAK_D3) ** 0.25)
@@ -152,13 +161,11 @@ def smooth_profile(distance: float, limits: AxisLimits) -> Profile1D:
     # Position on the ramp up: v_c T_a * integral of S7 = v_c T_a (7s^5 - 14s^6 + 10s^7 - 2.5s^8).
     k = v_c * t_a
     up = Poly1D((0.0, 0.0, 0.0, 0.0, 0.0, 7.0 * k, -14.0 * k, 10.0 * k, -2.5 * k), t_a)
-    # Ramp down: velocity v_c (1 - S7(s)), position d_c + v_c T_a (s - integral of S7).
     pieces = [up]
     t_c = (d - 2.0 * d_ramp) / v_c
     if t_c > 1e-9:
         pieces.append(Poly1D((d_ramp, v_c * t_c), t_c))
-    d_c = d - d_ramp
-    pieces.append(Poly1D((d_c, k, 0.0, 0.0, 0.0, -7.0 * k, 14.0 * k, -10.0 * k, 2.5 * k), t_a))
+    pieces.append(_ramp_down(d, v_c, t_a))
     return Profile1D(pieces)
 
 
@@ -196,14 +203,19 @@ def rest_to_rest_duration(distance: float, limits: AxisLimits) -> float:
     return max(S7_PEAK_D1 * d / limits.speed, math.sqrt(S7_PEAK_D2 * d / limits.accel))
 
 
-def _brake_poly(state: State5, duration_s: float) -> Poly1D:
+def _speed_change_poly(state: State5, v1: float, duration_s: float) -> Poly1D:
     """Position whose velocity is the 7th-order polynomial taking (v, a, j, snap) of
-    ``state`` to (0, 0, 0, 0): continuous up to snap at both ends."""
+    ``state`` to (v1, 0, 0, 0): continuous up to snap at both ends."""
     p0, v0, a0, j0, s0 = state
     t = duration_s
-    vc = _to_rest_coeffs(v0, a0, j0, s0, 0.0, t)  # velocity poly in s, reaching 0 at rest
+    vc = _to_rest_coeffs(v0, a0, j0, s0, v1, t)  # velocity poly in s, reaching v1 with zero derivatives
     # Position = p0 + T * integral of v(s) ds.
     return Poly1D([p0] + [t * c / (k + 1) for k, c in enumerate(vc)], t)
+
+
+def _brake_poly(state: State5, duration_s: float) -> Poly1D:
+    """Position whose velocity goes from that of ``state`` to rest (continuous up to snap)."""
+    return _speed_change_poly(state, 0.0, duration_s)
 
 
 @dataclass(frozen=True, slots=True)
@@ -228,14 +240,28 @@ class HoldSegment:
         return self._sample
 
 
+def _path_limits(direction: tuple[float, float, float], limits: MotionLimits) -> AxisLimits:
+    """Path limits along a unit ``direction``: the largest that keep the horizontal and
+    vertical components inside their own limits."""
+    uh = math.hypot(direction[0], direction[1])
+    uz = abs(direction[2])
+    h, v = limits.horizontal, limits.vertical
+
+    def lim(h_val: float, v_val: float) -> float:
+        return min(h_val / uh if uh > 1e-12 else math.inf, v_val / uz if uz > 1e-12 else math.inf)
+
+    return AxisLimits(lim(h.speed, v.speed), lim(h.accel, v.accel), lim(h.jerk, v.jerk), lim(h.snap, v.snap))
+
+
 class LineSegment:
     """Straight rest-to-rest move from ``start`` to ``end`` along :func:`smooth_profile`.
 
     The path speed limits are the largest that keep the horizontal and vertical
     components inside their own limits (a 45 deg climb uses both partially).
+    :meth:`retimed` re-plans the rest of a move under new limits from its state at a time.
     """
 
-    __slots__ = ("duration_s", "end_pos", "_start", "_dir", "_profile", "_rest")
+    __slots__ = ("duration_s", "end_pos", "_start", "_dir", "_dist", "_profile", "_rest")
 
     def __init__(self, start: tuple[float, float, float], end: tuple[float, float, float],
                  limits: MotionLimits) -> None:
@@ -244,23 +270,58 @@ class LineSegment:
         self._start = (float(start[0]), float(start[1]), float(start[2]))
         self.end_pos = (float(end[0]), float(end[1]), float(end[2]))
         self._rest: Sample = tuple((p, 0.0, 0.0, 0.0, 0.0) for p in self.end_pos)  # type: ignore[assignment]
+        self._dist = dist
         if dist <= 1e-9:
             self._dir = (0.0, 0.0, 0.0)
             self._profile = Profile1D((), 0.0)
             self.duration_s = 0.0
             return
         self._dir = (dx / dist, dy / dist, dz / dist)
-        uh = math.hypot(dx, dy) / dist
-        uz = abs(dz) / dist
-        h, v = limits.horizontal, limits.vertical
-
-        def lim(h_val: float, v_val: float) -> float:
-            return min(h_val / uh if uh > 1e-12 else math.inf, v_val / uz if uz > 1e-12 else math.inf)
-
-        path = AxisLimits(lim(h.speed, v.speed), lim(h.accel, v.accel), lim(h.jerk, v.jerk),
-                          lim(h.snap, v.snap))
-        self._profile = smooth_profile(dist, path)
+        self._profile = smooth_profile(dist, _path_limits(self._dir, limits))
         self.duration_s = self._profile.duration_s
+
+    @property
+    def start_pos(self) -> tuple[float, float, float]:
+        return self._start
+
+    def retimed(self, t_s: float, limits: MotionLimits) -> LineSegment | None:
+        """The rest of this move from its state at ``t_s`` under ``limits``, as a segment that
+        starts at that state (continuous up to snap): the path speed goes smoothly to the
+        new cruise speed (7th-order velocity polynomial, duration fitted to the limits as
+        :class:`BrakeSegment` does), cruises, and ramps down to rest at the same end. None
+        when the move is over or the rest is too short for it (the caller keeps this one)."""
+        if t_s >= self.duration_s or self._dist <= 1e-9:
+            return None
+        path = _path_limits(self._dir, limits)
+        st = self._profile.eval(t_s)
+        v1 = path.speed
+        t_a = _ramp_s(v1, path)
+        d_ramp = 0.5 * v1 * t_a
+        ok = (max(path.accel, abs(st[2])), max(path.jerk, abs(st[3])),
+              max(path.snap if math.isfinite(path.snap) else path.jerk ** 2 / path.accel, abs(st[4])))
+
+        def ratio(polys: tuple[Poly1D, ...], t: float) -> float:
+            d = polys[0].eval_grid(_check_grid(t), (1, 2, 3, 4))
+            if float(d[0].min()) < -1e-9:
+                return math.inf  # never backwards along the path
+            return max(float(np.abs(d[k + 1]).max()) / ok[k] for k in range(3))
+
+        t0 = max(0.2, 1.5 * abs(v1 - st[1]) / path.accel, math.sqrt(abs(st[2]) / path.jerk))
+        (change,), t_ch = _fit_duration(lambda t: (_speed_change_poly(st, v1, t),), t0, ratio)
+        if not math.isfinite(ratio((change,), t_ch)):
+            return None
+        d_change = change.eval(t_ch)[0]
+        t_c = (self._dist - d_ramp - d_change) / v1
+        if t_c < 0.0:
+            return None
+        pieces = [change] + ([Poly1D((d_change, v1 * t_c), t_c)] if t_c > 1e-9 else [])
+        pieces.append(_ramp_down(self._dist, v1, t_a))
+        seg = object.__new__(LineSegment)
+        seg._start, seg.end_pos, seg._rest, seg._dist, seg._dir = (self._start, self.end_pos, self._rest,
+                                                                   self._dist, self._dir)
+        seg._profile = Profile1D(pieces)
+        seg.duration_s = seg._profile.duration_s
+        return seg
 
     def sample(self, t_s: float) -> Sample:
         if t_s >= self.duration_s:

@@ -50,6 +50,7 @@ from typing import Any
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from autopilot.param_registry import Binding, ParamSpec  # noqa: E402
 from autopilot.services.telemetry import REQUESTABLE_MESSAGES, STREAMABLE_MESSAGES, TelemetryEncoder  # noqa: E402
 from autopilot.services.vehicle_status import (  # noqa: E402
     PX4_AUTO_LAND,
@@ -163,6 +164,19 @@ class CommanderConfig:
     max_alt_m: float = 50.0
     max_speed_mps: float = 5.0
     duplicate_window_s: float = 3.0
+
+
+# Parameters (docs/parameters.md) beside the config they drive; MIS_MAX_ALT and MIS_MAX_SPEED are
+# declared with the mission limits (autopilot.guidance.mission) and bound here too.
+PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("MIS_TAKEOFF_ALT", CommanderConfig().default_takeoff_alt_m, 0.1, 100.0, "m",
+              "Takeoff altitude when a command gives none", field="default_takeoff_alt_m", at_most="MIS_MAX_ALT",
+              effect="next takeoff command"),
+)
+BINDING = Binding.of(CommanderConfig, PARAMS, also=(("MIS_MAX_ALT", "max_alt_m"), ("MIS_MAX_SPEED", "max_speed_mps")))
+# What this module implements, for AUTOPILOT_VERSION.capabilities (the supervisor ORs every
+# service's bits, so each claim sits beside the code that makes it true).
+CAPABILITIES = mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
 
 
 @dataclass(slots=True)

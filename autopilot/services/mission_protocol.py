@@ -63,6 +63,9 @@ from autopilot.records import MissionItem
 from marscoax_base.geo import GeoPoint
 
 MISSION = mavlink2.MAV_MISSION_TYPE_MISSION
+# AUTOPILOT_VERSION bits this module makes true: MISSION_ITEM_INT transfers, and the legacy
+# MISSION_ITEM / MISSION_REQUEST path (float x/y) it serves as well.
+CAPABILITIES = mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
 MISSION_TYPE_ALL = mavlink2.MAV_MISSION_TYPE_ALL
 UINT16_MAX = 65535
 INT32_MAX = 2**31 - 1

@@ -15,14 +15,17 @@ from __future__ import annotations
 import math
 import os
 import struct
-from collections.abc import Callable, Hashable
+from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
+from autopilot.control import controller as ctl  # noqa: E402
 from autopilot.control.controller import ControllerConfig  # noqa: E402
+from autopilot.guidance import mission as mission_items  # noqa: E402
+from autopilot.guidance import navigator as nav_params  # noqa: E402
 from autopilot.guidance.mission import MissionLimits, flight_items, item_position_enu  # noqa: E402
 from autopilot.guidance.navigator import (  # noqa: E402
     CurrentItemChanged,
@@ -35,11 +38,13 @@ from autopilot.guidance.navigator import (  # noqa: E402
     NavMode,
     TouchedDown,
 )
-from autopilot.records import MissionItem, Reference, VehicleState  # noqa: E402
+from autopilot.param_registry import INT32, Binding, ParamRegistry, ParamSpec  # noqa: E402
+from autopilot.records import MissionItem, Reference, Vec3, VehicleState  # noqa: E402
 from autopilot.services import commander as cmd  # noqa: E402
+from autopilot.services import mission_protocol, params, telemetry  # noqa: E402
 from autopilot.services.mission_protocol import MissionProtocol  # noqa: E402
-from autopilot.services.params import ParamStore  # noqa: E402
-from autopilot.services.telemetry import DEFAULT_INTERVALS_S, StreamScheduler, TelemetryEncoder  # noqa: E402
+from autopilot.services.params import ParamProtocol  # noqa: E402
+from autopilot.services.telemetry import StreamScheduler, TelemetryConfig, TelemetryEncoder  # noqa: E402
 from autopilot.services.vehicle_status import FlightMode, LinkCounters, SensorHealth, VehicleStatus  # noqa: E402
 from marscoax_base.geo import JEZERO_HOME, GeoPoint  # noqa: E402
 
@@ -50,7 +55,62 @@ _MISSION_MSGS = frozenset({"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", 
                            "MISSION_SET_CURRENT"})
 _PARAM_MSGS = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"})
 _SENSOR_FRESH_S = 1.0
+# AUTOPILOT_VERSION.capabilities: what each service makes true, declared beside its code.
+CAPABILITIES = telemetry.CAPABILITIES | cmd.CAPABILITIES | params.CAPABILITIES | mission_protocol.CAPABILITIES
 _FS_ACTIONS = {1: "hold", 2: "rtl", 3: "land"}
+
+
+@dataclass(frozen=True, slots=True)
+class SupervisorConfig:
+    """What the supervisor itself is tuned by (the parameters below)."""
+
+    control_rate_hz: int = 250       # one control step per simulator frame (read-only: the sim sets it)
+    land_disarm_s: float = 2.0       # disarm this long after touchdown (0: stay armed)
+    hil_timeout_s: float = 1.0       # simulator silent this long -> failsafe
+    gcs_timeout_s: float = 0.0       # no GCS heartbeat this long -> gcs_action (0: off)
+    gcs_action: int = 2              # 0 none, 1 hold, 2 rtl, 3 land
+
+    @property
+    def control_period_s(self) -> float:
+        return 1.0 / self.control_rate_hz
+
+
+_SUP = SupervisorConfig()
+# Parameters (docs/parameters.md) beside the config they drive; two tuples so the vehicle's table
+# keeps its order (the loop's after the controller's, the failsafes last).
+LOOP_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("CTRL_RATE_HZ", _SUP.control_rate_hz, 10, 2000, "Hz",
+              "Control rate: one step per simulator frame (HIL lockstep step); the first step of a "
+              "flight integrates the observers over 1/CTRL_RATE_HZ", INT32, "control_rate_hz", read_only=True,
+              effect="the simulator's frame rate (marscoax-sim --hil-rate-hz), measured from its first frames"),
+)
+FAILSAFE_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("LND_DISARM_S", _SUP.land_disarm_s, 0.0, 60.0, "s", "Auto-disarm delay after touchdown (0 = never)",
+              field="land_disarm_s", effect="at once (counted from the touchdown)"),
+    ParamSpec("FS_HIL_TIMEOUT", _SUP.hil_timeout_s, 0.05, 60.0, "s",
+              "No HIL data for this long -> failsafe (sim link lost); starts at --hil-timeout-s",
+              field="hil_timeout_s"),
+    ParamSpec("FS_GCS_TIMEOUT", _SUP.gcs_timeout_s, 0.0, 600.0, "s",
+              "No GCS heartbeat for this long -> FS_GCS_ACTION (0 = off)", field="gcs_timeout_s"),
+    ParamSpec("FS_GCS_ACTION", _SUP.gcs_action, 0, 3, "enum", "Ground-link loss action: 0 none, 1 hold, 2 rtl, 3 land",
+              INT32, "gcs_action"),
+)
+BINDING = Binding.of(SupervisorConfig, LOOP_PARAMS + FAILSAFE_PARAMS)
+
+# The vehicle's parameters in PARAM_VALUE index order, and every config they drive.
+VEHICLE_PARAMS: tuple[ParamSpec, ...] = (*ctl.PARAMS, *LOOP_PARAMS, *telemetry.PARAMS, *cmd.PARAMS,
+                                         *mission_items.PARAMS, *nav_params.PARAMS, *FAILSAFE_PARAMS)
+BINDINGS: tuple[Binding, ...] = (ctl.BINDING, BINDING, telemetry.BINDING, cmd.BINDING, mission_items.BINDING,
+                                 nav_params.BINDING)
+
+
+def vehicle_registry(controller: ControllerConfig | None = None, preset: str = "paper",
+                     values: Mapping[str, float] | None = None) -> ParamRegistry:
+    """The vehicle's parameters: controller-mapped defaults from ``controller`` (the ``preset``
+    it was built from), others from their declarations, ``values`` overriding (start-up flags)."""
+    start = ctl.BINDING.values(controller or ControllerConfig(), ctl.PARAMS)
+    start["CTRL_PRESET"] = float(ctl.PRESETS.index(preset))
+    return ParamRegistry(VEHICLE_PARAMS, {**start, **(values or {})})
 
 
 @dataclass(frozen=True, slots=True)
@@ -62,28 +122,56 @@ class FlightPhase:
 
 
 class Supervisor:
-    """See the module docstring. ``on_controller_config`` receives every parameter-driven change."""
+    """See the module docstring. ``on_controller_config`` receives every parameter-driven change;
+    ``param_values`` sets start values of parameters (e.g. FS_HIL_TIMEOUT from --hil-timeout-s).
+
+    Parameters: every consumer subscribes to the registry (``self.registry``) and rebuilds its
+    config from it the moment a change is accepted (docs/parameters.md, "Takes effect")."""
 
     def __init__(self, sysid: int, compid: int, base_controller: ControllerConfig, preset: str,
                  on_controller_config: Callable[[ControllerConfig], None],
-                 say: Callable[[str, int], None], home: GeoPoint = JEZERO_HOME) -> None:
+                 say: Callable[[str, int], None], home: GeoPoint = JEZERO_HOME,
+                 param_values: Mapping[str, float] | None = None) -> None:
         self.sysid = sysid
         self.mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
-        self.encoder = TelemetryEncoder(self.mav, capabilities=_capabilities())
+        self.encoder = TelemetryEncoder(self.mav, capabilities=CAPABILITIES)
         self.status = VehicleStatus(origin=home)
         self._home = home
-        self._base_controller = base_controller
-        self._on_controller_config = on_controller_config
         self._say = say
-        self.params = ParamStore(self.mav, base_controller, preset=preset, encoder=self.encoder,
-                                 on_change=self._param_changed)
-        self.commander = cmd.Commander(self.mav, self.params.apply_to_commander_config(cmd.CommanderConfig()),
-                                       encoder=self.encoder)
-        self.mission = MissionProtocol(sysid, compid, self._mission_limits(), lambda: self._home,
-                                       on_mission_changed=self._mission_changed,
+        self.registry = reg = vehicle_registry(base_controller, preset, param_values)
+        self.params = ParamProtocol(self.mav, reg, encoder=self.encoder)
+        self.config: SupervisorConfig = BINDING.apply(SupervisorConfig(), reg)
+        self.controller_config: ControllerConfig = ctl.BINDING.apply(base_controller, reg)
+        self.commander = cmd.Commander(self.mav, cmd.BINDING.apply(cmd.CommanderConfig(), reg), encoder=self.encoder)
+        self.mission = MissionProtocol(sysid, compid, mission_items.BINDING.apply(MissionLimits(), reg),
+                                       lambda: self._home, on_mission_changed=self._mission_changed,
                                        on_current_changed=self._current_changed)
-        self.scheduler = StreamScheduler(self.params.stream_defaults_s(DEFAULT_INTERVALS_S))
+        self.scheduler = StreamScheduler(telemetry.BINDING.apply(TelemetryConfig(), reg).intervals_s())
         self.navigator = self._new_navigator()
+
+        def controller_changed(_: frozenset[str]) -> None:
+            self.controller_config = ctl.BINDING.apply(base_controller, reg)
+            on_controller_config(self.controller_config)
+
+        def commander_changed(_: frozenset[str]) -> None:
+            self.commander.config = cmd.BINDING.apply(self.commander.config, reg)
+
+        def limits_changed(_: frozenset[str]) -> None:
+            self.mission.limits = mission_items.BINDING.apply(self.mission.limits, reg)
+
+        def streams_changed(_: frozenset[str]) -> None:
+            self.scheduler.set_defaults(telemetry.BINDING.apply(TelemetryConfig(), reg).intervals_s())
+
+        def navigator_changed(_: frozenset[str]) -> None:
+            self.navigator.set_config(self._navigator_config(), self.status.t_s)
+
+        def own_changed(_: frozenset[str]) -> None:
+            self.config = BINDING.apply(self.config, reg)
+
+        for binding, callback in ((ctl.BINDING, controller_changed), (cmd.BINDING, commander_changed),
+                                  (mission_items.BINDING, limits_changed), (telemetry.BINDING, streams_changed),
+                                  (nav_params.BINDING, navigator_changed), (BINDING, own_changed)):
+            reg.subscribe(binding.names, callback)
         self.outbox: list[Out] = []
         self.mission_version = 0
         self.touchdowns = 0
@@ -93,15 +181,36 @@ class Supervisor:
         self._last_sensor_s: float | None = None
         self._last_gps_s: float | None = None
         self._was_flying_mode = False
+        self._landed: tuple[float, Vec3] | None = None  # (sim time, where) of a touchdown still armed
 
     # ---------------------------------------------------------------- helpers
-    def _new_navigator(self) -> Navigator:
-        cfg = self.params.apply_to_navigator_config(NavigatorConfig())
-        return Navigator(cfg, self._home)
+    def _navigator_config(self) -> NavigatorConfig:
+        return nav_params.BINDING.apply(NavigatorConfig(), self.registry)
 
-    def _mission_limits(self) -> MissionLimits:
-        return MissionLimits(max_alt_m=self.params.get("MIS_MAX_ALT"), max_distance_m=self.params.get("MIS_MAX_DIST"),
-                             max_speed_mps=self.params.get("MIS_MAX_SPEED"))
+    def _new_navigator(self) -> Navigator:
+        return Navigator(self._navigator_config(), self._home)
+
+    def set_param(self, name: str, value: float) -> str | None:
+        """Set a parameter from inside the vehicle (tests, start-up), as a PARAM_SET would:
+        checked, then every consumer told; returns the refusal reason or None."""
+        why, _ = self.registry.set(name, value)
+        return why
+
+    def note_control_period(self, period_s: float) -> None:
+        """The simulator's frame period, learned by the app: CTRL_RATE_HZ reports it (read-only;
+        a changed value is broadcast as PARAM_VALUE, as PX4 does for a parameter it changes)."""
+        spec = self.registry.spec("CTRL_RATE_HZ")
+        if not (period_s > 0.0 and math.isfinite(period_s)):
+            return
+        hz = min(spec.max, max(spec.min, round(1.0 / period_s)))
+        _, changed = self.registry.set("CTRL_RATE_HZ", hz, owner=True)
+        if changed:
+            self.outbox.append((self.params.param_value(self.registry.index("CTRL_RATE_HZ")), None))
+
+    def hil_link_alive(self, now_s: float, last_rx_s: float) -> bool:
+        """The simulator link is up: a HIL frame within FS_HIL_TIMEOUT (wall clock; ``last_rx_s``
+        < 0 = never heard)."""
+        return last_rx_s >= 0 and now_s - last_rx_s < self.config.hil_timeout_s
 
     def text(self, text: str, severity: int = mavlink2.MAV_SEVERITY_INFO) -> None:
         """A STATUSTEXT to every ground peer (and the process log through ``say``)."""
@@ -112,13 +221,6 @@ class Supervisor:
     def drain(self) -> list[Out]:
         out, self.outbox = self.outbox, []
         return out
-
-    def _param_changed(self, name: str, value: float) -> None:
-        self._on_controller_config(self.params.apply_to_controller_config(self._base_controller))
-        self.commander.config = self.params.apply_to_commander_config(self.commander.config)
-        self.mission.limits = self._mission_limits()
-        if name.startswith("TEL_"):
-            self.scheduler = StreamScheduler(self.params.stream_defaults_s(DEFAULT_INTERVALS_S))
 
     def _mission_changed(self, items: list[MissionItem]) -> None:
         self.mission_version += 1
@@ -158,18 +260,20 @@ class Supervisor:
         st = self.status
         st.t_s = state.t_s
         st.state = state
-        st.throttle_pct = max(0.0, min(100.0, 100.0 * u1 / self.params.get("U1_MAX")))
+        st.throttle_pct = max(0.0, min(100.0, 100.0 * u1 / self.controller_config.u1_max_mps2))
         nav = self.navigator
         if not st.armed or nav.mode == NavMode.IDLE:
             self._sync_mode()
             st.landed_state = (mavlink2.MAV_LANDED_STATE_ON_GROUND if state.pos_enu_m[2] < 0.05
                                else mavlink2.MAV_LANDED_STATE_IN_AIR)
+            self._landed_disarm(state.t_s)
             return FlightPhase(False, None)
+        self._landed = None
         ref = nav.update(state.t_s, state.pos_enu_m, state.vel_enu_mps)
         for ev in nav.pop_events():
             self._on_nav_event(ev)
         self._sync_mode()
-        if not st.armed:
+        if not st.armed or nav.mode == NavMode.IDLE:
             return FlightPhase(False, None)
         mode = nav.mode
         st.landed_state = (mavlink2.MAV_LANDED_STATE_TAKEOFF if mode == NavMode.TAKEOFF
@@ -212,7 +316,20 @@ class Supervisor:
             self.text(f"mode {str(ev.mode).upper()}")
         elif isinstance(ev, TouchedDown):
             self.touchdowns += 1
-            x, y, _z = ev.pos_enu_m
+            self._landed = (ev.t_s, ev.pos_enu_m)
+            st.landed_state = mavlink2.MAV_LANDED_STATE_ON_GROUND
+            if self.config.land_disarm_s <= 0:
+                x, y, _z = ev.pos_enu_m
+                self.text(f"landed at E{x:.2f} N{y:.2f}: staying armed (LND_DISARM_S 0)")
+            self._landed_disarm(ev.t_s)
+
+    def _landed_disarm(self, t_s: float) -> None:
+        """Disarm LND_DISARM_S (sim time) after a touchdown, unless it is 0 (PX4's COM_DISARM_LAND)."""
+        if self._landed is None or not self.status.armed:
+            return
+        t_down, (x, y, _z) = self._landed
+        delay = self.config.land_disarm_s
+        if delay > 0 and t_s - t_down >= delay:
             self.disarm(f"landed at E{x:.2f} N{y:.2f}: disarmed")
 
     # ------------------------------------------------------------ execution
@@ -223,6 +340,7 @@ class Supervisor:
 
     def disarm(self, why: str = "disarmed") -> None:
         self.status.armed = False
+        self._landed = None
         self.navigator = self._new_navigator()
         self.status.landed_state = mavlink2.MAV_LANDED_STATE_ON_GROUND
         self._sync_mode()
@@ -254,7 +372,7 @@ class Supervisor:
             ok, msgs = self.mission.set_current(action.seq)
             self.outbox.extend((m, None) for m in msgs)
         elif isinstance(action, cmd.ChangeSpeed):
-            nav.set_speed(action.speed_mps if action.speed_mps is not None else self.params.get("MIS_SPEED"))
+            nav.set_speed(action.speed_mps if action.speed_mps is not None else nav.config.cruise_speed_mps)
         elif isinstance(action, cmd.RequestMessage):
             m = self.mission.mission_current_msg() if action.msg_id == mavlink2.MAVLINK_MSG_ID_MISSION_CURRENT \
                 else self.encoder.encode(action.msg_id, st)
@@ -335,12 +453,12 @@ class Supervisor:
         self._ground_failsafe(now_s)
 
     def _ground_failsafe(self, now_s: float) -> None:
-        timeout = self.params.get("FS_GCS_TIMEOUT")
+        timeout = self.config.gcs_timeout_s
         st = self.status
         if timeout <= 0 or self._last_gcs_hb_s is None or not st.armed or st.mode is FlightMode.IDLE:
             return
         silent = now_s - self._last_gcs_hb_s
-        action = _FS_ACTIONS.get(int(self.params.get("FS_GCS_ACTION")))
+        action = _FS_ACTIONS.get(self.config.gcs_action)
         if action is None:
             return
         t, pos = st.t_s, st.state.pos_enu_m
@@ -371,10 +489,3 @@ class Supervisor:
 
 def _item_dict(item: MissionItem) -> dict[str, float]:
     return {f: getattr(item, f) for f in item.__dataclass_fields__}
-
-
-def _capabilities() -> int:
-    from autopilot.services.telemetry import DEFAULT_CAPABILITIES
-
-    # the mission protocol serves the legacy MISSION_ITEM / MISSION_REQUEST path too
-    return DEFAULT_CAPABILITIES | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT

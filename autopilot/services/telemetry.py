@@ -23,6 +23,7 @@ from typing import Any
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from autopilot.param_registry import Binding, ParamSpec  # noqa: E402
 from autopilot.services.vehicle_status import FlightMode, VehicleStatus, prearm_failure  # noqa: E402
 from marscoax_base.geo import enu_to_geo, geo_to_enu, to_e7  # noqa: E402
 
@@ -56,14 +57,43 @@ DATA_STREAM_GROUPS: dict[int, tuple[int, ...]] = {
                                                 mavlink.MAVLINK_MSG_ID_VFR_HUD),
 }
 
-# Capabilities that are true of this stack (tell the truth: QGC/MAVSDK pick protocols from it).
-# MISSION_FLOAT is *not* claimed: the mission protocol speaks MISSION_ITEM_INT; add the bit in
-# the app only if autopilot/services/mission_protocol.py also serves legacy MISSION_ITEM.
-DEFAULT_CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-                        | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                        | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                        | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-                        | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+# The capability bit this module makes true. AUTOPILOT_VERSION tells the truth (QGC/MAVSDK pick
+# protocols from it): each service declares the bits of the protocol it implements beside that
+# code (commander, params, mission_protocol ``CAPABILITIES``) and the supervisor ORs them.
+CAPABILITIES = mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+
+
+@dataclass(frozen=True, slots=True)
+class TelemetryConfig:
+    """Default rates of the streamed messages (Hz, 0 = off): what a stream runs at until a
+    ground station sets its own rate (SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM)."""
+
+    attitude_rate_hz: float = 10.0
+    position_rate_hz: float = 10.0
+    hud_rate_hz: float = 4.0
+
+    def intervals_s(self, base: dict[int, float] = DEFAULT_INTERVALS_S) -> dict[int, float]:
+        """``base`` with these rates applied (rate 0 -> interval 0 = off)."""
+        out = dict(base)
+        for hz, ids in ((self.attitude_rate_hz, (mavlink.MAVLINK_MSG_ID_ATTITUDE,)),
+                        (self.position_rate_hz, _POS),
+                        (self.hud_rate_hz, (mavlink.MAVLINK_MSG_ID_VFR_HUD,))):
+            for mid in ids:
+                out[mid] = 1.0 / hz if hz > 0 else 0.0
+        return out
+
+
+# Parameters (docs/parameters.md) beside the config they drive (StreamScheduler.set_defaults).
+_TEL_EFFECT = "at once, for streams a ground station has not set"
+PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("TEL_ATT_HZ", TelemetryConfig().attitude_rate_hz, 0, 100, "Hz", "Default ATTITUDE rate (0 = off)",
+              field="attitude_rate_hz", effect=_TEL_EFFECT),
+    ParamSpec("TEL_POS_HZ", TelemetryConfig().position_rate_hz, 0, 100, "Hz",
+              "Default LOCAL_POSITION_NED / GLOBAL_POSITION_INT rate", field="position_rate_hz", effect=_TEL_EFFECT),
+    ParamSpec("TEL_HUD_HZ", TelemetryConfig().hud_rate_hz, 0, 100, "Hz", "Default VFR_HUD rate",
+              field="hud_rate_hz", effect=_TEL_EFFECT),
+)
+BINDING = Binding.of(TelemetryConfig, PARAMS)
 
 STATUSTEXT_LEN = 50
 UINT16_MAX = 65535
@@ -112,6 +142,7 @@ def _i16(x: float) -> int:
 class _Stream:
     interval_s: float  # <= 0: disabled
     next_s: float | None = None
+    own: bool = False  # a ground station set this rate (a new default leaves it alone)
 
 
 class StreamScheduler:
@@ -140,8 +171,22 @@ class StreamScheduler:
             stream.interval_s = 0.0
         else:
             stream.interval_s = max(self.min_interval_s, interval_us * 1e-6)
+        stream.own = interval_us != 0
         stream.next_s = None  # restart the stream now at the new rate
         return True
+
+    def set_defaults(self, defaults_s: dict[int, float]) -> None:
+        """New default intervals (TEL_* parameters): streams still at their default change
+        now; a rate a ground station set (SET_MESSAGE_INTERVAL / REQUEST_DATA_STREAM) stays,
+        and an interval_us of 0 later returns it to the new default."""
+        for mid, iv in defaults_s.items():
+            stream = self._streams.get(mid)
+            if stream is None:
+                continue
+            self.defaults_s[mid] = iv
+            if not stream.own and stream.interval_s != iv:
+                stream.interval_s = iv
+                stream.next_s = None
 
     def interval_us(self, msg_id: int) -> int:
         """MESSAGE_INTERVAL.interval_us: -1 disabled, 0 not available, else microseconds."""
@@ -179,12 +224,12 @@ class StreamScheduler:
 class TelemetryEncoder:
     """Builds outgoing messages with this vehicle's codec ``mav`` (MAVLink(None, sysid, 1)).
 
-    ``capabilities``: AUTOPILOT_VERSION bitmask (DEFAULT_CAPABILITIES: MISSION_INT,
-    COMMAND_INT, PARAM_FLOAT, PARAM_ENCODE_BYTEWISE, MAVLINK2). ``flight_sw_version`` is
+    ``capabilities``: AUTOPILOT_VERSION bitmask (the vehicle's: every service's
+    ``CAPABILITIES``, ORed by the supervisor; default MAVLINK2 only). ``flight_sw_version`` is
     encoded PX4-style (major << 24 | minor << 16 | patch << 8 | 255 = release).
     """
 
-    def __init__(self, mav: Any, *, capabilities: int = DEFAULT_CAPABILITIES,
+    def __init__(self, mav: Any, *, capabilities: int = CAPABILITIES,
                  flight_sw_version: tuple[int, int, int] = (0, 1, 0), uid: int | None = None) -> None:
         self.mav = mav
         self.capabilities = capabilities

@@ -378,13 +378,14 @@ def test_not_a_duplicate_when_late_new_or_different(cmdr, wire):
 
 # ------------------------------------------------------------------ the CLIs over real UDP
 class FakeVehicle:
-    """A UDP endpoint that serves Commander and ParamStore like the app would (one thread)."""
+    """A UDP endpoint that serves Commander and ParamProtocol like the app would (one thread)."""
 
     def __init__(self, status: VehicleStatus) -> None:
         import socket
         import threading
 
-        from autopilot.services.params import ParamStore
+        from autopilot.services.params import ParamProtocol
+        from autopilot.services.supervisor import vehicle_registry
 
         self.status = status
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -394,7 +395,7 @@ class FakeVehicle:
         self.mav = mavlink.MAVLink(None, 1, 1)
         self.rx = mavlink.MAVLink(None, 1, 1)
         self.commander = Commander(self.mav)
-        self.params = ParamStore(self.mav, encoder=self.commander.encoder)
+        self.params = ParamProtocol(self.mav, vehicle_registry(), encoder=self.commander.encoder)
         self.actions: list = []
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, daemon=True)

@@ -56,6 +56,18 @@ def test_set_disable_and_default():
     assert s.interval_us(12345) == 0
 
 
+def test_new_defaults_keep_rates_a_ground_station_set():
+    """TEL_* parameters change defaults only: a SET_MESSAGE_INTERVAL rate stays (old code
+    rebuilt the scheduler on every TEL_* change and lost it), a disabled stream stays off,
+    interval 0 returns to the new default."""
+    s = StreamScheduler()
+    assert s.set_interval(ATT, 20_000) and s.set_interval(HUD, -1)
+    s.set_defaults({ATT: 0.5, HUD: 0.5, GPI: 0.5})
+    assert (s.interval_us(ATT), s.interval_us(HUD), s.interval_us(GPI)) == (20_000, -1, 500_000)
+    assert count(s, 0.0, 2.0)[ATT] == 100 and HUD not in count(s, 2.0, 4.0)
+    assert s.set_interval(ATT, 0) and s.interval_us(ATT) == 500_000
+
+
 def test_no_catch_up_burst_after_a_gap():
     s = StreamScheduler()
     s.due(0.0)
@@ -226,17 +238,24 @@ def test_vfr_hud(gcs):
 
 
 def test_autopilot_version_claims_only_what_is_true(gcs):
-    m = gcs(gcs.enc.autopilot_version())
+    """The vehicle's claims are the ORed ``CAPABILITIES`` each service declares beside its code
+    (one decision: MISSION_FLOAT because mission_protocol serves legacy MISSION_ITEM)."""
+    from autopilot.services import commander, mission_protocol, params, supervisor
+
+    assert supervisor.CAPABILITIES == (commander.CAPABILITIES | mission_protocol.CAPABILITIES
+                                       | params.CAPABILITIES | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+    m = gcs(TelemetryEncoder(gcs.veh, capabilities=supervisor.CAPABILITIES).autopilot_version())
     caps = m.capabilities
     for bit in (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT, mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
-                mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2,
+                mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2, mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT,
+                mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT,
                 mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE):
         assert caps & bit
     for bit in (mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST,
-                mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT,
                 mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET, mavlink.MAV_PROTOCOL_CAPABILITY_FTP):
         assert not caps & bit
     assert m.uid & 0xFF == 1
+    assert gcs(gcs.enc.autopilot_version()).capabilities == mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
 
 
 def test_statustext_short_and_chunked(gcs):
