@@ -153,6 +153,16 @@ def _enum(name: str, path: str, choices: tuple[str, ...], desc: str) -> ParamSpe
                      INT32, path, choices, effect=_NEXT_STEP)
 
 
+def _feso(prefix: str, axis: str, ref: str, gains: list[tuple[str, str, str, str]]) -> tuple[ParamSpec, ...]:
+    """One observer's linear gains, then its fractional gains: ``gains`` = (linear name, symbol,
+    fractional name, symbol) per state, fields ``{prefix}_l_lin[i]`` / ``{prefix}_l_frac[i]``."""
+    lin = [_c(n, f"{prefix}_l_lin[{i}]", 0.0, 1e6, "-", f"{axis} FESO linear gain {g} ({ref})")
+           for i, (n, g, _, _) in enumerate(gains)]
+    frac = [_c(n, f"{prefix}_l_frac[{i}]", 0.0, 1e4, "-", f"{axis} FESO fractional gain {g} ({ref})")
+            for i, (_, _, n, g) in enumerate(gains)]
+    return (*lin, *frac)
+
+
 def _preset_values(index: int) -> dict[str, float]:
     return BINDING.values(ControllerConfig.preset(PRESETS[index]), PARAMS)
 
@@ -166,29 +176,31 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("OBS_SUBSTEPS", 1, 1, 20, "-", "Euler substeps per control step of the observers",
               INT32, "observer_substeps", effect=_NEXT_STEP),
     _c("OBS_NESO_DELTA", "neso_delta_m", 1e-6, 10.0, "m", "Linear zone half-width of the neso baseline"),
-    *(_c(f"POS_L{i + 1}1", f"pos_l_lin[{i}]", 0.0, 1e6, "-",
-         f"Position FESO linear gain l_{i + 1}1 (2.6, H2)") for i in range(5)),
-    *(_c(f"POS_L{i + 1}2", f"pos_l_frac[{i}]", 0.0, 1e4, "-",
-         f"Position FESO fractional gain l_{i + 1}2 (2.6, H2)") for i in range(5)),
+    *_feso("pos", "Position", "2.6, H2", [(f"POS_L{i + 1}1", f"l_{i + 1}1", f"POS_L{i + 1}2", f"l_{i + 1}2")
+                                            for i in range(5)]),
     _c("POS_ALPHA", "pos_alpha", 0.01, 0.99, "-", "Position FESO exponent alpha (H2)"),
-    _c("POS_C1", "c1", 0.0, 100.0, "1/s", "Position backstepping gain c_1 (2.5, H2)"),
-    _c("POS_C2", "c2", 0.0, 100.0, "1/s", "Position backstepping gain c_2 (2.5, H2)"),
-    _c("POS_C3", "c3", 0.0, 100.0, "1/s", "Position backstepping gain c_3 (2.5, H2)"),
-    _c("POS_K5", "k5", 0.0, 100.0, "1/s", "Position sliding-surface gain k_5 (2.5, H2)"),
-    _c("POS_KS", "k_s", 0.0, 100.0, "-", "Position switching gain k_s (2.5, H2)"),
+    *(_c(name, path, 0.0, 100.0, unit, desc) for name, path, unit, desc in (
+        ("POS_C1", "c1", "1/s", "Position backstepping gain c_1 (2.5, H2)"),
+        ("POS_C2", "c2", "1/s", "Position backstepping gain c_2 (2.5, H2)"),
+        ("POS_C3", "c3", "1/s", "Position backstepping gain c_3 (2.5, H2)"),
+        ("POS_K5", "k5", "1/s", "Position sliding-surface gain k_5 (2.5, H2)"),
+        ("POS_KS", "k_s", "-", "Position switching gain k_s (2.5, H2)"),
+    )),
     _c("POS_GAMMA", "gamma", 0.01, 0.99, "-", "Position switching exponent gamma (2.5, H2)"),
-    *(_c(f"ALT_LZ{2 * i + 1}", f"alt_l_lin[{i}]", 0.0, 1e6, "-",
-         f"Altitude FESO linear gain l_z{2 * i + 1} (E2, H3)") for i in range(3)),
-    *(_c(f"ALT_LZ{2 * i + 2}", f"alt_l_frac[{i}]", 0.0, 1e4, "-",
-         f"Altitude FESO fractional gain l_z{2 * i + 2} (E2, H3)") for i in range(3)),
+    *_feso("alt", "Altitude", "E2, H3", [(f"ALT_LZ{2 * i + 1}", f"l_z{2 * i + 1}", f"ALT_LZ{2 * i + 2}",
+                                           f"l_z{2 * i + 2}") for i in range(3)]),
     _c("ALT_ALPHA", "alt_alpha", 0.01, 0.99, "-", "Altitude FESO exponent alpha_z (E2, H3)"),
-    _c("ALT_C1", "c_z1", 0.0, 100.0, "1/s", "Altitude backstepping gain c_z1 (E4, H3)"),
-    _c("ALT_KZ", "k_z_gain", 0.0, 100.0, "1/s", "Altitude gain k_z of E4 (a controller gain, not drag; H3)"),
-    _c("ALT_KSZ", "k_sz", 0.0, 100.0, "-", "Altitude switching gain k_sz (E4, H3)"),
+    *(_c(name, path, 0.0, 100.0, unit, desc) for name, path, unit, desc in (
+        ("ALT_C1", "c_z1", "1/s", "Altitude backstepping gain c_z1 (E4, H3)"),
+        ("ALT_KZ", "k_z_gain", "1/s", "Altitude gain k_z of E4 (a controller gain, not drag; H3)"),
+        ("ALT_KSZ", "k_sz", "-", "Altitude switching gain k_sz (E4, H3)"),
+    )),
     _c("ALT_GAMMA", "gamma_z", 0.01, 0.99, "-", "Altitude switching exponent gamma_z (E4, H3)"),
-    _c("YAW_C1", "c_psi1", 0.0, 100.0, "1/s", "Yaw backstepping gain c_psi1 (F1, H4)"),
-    _c("YAW_C2", "c_psi2", 0.0, 100.0, "1/s", "Yaw backstepping gain c_psi2 (F1, H4)"),
-    _c("YAW_KS", "k_s_psi", 0.0, 100.0, "-", "Yaw switching gain k_s_psi (F1, H4)"),
+    *(_c(name, path, 0.0, 100.0, unit, desc) for name, path, unit, desc in (
+        ("YAW_C1", "c_psi1", "1/s", "Yaw backstepping gain c_psi1 (F1, H4)"),
+        ("YAW_C2", "c_psi2", "1/s", "Yaw backstepping gain c_psi2 (F1, H4)"),
+        ("YAW_KS", "k_s_psi", "-", "Yaw switching gain k_s_psi (F1, H4)"),
+    )),
     _c("YAW_GAMMA", "gamma_psi", 0.01, 0.99, "-", "Yaw switching exponent gamma_psi (F1, H4)"),
     _enum("TAU_OPT", "tau_derivs", TAU_DERIVS,
           "tau_z derivative handling: 0 lumped, 1 numeric, 2 extension (design §3.3)"),

@@ -1,6 +1,6 @@
 """The vehicle's ground-facing brain, pure: arming, modes, missions, parameters, streams, failsafes.
 
-Composes the socket-free services — Commander (commands), ParamStore (parameters),
+Composes the socket-free services — Commander (commands), ParamProtocol over the ParamRegistry (parameters),
 MissionProtocol (mission transfer), StreamScheduler + TelemetryEncoder (telemetry) — with the
 Navigator (mission execution) and the VehicleStatus they all read. The app (autopilot/app.py)
 feeds it decoded ground messages and the state of every control step, and sends what it

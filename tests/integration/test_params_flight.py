@@ -20,7 +20,7 @@ from gcs_tools.client.mission_client import MissionClient  # noqa: E402
 from gcs_tools.commands.param_cli import decode_value, read_param, set_param  # noqa: E402
 from gcs_tools.commands.vehicle_cli import command_long  # noqa: E402
 from marscoax_base.geo import JEZERO_HOME, enu_to_geo, to_e7  # noqa: E402
-from tests.integration.harness import free_instances, processes  # noqa: E402
+from tests.integration.harness import free_instances, processes, wait_line  # noqa: E402
 
 pytestmark = pytest.mark.slow
 REL_ALT = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
@@ -43,10 +43,10 @@ def _count(conn, mtype: str, seconds: float) -> int:
 def test_parameters_reach_a_lockstep_flight(tmp_path):
     (inst,) = free_instances(1)
     with processes(tmp_path) as procs:
-        procs.start("sitl", ["-m", "sitl", "--instance", str(inst)])
-        procs.start("autopilot", ["-m", "autopilot", "--instance", str(inst), "--no-zenoh"])
+        for name, extra in (("sitl", ()), ("autopilot", ("--no-zenoh",))):  # sitl defaults to lockstep
+            procs.start(name, ["-m", name, "--instance", str(inst), *extra])
+        wait_line(procs, "autopilot", "simulator link up", 30.0)  # two frames seen: the rate is measured
         conn = connect(f"udpout:127.0.0.1:{18570 + inst}", 15.0)
-        time.sleep(1.0)
         m = read_param(conn, "CTRL_RATE_HZ")
         assert decode_value(m.param_value, int(m.param_type)) == 250  # measured from the sim's frames
         with pytest.raises(Exception, match="read-only"):
