@@ -166,9 +166,6 @@ class ParamRegistry:
     def __len__(self) -> int:
         return len(self.specs)
 
-    def __contains__(self, name: object) -> bool:
-        return name in self._index
-
     def names(self) -> list[str]:
         return [s.name for s in self.specs]
 

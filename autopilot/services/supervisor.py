@@ -190,12 +190,6 @@ class Supervisor:
     def _new_navigator(self) -> Navigator:
         return Navigator(self._navigator_config(), self._home)
 
-    def set_param(self, name: str, value: float) -> str | None:
-        """Set a parameter from inside the vehicle (tests, start-up), as a PARAM_SET would:
-        checked, then every consumer told; returns the refusal reason or None."""
-        why, _ = self.registry.set(name, value)
-        return why
-
     def note_control_period(self, period_s: float) -> None:
         """The simulator's frame period, learned by the app: CTRL_RATE_HZ reports it (read-only;
         a changed value is broadcast as PARAM_VALUE, as PX4 does for a parameter it changes)."""
