@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
 import socket
 import sys
@@ -19,35 +18,40 @@ import time
 from dataclasses import dataclass, field
 from typing import IO, Any
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink2
 
-from autopilot import __version__  # noqa: E402
-from autopilot.ap_config import AUTOPILOT_COMPONENT_ID, AutopilotConfig  # noqa: E402
-from autopilot.control.controller import ControllerConfig, FlatnessController  # noqa: E402
-from autopilot.estimation.state_source import StateSource  # noqa: E402
-from autopilot.guidance.reference import CircleReference, H3Reference  # noqa: E402
-from autopilot.io.links import GroundLink, HilLink  # noqa: E402
-from autopilot.io.log_pacer import LogPacer  # noqa: E402
-from autopilot.mavlink.hil_decode import sim_is_lockstep, state_from_odometry  # noqa: E402
-from autopilot.mavlink.signing import GroundSigning  # noqa: E402
-from autopilot.records import Reference, TrackingError, VehicleState  # noqa: E402
-from autopilot.services.supervisor import Supervisor  # noqa: E402
+from autopilot import __version__
+from autopilot.ap_config import AutopilotConfig
+from autopilot.control.controller import ControllerConfig, FlatnessController
+from autopilot.estimation.state_source import StateSource
+from autopilot.guidance.reference import CircleReference, H3Reference
+from autopilot.io.links import GroundLink, HilLink
+from autopilot.io.log_pacer import LogPacer
+from autopilot.mavlink.hil_decode import sim_is_lockstep, state_from_odometry
+from autopilot.mavlink.signing import GroundSigning
+from autopilot.records import Reference, TrackingError, VehicleState
+from autopilot.services.supervisor import Supervisor
+from marscoax_base.controller_record import CONTROLLER_FIELDS, ControllerRecord, controller_values
+from marscoax_base.controller_record import TOPIC as CONTROLLER_TOPIC
+from marscoax_base.wire import (
+    ACTUATOR_ARMED_FLAG,
+    ACTUATOR_LOCKSTEP_FLAG,
+    AUTOPILOT_COMPONENT_ID,
+    SIM_COMPONENT_ID,
+)
 
-ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
-SIM_COMPID = 200              # the simulator's component id (sitl.sim_config.SIM_COMPONENT_ID)
 SIM_RESTART_BACKSTEP_US = 1_000_000  # time going back further than this (or to 0) = a new sim run
-LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS.flags bit 0: lockstep (as PX4 sets it)
 ZERO16 = [0.0] * 16
 GROUND_PERIOD_S = 0.005  # service the ground link at least this often (wall)
 ZENOH_PERIOD_S = 0.05    # live JSON telemetry on Zenoh (wall)
 HIL_SPIN_S = 0.0005      # poll the HIL socket this long before sleeping (lockstep answers come fast)
-# Layout of the 'controller' record (MCAP /controller): the state and reference the
-# controller used at this step, the step length counted into the IAE (0 when the step
-# is not part of the scored flight), then ControllerRecord.FIELDS.
-STATE_REF_FIELDS = ("x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",
-                    "phi_rad", "theta_rad", "psi_rad",
-                    "ref_x_m", "ref_y_m", "ref_z_m", "ref_psi_rad", "iae_dt_s")
+
+
+def controller_sample(state: VehicleState, ref: Reference, iae_dt_s: float, rec: ControllerRecord
+                      ) -> tuple[float, ...]:
+    """The values of the record published each control step (``CONTROLLER_FIELDS`` order)."""
+    return controller_values(state.pos_enu_m, state.vel_enu_mps, state.euler_rad,
+                             (ref.x_m[0], ref.y_m[0], ref.z_m[0], ref.psi_rad[0]), iae_dt_s, rec)
 
 
 @dataclass(slots=True)
@@ -138,9 +142,8 @@ class Autopilot:
         self._last_sim_hb = 0.0
         self._next_ground = 0.0
         if self.bridge is not None:
-            from autopilot.control.controller import ControllerRecord
 
-            self.bridge.declare_record("controller", STATE_REF_FIELDS + ControllerRecord.FIELDS)
+            self.bridge.declare_record(CONTROLLER_TOPIC, CONTROLLER_FIELDS)
 
     # ------------------------------------------------------------------ status
     @property
@@ -254,9 +257,9 @@ class Autopilot:
             self.account(state, ref, u, dt_s)
         self.last_u = u
         self.last_step_t_us = t_us
-        mode = ARMED if self.armed else 0
+        mode = ACTUATOR_ARMED_FLAG if self.armed else 0
         controls = [u[0], u[1], u[2], u[3]] + ZERO16[4:]
-        act = self.hil.mav.hil_actuator_controls_encode(t_us, controls, mode, LOCKSTEP_FLAG)
+        act = self.hil.mav.hil_actuator_controls_encode(t_us, controls, mode, ACTUATOR_LOCKSTEP_FLAG)
         self.last_actuator_raw = self.hil.send(act)
         if self.pacer is not None and self.sim_lockstep and self.logger_alive():
             # after the answer went out: the sim integrates its step while we wait for the logger
@@ -300,10 +303,7 @@ class Autopilot:
         if rec.fault:
             st.faults += 1
         if self.bridge is not None:
-            self.bridge.record("controller", self.t_us,
-                               state.pos_enu_m + state.vel_enu_mps + state.euler_rad
-                               + (ref.x_m[0], ref.y_m[0], ref.z_m[0], ref.psi_rad[0], dt_s if scored else 0.0)
-                               + rec.as_tuple())
+            self.bridge.record(CONTROLLER_TOPIC, self.t_us, controller_sample(state, ref, dt_s if scored else 0.0, rec))
 
     def on_sim_restart(self, t_us: int) -> None:
         self.stats.sim_restarts += 1
@@ -345,7 +345,8 @@ class Autopilot:
         if now - self._last_sim_hb >= (1.0 if self.hil_alive else 0.5):
             self._last_sim_hb = now
             hb = self.hil.mav.heartbeat_encode(mavlink2.MAV_TYPE_COAXIAL, mavlink2.MAV_AUTOPILOT_GENERIC,
-                                               ARMED if self.armed else 0, 0, mavlink2.MAV_STATE_ACTIVE)
+                                               mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0, 0,
+                                               mavlink2.MAV_STATE_ACTIVE)
             self.hil.send(hb)
         alive = self.sup.hil_link_alive(now, self.hil.stats.last_rx_wall_s)
         if alive != self.hil_alive:
@@ -389,7 +390,8 @@ class Autopilot:
                     # only our simulator may drive the HIL link: its address, our system, its component
                     from_sim = addr == sim_addr
                     for msg in msgs:
-                        if from_sim and msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == SIM_COMPID:
+                        if (from_sim and msg.get_srcSystem() == self.sysid
+                                and msg.get_srcComponent() == SIM_COMPONENT_ID):
                             hil.stats.note_seq(msg)
                             self.on_hil(msg)
                         else:

@@ -23,16 +23,14 @@ PARAM_VALUE for every parameter it changed (CTRL_PRESET changes many).
 
 from __future__ import annotations
 
-import os
 import struct
 from collections import deque
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.param_registry import INT32, NAME_MAX, REAL32, ParamRegistry  # noqa: E402
-from autopilot.services.telemetry import TelemetryEncoder  # noqa: E402
+from autopilot.param_registry import INT32, NAME_MAX, REAL32, ParamRegistry
+from autopilot.services.telemetry import TelemetryEncoder
 
 __all__ = ["CAPABILITIES", "INT32", "REAL32", "ParamProtocol", "bytewise_to_value", "int_to_bytewise"]
 

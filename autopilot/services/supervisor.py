@@ -13,21 +13,19 @@ protocols' timeouts and stream pacing use (ground stations live in wall time).
 from __future__ import annotations
 
 import math
-import os
 import struct
 from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink2
 
-from autopilot.control import controller as ctl  # noqa: E402
-from autopilot.control.controller import ControllerConfig  # noqa: E402
-from autopilot.guidance import mission as mission_items  # noqa: E402
-from autopilot.guidance import navigator as nav_params  # noqa: E402
-from autopilot.guidance.mission import MissionLimits, flight_items, item_position_enu  # noqa: E402
-from autopilot.guidance.navigator import (  # noqa: E402
+from autopilot.control import controller as ctl
+from autopilot.control.controller import ControllerConfig
+from autopilot.guidance import mission as mission_items
+from autopilot.guidance import navigator as nav_params
+from autopilot.guidance.mission import MissionLimits, flight_items, item_position_enu
+from autopilot.guidance.navigator import (
     CurrentItemChanged,
     ItemReached,
     ItemSkipped,
@@ -38,15 +36,15 @@ from autopilot.guidance.navigator import (  # noqa: E402
     NavMode,
     TouchedDown,
 )
-from autopilot.param_registry import INT32, Binding, ParamRegistry, ParamSpec  # noqa: E402
-from autopilot.records import MissionItem, Reference, Vec3, VehicleState  # noqa: E402
-from autopilot.services import commander as cmd  # noqa: E402
-from autopilot.services import mission_protocol, params, telemetry  # noqa: E402
-from autopilot.services.mission_protocol import MissionProtocol  # noqa: E402
-from autopilot.services.params import ParamProtocol  # noqa: E402
-from autopilot.services.telemetry import StreamScheduler, TelemetryConfig, TelemetryEncoder  # noqa: E402
-from autopilot.services.vehicle_status import FlightMode, LinkCounters, SensorHealth, VehicleStatus  # noqa: E402
-from marscoax_base.geo import JEZERO_HOME, GeoPoint  # noqa: E402
+from autopilot.param_registry import INT32, Binding, ParamRegistry, ParamSpec
+from autopilot.records import MissionItem, Reference, Vec3, VehicleState
+from autopilot.services import commander as cmd
+from autopilot.services import mission_protocol, params, telemetry
+from autopilot.services.mission_protocol import MissionProtocol
+from autopilot.services.params import ParamProtocol
+from autopilot.services.telemetry import StreamScheduler, TelemetryConfig, TelemetryEncoder
+from autopilot.services.vehicle_status import FlightMode, LinkCounters, SensorHealth, VehicleStatus
+from marscoax_base.geo import JEZERO_HOME, GeoPoint
 
 Out = tuple[Any, Hashable | None]
 MAV_TYPE_GCS = mavlink2.MAV_TYPE_GCS

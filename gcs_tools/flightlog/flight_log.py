@@ -12,7 +12,8 @@ Channels (``L`` = hil|gcs, ``D`` = rx|tx as seen by the autopilot):
   (jsonschema generated from pymavlink's field table), plus ``t_us``.
 * ``/<record>`` (e.g. ``/controller``) - one fixed-layout record per message as JSON
   ``{"t_us", "timestamp", <field>: value...}``, schema ``marscoax.<record>``; the field order is
-  in the channel metadata ``fields``. ``CONTROLLER_FIELDS`` is the layout the log tools expect.
+  in the channel metadata ``fields``. The autopilot's ``/controller`` layout is
+  ``marscoax_base.controller_record.CONTROLLER_FIELDS`` (the one the log tools read).
 * ``/truth`` - the sim's truth decoded from HIL_STATE_QUATERNION (hil rx), converted to ENU/FLU
   (design §1), schema ``marscoax.truth``.
 * ``/telemetry/<topic>`` - the autopilot's JSON telemetry exactly as received.
@@ -35,7 +36,6 @@ the chunk and flushes the file at least every ``flush_period_s``; a kill loses a
 from __future__ import annotations
 
 import json
-import math
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
@@ -44,21 +44,14 @@ from typing import IO, Any
 
 from mcap.writer import CompressionType, Writer
 
+from marscoax_base.controller_record import EULER_FIELDS, POSITION_FIELDS, REFERENCE_FIELDS
+from marscoax_base.controller_record import TOPIC as CONTROLLER_TOPIC
+from marscoax_base.frames import euler_enu_from_ned, euler_zyx_from_quat, frd_to_flu, ned_to_enu, quat_from_euler_zyx
 from marscoax_base.geo import JEZERO_HOME, GeoPoint, geo_to_enu
 from marscoax_base.json_safe import dumps as _dumps
 from marscoax_base.json_safe import finite as _finite
 from marscoax_base.json_safe import sanitized_dumps as _sanitized_dumps
 from marscoax_base.json_safe import strict_dumps as _strict_dumps
-
-CONTROLLER_FIELDS: tuple[str, ...] = (
-    "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",
-    "phi_rad", "theta_rad", "psi_rad",
-    "ref_x_m", "ref_y_m", "ref_z_m", "ref_psi_rad",
-    "u1_mps2", "u2_radps2", "u3_radps2", "u4_radps2",
-    "dhat_x_mps2", "dhat_y_mps2", "dhat_z_mps2",
-)
-"""Recommended 'controller' record layout. The log tools need x/y/z_m, ref_x/y/z_m, phi/theta/
-psi_rad; u1..u4, dhat_* and optional true disturbances d_x/y/z_mps2 are used when present."""
 
 _TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
 _VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
@@ -82,12 +75,9 @@ def foxglove_time(t_us: int) -> dict[str, int]:
 
 
 def quat_from_euler(phi: float, theta: float, psi: float) -> dict[str, float]:
-    """Quaternion (x, y, z, w) of R = Rz(psi) Ry(theta) Rx(phi), the rotation of (A1)."""
-    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
-    cp, sp = math.cos(theta / 2), math.sin(theta / 2)
-    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
-    return {"x": sr * cp * cy - cr * sp * sy, "y": cr * sp * cy + sr * cp * sy,
-            "z": cr * cp * sy - sr * sp * cy, "w": cr * cp * cy + sr * sp * sy}
+    """Foxglove quaternion {x, y, z, w} of R = Rz(psi) Ry(theta) Rx(phi), the rotation of (A1)."""
+    w, x, y, z = quat_from_euler_zyx(phi, theta, psi)
+    return {"x": x, "y": y, "z": z, "w": w}
 
 
 def _pose(pos: Sequence[float], euler: Sequence[float] = (0.0, 0.0, 0.0)) -> dict[str, Any]:
@@ -110,19 +100,15 @@ def mavlink_json_schema(msg: Any) -> dict[str, Any]:
 
 def truth_from_hil_state(msg: Any, home: GeoPoint = JEZERO_HOME) -> dict[str, Any]:
     """ENU/FLU truth from HIL_STATE_QUATERNION (NED/FRD on the wire, design §1)."""
-    w, x, y, z = msg.attitude_quaternion
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    psi = math.atan2(math.sin(math.pi / 2 - yaw), math.cos(math.pi / 2 - yaw))
+    euler = euler_enu_from_ned(euler_zyx_from_quat(*msg.attitude_quaternion))
     pos = geo_to_enu(GeoPoint(msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0), home)
     return {
         "t_us": int(msg.time_usec),
         "timestamp": foxglove_time(int(msg.time_usec)),
         "pos_enu_m": list(pos),
-        "vel_enu_mps": [msg.vy / 100.0, msg.vx / 100.0, -msg.vz / 100.0],
-        "euler_rad": [roll, -pitch, psi],
-        "body_rate_flu_radps": [msg.rollspeed, -msg.pitchspeed, -msg.yawspeed],
+        "vel_enu_mps": list(ned_to_enu((msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0))),
+        "euler_rad": list(euler),
+        "body_rate_flu_radps": list(frd_to_flu((msg.rollspeed, msg.pitchspeed, msg.yawspeed))),
     }
 
 
@@ -222,7 +208,7 @@ class FlightLogWriter:
             return _sanitized_dumps(body)
 
     def write_record(self, topic: str, t_us: int, fields: Sequence[str], values: Sequence[float]) -> None:
-        """One fixed-layout record on ``/<topic>``; 'controller' also feeds /pose, /tf, paths."""
+        """One fixed-layout record on ``/<topic>``; the controller record also feeds /pose, /tf, paths."""
         chan = f"/{topic}"
         cid = self._channels.get(chan)
         if cid is None:
@@ -233,19 +219,19 @@ class FlightLogWriter:
         body: dict[str, Any] = {"t_us": int(t_us), "timestamp": foxglove_time(int(t_us))}
         body.update(zip(fields, values, strict=True))
         self._write(cid, chan, t_us, _dumps(body))
-        if topic == "controller":
+        if topic == CONTROLLER_TOPIC:
             self._derive_from_controller(int(t_us), body)
 
     def _derive_from_controller(self, t_us: int, rec: dict[str, Any]) -> None:
-        if all(k in rec for k in ("x_m", "y_m", "z_m")) and t_us - self._last_pose_us >= self._pose_period_us:
+        if all(k in rec for k in POSITION_FIELDS) and t_us - self._last_pose_us >= self._pose_period_us:
             self._last_pose_us = t_us
-            euler = tuple(rec.get(k, 0.0) for k in ("phi_rad", "theta_rad", "psi_rad"))
-            self.write_pose(t_us, (rec["x_m"], rec["y_m"], rec["z_m"]), euler)
-        if all(k in rec for k in ("ref_x_m", "ref_y_m", "ref_z_m")):
+            euler = tuple(rec.get(k, 0.0) for k in EULER_FIELDS)
+            self.write_pose(t_us, tuple(rec[k] for k in POSITION_FIELDS), euler)
+        if all(k in rec for k in REFERENCE_FIELDS[:3]):
             if t_us - self._last_trail_us >= 500_000:
                 self._last_trail_us = t_us
-                self._trail.append(_pose((rec["ref_x_m"], rec["ref_y_m"], rec["ref_z_m"]),
-                                         (0.0, 0.0, rec.get("ref_psi_rad", 0.0))))
+                self._trail.append(_pose(tuple(rec[k] for k in REFERENCE_FIELDS[:3]),
+                                         (0.0, 0.0, rec.get(REFERENCE_FIELDS[3], 0.0))))
             if t_us - self._last_trail_sent_us >= 2_000_000:
                 self._last_trail_sent_us = t_us
                 self._write_poses("/reference_path", t_us, list(self._trail))

@@ -29,9 +29,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from autopilot.control.controller import ControllerConfig, ControllerRecord, FlatnessController
+from autopilot.control.controller import ControllerConfig, FlatnessController
 from autopilot.records import Reference, TrackingError, Vec3, VehicleState
 from marscoax_base.airframe import AirframeParams
+from marscoax_base.controller_record import ControllerRecord
 from sitl.gusts import SinusoidalGust
 from sitl.plant import Gust, hover_state
 from sitl.simulator import advance
@@ -136,8 +137,7 @@ def run_cosim(config: CosimConfig, reference: ReferenceLike) -> CosimResult:
     tracking = TrackingError()
     flatness = isinstance(ctrl, FlatnessController)
     keep = config.keep_records and flatness
-    k_x, k_y, k_z = (air.drag_sign * air.k_x_per_s, air.drag_sign * air.k_y_per_s,
-                     air.drag_sign * air.k_z_per_s)
+    k_x, k_y, k_z = air.effective_damping()[:3]
     ts: list[float] = []
     states: list[list[float]] = []
     refs: list[tuple[float, float, float]] = []

@@ -5,23 +5,20 @@ onto each config, and that every declared parameter reaches a consumer."""
 from __future__ import annotations
 
 import math
-import os
 import struct
 from pathlib import Path
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
-
-from autopilot.control import controller as ctl  # noqa: E402
-from autopilot.control.controller import ControllerConfig  # noqa: E402
-from autopilot.guidance import navigator as nav  # noqa: E402
-from autopilot.param_registry import ParamRegistry, ParamSpec  # noqa: E402
-from autopilot.services import commander as cmd  # noqa: E402
-from autopilot.services.commander import CommanderConfig  # noqa: E402
-from autopilot.services.params import INT32, REAL32, ParamProtocol  # noqa: E402
-from autopilot.services.supervisor import VEHICLE_PARAMS, vehicle_registry  # noqa: E402
+from autopilot.control import controller as ctl
+from autopilot.control.controller import ControllerConfig
+from autopilot.guidance import navigator as nav
+from autopilot.param_registry import ParamRegistry, ParamSpec
+from autopilot.services import commander as cmd
+from autopilot.services.commander import CommanderConfig
+from autopilot.services.params import INT32, REAL32, ParamProtocol
+from autopilot.services.supervisor import VEHICLE_PARAMS, vehicle_registry
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "parameters.md"
 

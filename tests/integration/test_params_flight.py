@@ -6,21 +6,18 @@ vehicle disarms LND_DISARM_S after its touchdown (docs/parameters.md)."""
 from __future__ import annotations
 
 import math
-import os
 import time
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
-
-from autopilot.records import MissionItem  # noqa: E402
-from gcs_tools.client.connection import connect  # noqa: E402
-from gcs_tools.client.mission_client import MissionClient  # noqa: E402
-from gcs_tools.commands.param_cli import decode_value, read_param, set_param  # noqa: E402
-from gcs_tools.commands.vehicle_cli import command_long  # noqa: E402
-from marscoax_base.geo import JEZERO_HOME, enu_to_geo, to_e7  # noqa: E402
-from tests.integration.harness import free_instances, processes, wait_line  # noqa: E402
+from autopilot.records import MissionItem
+from gcs_tools.client.connection import connect
+from gcs_tools.client.mission_client import MissionClient
+from gcs_tools.commands.param_cli import decode_value, read_param, set_param
+from gcs_tools.commands.vehicle_cli import command_long
+from marscoax_base.geo import JEZERO_HOME, enu_to_geo, to_e7
+from tests.integration.harness import free_instances, processes, wait_line
 
 pytestmark = pytest.mark.slow
 REL_ALT = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT

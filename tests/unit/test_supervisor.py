@@ -6,20 +6,17 @@ pymavlink frames; the vehicle tracks the reference perfectly (the controller is 
 from __future__ import annotations
 
 import math
-import os
 import struct
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
-
-from autopilot.control.controller import ControllerConfig  # noqa: E402
-from autopilot.param_registry import INT32, ParamRegistry, ParamSpec, field_value  # noqa: E402
-from autopilot.records import VehicleState  # noqa: E402
-from autopilot.services.supervisor import BINDINGS, VEHICLE_PARAMS, Supervisor  # noqa: E402
-from autopilot.services.vehicle_status import FlightMode  # noqa: E402
-from marscoax_base.geo import JEZERO_HOME, enu_to_geo, to_e7  # noqa: E402
+from autopilot.control.controller import ControllerConfig
+from autopilot.param_registry import INT32, ParamRegistry, ParamSpec, field_value
+from autopilot.records import VehicleState
+from autopilot.services.supervisor import BINDINGS, VEHICLE_PARAMS, Supervisor
+from autopilot.services.vehicle_status import FlightMode
+from marscoax_base.geo import JEZERO_HOME, enu_to_geo, to_e7
 
 DT = 0.004
 ATT = mavlink.MAVLINK_MSG_ID_ATTITUDE
