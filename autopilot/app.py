@@ -16,6 +16,7 @@ import signal
 import socket
 import sys
 import time
+import traceback
 from dataclasses import dataclass, field
 from typing import IO, Any
 
@@ -68,6 +69,8 @@ class FlightStats:
     stale_frames: int = 0          # HIL frames older than the last step (reordered, replayed)
     bad_frames: int = 0            # HIL truth with non-finite fields
     hil_losses: int = 0
+    step_errors: int = 0           # exceptions caught at the step boundary (navigation, control)
+    service_errors: int = 0        # exceptions caught in the ground services
     tracking: TrackingError = field(default_factory=TrackingError)
     wall_start_s: float = 0.0
     first_t_us: int | None = None
@@ -134,6 +137,7 @@ class Autopilot:
         elif cfg.paper == "h5":
             self.paper_ref = CircleReference()
         self.stats = FlightStats()
+        self._layer = "navigation"     # the part of the step running now (for error reports)
         self.hil_alive = False
         self._last_sim_hb = 0.0
         self._next_ground = 0.0
@@ -183,6 +187,8 @@ class Autopilot:
             "controller_faults": st.faults, "saturated_steps": st.saturated_steps,
             "sim_s": sim_s, "wall_s": wall_s, "rtf": sim_s / wall_s if wall_s > 0 else None,
             "sim_restarts": st.sim_restarts, "hil_losses": st.hil_losses,
+            "step_errors": st.step_errors, "service_errors": st.service_errors,
+            "ground_peers": self.ground.peers.counts(),
             "hil_stale_frames": st.stale_frames, "hil_bad_frames": st.bad_frames,
             "armed": self.armed, "paper_done": self.paper_done,
             "final_pos_enu_m": list(self.state.pos_enu_m) if self.state is not None else None,
@@ -233,7 +239,26 @@ class Autopilot:
         state = self.source.observe(truth)
         self.state = state
         st.control_steps += 1
-        u = (0.0, 0.0, 0.0, 0.0)
+        try:
+            u = self.step_command(state, t_us, dt_s)
+        except Exception as exc:  # the step boundary (design §8): the loop never dies
+            u = self.step_fault(state, exc)
+        self.last_u = u
+        self.last_step_t_us = t_us
+        mode = ARMED if self.armed else 0
+        controls = [u[0], u[1], u[2], u[3]] + ZERO16[4:]
+        act = self.hil.mav.hil_actuator_controls_encode(t_us, controls, mode, LOCKSTEP_FLAG)
+        self.last_actuator_raw = self.hil.send(act)
+        if self.pacer is not None and self.sim_lockstep and self.logger_alive():
+            # after the answer went out: the sim integrates its step while we wait for the logger
+            if self.pacer.pace(self.bridge.last_frame_seq):
+                self.say(f"logger {self.pacer.stall_s:g}s behind without progress: no longer waiting "
+                         "for it, the log may lose data", mavlink2.MAV_SEVERITY_WARNING)
+
+    def step_command(self, state: VehicleState, t_us: int, dt_s: float) -> tuple[float, ...]:
+        """Navigation (supervisor or the paper's reference), then control: this step's command."""
+        u: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+        self._layer = "navigation"
         if self.paper_ref is not None:
             ref: Reference | None = None
             if self.armed or t_us == 0:
@@ -249,19 +274,33 @@ class Autopilot:
                 self.start_flight(state)
                 # the first step of a flight integrates the observers over one nominal period
                 dt_s = self.period_s if self.period_s is not None else DEFAULT_PERIOD_S
+            self._layer = "control"
             u = self.controller.update(state, ref, dt_s)
+            self._layer = "accounting"
             self.account(state, ref, u, dt_s)
-        self.last_u = u
-        self.last_step_t_us = t_us
-        mode = ARMED if self.armed else 0
-        controls = [u[0], u[1], u[2], u[3]] + ZERO16[4:]
-        act = self.hil.mav.hil_actuator_controls_encode(t_us, controls, mode, LOCKSTEP_FLAG)
-        self.last_actuator_raw = self.hil.send(act)
-        if self.pacer is not None and self.sim_lockstep and self.logger_alive():
-            # after the answer went out: the sim integrates its step while we wait for the logger
-            if self.pacer.pace(self.bridge.last_frame_seq):
-                self.say(f"logger {self.pacer.stall_s:g}s behind without progress: no longer waiting "
-                         "for it, the log may lose data", mavlink2.MAV_SEVERITY_WARNING)
+        return u
+
+    def step_fault(self, state: VehicleState, exc: Exception) -> tuple[float, ...]:
+        """An exception escaped this step: count and report it (CRITICAL STATUSTEXT, process
+        log with the traceback of the first few), fail safe (the supervisor holds, then lands)
+        and answer with the controller's safe command in the air, zero thrust on the ground."""
+        self.stats.step_errors += 1
+        self._report_exception(self._layer, exc, self.stats.step_errors)
+        if self.paper_ref is not None:
+            self.paper_ref = None  # the paper flight is over: the supervisor's failsafe flies from here
+        try:
+            self.sup.internal_fault(self._layer, exc)
+        except Exception as again:  # never let the failsafe itself end the loop
+            self._report_exception("failsafe", again, self.stats.step_errors)
+        self.flying = False  # the next good step restarts the controller from the measurement
+        if not self.armed:
+            return (0.0, 0.0, 0.0, 0.0)
+        return self.controller.safe_command(state)
+
+    def _report_exception(self, where: str, exc: BaseException, count: int) -> None:
+        if count <= 3 or count % 1000 == 0:
+            tb = "".join(traceback.format_exception(exc)).rstrip().replace("\n", "\n    ")
+            self._log_line(f"CRITICAL internal error #{count} in {where}: {tb}")
 
     def start_flight(self, state: VehicleState) -> None:
         self.controller.reset(state)
@@ -320,11 +359,19 @@ class Autopilot:
             if r is None:
                 break
             msgs, _raws, addr = r
+            # Signing on: only a signed (or --allow-unsigned) sender is trusted; an unsigned
+            # stranger's read-only frames still get answers, and telemetry from a bounded,
+            # evictable share of the peer table (design §8).
+            trusted = self.signing is None or addr in self.signing.trusted_peers \
+                or any(m.get_signed() for m in msgs)
             if msgs:
-                ground.heard(addr)  # only a peer that sent a valid frame gets our telemetry
+                ground.heard(addr, trusted and self.signing is not None, now)
             for msg in msgs:
                 ground.stats.note_seq(msg)
-                sup.handle_ground(msg, now, addr)
+                try:
+                    sup.handle_ground(msg, now, addr, trusted)
+                except Exception as exc:  # a service's bug: this message is dropped, the loop lives
+                    self.service_fault(exc)
         gs = ground.stats
         sup.on_link_counters(gs.rx_messages, gs.rx_seq_gaps, gs.rx_rejected)
         if self.signing is not None:
@@ -335,7 +382,10 @@ class Autopilot:
                 self.say(f"signing: rejected {rejected - self._reported_rejects} unsigned/bad msgs",
                          mavlink2.MAV_SEVERITY_WARNING)
                 self._reported_rejects = rejected
-        sup.tick(now, self.hil_alive)
+        try:
+            sup.tick(now, self.hil_alive)
+        except Exception as exc:
+            self.service_fault(exc)
         for msg, dest in sup.drain():
             ground.send(msg, dest)  # type: ignore[arg-type]
         if self.bridge is not None and now >= self._next_zenoh:
@@ -354,6 +404,15 @@ class Autopilot:
             else:
                 self.stats.hil_losses += 1
                 self.say(f"simulator silent >{self.cfg.hil_timeout_s:g}s: failsafe", mavlink2.MAV_SEVERITY_CRITICAL)
+
+    def service_fault(self, exc: Exception) -> None:
+        """An exception escaped a ground service (commander, missions, parameters, streams)."""
+        self.stats.service_errors += 1
+        self._report_exception("service", exc, self.stats.service_errors)
+        try:
+            self.sup.internal_fault("service", exc)
+        except Exception as again:
+            self._report_exception("failsafe", again, self.stats.service_errors)
 
     def publish_telemetry(self) -> None:
         """Low-rate JSON telemetry for live tools (marscoax monitor, Foxglove over Zenoh)."""

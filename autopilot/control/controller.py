@@ -24,6 +24,10 @@ from autopilot.control.flatness import a_xy_accel, a_xy_rate, attitude_from_flat
 from autopilot.records import Reference, VehicleState
 
 TAU_DERIVS = ("lumped", "numeric", "extension")
+#: The controller's own floor under u1_min_mps2 (design §3.9): the thrust T divides the
+#: horizontal law (a'' = v / T) and the attitude inversion, so U1_MIN = 0 (an allowed
+#: parameter) is *clamped* here to this positive floor rather than refused.
+U1_FLOOR_MPS2 = 0.01
 CHAIN_SOURCES = ("feso", "truth")
 _HALF_PI = 0.5 * math.pi
 
@@ -204,6 +208,7 @@ FAULT_TILT_90 = 2
 FAULT_NONFINITE_REF = 4
 FAULT_THRUST_NONPOSITIVE = 8
 FAULT_SINGULAR = 16
+FAULT_EXCEPTION = 32  # the app caught an exception in the step (safe_command)
 
 
 def _second_order_zoh(omega: float, zeta: float, dt_s: float) -> tuple[float, ...]:
@@ -268,6 +273,8 @@ class FlatnessController:
         self._k = (s * c.k_x_per_s, s * c.k_y_per_s, s * c.k_z_per_s,
                    s * c.k_phi_per_s, s * c.k_theta_per_s, s * c.k_psi_per_s)
         self._tilt_max = math.radians(c.max_tilt_deg)
+        self._u1_lo = max(c.u1_min_mps2, U1_FLOOR_MPS2)  # T > 0: every division by it is defined
+        self._u1_hi = max(c.u1_max_mps2, self._u1_lo)
         self._zoh.clear()
 
     def reset(self, state: VehicleState) -> None:
@@ -294,7 +301,7 @@ class FlatnessController:
         vals = (phi, theta, p, q, r)
         if all(math.isfinite(v) for v in vals):
             ct = math.cos(theta) * math.cos(phi)
-            u1 = c.u1_min_mps2 if ct <= 0.1 else _clip(c.g_mps2 / ct, c.u1_min_mps2, c.u1_max_mps2)[0]
+            u1 = self._u1_lo if ct <= 0.1 else _clip(c.g_mps2 / ct, self._u1_lo, self._u1_hi)[0]
             lim = c.u2u3_max_radps2
             u2 = _clip(-25.0 * phi - (10.0 + self._k[3]) * p, -lim, lim)[0]
             u3 = _clip(-25.0 * theta - (10.0 + self._k[4]) * q, -lim, lim)[0]
@@ -310,6 +317,14 @@ class FlatnessController:
         self.record = rec
         self._prev_cmd = cmd
         return cmd
+
+    def safe_command(self, state: VehicleState) -> tuple[float, float, float, float]:
+        """The documented safe command (``_safe``) for a step the app could not compute
+        (an exception in navigation, control or a service; design §8): never raises."""
+        try:
+            return self._safe(state, FAULT_EXCEPTION)
+        except Exception:  # the state itself is unusable: hover thrust, no torques
+            return (self._cfg.g_mps2, 0.0, 0.0, 0.0)
 
     def _filter_matrix(self, dt_s: float) -> tuple[float, ...]:
         m = self._zoh.get(dt_s)
@@ -355,7 +370,7 @@ class FlatnessController:
         cph, cth = math.cos(phi), math.cos(theta)
         ct = cph * cth
         thrust = tau + g
-        t_lo, t_hi = c.u1_min_mps2 * ct, c.u1_max_mps2 * ct
+        t_lo, t_hi = self._u1_lo * ct, self._u1_hi * ct
         thrust, sat_u1 = _clip(thrust, t_lo, t_hi)
         if tau + g <= 0.0:
             code |= FAULT_THRUST_NONPOSITIVE

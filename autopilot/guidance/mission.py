@@ -7,7 +7,8 @@ Semantics of the supported commands (this stack's documented meaning, multirotor
 
 * NAV_WAYPOINT (16): fly to (x, y, z); p1 hold time s (NaN = 0), p2 acceptance radius m
   (NaN = navigator default), p4 yaw deg (NaN = keep heading).
-* NAV_LOITER_TURNS (18) - the *spiral*: p1 turns (> 0), p3 radius m, (x, y) the centre,
+* NAV_LOITER_TURNS (18) - the *spiral*: p1 turns (> 0), p3 radius m (0 = the navigator's
+  default, else |p3| >= MIN_LOITER_RADIUS_M: a smaller circle is refused), (x, y) the centre,
   z the final altitude. The vehicle starts on the circle at its bearing from the centre and
   climbs (or descends) linearly from its altitude at entry to z over the p1 turns. p3 > 0
   turns clockwise seen from above (MAVLink's convention), p3 < 0 counter-clockwise (the
@@ -31,7 +32,8 @@ altitude, what every WPL writer uses for line 0) and current == 1. QGC, MAVSDK a
 ``gcs_tools`` never produce that combination for a real item (they use frames 3/6 or
 current = 0), so a home line is kept in the stored mission (download returns it unchanged),
 validated only for a sane latitude/longitude, and skipped when flying (:func:`flight_items`).
-A user who really wants a first waypoint in frame 0 sets current = 0.
+A user who really wants a first waypoint in frame 0 sets current = 0, and a download gives it
+back with current = 0 (never 1, even while it is the current item), so a round trip is lossless.
 """
 
 from __future__ import annotations
@@ -102,6 +104,9 @@ GLOBAL_FRAMES = frozenset({Frame.GLOBAL, Frame.GLOBAL_RELATIVE_ALT, Frame.GLOBAL
                            Frame.GLOBAL_TERRAIN_ALT_INT})
 POSITION_FRAMES = GLOBAL_FRAMES | {Frame.LOCAL_NED}
 LOCAL_SCALE = 1e4  # MISSION_ITEM_INT local x/y: metres x 1e4 (MAVLink mission spec)
+#: Smallest spiral radius flown; a NAV_LOITER_TURNS p3 with 0 < |p3| below it is refused
+#: (INVALID_PARAM3) and the navigator never flies a smaller circle (p3 = 0: its default).
+MIN_LOITER_RADIUS_M = 0.5
 E7 = 1e7
 
 
@@ -113,6 +118,7 @@ class MissionLimits:
     max_distance_m: float = 1000.0
     max_speed_mps: float = 10.0
     max_loiter_radius_m: float = 50.0
+    min_loiter_radius_m: float = MIN_LOITER_RADIUS_M
     max_loiter_turns: float = 20.0
     max_items: int = 500
 
@@ -138,10 +144,14 @@ def command_has_position(command: int) -> bool:
     return command in POSITIONAL_COMMANDS
 
 
+def could_be_home_line(item: MissionItem) -> bool:
+    """Seq 0, NAV_WAYPOINT, frame 0: the shape of a home line, whatever ``current`` says."""
+    return item.seq == 0 and item.command == Cmd.NAV_WAYPOINT and item.frame == Frame.GLOBAL
+
+
 def is_home_line(item: MissionItem) -> bool:
     """The planned-home rule of the module docstring (a WPL line 0 uploaded as seq 0)."""
-    return (item.seq == 0 and item.command == Cmd.NAV_WAYPOINT and item.frame == Frame.GLOBAL
-            and item.current == 1)
+    return could_be_home_line(item) and item.current == 1
 
 
 def flight_items(items: Sequence[MissionItem]) -> list[MissionItem]:
@@ -258,6 +268,9 @@ def _check_limits(item: MissionItem, limits: MissionLimits, home: GeoPoint) -> V
         if item.param1 > limits.max_loiter_turns:
             return _bad(MissionResult.INVALID_PARAM1, s,
                         f"{item.param1:g} turns exceed {limits.max_loiter_turns:g}")
+    if c == Cmd.NAV_LOITER_TURNS and 0.0 < abs(item.param3) < limits.min_loiter_radius_m:
+        return _bad(MissionResult.INVALID_PARAM3, s,
+                    f"radius {item.param3:g} m below {limits.min_loiter_radius_m:g} m (0 = default radius)")
     if c in (Cmd.NAV_LOITER_TURNS, Cmd.NAV_LOITER_TIME) and math.isfinite(item.param3):
         if abs(item.param3) > limits.max_loiter_radius_m:
             return _bad(MissionResult.INVALID_PARAM3, s,

@@ -40,7 +40,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 
-from autopilot.guidance.mission import Cmd, flight_items, item_position_enu
+from autopilot.guidance.mission import MIN_LOITER_RADIUS_M, Cmd, flight_items, item_position_enu
 from autopilot.guidance.trajectory import (
     AxisLimits,
     BrakeSegment,
@@ -83,6 +83,7 @@ class NavigatorConfig:
     land_speed_mps: float = 0.4
     acceptance_radius_m: float = 0.3
     loiter_radius_m: float = 2.0
+    min_loiter_radius_m: float = MIN_LOITER_RADIUS_M
     circle_tolerance_m: float = 0.05
     rtl_altitude_m: float = 5.0
     max_yaw_rate_radps: float = 0.5
@@ -436,6 +437,7 @@ class Navigator:
         c = self.config
         r = abs(radius_signed) if (math.isfinite(radius_signed) and radius_signed != 0.0) \
             else c.loiter_radius_m
+        r = max(r, c.min_loiter_radius_m)  # never a degenerate circle (the validator refuses smaller)
         # MAVLink: positive radius = clockwise seen from above = negative ENU angle.
         sense = -1.0 if (math.isnan(radius_signed) or radius_signed >= 0.0) else 1.0
         dx, dy = start[0] - centre[0], start[1] - centre[1]
@@ -444,7 +446,7 @@ class Navigator:
         entry = (centre[0] + r * math.cos(ang), centre[1] + r * math.sin(ang), start[2])
         legs = []
         lim = self._limits(self._cruise_mps, self._vspeed_mps)
-        if abs(d - r) > c.circle_tolerance_m:
+        if abs(d - r) > c.circle_tolerance_m or d < c.min_loiter_radius_m:
             approach = LineSegment(start, entry, lim)
             legs.append(_Leg(approach, c.acceptance_radius_m))
         else:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import socket
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -23,6 +24,7 @@ from marscoax_base.udp_poll import PollingReceiver  # noqa: E402
 
 Addr = tuple[str, int]
 Tap = Callable[[str, bytes], None]  # (direction 'rx'|'tx', raw frame)
+SEQ_STREAMS_MAX = 256  # (sysid, compid) streams whose sequence numbers are followed
 
 
 class LinkError(RuntimeError):
@@ -45,6 +47,8 @@ class LinkStats:
         key = (msg.get_srcSystem(), msg.get_srcComponent())
         seq = msg.get_seq()
         last = self._last_seq.get(key)
+        if last is None and len(self._last_seq) >= SEQ_STREAMS_MAX:
+            del self._last_seq[next(iter(self._last_seq))]  # bounded: the oldest stream is forgotten
         if last is not None:
             gap = (seq - last - 1) & 0xFF
             if gap < 128:  # larger "gaps" are reordering or duplicates, not loss
@@ -134,31 +138,144 @@ class HilLink(UdpMavlink):
             self.tap("tx", raw)
 
 
+class PeerTable:
+    """Bounded table of the ground peers that get our telemetry (design §8).
+
+    Membership is a dict lookup (O(1)); the fan-out list is a cached tuple rebuilt only when
+    the membership changes, and expired peers are swept at most once per ``sweep_period_s``,
+    so one broadcast costs O(targets + capacity) sends whatever arrives. Rules:
+
+    * the configured targets are not in the table: they are always sent to;
+    * *trusted* peers (a valid signature, or ``--allow-unsigned``) have their own
+      ``trusted_capacity`` slots and are never evicted by anyone (they leave only by expiry;
+      a trusted newcomer finding the trusted slots full is not added);
+    * other peers share ``capacity`` slots; a peer heard once is *probationary*, a second
+      frame makes it *established*. A newcomer when the slots are full evicts the least
+      recently heard probationary peer; when every slot is established it is not added
+      (a flood of one-frame senders churns among itself and never displaces a ground
+      station that has sent twice, the configured targets or a trusted peer);
+    * a peer silent for ``expiry_s`` leaves.
+    """
+
+    def __init__(self, capacity: int = 16, trusted_capacity: int = 16, expiry_s: float = 10.0,
+                 sweep_period_s: float = 1.0) -> None:
+        self.capacity = capacity
+        self.trusted_capacity = trusted_capacity
+        self.expiry_s = expiry_s
+        self.sweep_period_s = sweep_period_s
+        # addr -> last heard (monotonic s); insertion order = least recently heard first
+        self._trusted: OrderedDict[Addr, float] = OrderedDict()
+        self._established: OrderedDict[Addr, float] = OrderedDict()
+        self._probation: OrderedDict[Addr, float] = OrderedDict()
+        self._cache: tuple[Addr, ...] | None = ()
+        self._next_sweep = 0.0
+        self.evicted = 0       # probationary peers pushed out by newcomers
+        self.refused = 0       # newcomers not added (slots full of established / trusted peers)
+
+    def __len__(self) -> int:
+        return len(self._trusted) + len(self._established) + len(self._probation)
+
+    def __contains__(self, addr: object) -> bool:
+        return addr in self._trusted or addr in self._established or addr in self._probation
+
+    def heard(self, addr: Addr, now_s: float, trusted: bool = False) -> None:
+        """``addr`` sent a valid frame at ``now_s`` (``trusted``: signed or allow-listed)."""
+        if trusted:
+            if addr in self._trusted:
+                self._trusted[addr] = now_s
+                self._trusted.move_to_end(addr)
+                return
+            self._forget(addr)
+            if len(self._trusted) >= self.trusted_capacity:
+                self.sweep(now_s, force=True)
+                if len(self._trusted) >= self.trusted_capacity:
+                    self.refused += 1
+                    return
+            self._trusted[addr] = now_s
+            self._cache = None
+            return
+        if addr in self._trusted:
+            self._trusted[addr] = now_s  # a trusted peer's unsigned frames (reads) keep it alive
+            self._trusted.move_to_end(addr)
+            return
+        if addr in self._established:
+            self._established[addr] = now_s
+            self._established.move_to_end(addr)
+            return
+        if addr in self._probation:
+            del self._probation[addr]
+            self._established[addr] = now_s  # membership unchanged: the cache stays valid
+            return
+        if len(self._established) + len(self._probation) >= self.capacity:
+            self.sweep(now_s, force=True)
+        if len(self._established) + len(self._probation) >= self.capacity:
+            if not self._probation:
+                self.refused += 1
+                return
+            self._probation.popitem(last=False)
+            self.evicted += 1
+        self._probation[addr] = now_s
+        self._cache = None
+
+    def _forget(self, addr: Addr) -> None:
+        if self._established.pop(addr, None) is not None or self._probation.pop(addr, None) is not None:
+            self._cache = None
+
+    def sweep(self, now_s: float, force: bool = False) -> None:
+        """Drop the peers silent for longer than ``expiry_s`` (oldest first: stops at the first fresh)."""
+        if not force and now_s < self._next_sweep:
+            return
+        self._next_sweep = now_s + self.sweep_period_s
+        for table in (self._trusted, self._established, self._probation):
+            while table:
+                addr, t = next(iter(table.items()))
+                if now_s - t <= self.expiry_s:
+                    break
+                del table[addr]
+                self._cache = None
+
+    def peers(self, now_s: float) -> tuple[Addr, ...]:
+        """The current peers (trusted first), cached between membership changes."""
+        self.sweep(now_s)
+        if self._cache is None:
+            self._cache = (*self._trusted, *self._established, *self._probation)
+        return self._cache
+
+    def counts(self) -> dict[str, int]:
+        return {"trusted": len(self._trusted), "established": len(self._established),
+                "probation": len(self._probation), "evicted": self.evicted, "refused": self.refused}
+
+
 class GroundLink(UdpMavlink):
-    """Bound to 127.0.0.1:18570+i; broadcasts to fixed targets plus every peer heard recently."""
+    """Bound to 127.0.0.1:18570+i; broadcasts to fixed targets plus the peers of a bounded
+    :class:`PeerTable` (every address that sent a valid frame recently, within its rules)."""
 
     PEER_EXPIRY_S = 10.0
 
     def __init__(self, bind: Addr, targets: list[Addr], sysid: int, compid: int, tap: Tap | None = None,
-                 codec: Any = None, before_decode: Callable[[Addr], None] | None = None) -> None:
+                 codec: Any = None, before_decode: Callable[[Addr], None] | None = None,
+                 peers: PeerTable | None = None) -> None:
         super().__init__("ground", bind, sysid, compid, tap, codec, before_decode)
-        self.targets = list(targets)
-        self.peers: dict[Addr, float] = {}
+        self.targets = tuple(dict.fromkeys(targets))
+        self._target_set = frozenset(self.targets)
+        self.peers = peers if peers is not None else PeerTable(expiry_s=self.PEER_EXPIRY_S)
+        self._dest: tuple[tuple[Addr, ...], tuple[Addr, ...]] = ((), self.targets)
 
-    def heard(self, addr: Addr) -> None:
-        self.peers[addr] = time.monotonic()
+    def heard(self, addr: Addr, trusted: bool = False, now_s: float | None = None) -> None:
+        if addr in self._target_set:
+            return  # configured targets always get everything: no slot needed
+        self.peers.heard(addr, time.monotonic() if now_s is None else now_s, trusted)
 
-    def destinations(self) -> list[Addr]:
-        now = time.monotonic()
-        for a in [a for a, t in self.peers.items() if now - t > self.PEER_EXPIRY_S]:
-            del self.peers[a]
-        out = list(self.targets)
-        out.extend(a for a in self.peers if a not in out)
-        return out
+    def destinations(self, now_s: float | None = None) -> tuple[Addr, ...]:
+        """Targets then peers; the same tuple object until the peer set changes."""
+        peers = self.peers.peers(time.monotonic() if now_s is None else now_s)
+        if peers is not self._dest[0]:
+            self._dest = (peers, self.targets + peers)
+        return self._dest[1]
 
     def send(self, msg: Any, to: Addr | None = None) -> bytes:
         raw = msg.pack(self.mav)
-        for addr in ([to] if to is not None else self.destinations()):
+        for addr in ((to,) if to is not None else self.destinations()):
             self.send_raw(raw, addr)
         self.stats.tx_messages += 1
         if self.tap is not None:

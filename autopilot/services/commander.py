@@ -23,7 +23,8 @@ ignored without an ack (the spec's rule for commands that are not for us).
 
 Retransmissions: a COMMAND_LONG with ``confirmation > 0`` from the same sender, for the same
 command with the same parameters, within ``duplicate_window_s`` of the first one, is answered
-with the first ack again and no action (so a lost ack does not arm or start twice).
+with the first ack again and no action (so a lost ack does not arm or start twice). The
+memory of recent commands is bounded: at most RECENT_MAX entries, none older than the window.
 
 DO_SET_MODE mapping (p1 must have MAV_MODE_FLAG_CUSTOM_MODE_ENABLED; arming bits ignored)
 ----------------------------------------------------------------------------------------
@@ -43,6 +44,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -64,6 +66,7 @@ from autopilot.services.vehicle_status import (  # noqa: E402
 )
 
 ARM_FORCE_MAGIC = 21196  # COMPONENT_ARM_DISARM p2: skip pre-arm / in-air checks (common.xml)
+RECENT_MAX = 64  # COMMAND_LONGs remembered for retransmission detection (senders x commands)
 
 R = mavlink  # MAV_RESULT_* and MAV_CMD_* live in the dialect module
 
@@ -249,8 +252,9 @@ class Commander:
         self.encoder = encoder or TelemetryEncoder(mav)
         self.requestable = requestable
         self.streamable = streamable
-        # (src sys, src comp, command) -> (params, time, ack message)
-        self._recent: dict[tuple[int, int, int], tuple[tuple[float, ...], float, Any]] = {}
+        # (src sys, src comp, command) -> (params, time, ack message), oldest first; bounded in
+        # size (RECENT_MAX) and age (duplicate_window_s): remote input must not grow memory.
+        self._recent: OrderedDict[tuple[int, int, int], tuple[tuple[float, ...], float, Any]] = OrderedDict()
         self._handlers: dict[int, Callable[[tuple[float, ...], VehicleStatus, Any], Action | None]] = {
             R.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm,
             R.MAV_CMD_NAV_TAKEOFF: self._takeoff,
@@ -310,8 +314,25 @@ class Commander:
         ack = self.mav.command_ack_encode(int(msg.command), result, 0, 0, src[0], src[1])
         messages.append(ack)
         if kind == "COMMAND_LONG":
-            self._recent[key] = (params, now_s, ack)
+            self._remember(key, (params, now_s, ack), now_s)
         return CommandOutcome(result, messages, action, int(msg.command))
+
+    def _remember(self, key: tuple[int, int, int], entry: tuple[tuple[float, ...], float, Any],
+                  now_s: float) -> None:
+        recent = self._recent
+        recent.pop(key, None)
+        recent[key] = entry
+        window = self.config.duplicate_window_s
+        while recent:
+            t = next(iter(recent.values()))[1]
+            if len(recent) <= RECENT_MAX and now_s - t <= window:
+                break
+            recent.popitem(last=False)
+
+    @property
+    def recent_size(self) -> int:
+        """Entries held for retransmission detection (<= RECENT_MAX)."""
+        return len(self._recent)
 
     # ------------------------------------------------------------------ command paths
     def _arm_disarm(self, p: tuple[float, ...], s: VehicleStatus, msg: Any) -> Action | None:
@@ -327,6 +348,8 @@ class Commander:
                 why = prearm_failure(s)
                 if why is not None:
                     raise _Refusal(why[0], f"Arm refused: {why[1]}")
+                if s.mission_problem is not None:  # limits re-checked at arming (as PX4 does)
+                    raise _Refusal(R.MAV_RESULT_FAILED, f"Arm refused: mission {s.mission_problem}")
             return Arm(force=force)
         if not s.armed:
             return None
@@ -386,6 +409,8 @@ class Commander:
         if first is not None and not 0 <= first < s.mission_total:
             raise _Refusal(R.MAV_RESULT_DENIED, f"Mission refused: item {first} not in mission")
         self._check_flyable(s, "Mission")
+        if s.mission_problem is not None:  # limits re-checked at mission start
+            raise _Refusal(R.MAV_RESULT_FAILED, f"Mission refused: {s.mission_problem}")
         return StartMission(first=first, last=last)
 
     def _mission_start(self, p: tuple[float, ...], s: VehicleStatus, msg: Any) -> Action:

@@ -30,9 +30,13 @@ items and 5 retries as recommended):
 * The last item of a finished upload arriving again (our ACK was lost) is answered with the
   same ACK again, for ``timing.repeat_ack_s``.
 * FENCE and RALLY mission types are answered MAV_MISSION_UNSUPPORTED.
+* A clear (MISSION_CLEAR_ALL, or MISSION_COUNT 0) is refused with MAV_MISSION_ERROR and a
+  STATUSTEXT while ``clear_refusal()`` gives a reason (the supervisor: a mission is being
+  flown, ArduPilot's rule); the stored mission is kept.
 * Downloaded items carry their stored fields; ``current`` is 1 for the current item, and the
   planned-home line (:func:`autopilot.guidance.mission.is_home_line`) keeps its current = 1 so that it
-  round-trips.
+  round-trips; a real first item that has the home line's shape (seq 0, NAV_WAYPOINT, frame 0)
+  is sent with current = 0 even when it is the current item, or it would come back as a home line.
 """
 
 from __future__ import annotations
@@ -53,6 +57,7 @@ from autopilot.guidance.mission import (
     MissionResult,
     ValidationResult,
     command_has_position,
+    could_be_home_line,
     first_flight_seq,
     flight_items,
     is_home_line,
@@ -89,6 +94,7 @@ class MissionCounters:
     rejected_items: int = 0  # refused by validation
     dropped_items: int = 0  # duplicates, out-of-order, strays
     clears: int = 0
+    clears_refused: int = 0  # clears refused while a mission is flown (clear_refusal)
     downloads_acked: int = 0
     items_served: int = 0
 
@@ -130,13 +136,15 @@ class MissionProtocol:
     def __init__(self, sysid: int, compid: int, limits: MissionLimits,
                  home_provider: Callable[[], GeoPoint], timing: ProtocolTiming | None = None,
                  on_mission_changed: Callable[[list[MissionItem]], None] | None = None,
-                 on_current_changed: Callable[[int], None] | None = None) -> None:
+                 on_current_changed: Callable[[int], None] | None = None,
+                 clear_refusal: Callable[[], str | None] | None = None) -> None:
         self.sysid, self.compid = sysid, compid
         self.limits = limits
         self.timing = timing or ProtocolTiming()
         self._home = home_provider
         self.on_mission_changed = on_mission_changed
         self.on_current_changed = on_current_changed
+        self.clear_refusal = clear_refusal
         self.mav = mavlink2.MAVLink(None, sysid, compid)
         self.counters = MissionCounters()
         self._items: list[MissionItem] = []
@@ -203,7 +211,9 @@ class MissionProtocol:
         return self.mav.mission_request_int_encode(to[1], to[2], seq, MISSION)
 
     def _item_msg(self, item: MissionItem, to: tuple[Hashable, int, int], legacy: bool):
-        current = 1 if (is_home_line(item) or item.seq == self._current) else 0
+        # current = 1 marks the home line and the current item, except a real item that would
+        # then read back as a home line (seq 0, NAV_WAYPOINT, frame 0): the round trip is lossless.
+        current = 1 if is_home_line(item) or (item.seq == self._current and not could_be_home_line(item)) else 0
         fields = (item.param1, item.param2, item.param3, item.param4)
         if not legacy:
             return self.mav.mission_item_int_encode(
@@ -362,6 +372,11 @@ class MissionProtocol:
         return self._clear(partner, mtype)
 
     def _clear(self, partner, mission_type: int) -> list:
+        why = self.clear_refusal() if self.clear_refusal is not None else None
+        if why is not None:
+            self.counters.clears_refused += 1
+            return [*self.statustext(f"Mission clear refused: {why}"),
+                    self._ack(partner, MissionResult.ERROR, mission_type)]
         self._items = []
         self._current = 0
         self._state = None

@@ -23,7 +23,13 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from autopilot.control.controller import ControllerConfig  # noqa: E402
-from autopilot.guidance.mission import MissionLimits, flight_items, item_position_enu  # noqa: E402
+from autopilot.guidance.mission import (  # noqa: E402
+    MissionLimits,
+    first_flight_seq,
+    flight_items,
+    item_position_enu,
+    validate_mission,
+)
 from autopilot.guidance.navigator import (  # noqa: E402
     CurrentItemChanged,
     ItemReached,
@@ -51,6 +57,8 @@ _MISSION_MSGS = frozenset({"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", 
 _PARAM_MSGS = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"})
 _SENSOR_FRESH_S = 1.0
 _FS_ACTIONS = {1: "hold", 2: "rtl", 3: "land"}
+FAULT_HOLD_S = 2.0        # sim s the vehicle holds after an internal error before it lands (design §8)
+FAULT_TEXT_PERIOD_S = 1.0  # at most one CRITICAL STATUSTEXT per this many sim s while errors repeat
 
 
 @dataclass(frozen=True, slots=True)
@@ -81,7 +89,8 @@ class Supervisor:
                                        encoder=self.encoder)
         self.mission = MissionProtocol(sysid, compid, self._mission_limits(), lambda: self._home,
                                        on_mission_changed=self._mission_changed,
-                                       on_current_changed=self._current_changed)
+                                       on_current_changed=self._current_changed,
+                                       clear_refusal=self._clear_refusal)
         self.scheduler = StreamScheduler(self.params.stream_defaults_s(DEFAULT_INTERVALS_S))
         self.navigator = self._new_navigator()
         self.outbox: list[Out] = []
@@ -93,6 +102,10 @@ class Supervisor:
         self._last_sensor_s: float | None = None
         self._last_gps_s: float | None = None
         self._was_flying_mode = False
+        self.internal_errors = 0
+        self.ignored_unsigned_heartbeats = 0
+        self._fault_land_at_s: float | None = None   # internal-error failsafe: land at this sim time
+        self._fault_text_at_s = -math.inf
 
     # ---------------------------------------------------------------- helpers
     def _new_navigator(self) -> Navigator:
@@ -117,13 +130,39 @@ class Supervisor:
         self._on_controller_config(self.params.apply_to_controller_config(self._base_controller))
         self.commander.config = self.params.apply_to_commander_config(self.commander.config)
         self.mission.limits = self._mission_limits()
+        self._check_mission()
         if name.startswith("TEL_"):
             self.scheduler = StreamScheduler(self.params.stream_defaults_s(DEFAULT_INTERVALS_S))
+
+    def _check_mission(self) -> None:
+        """The stored mission against today's MIS_MAX_* limits (the limits may have been lowered
+        since the upload): the commander refuses arming and mission start while it fails."""
+        items = self.mission.items
+        res = validate_mission(items, self.mission.limits, self._home) if items else None
+        self.status.mission_problem = None if res is None or res.ok else res.reason
+
+    def _mission_running(self) -> bool:
+        return self.status.armed and self.navigator.mode == NavMode.MISSION
+
+    def _clear_refusal(self) -> str | None:
+        """Why a MISSION_CLEAR_ALL (or a MISSION_COUNT of 0) is refused now: while a mission is
+        being flown (ArduPilot's rule), so MISSION_CURRENT never shows no mission while one flies."""
+        return "mission running (hold, land or RTL first)" if self._mission_running() else None
 
     def _mission_changed(self, items: list[MissionItem]) -> None:
         self.mission_version += 1
         self.status.mission_total = len(flight_items(items))
+        self._check_mission()
         self.text(f"mission accepted: {self.status.mission_total} items" if items else "mission cleared")
+        if items and self._mission_running():
+            # A new mission uploaded while one is flown replaces it at once, from its first item
+            # (design §5.4), so what MISSION_CURRENT reports is what the vehicle flies.
+            st = self.status
+            first = first_flight_seq(items)
+            self.navigator.start_mission(items, st.t_s, st.state.pos_enu_m, start_seq=first)
+            self.mission.mission_state = mavlink2.MISSION_STATE_ACTIVE
+            st.mission_seq = first
+            self.text(f"new mission in flight: flying it from item {first}", mavlink2.MAV_SEVERITY_NOTICE)
 
     def _current_changed(self, seq: int) -> None:
         self.status.mission_seq = seq
@@ -160,6 +199,11 @@ class Supervisor:
         st.state = state
         st.throttle_pct = max(0.0, min(100.0, 100.0 * u1 / self.params.get("U1_MAX")))
         nav = self.navigator
+        if self._fault_land_at_s is not None and st.t_s >= self._fault_land_at_s and st.armed:
+            self._fault_land_at_s = None
+            if nav.mode not in (NavMode.LAND, NavMode.IDLE):
+                nav.land(st.t_s, state.pos_enu_m)
+                self.text("failsafe: internal error, landing", mavlink2.MAV_SEVERITY_CRITICAL)
         if not st.armed or nav.mode == NavMode.IDLE:
             self._sync_mode()
             st.landed_state = (mavlink2.MAV_LANDED_STATE_ON_GROUND if state.pos_enu_m[2] < 0.05
@@ -221,7 +265,38 @@ class Supervisor:
         self.status.mission_state = None
         self.text("armed")
 
+    def internal_fault(self, where: str, exc: BaseException) -> None:
+        """An exception escaped ``where`` (navigation, control, service): count it, say so
+        (CRITICAL STATUSTEXT, rate-limited while it repeats) and, in the air, fail safe: hold
+        where the reference is (a fresh navigator if the current one cannot), then land after
+        FAULT_HOLD_S (design §8). The app sends the controller's safe command for the step."""
+        st = self.status
+        self.internal_errors += 1
+        first = st.failsafe is None or not st.failsafe.startswith("internal error")
+        if first or st.t_s - self._fault_text_at_s >= FAULT_TEXT_PERIOD_S:
+            self._fault_text_at_s = st.t_s
+            action = "hold, then land" if st.armed and not st.on_ground else "no flight"
+            self.text(f"internal error #{self.internal_errors} in {where}: {type(exc).__name__}: {exc}; "
+                      f"failsafe: {action}", mavlink2.MAV_SEVERITY_CRITICAL)
+        if not first:
+            return
+        st.failsafe = f"internal error in {where}"
+        if not st.armed or st.on_ground:
+            return
+        t, pos = st.t_s, st.state.pos_enu_m
+        try:
+            self.navigator.hold(t, pos)
+        except Exception:  # the navigator itself is what failed: start a fresh one here
+            self.navigator = self._new_navigator()
+            self.navigator.hold(t, pos)
+        self.navigator.pop_events()
+        self._sync_mode()
+        self._fault_land_at_s = t + FAULT_HOLD_S
+
     def disarm(self, why: str = "disarmed") -> None:
+        if self.status.failsafe is not None and self.status.failsafe.startswith("internal error"):
+            self.status.failsafe = None  # on the ground again: the operator may re-arm
+        self._fault_land_at_s = None
         self.status.armed = False
         self.navigator = self._new_navigator()
         self.status.landed_state = mavlink2.MAV_LANDED_STATE_ON_GROUND
@@ -271,11 +346,16 @@ class Supervisor:
                                                               self.scheduler.interval_us(action.msg_id)), sender))
 
     # ------------------------------------------------------------ ground link
-    def handle_ground(self, msg: Any, now_s: float, sender: Hashable) -> None:
-        """One decoded message from a ground peer; replies land in the outbox."""
+    def handle_ground(self, msg: Any, now_s: float, sender: Hashable, trusted: bool = True) -> None:
+        """One decoded message from a ground peer; replies land in the outbox. ``trusted`` False:
+        an unsigned frame on a signing link (only the read-only set gets here): its HEARTBEAT
+        does not count as the ground station's, so a stranger cannot hold off the ground-link
+        failsafe (design §8)."""
         mtype = msg.get_type()
         if mtype == "HEARTBEAT":
-            if msg.type == MAV_TYPE_GCS:
+            if msg.type == MAV_TYPE_GCS and not trusted:
+                self.ignored_unsigned_heartbeats += 1
+            elif msg.type == MAV_TYPE_GCS:
                 self._last_gcs_hb_s = now_s
                 if self._gcs_failsafe_stage:
                     self._gcs_failsafe_stage = 0

@@ -175,7 +175,8 @@ class VehicleStatus:
     ENU / A1 Euler angles (records.VehicleState); NED appears only in the encoders.
     ``origin`` is the ENU origin (design §1: home on the ground); ``home`` is the reported
     home position, None until the app has set it (from the first valid HIL_GPS). ``failsafe``
-    holds the active failsafe's reason, None when none is active. ``system_status`` None lets
+    holds the active failsafe's reason, None when none is active. ``mission_problem`` is why
+    the stored mission fails the limits in force now (re-checked when either changes). ``system_status`` None lets
     :meth:`effective_system_status` derive MAV_STATE. ``mission_state`` None derives
     MISSION_STATE from mode and counts. ``throttle_pct`` = u1 / U1_MAX * 100 (VFR_HUD).
     """
@@ -194,6 +195,7 @@ class VehicleStatus:
     mission_seq: int = 0
     mission_total: int = 0
     mission_state: int | None = None
+    mission_problem: str | None = None  # why the stored mission fails today's limits (None: fine)
     throttle_pct: float = 0.0
     hil_enabled: bool = False
 
