@@ -286,12 +286,7 @@ class Autopilot:
         and answer with the controller's safe command in the air, zero thrust on the ground."""
         self.stats.step_errors += 1
         self._report_exception(self._layer, exc, self.stats.step_errors)
-        if self.paper_ref is not None:
-            self.paper_ref = None  # the paper flight is over: the supervisor's failsafe flies from here
-        try:
-            self.sup.internal_fault(self._layer, exc)
-        except Exception as again:  # never let the failsafe itself end the loop
-            self._report_exception("failsafe", again, self.stats.step_errors)
+        self._fail_safe(self._layer, exc, self.stats.step_errors)
         self.flying = False  # the next good step restarts the controller from the measurement
         if not self.armed:
             return (0.0, 0.0, 0.0, 0.0)
@@ -409,10 +404,14 @@ class Autopilot:
         """An exception escaped a ground service (commander, missions, parameters, streams)."""
         self.stats.service_errors += 1
         self._report_exception("service", exc, self.stats.service_errors)
+        self._fail_safe("service", exc, self.stats.service_errors)
+
+    def _fail_safe(self, where: str, exc: Exception, count: int) -> None:
+        self.paper_ref = None  # a paper flight is over: the supervisor's failsafe flies from here
         try:
-            self.sup.internal_fault("service", exc)
-        except Exception as again:
-            self._report_exception("failsafe", again, self.stats.service_errors)
+            self.sup.internal_fault(where, exc)
+        except Exception as again:  # never let the failsafe itself end the loop
+            self._report_exception("failsafe", again, count)
 
     def publish_telemetry(self) -> None:
         """Low-rate JSON telemetry for live tools (marscoax monitor, Foxglove over Zenoh)."""

@@ -74,7 +74,7 @@ def test_peer_table_bounded_keeps_targets_trusted_and_established_peers():
         link.heard(gcs, False, now)
         link.heard(gcs, False, now + 0.1)                     # established
         for i in range(10_000):                               # 10,000 fresh one-frame senders
-            link.heard(("10.1.%d.%d" % (i // 250, i % 250), 40000 + i % 20000), False, now + 0.2)
+            link.heard((f"10.1.{i // 250}.{i % 250}", 40000 + i % 20000), False, now + 0.2)
         dest = link.destinations(now + 0.3)
         table = link.peers
         assert len(table) <= table.capacity + table.trusted_capacity
