@@ -323,3 +323,25 @@ def test_mission_uploaded_in_flight_is_flown_and_clear_in_flight_is_refused():
     out = v.send(v.gcs.mission_clear_all_encode(SYSID, COMPID, 0))
     assert next(m for m in out if m.get_type() == "MISSION_ACK").type == 0
     assert v.mission_current().total == 65535 and v.sup.navigator.mode == NavMode.HOLD
+
+
+def test_unsigned_stranger_heartbeat_does_not_hold_off_the_ground_link_failsafe():
+    """Finding 1 (signing on, what an unsigned stranger may still cause): its HEARTBEAT is in
+    the unsigned read-only set, so it is decoded and its sender gets answers to reads and a
+    bounded share of telemetry, but it does not count as the ground station's heartbeat:
+    the ground-link failsafe still fires when the signed GCS goes silent. Old code:
+    ``handle_ground`` had no notion of trust (TypeError here), and any unsigned heartbeat
+    kept the failsafe away."""
+    v = Vehicle()
+    v.send(v.gcs.param_set_encode(SYSID, COMPID, b"FS_GCS_TIMEOUT", 1.0, mavlink2.MAV_PARAM_TYPE_REAL32))
+    assert v.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+    assert v.command(mavlink2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0) == ACCEPTED
+    v.step(2.0)
+    hb = v.gcs.heartbeat_encode(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    v.sup.handle_ground(_wire(hb), 10.0, GCS, trusted=True)        # the signed GCS, then silence
+    for k in range(1, 31):                                         # a stranger, unsigned, 10 Hz
+        now = 10.0 + 0.1 * k
+        v.sup.handle_ground(_wire(hb), now, ("10.6.6.6", 666), trusted=False)
+        v.sup.tick(now, hil_alive=True)
+    assert v.sup.status.failsafe == "ground link lost"
+    assert v.sup.ignored_unsigned_heartbeats == 30

@@ -1,0 +1,90 @@
+"""Issue 13 finding 1: a flood of valid HEARTBEATs from fresh source ports changes nothing.
+
+Lockstep H.3 (10 s of sim, the real two processes) clean and under a flood of 500 unsigned
+GCS HEARTBEATs per second, each from a new UDP source port (``benchmarks/peer_flood.py``
+drives it and also measures the real-time case), with signing off and on. Asserted: the
+IAE is bit-identical, the peer table stayed bounded (the flood churned through the
+probationary slots), and a ground station connected before the flood — unsigned with
+signing off, signed with signing on — kept receiving the vehicle's HEARTBEAT (1 Hz) all
+along. On the old code the summary had no bounded table (every address became a peer:
+``ground_peers`` missing), so this failed; the real-time flip the issue reports (2,145 late
+periods, 177.9 deg tilt) is the benchmark's figure, not a timed test.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import threading
+import time
+
+import pytest
+
+from benchmarks.peer_flood import PASSPHRASE, fly
+from gcs_tools.client.connection import connect
+from tests.integration.harness import free_instances, processes
+
+pytestmark = pytest.mark.slow
+RATE_HZ = 500.0
+DURATION_S = 10.0
+
+
+class Watcher(threading.Thread):
+    """A ground station on udpout to the vehicle: sends its HEARTBEAT at 2 Hz, notes when the
+    vehicle's HEARTBEATs arrive."""
+
+    def __init__(self, inst: int, key: bytes | None) -> None:
+        super().__init__(daemon=True)
+        self.inst, self.key = inst, key
+        self.arrivals: list[float] = []
+        self.stop = threading.Event()
+
+    def run(self) -> None:
+        conn = connect(f"udpout:127.0.0.1:{18570 + self.inst}", 30.0)
+        if self.key is not None:
+            conn.setup_signing(self.key, sign_outgoing=True)
+        next_hb = 0.0
+        try:
+            while not self.stop.is_set():
+                now = time.monotonic()
+                if now >= next_hb:
+                    conn.mav.heartbeat_send(6, 8, 0, 0, 0)
+                    next_hb = now + 0.5
+                m = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.1)
+                if m is not None and m.get_srcComponent() == 1:
+                    self.arrivals.append(time.monotonic())
+        finally:
+            conn.close()
+
+
+@pytest.fixture(scope="module")
+def inst() -> int:
+    return free_instances(1)[0]
+
+
+@pytest.mark.parametrize("signing", [False, True], ids=["signing-off", "signing-on"])
+def test_lockstep_flood_of_fresh_ports_changes_nothing(tmp_path, inst, signing):
+    with processes(tmp_path / "clean") as procs:
+        clean = fly(procs, inst, "clean", realtime=False, flood_hz=0.0, signing=signing, duration_s=DURATION_S)
+    watcher = Watcher(inst, hashlib.sha256(PASSPHRASE.encode()).digest() if signing else None)
+    watcher.start()
+    try:
+        with processes(tmp_path / "flood") as procs:
+            flood = fly(procs, inst, "flood", realtime=False, flood_hz=RATE_HZ, signing=signing,
+                        duration_s=DURATION_S)
+    finally:
+        watcher.stop.set()
+        watcher.join(5.0)
+    s0, s1 = clean["summary"], flood["summary"]
+    for key in ("iae_m_s", "iae_x_m_s", "iae_y_m_s", "iae_z_m_s", "max_tilt_deg", "flight_steps"):
+        assert s1[key] == s0[key], key
+    assert s1["controller_faults"] == 0 and s1["step_errors"] == 0
+    peers = s1["ground_peers"]
+    assert flood["flood_sent"] > 1000 and s1["ground_link"]["rx_messages"] > 1000
+    assert peers["established"] + peers["probation"] <= 16
+    assert peers["evicted"] > 500
+    assert peers["trusted"] == (1 if signing else 0)
+    # the ground station connected before the flood never lost the vehicle's heartbeat
+    arr = watcher.arrivals
+    assert len(arr) >= 3, "the watcher heard the vehicle"
+    gaps = [b - a for a, b in zip(arr, arr[1:], strict=False)]
+    assert max(gaps) < 2.5, gaps
