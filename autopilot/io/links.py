@@ -153,13 +153,17 @@ class PeerTable:
       frame makes it *established*. A newcomer when the slots are full evicts the least
       recently heard probationary peer; when every slot is established it is not added
       (a flood of one-frame senders churns among itself and never displaces a ground
-      station that has sent twice, the configured targets or a trusted peer);
+      station that has sent twice, the configured targets or a trusted peer). An evicted
+      probationary address is remembered (the last ``seen_capacity`` of them, O(1)), so a
+      ground station whose first frame was pushed out by a flood is established by its
+      second one — a flood of fresh addresses never repeats one;
     * a peer silent for ``expiry_s`` leaves.
     """
 
     def __init__(self, capacity: int = 16, trusted_capacity: int = 16, expiry_s: float = 10.0,
-                 sweep_period_s: float = 1.0) -> None:
+                 sweep_period_s: float = 1.0, seen_capacity: int = 4096) -> None:
         self.capacity = capacity
+        self.seen_capacity = seen_capacity
         self.trusted_capacity = trusted_capacity
         self.expiry_s = expiry_s
         self.sweep_period_s = sweep_period_s
@@ -167,6 +171,7 @@ class PeerTable:
         self._trusted: OrderedDict[Addr, float] = OrderedDict()
         self._established: OrderedDict[Addr, float] = OrderedDict()
         self._probation: OrderedDict[Addr, float] = OrderedDict()
+        self._seen: OrderedDict[Addr, None] = OrderedDict()  # evicted probationary addresses
         self._cache: tuple[Addr, ...] | None = ()
         self._next_sweep = 0.0
         self.evicted = 0       # probationary peers pushed out by newcomers
@@ -212,9 +217,15 @@ class PeerTable:
             if not self._probation:
                 self.refused += 1
                 return
-            self._probation.popitem(last=False)
+            gone, _ = self._probation.popitem(last=False)
             self.evicted += 1
-        self._probation[addr] = now_s
+            self._seen[gone] = None
+            if len(self._seen) > self.seen_capacity:
+                self._seen.popitem(last=False)
+        if self._seen.pop(addr, 0) is None:  # heard before, pushed out by a flood: its second frame
+            self._established[addr] = now_s
+        else:
+            self._probation[addr] = now_s
         self._cache = None
 
     def _forget(self, addr: Addr) -> None:

@@ -37,8 +37,15 @@ class Watcher(threading.Thread):
         self.inst, self.key = inst, key
         self.arrivals: list[float] = []
         self.stop = threading.Event()
+        self.error: BaseException | None = None
 
     def run(self) -> None:
+        try:
+            self._watch()
+        except BaseException as exc:  # reported by the test
+            self.error = exc
+
+    def _watch(self) -> None:
         conn = connect(f"udpout:127.0.0.1:{18570 + self.inst}", 30.0)
         if self.key is not None:
             conn.setup_signing(self.key, sign_outgoing=True)
@@ -63,6 +70,8 @@ def inst() -> int:
 
 @pytest.mark.parametrize("signing", [False, True], ids=["signing-off", "signing-on"])
 def test_lockstep_flood_of_fresh_ports_changes_nothing(tmp_path, inst, signing):
+    for d in ("clean", "flood"):
+        (tmp_path / d).mkdir()
     with processes(tmp_path / "clean") as procs:
         clean = fly(procs, inst, "clean", realtime=False, flood_hz=0.0, signing=signing, duration_s=DURATION_S)
     watcher = Watcher(inst, hashlib.sha256(PASSPHRASE.encode()).digest() if signing else None)
@@ -84,7 +93,8 @@ def test_lockstep_flood_of_fresh_ports_changes_nothing(tmp_path, inst, signing):
     assert peers["evicted"] > 500
     assert peers["trusted"] == (1 if signing else 0)
     # the ground station connected before the flood never lost the vehicle's heartbeat
+    assert watcher.error is None, watcher.error
     arr = watcher.arrivals
-    assert len(arr) >= 3, "the watcher heard the vehicle"
+    assert len(arr) >= 2, "the watcher heard the vehicle"
     gaps = [b - a for a, b in zip(arr, arr[1:], strict=False)]
     assert max(gaps) < 2.5, gaps

@@ -108,6 +108,22 @@ def test_peer_table_full_of_established_refuses_newcomers_and_never_evicts_trust
     assert table.refused == 101 and table.evicted == 0
 
 
+def test_a_ground_station_pushed_out_by_a_flood_is_established_by_its_second_frame():
+    """Finding 1: 500 fresh addresses a second churn the probationary slots faster than a
+    ground station's 1 Hz heartbeat; the table remembers evicted addresses, so the station's
+    second heartbeat establishes it and it then stays. Old code: no table."""
+    table = links.PeerTable(capacity=16, expiry_s=10.0)
+    gcs = ("10.0.0.2", 6000)
+    flood = iter((f"10.9.{i // 250}.{i % 250}", i) for i in range(100_000))
+    for second in range(5):
+        table.heard(gcs, float(second))
+        for k in range(500):
+            table.heard(next(flood), second + k / 500.0)
+        if second >= 1:
+            assert gcs in table.peers(second + 0.999), second
+    assert table.counts()["established"] == 1
+
+
 # ------------------------------------------------------------------ finding 5: bounded caches
 def test_commander_recent_commands_bounded_in_size_and_age():
     """Finding 5: 20,000 COMMAND_LONGs from distinct (sysid, compid, command) keep at most
