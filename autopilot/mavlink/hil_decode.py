@@ -2,7 +2,9 @@
 
 The inverse of the sim's encoder, written independently (design §1): ENU = (y_ned, x_ned, -z_ned),
 phi = roll, theta = -pitch, psi = wrap(pi/2 - yaw); FLU body rates (p, -q_frd, -r_frd) are
-turned into Euler-angle rates with the ZYX kinematic matrix.
+turned into Euler-angle rates with the ZYX kinematic matrix. The conversions here are kept apart
+from marscoax_base.frames on purpose (the contract test checks this decoder against the sim's
+independent encoder; a shared definition would check a function against itself).
 """
 
 from __future__ import annotations
@@ -11,8 +13,7 @@ import math
 from typing import Any
 
 from autopilot.records import VehicleState
-
-SIM_LOCKSTEP_BIT = 1  # the simulator's HEARTBEAT.custom_mode bit 0: lockstep (design §5)
+from marscoax_base.wire import SIM_LOCKSTEP_BIT
 
 
 def sim_is_lockstep(heartbeat: Any) -> bool:
