@@ -7,14 +7,14 @@ import sys
 from pathlib import Path
 
 from autopilot.ap_config import AutopilotConfig, StateSourceConfig
+from marscoax_base.wire import parse_hostport
 
 
 def _hostport(text: str) -> tuple[str, int]:
-    host, _, port = text.rpartition(":")
     try:
-        return (host or "127.0.0.1", int(port))
+        return parse_hostport(text)
     except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}") from exc
+        raise argparse.ArgumentTypeError(str(exc)) from exc
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -28,6 +28,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--exit-when-done", action="store_true", help="with --paper: exit after the reference ends")
     p.add_argument("--sim", type=_hostport, default=None, metavar="HOST:PORT",
                    help="simulator HIL address (default 127.0.0.1:4560+N)")
+    p.add_argument("--hil-bind", type=_hostport, default=None, metavar="HOST:PORT",
+                   help="bind the HIL socket here (default 127.0.0.1:4660+N, where the sim expects us)")
     p.add_argument("--ground-bind", type=_hostport, default=None, metavar="HOST:PORT",
                    help="ground link bind address (default 127.0.0.1:18570+N)")
     p.add_argument("--gcs", type=_hostport, action="append", default=None, metavar="HOST:PORT",
@@ -63,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
                             rate_noise_radps=noise[3], latency_steps=args.state_latency_steps, seed=args.seed)
     sim_host, sim_port = args.sim if args.sim else ("127.0.0.1", None)
     cfg = AutopilotConfig(instance=args.instance, preset=args.preset, paper=args.paper,
-                          sim_host=sim_host, sim_port=sim_port,
+                          sim_host=sim_host, sim_port=sim_port, hil_bind=args.hil_bind,
                           ground_bind=args.ground_bind, gcs_targets=tuple(args.gcs) if args.gcs else None,
                           hil_timeout_s=args.hil_timeout_s, state_source=src, zenoh=not args.no_zenoh,
                           zenoh_args=args, summary_path=args.summary, exit_when_done=args.exit_when_done,

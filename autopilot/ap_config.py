@@ -5,11 +5,17 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-HIL_BASE_PORT = 4560
-GROUND_BASE_PORT = 18570
-API_BASE_PORT = 14540
-GCS_PORT = 14550
-AUTOPILOT_COMPONENT_ID = 1
+from marscoax_base.wire import (
+    API_BASE_PORT,
+    AUTOPILOT_COMPONENT_ID,
+    GCS_PORT,
+    GROUND_BASE_PORT,
+    HIL_BASE_PORT,
+    autopilot_hil_port,
+)
+
+__all__ = ["API_BASE_PORT", "AUTOPILOT_COMPONENT_ID", "GCS_PORT", "GROUND_BASE_PORT", "HIL_BASE_PORT",
+           "AutopilotConfig", "StateSourceConfig"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,6 +40,7 @@ class AutopilotConfig:
     gcs_targets: tuple[tuple[str, int], ...] | None = None
     sim_host: str = "127.0.0.1"
     sim_port: int | None = None          # default 4560 + instance
+    hil_bind: tuple[str, int] | None = None  # our HIL socket; default 127.0.0.1:4660+N, the sim's --autopilot
     hil_timeout_s: float = 1.0           # wall seconds without HIL data -> failsafe state
     state_source: StateSourceConfig = field(default_factory=StateSourceConfig)
     zenoh: bool = True
@@ -52,6 +59,10 @@ class AutopilotConfig:
     @property
     def sim_addr(self) -> tuple[str, int]:
         return (self.sim_host, self.sim_port if self.sim_port is not None else HIL_BASE_PORT + self.instance)
+
+    @property
+    def hil_bind_addr(self) -> tuple[str, int]:
+        return self.hil_bind or ("127.0.0.1", autopilot_hil_port(self.instance))
 
     @property
     def ground_addr(self) -> tuple[str, int]:

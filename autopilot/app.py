@@ -5,6 +5,13 @@ or the paper's trajectory) -> FlatnessController -> HIL_ACTUATOR_CONTROLS; the g
 -> ground-station services (autopilot.ground); the Zenoh bridge (telemetry, raw tap for the
 MCAP logger). Time is the simulator's ``time_usec`` (lockstep: nobody reads the wall clock
 for the flight); the wall clock only drives link timeouts and ground-station pacing.
+
+Reproducible missions (design §5.2): while the vehicle waits on the ground for its ground station
+(disarmed, or armed with nothing to fly), every answer to the simulator carries
+``ACTUATOR_HOLD_FLAG``: a lockstep sim keeps that frame, so sim time stands still until the
+ground station's arm + start has been taken, and the mission starts at the same sim time and from
+the same state whenever the commands arrive on the wall clock. The ground link, HEARTBEATs and
+the mission protocol keep running on the wall clock meanwhile.
 """
 
 from __future__ import annotations
@@ -12,6 +19,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import secrets
 import signal
 import socket
 import sys
@@ -26,6 +34,7 @@ from autopilot import __version__  # noqa: E402
 from autopilot.ap_config import AUTOPILOT_COMPONENT_ID, AutopilotConfig  # noqa: E402
 from autopilot.control.controller import ControllerConfig, FlatnessController  # noqa: E402
 from autopilot.estimation.state_source import StateSource  # noqa: E402
+from autopilot.guidance.navigator import NavMode  # noqa: E402
 from autopilot.guidance.reference import CircleReference, H3Reference  # noqa: E402
 from autopilot.io.links import GroundLink, HilLink  # noqa: E402
 from autopilot.io.log_pacer import LogPacer  # noqa: E402
@@ -33,11 +42,13 @@ from autopilot.mavlink.hil_decode import sim_is_lockstep, state_from_odometry  #
 from autopilot.mavlink.signing import GroundSigning  # noqa: E402
 from autopilot.records import Reference, TrackingError, VehicleState  # noqa: E402
 from autopilot.services.supervisor import Supervisor  # noqa: E402
+from marscoax_base.wire import ACTUATOR_HOLD_FLAG, ACTUATOR_LOCKSTEP_FLAG, SIM_COMPONENT_ID  # noqa: E402
 
 ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
-SIM_COMPID = 200              # the simulator's component id (sitl.sim_config.SIM_COMPONENT_ID)
+SIM_COMPID = SIM_COMPONENT_ID
 SIM_RESTART_BACKSTEP_US = 1_000_000  # time going back further than this (or to 0) = a new sim run
-LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS.flags bit 0: lockstep (as PX4 sets it)
+LOCKSTEP_FLAG = ACTUATOR_LOCKSTEP_FLAG
+GROUND_BUDGET = 256      # ground datagrams read per service: a flood cannot starve the HIL loop
 ZERO16 = [0.0] * 16
 GROUND_PERIOD_S = 0.005  # service the ground link at least this often (wall)
 ZENOH_PERIOD_S = 0.05    # live JSON telemetry on Zenoh (wall)
@@ -108,7 +119,11 @@ class Autopilot:
             self.signing = GroundSigning(cfg.signing_key, self.sysid, AUTOPILOT_COMPONENT_ID,
                                          frozenset(cfg.allow_unsigned))
             codec, before = self.signing.mav, self.signing.set_sender
-        self.hil = HilLink(cfg.sim_addr, self.sysid, AUTOPILOT_COMPONENT_ID, tap_hil)
+        self.hil = HilLink(cfg.sim_addr, self.sysid, AUTOPILOT_COMPONENT_ID, tap_hil, bind=cfg.hil_bind_addr)
+        # announced in our HIL HEARTBEAT's custom_mode: the sim reports a change (a restart)
+        self.session_id = secrets.randbits(32)
+        self.holding = False           # our answer to the current frame asked the sim to hold it
+        self.held_frames = 0
         self.ground = GroundLink(cfg.ground_addr, list(cfg.targets), self.sysid, AUTOPILOT_COMPONENT_ID, tap_gcs,
                                  codec=codec, before_decode=before)
         self._reported_rejects = 0
@@ -190,7 +205,7 @@ class Autopilot:
             "hil_link": _link_dict(self.hil), "ground_link": _link_dict(self.ground),
             "zenoh": self.bridge.stats() if self.bridge is not None else None,
             "log_pacing": self.pacer.stats() if self.pacer is not None else None,
-            "sim_lockstep": self.sim_lockstep,
+            "sim_lockstep": self.sim_lockstep, "held_frames": self.held_frames,
             "signing": self.signing.counters() if self.signing is not None else None,
         }
 
@@ -209,7 +224,14 @@ class Autopilot:
     def control_step(self, msg: Any) -> None:
         t_us = int(msg.time_usec)
         if t_us == self.last_step_t_us and self.last_actuator_raw is not None:
-            self.hil.resend(self.last_actuator_raw)  # the sim resent its frame: answer the same
+            if self.holding:
+                # the held frame's keep-alive: sim time stands still, so its data stays current
+                now = time.monotonic()
+                self.sup.on_hil_sensor(now, gps=False)
+                self.sup.on_hil_sensor(now, gps=True)
+                self.answer_held()
+            else:
+                self.hil.resend(self.last_actuator_raw)  # the sim resent its frame: answer the same
             return
         if not _finite_odometry(msg):
             self.stats.bad_frames += 1  # never let a non-finite state near the controller
@@ -253,15 +275,38 @@ class Autopilot:
             self.account(state, ref, u, dt_s)
         self.last_u = u
         self.last_step_t_us = t_us
-        mode = ARMED if self.armed else 0
-        controls = [u[0], u[1], u[2], u[3]] + ZERO16[4:]
-        act = self.hil.mav.hil_actuator_controls_encode(t_us, controls, mode, LOCKSTEP_FLAG)
-        self.last_actuator_raw = self.hil.send(act)
+        self.holding = self.waiting_on_ground()
+        if self.holding:
+            self.held_frames += 1
+        self._answer(t_us, u)
         if self.pacer is not None and self.sim_lockstep and self.logger_alive():
             # after the answer went out: the sim integrates its step while we wait for the logger
             if self.pacer.pace(self.bridge.last_frame_seq):
                 self.say(f"logger {self.pacer.stall_s:g}s behind without progress: no longer waiting "
                          "for it, the log may lose data", mavlink2.MAV_SEVERITY_WARNING)
+
+    def _answer(self, t_us: int, u: tuple[float, float, float, float]) -> None:
+        mode = ARMED if self.armed else 0
+        controls = [u[0], u[1], u[2], u[3]] + ZERO16[4:]
+        flags = LOCKSTEP_FLAG | (ACTUATOR_HOLD_FLAG if self.holding else 0)
+        act = self.hil.mav.hil_actuator_controls_encode(t_us, controls, mode, flags)
+        self.last_actuator_raw = self.hil.send(act)
+
+    def waiting_on_ground(self) -> bool:
+        """The vehicle waits on the ground for its ground station: disarmed, or armed with nothing
+        to fly (design §5.2). Never in --paper mode (armed from t = 0) nor in the air."""
+        if self.paper_ref is not None or self.flying or self.state is None:
+            return False
+        st = self.sup.status
+        return (st.landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND
+                and (not st.armed or self.sup.navigator.mode == NavMode.IDLE))
+
+    def answer_held(self) -> None:
+        """Answer the held frame again: hold on, or (armed and started) release it with the idle
+        command, so the sim steps and the next frame flies. The released state only depends on
+        the held frame and the ground commands taken, never on when they came."""
+        self.holding = self.waiting_on_ground()
+        self._answer(self.last_step_t_us, (0.0, 0.0, 0.0, 0.0))
 
     def start_flight(self, state: VehicleState) -> None:
         self.controller.reset(state)
@@ -315,7 +360,7 @@ class Autopilot:
     def service_ground(self, now: float) -> None:
         sup = self.sup
         ground = self.ground
-        while True:
+        for _ in range(GROUND_BUDGET):
             r = ground.recv(0.0)
             if r is None:
                 break
@@ -344,7 +389,8 @@ class Autopilot:
         if now - self._last_sim_hb >= (1.0 if self.hil_alive else 0.5):
             self._last_sim_hb = now
             hb = self.hil.mav.heartbeat_encode(mavlink2.MAV_TYPE_COAXIAL, mavlink2.MAV_AUTOPILOT_GENERIC,
-                                               ARMED if self.armed else 0, 0, mavlink2.MAV_STATE_ACTIVE)
+                                               ARMED if self.armed else 0, self.session_id,
+                                               mavlink2.MAV_STATE_ACTIVE)
             self.hil.send(hb)
         alive = self.hil.stats.last_rx_wall_s >= 0 and now - self.hil.stats.last_rx_wall_s < self.cfg.hil_timeout_s
         if alive != self.hil_alive:
@@ -396,6 +442,8 @@ class Autopilot:
                 if now >= self._next_ground:
                     self._next_ground = now + GROUND_PERIOD_S
                     self.service_ground(now)
+                    if self.holding and not self.waiting_on_ground():
+                        self.answer_held()  # released by a ground command: no need to wait for a resend
                 if self.paper_done and self.cfg.exit_when_done:
                     break
         finally:

@@ -7,6 +7,7 @@ bits the two lockstep ends exchange. Every process takes these from here, under 
 from __future__ import annotations
 
 HIL_BASE_PORT = 4560          # the sim binds UDP 127.0.0.1:4560+N (HIL link)
+AUTOPILOT_HIL_BASE_PORT = 4660  # ... and accepts only the autopilot's HIL socket, bound to 4660+N
 GROUND_BASE_PORT = 18570      # the autopilot binds UDP 127.0.0.1:18570+N (ground link)
 API_BASE_PORT = 14540         # the autopilot also sends to 14540+N (MAVSDK / API clients)
 GCS_PORT = 14550              # ... and to 14550 (QGC, MAVProxy)
@@ -19,6 +20,8 @@ GCS_COMPONENT_ID = 190        # MAV_COMP_ID_MISSIONPLANNER, as QGC uses
 
 SIM_LOCKSTEP_BIT = 1          # the sim's HEARTBEAT.custom_mode bit 0: the sim runs lockstep
 ACTUATOR_LOCKSTEP_FLAG = 1    # HIL_ACTUATOR_CONTROLS.flags bit 0: lockstep (as PX4 sets it)
+ACTUATOR_HOLD_FLAG = 2        # HIL_ACTUATOR_CONTROLS.flags bit 1: the vehicle waits on the ground for
+#                               its ground station; a lockstep sim keeps this frame (sim time stands still)
 ACTUATOR_ARMED_FLAG = 128     # HIL_ACTUATOR_CONTROLS.mode: MAV_MODE_FLAG_SAFETY_ARMED
 
 
@@ -31,6 +34,10 @@ def hil_port(instance: int) -> int:
     return HIL_BASE_PORT + instance
 
 
+def autopilot_hil_port(instance: int) -> int:
+    return AUTOPILOT_HIL_BASE_PORT + instance
+
+
 def ground_port(instance: int) -> int:
     return GROUND_BASE_PORT + instance
 
@@ -41,3 +48,12 @@ def api_port(instance: int) -> int:
 
 def zenoh_port(instance: int) -> int:
     return ZENOH_BASE_PORT + instance
+
+
+def parse_hostport(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` (or ``:PORT``, host 127.0.0.1) as the command lines take addresses."""
+    host, _, port = text.rpartition(":")
+    try:
+        return (host or "127.0.0.1", int(port))
+    except ValueError as exc:
+        raise ValueError(f"expected HOST:PORT, got {text!r}") from exc

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from marscoax_base.wire import parse_hostport
 from sitl.sim_config import SimConfig
 
 
@@ -16,12 +17,21 @@ def _triple(text: str) -> tuple[float, float, float]:
     return (x, y, z)
 
 
+def _hostport(text: str) -> tuple[str, int]:
+    try:
+        return parse_hostport(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from exc
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="marscoax-sitl",
         description="Simulate the Mars coaxial UAV (A1, RK4) and serve MAVLink HIL on UDP 127.0.0.1:4560+N.")
     p.add_argument("--instance", "-i", type=int, default=0, help="vehicle instance N (HIL port 4560+N, sysid N+1)")
     p.add_argument("--hil-port", type=int, default=None, help="bind this UDP port instead of 4560+N")
+    p.add_argument("--autopilot", type=_hostport, default=None, metavar="HOST:PORT",
+                   help="the autopilot's HIL address, the only one the sim accepts (default 127.0.0.1:4660+N)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
                       help="step only when the autopilot answered the current frame (default)")
@@ -51,7 +61,9 @@ def main(argv: list[str] | None = None) -> int:
                     speed=args.speed, duration_s=args.duration_s, initial_pos_enu_m=args.initial_pos,
                     gust=args.gust, seed=args.seed, sensor_noise=args.sensor_noise,
                     autopilot_timeout_s=args.autopilot_timeout_s, hold_last_command_s=args.hold_last_command_s,
-                    bind_port=args.hil_port)
+                    bind_port=args.hil_port,
+                    **({"autopilot_host": args.autopilot[0], "autopilot_port": args.autopilot[1]}
+                       if args.autopilot else {}))
     try:
         cfg.validate()
     except ValueError as exc:

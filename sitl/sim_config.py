@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-HIL_BASE_PORT = 4560
-SIM_COMPONENT_ID = 200  # the simulator is its own component of the vehicle's system (design §1)
+from marscoax_base.wire import HIL_BASE_PORT, SIM_COMPONENT_ID, autopilot_hil_port
+
+__all__ = ["HIL_BASE_PORT", "SIM_COMPONENT_ID", "SimConfig"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -27,11 +28,18 @@ class SimConfig:
     bind_port: int | None = None       # default 4560 + instance (override: e.g. behind a fault proxy)
     autopilot_timeout_s: float = 2.0   # wall seconds without actuator messages -> "autopilot silent"
     hold_last_command_s: float = 0.5   # real-time mode: sim seconds to hold the last command, then zero thrust
-    resend_s: float = 0.1              # lockstep: resend the current frame after this wall time
+    resend_s: float = 0.1              # lockstep: resend the current frame at most this often (wall)
+    autopilot_host: str = "127.0.0.1"  # the one address the sim accepts HIL from (design §5.1) ...
+    autopilot_port: int | None = None  # ... default port 4660 + instance (the autopilot binds it)
 
     @property
     def hil_port(self) -> int:
         return self.bind_port if self.bind_port is not None else HIL_BASE_PORT + self.instance
+
+    @property
+    def autopilot_addr(self) -> tuple[str, int]:
+        port = self.autopilot_port if self.autopilot_port is not None else autopilot_hil_port(self.instance)
+        return (self.autopilot_host, port)
 
     @property
     def sysid(self) -> int:

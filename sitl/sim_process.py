@@ -5,6 +5,13 @@ HIL_SENSOR / HIL_STATE_QUATERNION / HIL_GPS at their rates, bundled in one datag
 and advances only when the HIL_ACTUATOR_CONTROLS echoing that ``time_usec`` arrives.
 Sim time comes from the step counter, never from the wall clock; the wall clock only
 paces real-time mode and drives link-recovery timeouts (resend, silent autopilot).
+
+Peer (design §5.1): the sim accepts HIL only from the autopilot's configured address
+(``--autopilot``, default 127.0.0.1:4660+N) and ``connect()``s its socket to it, so the kernel
+drops every other sender's datagrams; a change of the autopilot's session id (its HIL HEARTBEAT
+``custom_mode``: a restarted autopilot) is reported. Hold (design §5.2): in lockstep, an answer
+flagged ``ACTUATOR_HOLD_FLAG`` (the vehicle waits on the ground for its ground station) keeps the
+current frame: sim time stands still, the frame is resent every ``resend_s`` as a keep-alive.
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ from marscoax_base.airframe import AirframeParams
 from marscoax_base.geo import JEZERO_HOME
 from marscoax_base.mavlink_frames import decode_datagram
 from marscoax_base.udp_poll import PollingReceiver
+from marscoax_base.wire import ACTUATOR_HOLD_FLAG, AUTOPILOT_COMPONENT_ID
 from sitl.gusts import NoGust, SinusoidalGust, StochasticMarsGust
 from sitl.hil_encode import SIM_HEARTBEAT_LOCKSTEP, hil_state_quaternion_fields, odometry_fields
 from sitl.plant import hover_state
@@ -38,7 +46,7 @@ ARMED_FLAG = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
 ZERO_U = (0.0, 0.0, 0.0, 0.0)
 LOCKSTEP_SPIN_S = 0.0005  # poll this long for the actuator answer before sleeping
 REALTIME_GRACE_S = 0.002  # real time: wait at least this long (wall) for the answer to a frame
-AUTOPILOT_COMPID = 1
+AUTOPILOT_COMPID = AUTOPILOT_COMPONENT_ID
 MAX_U1_MPS2 = 1000.0       # physical plausibility of HIL_ACTUATOR_CONTROLS (A1 inputs per unit mass)
 MAX_U234_RADPS2 = 1.0e4
 
@@ -51,6 +59,8 @@ class SimCounters:
     rx_rejected: int = 0
     rx_foreign: int = 0
     stale_actuators: int = 0
+    holds: int = 0              # lockstep: frames kept because the vehicle waited on the ground
+    hold_resends: int = 0       # ... and the keep-alive resends sent meanwhile (part of ``resends``)
     late_actuators: int = 0     # real time: periods flown with an older command than the frame's
     invalid_actuators: int = 0
     autopilot_silences: int = 0
@@ -78,6 +88,9 @@ class SimProcess:
         except OSError as exc:
             raise SystemExit(f"marscoax-sitl: cannot bind HIL port UDP {cfg.bind_host}:{cfg.hil_port}: {exc}") from exc
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        ap_host, ap_port = cfg.autopilot_addr
+        self.autopilot_addr = (socket.gethostbyname(ap_host), ap_port)
+        self.sock.connect(self.autopilot_addr)  # from now on the kernel delivers only its datagrams
         self.tx = mavlink2.MAVLink(None, srcSystem=cfg.sysid, srcComponent=SIM_COMPONENT_ID)
         self.rx = mavlink2.MAVLink(None, srcSystem=cfg.sysid, srcComponent=SIM_COMPONENT_ID)
         params = AirframeParams()
@@ -94,6 +107,9 @@ class SimProcess:
         self.u = ZERO_U
         self.armed = False
         self.last_actuator_t_us = -1
+        self.held = False               # the answer to the current frame asked to hold it
+        self.session: int | None = None  # the autopilot's session id (its HIL HEARTBEAT custom_mode)
+        self._answer_wall = 0.0
         self.counters = SimCounters()
         self.stop = False
         self._sensor_every = max(1, cfg.hil_rate_hz // cfg.sensor_rate_hz)
@@ -101,7 +117,6 @@ class SimProcess:
         self._step = 0
         self._last_heartbeat_wall = 0.0
         self._rx = PollingReceiver(self.sock)
-        self._peer_rx_wall = 0.0
 
     # ----------------------------------------------------------------- output
     def say(self, text: str) -> None:
@@ -114,7 +129,7 @@ class SimProcess:
         if self.peer is None:
             return
         try:
-            self.sock.sendto(data, self.peer)
+            self.sock.send(data)
         except OSError:
             pass  # autopilot not (yet) listening; lockstep will resend
 
@@ -145,27 +160,20 @@ class SimProcess:
         data, addr = got
         msgs, _raws, bad = decode_datagram(self.rx, data)
         self.counters.rx_rejected += bad
-        now = time.monotonic()
         for msg in msgs:
             # only the vehicle's autopilot component may drive the sim
             if msg.get_srcSystem() != self.cfg.sysid or msg.get_srcComponent() != AUTOPILOT_COMPID:
                 self.counters.rx_foreign += 1
                 continue
-            if addr != self.peer:
-                # a new address becomes our autopilot only when the current one has gone silent
-                # (a restarted autopilot); otherwise it is a stranger using our system id
-                if self.peer is not None and now - self._peer_rx_wall < self.cfg.autopilot_timeout_s:
-                    self.counters.rx_foreign += 1
-                    continue
-                if self.peer is not None:
-                    self.counters.peer_changes += 1
-                    self.peer = addr
-                    self.say(f"autopilot now at {addr[0]}:{addr[1]}")
-                else:
-                    self.peer = addr
-                    print(f"[sitl {self.cfg.instance}] autopilot connected from {addr[0]}:{addr[1]}",
-                          file=self.log, flush=True)
-            self._peer_rx_wall = now
+            if addr != self.autopilot_addr:
+                self.counters.rx_foreign += 1  # (a connected socket gets none: belt and braces)
+                continue
+            if self.peer is None:
+                self.peer = addr
+                print(f"[sitl {self.cfg.instance}] autopilot connected from {addr[0]}:{addr[1]}",
+                      file=self.log, flush=True)
+            if msg.get_msgId() == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
+                self._on_session(int(msg.custom_mode))
             self.counters.rx_messages += 1
             if msg.get_msgId() == mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
                 self._on_actuator(msg)
@@ -187,6 +195,14 @@ class SimProcess:
         self.u = (u[0], u[1], u[2], u[3])
         self.armed = bool(msg.mode & ARMED_FLAG)
         self.last_actuator_t_us = msg.time_usec
+        self.held = self.cfg.lockstep and bool(msg.flags & ACTUATOR_HOLD_FLAG)
+        self._answer_wall = time.monotonic()
+
+    def _on_session(self, session: int) -> None:
+        if self.session is not None and session != self.session:
+            self.counters.peer_changes += 1
+            self.say(f"autopilot restarted: session {self.session:08x} -> {session:08x}")
+        self.session = session
 
     # ------------------------------------------------------------------- loop
     def _heartbeat(self) -> None:
@@ -207,19 +223,38 @@ class SimProcess:
             self._receive(0.2)
 
     def _lockstep_wait(self, frame: bytes) -> None:
+        """Until the autopilot answered the current frame without asking to hold it.
+
+        Resends are rate-limited: at most one per ``resend_s`` of wall time for this frame, however
+        many datagrams arrive meanwhile (a flood must not turn into a resend storm).
+        """
         t_us = self.world.t_us
-        sent_wall = time.monotonic()
+        last_tx = sent_wall = time.monotonic()
         silent_reported = False
-        while self.last_actuator_t_us != t_us and not self.stop:
-            self._receive(self.cfg.resend_s, LOCKSTEP_SPIN_S)
+        held_counted = False
+        self.held = False
+        resend_s = self.cfg.resend_s
+        while not self.stop:
             if self.last_actuator_t_us == t_us:
-                break
+                if not self.held:
+                    break
+                if not held_counted:
+                    held_counted = True
+                    self.counters.holds += 1
+            wait_s = last_tx + resend_s - time.monotonic()
+            if wait_s > 0.0:
+                self._receive(wait_s, LOCKSTEP_SPIN_S)
+                continue
             now = time.monotonic()
-            if now - sent_wall >= self.cfg.resend_s:
-                self._send(frame)  # datagram lost, or the autopilot restarted: send the frame again
-                self.counters.resends += 1
-                self._heartbeat()
-            if not silent_reported and now - sent_wall > self.cfg.autopilot_timeout_s:
+            # datagram lost, autopilot restarted, or (held) the keep-alive that keeps the
+            # autopilot's sensor data fresh while sim time stands still
+            self._send(frame)
+            last_tx = now
+            self.counters.resends += 1
+            if self.held:
+                self.counters.hold_resends += 1
+            self._heartbeat()
+            if not silent_reported and now - max(sent_wall, self._answer_wall) > self.cfg.autopilot_timeout_s:
                 silent_reported = True
                 self.counters.autopilot_silences += 1
                 self.say(f"autopilot silent >{self.cfg.autopilot_timeout_s:g}s; sim time frozen")
@@ -279,7 +314,8 @@ class SimProcess:
         c = self.counters
         print(f"[sitl {cfg.instance}] stopped at t={self.world.t_us / 1e6:.3f}s frames={c.frames_sent} "
               f"resends={c.resends} rx={c.rx_messages} rejected={c.rx_rejected} foreign={c.rx_foreign} "
-              f"stale={c.stale_actuators} late={c.late_actuators} invalid={c.invalid_actuators} "
+              f"stale={c.stale_actuators} holds={c.holds} hold_resends={c.hold_resends} "
+              f"late={c.late_actuators} invalid={c.invalid_actuators} "
               f"peer_changes={c.peer_changes} "
               f"autopilot_silences={c.autopilot_silences} hard_landings={self.world.hard_landings}",
               file=self.log, flush=True)

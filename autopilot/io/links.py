@@ -113,22 +113,31 @@ class UdpMavlink:
 
 
 class HilLink(UdpMavlink):
-    """To the simulator at 127.0.0.1:4560+i, from an ephemeral local port."""
+    """To the simulator at 127.0.0.1:4560+i, from our configured HIL port (default 4660+i).
 
-    def __init__(self, sim_addr: Addr, sysid: int, compid: int, tap: Tap | None = None) -> None:
-        super().__init__("HIL", ("127.0.0.1", 0), sysid, compid, tap)
-        self.sim_addr = sim_addr
+    The sim accepts HIL only from that address (design §5.1), and the socket is ``connect()``ed to
+    the sim so the kernel drops datagrams from anyone else before they cost the process anything.
+    """
+
+    def __init__(self, sim_addr: Addr, sysid: int, compid: int, tap: Tap | None = None,
+                 bind: Addr = ("127.0.0.1", 0)) -> None:
+        super().__init__("HIL", bind, sysid, compid, tap)
+        self.sim_addr = (socket.gethostbyname(sim_addr[0]), sim_addr[1])
+        self.sock.connect(self.sim_addr)
+
+    def send_raw(self, data: bytes, addr: Addr | None = None) -> None:
+        try:
+            self.sock.send(data)
+        except OSError:
+            self.stats.tx_errors += 1  # sim not (yet) listening: ICMP port unreachable
 
     def send(self, msg: Any) -> bytes:
         raw = msg.pack(self.mav)
-        self.send_raw(raw, self.sim_addr)
-        self.stats.tx_messages += 1
-        if self.tap is not None:
-            self.tap("tx", raw)
+        self.resend(raw)
         return raw
 
     def resend(self, raw: bytes) -> None:
-        self.send_raw(raw, self.sim_addr)
+        self.send_raw(raw)
         self.stats.tx_messages += 1
         if self.tap is not None:
             self.tap("tx", raw)
