@@ -21,7 +21,6 @@ import math
 import os
 import secrets
 import signal
-import socket
 import sys
 import time
 from dataclasses import dataclass, field
@@ -221,6 +220,18 @@ class Autopilot:
         elif mid == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
             self.sim_lockstep = sim_is_lockstep(msg)
 
+    def on_hil_datagram(self, msgs: list[Any], addr: tuple[str, int]) -> None:
+        """The messages of one HIL datagram from ``addr``."""
+        hil = self.hil
+        # only our simulator may drive the HIL link: its address, our system, its component
+        from_sim = addr == hil.sim_addr
+        for msg in msgs:
+            if from_sim and msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == SIM_COMPID:
+                hil.stats.note_seq(msg)
+                self.on_hil(msg)
+            else:
+                hil.stats.rx_foreign += 1
+
     def control_step(self, msg: Any) -> None:
         t_us = int(msg.time_usec)
         if t_us == self.last_step_t_us and self.last_actuator_raw is not None:
@@ -419,7 +430,6 @@ class Autopilot:
         print(f"[autopilot {self.cfg.instance}] sysid {self.sysid}; HIL -> {sim_host}:{sim_port} from UDP port "
               f"{self.hil.local_addr[1]}; ground link on {g_host}:{g_port}", file=self.log, flush=True)
         hil = self.hil
-        sim_addr = (socket.gethostbyname(sim_host), sim_port)
         if self.bridge is not None and self.cfg.wait_logger_s > 0:
             if self.bridge.wait_for_token("logger", self.cfg.wait_logger_s):
                 self._log_line("logger linked")
@@ -429,15 +439,7 @@ class Autopilot:
             while not self.stop:
                 r = hil.recv(GROUND_PERIOD_S, HIL_SPIN_S if self.hil_alive else 0.0)
                 if r is not None:
-                    msgs, _raws, addr = r
-                    # only our simulator may drive the HIL link: its address, our system, its component
-                    from_sim = addr == sim_addr
-                    for msg in msgs:
-                        if from_sim and msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == SIM_COMPID:
-                            hil.stats.note_seq(msg)
-                            self.on_hil(msg)
-                        else:
-                            hil.stats.rx_foreign += 1
+                    self.on_hil_datagram(r[0], r[2])
                 now = time.monotonic()
                 if now >= self._next_ground:
                     self._next_ground = now + GROUND_PERIOD_S

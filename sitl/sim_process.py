@@ -155,9 +155,11 @@ class SimProcess:
         """Handle whatever arrives within ``timeout_s`` (0 = poll once); ``spin_s``: poll that
         long before sleeping (marscoax_base.udp_poll: a lockstep answer beats an idle vCPU's wake-up)."""
         got = self._rx.recvfrom(timeout_s, spin_s)
-        if got is None:
-            return
-        data, addr = got
+        if got is not None:
+            self.handle_datagram(*got)
+
+    def handle_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+        """One datagram from ``addr``: counted, filtered, and actuator answers taken."""
         msgs, _raws, bad = decode_datagram(self.rx, data)
         self.counters.rx_rejected += bad
         for msg in msgs:
@@ -259,6 +261,18 @@ class SimProcess:
                 self.counters.autopilot_silences += 1
                 self.say(f"autopilot silent >{self.cfg.autopilot_timeout_s:g}s; sim time frozen")
 
+    def answered(self) -> bool:
+        """Lockstep: the current frame has its answer, and it did not ask to hold."""
+        return self.last_actuator_t_us == self.world.t_us and not self.held
+
+    def lockstep_input(self) -> tuple[float, float, float, float]:
+        return self.u if self.armed else ZERO_U
+
+    def advance(self, u: tuple[float, float, float, float]) -> None:
+        """Step the world one control period with ``u`` (the next frame is built from it)."""
+        self.world.step(u, self.cfg.step_us, self.cfg.plant_rate_hz)
+        self._step += 1
+
     def _realtime_inputs(self, wall_start: float) -> tuple[float, float, float, float]:
         t_s = self.world.t_us / 1e6
         t_us = self.world.t_us
@@ -304,13 +318,12 @@ class SimProcess:
             self.counters.frames_sent += 1
             if cfg.lockstep:
                 self._lockstep_wait(frame)
-                u = self.u if self.armed else ZERO_U
+                u = self.lockstep_input()
             else:
                 u = self._realtime_inputs(wall_start)
             if self.stop:
                 break
-            self.world.step(u, cfg.step_us, cfg.plant_rate_hz)
-            self._step += 1
+            self.advance(u)
         c = self.counters
         print(f"[sitl {cfg.instance}] stopped at t={self.world.t_us / 1e6:.3f}s frames={c.frames_sent} "
               f"resends={c.resends} rx={c.rx_messages} rejected={c.rx_rejected} foreign={c.rx_foreign} "
