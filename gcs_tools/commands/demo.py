@@ -7,6 +7,8 @@ progress bar (lockstep by default; ``--realtime`` flies at wall-clock speed so a
 can watch), waits for landing and disarm, stops every process it started (also on Ctrl-C or a
 failure), reads the flight log back and prints the summary (design §7; ``--json``: one object).
 ``--paper h3|h5`` flies the paper's exact reference instead of a mission (no upload).
+``--inprocess`` flies the mission in this process (gcs_tools.research.mission_cosim): no
+processes, no log, the same IAE as the lockstep flight to the last bit.
 """
 
 from __future__ import annotations
@@ -49,6 +51,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--logs", type=Path, default=Path("logs"), help="directory for flight logs")
     parser.add_argument("--timeout", type=float, default=600.0, help="give up after this many wall seconds")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--inprocess", action="store_true",
+                        help="fly the mission in one process (the same sim and autopilot code, no UDP, "
+                             "no logger): the same IAE as the lockstep two-process flight, bit for bit")
 
 
 def _wait_logger(instance: int, timeout_s: float) -> None:
@@ -95,6 +100,8 @@ def run(args: argparse.Namespace) -> int:
     from gcs_tools.flightlog.log_tools import summarize
 
     signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
+    if args.inprocess:
+        return _run_inprocess(args)
 
     started = time.monotonic()
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
@@ -182,6 +189,44 @@ def run(args: argparse.Namespace) -> int:
     return 0 if summary["landed"] else 1
 
 
+def _run_inprocess(args: argparse.Namespace) -> int:
+    from gcs_tools.client.plan_files import load_mission_file
+    from gcs_tools.commands.fly import planned_touchdown_enu
+    from gcs_tools.research.mission_cosim import fly_mission_inprocess
+
+    if args.paper or args.realtime:
+        print("marscoax demo: --inprocess flies missions in lockstep (for --paper use marscoax reproduce)",
+              file=sys.stderr)
+        return 2
+    started = time.monotonic()
+    try:
+        mission = args.mission or (find_missions_dir() / DEMO_MISSION)
+        home, items = load_mission_file(mission)
+        res = fly_mission_inprocess(items, instance=args.instance, preset=args.preset)
+    except (GcsError, OSError, RuntimeError) as exc:
+        print(f"marscoax demo: {exc}", file=sys.stderr)
+        return 1
+    ap = res.summary
+    planned = planned_touchdown_enu(items, home)
+    final = ap.get("final_pos_enu_m")
+    summary = {
+        "landed": bool(res.touchdowns and not ap.get("armed", True)), "reason": "landed and disarmed"
+        if res.touchdowns else "no touchdown", "mode": "mission-inprocess",
+        "iae_m_s": ap["iae_m_s"], "iae_x_m_s": ap["iae_x_m_s"], "iae_y_m_s": ap["iae_y_m_s"],
+        "iae_z_m_s": ap["iae_z_m_s"], "log_iae_m_s": None, "max_tilt_deg": ap["max_tilt_deg"],
+        "sim_s": res.sim_s, "flight_s": ap["flight_steps"] / 250.0, "wall_s": time.monotonic() - started,
+        "loop_wall_s": None, "rtf": None,
+        "touchdown_error_m": math.hypot(final[0] - planned[0], final[1] - planned[1])
+        if planned is not None and final else None,
+        "final_pos_enu_m": final, "log": None, "log_messages": None, "process_logs": None,
+    }
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        _print_table(summary)
+    return 0 if summary["landed"] else 1
+
+
 def _fmt(v: Any, spec: str) -> str:
     return "n/a" if v is None else format(v, spec)
 
@@ -197,5 +242,6 @@ def _print_table(s: dict[str, Any]) -> None:
         print(f"  touchdown       {s['touchdown_error_m']:.3f} m from the planned point")
     print(f"  sim time        {_fmt(s['sim_s'], '.1f')} s   wall {s['wall_s']:.1f} s   "
           f"real-time factor {_fmt(s['rtf'], '.1f')}x (control loop)")
-    print(f"  flight log      {s['log']}  ({_fmt(s['log_messages'], 'd')} messages)")
-    print(f"  process logs    {s['process_logs']}")
+    if s["log"] is not None:
+        print(f"  flight log      {s['log']}  ({_fmt(s['log_messages'], 'd')} messages)")
+        print(f"  process logs    {s['process_logs']}")
