@@ -3,8 +3,10 @@
 Starts ``python -m sitl`` (lockstep, paper gusts, ``--duration-s 50.004`` so it stops one step
 after the autopilot's last scored step) and ``python -m autopilot --paper h3 --no-zenoh``, then
 sends pre-built hostile datagrams to three sockets: the sim's HIL port (4560+N), the
-autopilot's HIL socket (ephemeral; from its start line) and the autopilot's ground port
-(18570+N). Each hostile datagram holds at most one frame, so its effect is exactly one count:
+autopilot's HIL socket (4660+N; from its start line) and the autopilot's ground port
+(18570+N). Both HIL sockets are connect()ed to their peer, so the kernel drops the hostile
+datagrams sent to them: they must count nothing at all. On the ground port each hostile
+datagram holds at most one frame, so its effect is exactly one count:
 
 * malformed (random bytes, truncated, CRC-corrupted, wrong length byte, garbage around a
   truncated frame): one ``rejected`` (the stateless framer counts one garbage run);
@@ -49,6 +51,7 @@ from tests.integration.harness import Procs, free_instances, processes  # noqa: 
 
 NAN, INF = math.nan, math.inf
 TARGETS = ("sim", "ap_hil", "ground")
+CONNECTED = ("sim", "ap_hil")  # connect()ed to their one peer
 SIM_COMPID = 200
 AP_LINE = re.compile(r"from UDP port (\d+); ground link on [\d.]+:(\d+)")
 SIM_LINE = re.compile(r"stopped at t=([\d.]+)s frames=(\d+) resends=(\d+) rx=(\d+) rejected=(\d+) "
@@ -366,7 +369,7 @@ def fly(procs: Procs, instance: int, tag: str, hostile: dict[str, Hostile] | Non
     assert sm is not None, "sim printed no counters"
     sim_c: dict[str, float] = dict(zip(("t_s", "frames", "resends", "rx", "rejected", "foreign", "stale"),
                                        (float(sm.group(1)), *(int(g) for g in sm.groups()[1:])), strict=True))
-    sim_c["peer_changes"] = procs.log(f"sitl-{tag}").count("autopilot now at")
+    sim_c["peer_changes"] = procs.log(f"sitl-{tag}").count("autopilot restarted")
     return {"summary": json.loads(summary_path.read_text()), "sim": sim_c, "send": rep, "wall_s": wall_s,
             "logs": {n: procs.log(n) for n in (f"sitl-{tag}", f"autopilot-{tag}")}}
 
@@ -381,7 +384,9 @@ def account(clean: dict[str, Any], fuzzed: dict[str, Any]) -> dict[str, dict[str
 
     out: dict[str, dict[str, int]] = {}
     for t in TARGETS:
-        received = rep.sent[t] - max(0, rep.drops.get(t, 0))
+        # the HIL sockets are connect()ed to their peer: the kernel drops every other sender's
+        # datagrams before the socket (design §5.1), so none is received there
+        received = 0 if t in CONNECTED else rep.sent[t] - max(0, rep.drops.get(t, 0))
         if t == "sim":
             counted = {"rejected": fuzzed["sim"]["rejected"] - clean["sim"]["rejected"],
                        "foreign": fuzzed["sim"]["foreign"] - clean["sim"]["foreign"],

@@ -2,7 +2,8 @@
 
 Sits between a client (the autopilot) and an upstream server (the simulator)::
 
-    autopilot --UDP--> [listen 127.0.0.1:4560+N] proxy [ephemeral] --UDP--> sim on --hil-port P
+    autopilot --UDP--> [listen 127.0.0.1:4560+N] proxy [upstream_bind] --UDP--> sim on --hil-port P
+                                                                          (sim --autopilot upstream_bind)
 
 Datagrams from any client go upstream; datagrams from upstream go back to the client heard
 last. Each direction has its own :class:`FaultProfile` and its own seeded
@@ -82,7 +83,7 @@ class FaultProxy:
     """UDP proxy between ``listen`` (client side) and ``upstream``; see module docstring."""
 
     def __init__(self, listen: Addr, upstream: Addr, up: FaultProfile | None = None,
-                 down: FaultProfile | None = None) -> None:
+                 down: FaultProfile | None = None, upstream_bind: Addr | None = None) -> None:
         up = up or FaultProfile()
         down = down or up
         up.validate()
@@ -94,7 +95,8 @@ class FaultProxy:
         self.client_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.client_sock.bind(listen)
         self.upstream_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.upstream_sock.bind((listen[0], 0))
+        # a sim accepts HIL from one address only (its --autopilot): give it this one
+        self.upstream_sock.bind(upstream_bind or (listen[0], 0))
         for s in (self.client_sock, self.upstream_sock):
             s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
             s.setblocking(False)

@@ -4,9 +4,8 @@ The fuzzer and the accounting live in ``benchmarks/fuzz.py`` (the benchmark prin
 figures at any volume). Every hostile datagram holds at most one frame, so it must show up as
 exactly one count at its receiver (see docs/reliability.md, "Accounting"):
 
-* sim HIL port:        rejected + foreign == received (right-sysid frames from an address that
-                       is not the current autopilot's are foreign)
-* autopilot HIL port:  rx_rejected + rx_foreign == received (only the sim's address drives it)
+* sim HIL port and autopilot HIL port: connect()ed to their one peer, so the kernel drops
+                       every hostile datagram: nothing is received, nothing counted
 * autopilot ground:    rx_rejected == malformed received, rx_messages == valid received
 
 "received" = sent - kernel drops of that socket (``/proc/net/udp``); the sender paces on the
@@ -18,7 +17,7 @@ from __future__ import annotations
 
 import pytest
 
-from benchmarks.fuzz import REPLAYS, account, build_hostile, fly, injected_actuators, traceback_free
+from benchmarks.fuzz import CONNECTED, REPLAYS, account, build_hostile, fly, injected_actuators, traceback_free
 from tests.integration.harness import free_instances, processes
 
 pytestmark = pytest.mark.slow
@@ -47,7 +46,11 @@ def _check_flight_unchanged(clean: dict, fuzzed: dict) -> None:
 
 def _check_accounting(clean: dict, fuzzed: dict) -> dict:
     acc = account(clean, fuzzed)
+    for target in CONNECTED:  # connect()ed: the kernel dropped them all before the process
+        assert acc[target]["received"] == 0 and acc[target]["counted"] == 0, (target, acc[target])
     for target, a in acc.items():
+        if target in CONNECTED:
+            continue
         assert a["received"] == a["sent"] - max(0, a["kernel_drops"]), target
         assert a["kernel_drops"] >= 0, f"{target}: socket closed before the fuzzer finished"
         # every received hostile datagram is counted once (more is fine only if the kernel
@@ -55,14 +58,9 @@ def _check_accounting(clean: dict, fuzzed: dict) -> dict:
         assert a["counted"] >= a["received"], (target, a)
         if a["kernel_drops"] == 0:
             assert a["rejected"] == a.get("sent_malformed", 0), (target, a)
-    sim, hil, gnd = acc["sim"], acc["ap_hil"], acc["ground"]
-    # right-sysid frames from the fuzzer's address are not from the peer: foreign on HIL links
-    if hil["kernel_drops"] == 0:
-        assert hil["foreign"] == hil.get("sent_foreign", 0) + hil.get("sent_replay", 0)
+    gnd = acc["ground"]
     if gnd["kernel_drops"] == 0:
         assert gnd["accepted"] == gnd.get("sent_valid", 0)
-    if sim["kernel_drops"] == 0:
-        assert sim["foreign"] == sim.get("sent_foreign", 0) + sim.get("sent_replay", 0)
     return acc
 
 

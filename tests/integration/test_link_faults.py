@@ -62,9 +62,11 @@ def faulty_flights() -> dict[str, dict]:
         try:
             aps = {}
             for (name, prof), inst in zip(PROFILES.items(), insts, strict=True):
-                port = _free_udp_port()
-                proxies[name] = FaultProxy(("127.0.0.1", 4560 + inst), ("127.0.0.1", port), prof).start()
+                port, from_port = _free_udp_port(), _free_udp_port()
+                proxies[name] = FaultProxy(("127.0.0.1", 4560 + inst), ("127.0.0.1", port), prof,
+                                           upstream_bind=("127.0.0.1", from_port)).start()
                 procs.start(f"sitl-{name}", ["-m", "sitl", "--instance", str(inst), "--hil-port", str(port),
+                                             "--autopilot", f"127.0.0.1:{from_port}",
                                              "--initial-pos", "3,0,1", "--gust", "paper", "--realtime",
                                              "--speed", "1", "--duration-s", str(FLIGHT_S)])
                 aps[name] = procs.start(f"autopilot-{name}", [
