@@ -47,7 +47,8 @@ ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
 SIM_COMPID = SIM_COMPONENT_ID
 SIM_RESTART_BACKSTEP_US = 1_000_000  # time going back further than this (or to 0) = a new sim run
 LOCKSTEP_FLAG = ACTUATOR_LOCKSTEP_FLAG
-GROUND_BUDGET = 256      # ground datagrams read per service: a flood cannot starve the HIL loop
+GROUND_BUDGET = 64       # ground datagrams read per service (HIL polled between them): a flood on
+#                          the ground port cannot starve the HIL link
 ZERO16 = [0.0] * 16
 GROUND_PERIOD_S = 0.005  # service the ground link at least this often (wall)
 ZENOH_PERIOD_S = 0.05    # live JSON telemetry on Zenoh (wall)
@@ -371,7 +372,11 @@ class Autopilot:
     def service_ground(self, now: float) -> None:
         sup = self.sup
         ground = self.ground
+        hil = self.hil
         for _ in range(GROUND_BUDGET):
+            # the HIL link first: a lockstep answer must not wait behind a flood on the ground port
+            while (h := hil.recv(0.0)) is not None:
+                self.on_hil_datagram(h[0], h[2])
             r = ground.recv(0.0)
             if r is None:
                 break

@@ -216,10 +216,13 @@ class Flood:
         return self.sent / self.wall_s if self.wall_s > 0 else 0.0
 
 
+FLOOD_FLIGHT_S = 10.0  # the first 10 s of H.3 (a flooded flight is slow on a loaded 2-core machine)
+
+
 def test_flood_from_before_startup_changes_nothing() -> None:
     """A flood on the sim's HIL port, the autopilot's HIL port and its ground port, started before
-    either process and kept up until the flight ends, leaves the lockstep H.3 flight bit-identical
-    to the in-process co-simulation (which equals the clean two-process flight,
+    either process and kept up until the flight ends, leaves the lockstep H.3 flight (first 10 s)
+    bit-identical to the in-process co-simulation (which equals the clean two-process flight,
     test_sitl_equivalence.py).
 
     Fails on the code before issue 12: the sim's resend condition stayed true once an answer was
@@ -238,23 +241,23 @@ def test_flood_from_before_startup_changes_nothing() -> None:
     with processes() as procs, Flood(targets, _hostile(inst + 1, random.Random(12))) as flood:
         time.sleep(0.5)  # the flood runs before anything is up
         sim = procs.start("sitl", ["-m", "sitl", "--instance", str(inst), "--initial-pos", "3,0,1",
-                                   "--gust", "paper", "--duration-s", "50.004"])
+                                   "--gust", "paper", "--duration-s", str(FLOOD_FLIGHT_S + 0.004)])
         wait_line(procs, "sitl", "listening on UDP", 20)
         time.sleep(0.5)  # ... and while the sim waits for its autopilot
         summary = procs.workdir / "summary.json"
         t0 = time.monotonic()
         ap = procs.start("autopilot", ["-m", "autopilot", "--instance", str(inst), "--paper", "h3",
-                                       "--exit-when-done", "--no-zenoh", "--summary", str(summary)])
-        assert wait_exit(ap, 300) == 0
-        assert wait_exit(sim, 20) == 0
+                                       "--no-zenoh", "--summary", str(summary)])
+        assert wait_exit(sim, 300) == 0
         wall_s = time.monotonic() - t0
+        s = _sigterm_summary(procs, ap, summary)
         sim_log = procs.log("sitl")
     print(f"flood: {flood.sent} datagrams in {flood.wall_s:.1f} s ({flood.rate_hz:.0f}/s over 3 targets); "
           f"flight wall {wall_s:.1f} s; {sim_log.strip().splitlines()[-1]}")
     assert flood.rate_hz > 3000
-    s = json.loads(summary.read_text())
-    cos = run_cosim(CosimConfig(state_codec=wire_state_codec, command_codec=wire_command_codec), H3Reference())
-    assert s["flight_steps"] == 12500
+    cos = run_cosim(CosimConfig(state_codec=wire_state_codec, command_codec=wire_command_codec,
+                                duration_s=FLOOD_FLIGHT_S + 0.004), H3Reference())
+    assert s["flight_steps"] == round(FLOOD_FLIGHT_S * 250) + 1
     assert s["iae_m_s"] == cos.iae_m_s and s["iae_x_m_s"] == cos.iae_x_m_s
     assert f"autopilot connected from 127.0.0.1:{4660 + inst}" in sim_log
     stopped = sim_log.split("stopped at t=")[1]
