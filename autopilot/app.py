@@ -47,8 +47,8 @@ ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
 SIM_COMPID = SIM_COMPONENT_ID
 SIM_RESTART_BACKSTEP_US = 1_000_000  # time going back further than this (or to 0) = a new sim run
 LOCKSTEP_FLAG = ACTUATOR_LOCKSTEP_FLAG
-GROUND_BUDGET = 64       # ground datagrams read per service (HIL polled between them): a flood on
-#                          the ground port cannot starve the HIL link
+GROUND_BUDGET = 64       # ground datagrams read per service (HIL polled between them), and at most
+GROUND_BUDGET_S = 0.0005  # this much wall time: a flood on the ground port cannot starve the HIL link
 ZERO16 = [0.0] * 16
 GROUND_PERIOD_S = 0.005  # service the ground link at least this often (wall)
 ZENOH_PERIOD_S = 0.05    # live JSON telemetry on Zenoh (wall)
@@ -373,10 +373,13 @@ class Autopilot:
         sup = self.sup
         ground = self.ground
         hil = self.hil
+        budget_end = time.monotonic() + GROUND_BUDGET_S
         for _ in range(GROUND_BUDGET):
             # the HIL link first: a lockstep answer must not wait behind a flood on the ground port
             while (h := hil.recv(0.0)) is not None:
                 self.on_hil_datagram(h[0], h[2])
+            if time.monotonic() > budget_end:
+                break  # a flood: the rest waits in the socket (or the kernel drops it), we sleep
             r = ground.recv(0.0)
             if r is None:
                 break
