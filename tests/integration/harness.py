@@ -10,7 +10,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -117,6 +117,16 @@ def wait_line(procs: Procs, name: str, text: str, timeout_s: float) -> float:
             return time.monotonic() - t0
         time.sleep(0.01)
     raise AssertionError(f"{name}: {text!r} not logged within {timeout_s}s")
+
+
+def wait_until(cond: Callable[[], object], timeout_s: float, what: str) -> None:
+    """Poll ``cond`` until it is true (AssertionError naming ``what`` after ``timeout_s``)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if cond():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
 
 
 def wait_exit(p: subprocess.Popen[bytes], timeout_s: float) -> int:

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.integration.harness import free_instances, processes, wait_exit, wait_line
+from tests.integration.harness import free_instances, processes, wait_exit, wait_line, wait_until
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[2]
@@ -86,25 +86,16 @@ def _mavsdk_flight(tag: str) -> dict:
             raw = MissionRaw(system)
             raw.upload_mission(raw.import_qgroundcontrol_mission(str(DEMO_PLAN)).mission_items)
             telem = Telemetry(system)
-            _wait(lambda: telem.health().is_armable, 15.0, "is_armable")
+            wait_until(lambda: telem.health().is_armable, 15.0, "is_armable")
             time.sleep(random.uniform(0.0, 2.0))  # the ground's timing must not matter
             Action(system).arm()
             time.sleep(random.uniform(0.0, 2.0))
             raw.start_mission()
-            _wait(lambda: telem.in_air(), 30.0, "in air")
-            _wait(lambda: not telem.armed(), 300.0, "disarm after landing")
+            wait_until(lambda: telem.in_air(), 30.0, "in air")
+            wait_until(lambda: not telem.armed(), 300.0, "disarm after landing")
         finally:
             sdk.destroy()
         return _sigterm_summary(procs, ap, summary)
-
-
-def _wait(cond, timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if cond():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def test_mavsdk_mission_twice_is_identical_and_equals_the_inprocess_flight() -> None:

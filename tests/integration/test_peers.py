@@ -7,14 +7,13 @@ telemetry position) and MAVProxy (wp load, arm throttle, mode AUTO, wp list) fro
 from __future__ import annotations
 
 import math
-import time
 from pathlib import Path
 
 import pytest
 
 from gcs_tools.client.plan_files import load_mission_file
 from marscoax_base.geo import JEZERO_HOME, GeoPoint, geo_to_enu
-from tests.integration.harness import free_instances, processes, run_mavproxy
+from tests.integration.harness import free_instances, processes, run_mavproxy, wait_until
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[2]
@@ -24,15 +23,6 @@ MISSIONS = sorted((ROOT / "missions").glob("*.plan"))
 def _start_stack(procs, inst: int, *ap_extra: str) -> None:
     procs.start("sitl", ["-m", "sitl", "--instance", str(inst), "--gust", "paper"])
     procs.start("autopilot", ["-m", "autopilot", "--instance", str(inst), "--no-zenoh", *ap_extra])
-
-
-def _wait(cond, timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if cond():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def test_mavsdk_round_trips_every_mission_and_flies_the_demo_mission():
@@ -61,17 +51,18 @@ def test_mavsdk_round_trips_every_mission_and_flies_the_demo_mission():
             items = raw.import_qgroundcontrol_mission(str(plan)).mission_items
             raw.upload_mission(items)
             telem = Telemetry(system)
-            _wait(lambda: math.isfinite(telem.position().latitude_deg), 10.0, "a position from GLOBAL_POSITION_INT")
+            wait_until(lambda: math.isfinite(telem.position().latitude_deg), 10.0,
+                       "a position from GLOBAL_POSITION_INT")
             pos = telem.position()
             assert abs(pos.latitude_deg - JEZERO_HOME.lat_deg) < 1e-4
             assert abs(pos.longitude_deg - JEZERO_HOME.lon_deg) < 1e-4
-            _wait(lambda: telem.health().is_armable, 10.0, "is_armable")
+            wait_until(lambda: telem.health().is_armable, 10.0, "is_armable")
             Action(system).arm()
             raw.start_mission()
-            _wait(lambda: telem.in_air(), 20.0, "in air")
+            wait_until(lambda: telem.in_air(), 20.0, "in air")
             total = len(items)
-            _wait(lambda: raw.mission_progress().current >= total - 1, 120.0, "mission progress to the end")
-            _wait(lambda: not telem.armed(), 60.0, "disarm after landing")
+            wait_until(lambda: raw.mission_progress().current >= total - 1, 120.0, "mission progress to the end")
+            wait_until(lambda: not telem.armed(), 60.0, "disarm after landing")
             pos = telem.position()
             e, n, _u = geo_to_enu(GeoPoint(pos.latitude_deg, pos.longitude_deg, 0.0))
             assert math.hypot(e, n) < 0.5  # landed back at home (the mission's touchdown)
