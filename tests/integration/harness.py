@@ -29,12 +29,12 @@ def _port_free(port: int, kind: socket.SocketKind) -> bool:
 
 
 def free_instances(n: int = 1) -> list[int]:
-    """``n`` instance numbers in 10..99 whose HIL, ground, API and Zenoh ports are all free."""
+    """``n`` instance numbers in 10..99 whose HIL (sim and autopilot), ground, API and Zenoh ports are all free."""
     candidates = list(range(10, 100))
     random.shuffle(candidates)
     out: list[int] = []
     for i in candidates:
-        if (all(_port_free(p, socket.SOCK_DGRAM) for p in (4560 + i, 18570 + i, 14540 + i))
+        if (all(_port_free(p, socket.SOCK_DGRAM) for p in (4560 + i, 4660 + i, 18570 + i, 14540 + i))
                 and _port_free(7450 + i, socket.SOCK_STREAM)):
             out.append(i)
             if len(out) == n:
