@@ -347,7 +347,7 @@ def fly(procs: Procs, instance: int, tag: str, hostile: dict[str, Hostile] | Non
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             for data in early:
                 s.sendto(data, ("127.0.0.1", 4560 + instance))
-        _wait_for(procs, f"sitl-{tag}", re.compile("autopilot connected"), 20)
+        time.sleep(0.5)  # the sim takes them first (a connect()ed socket: the kernel drops them)
     ap = procs.start(f"autopilot-{tag}", ["-m", "autopilot", "--instance", str(instance), "--paper", "h3",
                                           "--exit-when-done", "--no-zenoh", "--summary", str(summary_path)])
     rep = None
