@@ -5,17 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from marscoax_base.wire import (
-    API_BASE_PORT,
-    AUTOPILOT_COMPONENT_ID,
-    GCS_PORT,
-    GROUND_BASE_PORT,
-    HIL_BASE_PORT,
-    autopilot_hil_port,
-)
-
-__all__ = ["API_BASE_PORT", "AUTOPILOT_COMPONENT_ID", "GCS_PORT", "GROUND_BASE_PORT", "HIL_BASE_PORT",
-           "AutopilotConfig", "StateSourceConfig"]
+from marscoax_base.wire import GCS_PORT, api_port, autopilot_hil_port, ground_port, hil_port, sysid_of
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,11 +44,11 @@ class AutopilotConfig:
 
     @property
     def sysid(self) -> int:
-        return self.instance + 1
+        return sysid_of(self.instance)
 
     @property
     def sim_addr(self) -> tuple[str, int]:
-        return (self.sim_host, self.sim_port if self.sim_port is not None else HIL_BASE_PORT + self.instance)
+        return (self.sim_host, self.sim_port if self.sim_port is not None else hil_port(self.instance))
 
     @property
     def hil_bind_addr(self) -> tuple[str, int]:
@@ -66,10 +56,10 @@ class AutopilotConfig:
 
     @property
     def ground_addr(self) -> tuple[str, int]:
-        return self.ground_bind or ("127.0.0.1", GROUND_BASE_PORT + self.instance)
+        return self.ground_bind or ("127.0.0.1", ground_port(self.instance))
 
     @property
     def targets(self) -> tuple[tuple[str, int], ...]:
         if self.gcs_targets is not None:
             return self.gcs_targets
-        return (("127.0.0.1", GCS_PORT), ("127.0.0.1", API_BASE_PORT + self.instance))
+        return (("127.0.0.1", GCS_PORT), ("127.0.0.1", api_port(self.instance)))

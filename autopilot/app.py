@@ -16,9 +16,9 @@ the mission protocol keep running on the wall clock meanwhile.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
-import os
 import secrets
 import signal
 import sys
@@ -26,27 +26,32 @@ import time
 from dataclasses import dataclass, field
 from typing import IO, Any
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink2
 
-from autopilot import __version__  # noqa: E402
-from autopilot.ap_config import AUTOPILOT_COMPONENT_ID, AutopilotConfig  # noqa: E402
-from autopilot.control.controller import ControllerConfig, FlatnessController  # noqa: E402
-from autopilot.estimation.state_source import StateSource  # noqa: E402
-from autopilot.guidance.navigator import NavMode  # noqa: E402
-from autopilot.guidance.reference import CircleReference, H3Reference  # noqa: E402
-from autopilot.io.links import GroundLink, HilLink  # noqa: E402
-from autopilot.io.log_pacer import LogPacer  # noqa: E402
-from autopilot.mavlink.hil_decode import sim_is_lockstep, state_from_odometry  # noqa: E402
-from autopilot.mavlink.signing import GroundSigning  # noqa: E402
-from autopilot.records import Reference, TrackingError, VehicleState  # noqa: E402
-from autopilot.services.supervisor import Supervisor  # noqa: E402
-from marscoax_base.wire import ACTUATOR_HOLD_FLAG, ACTUATOR_LOCKSTEP_FLAG, SIM_COMPONENT_ID  # noqa: E402
+from autopilot import __version__
+from autopilot.ap_config import AutopilotConfig
+from autopilot.control.controller import ControllerConfig, FlatnessController
+from autopilot.estimation.state_source import StateSource
+from autopilot.guidance.navigator import NavMode
+from autopilot.guidance.reference import CircleReference, H3Reference
+from autopilot.io.links import GroundLink, HilLink
+from autopilot.io.log_pacer import LogPacer
+from autopilot.mavlink.hil_decode import sim_is_lockstep, state_from_odometry
+from autopilot.mavlink.signing import GroundSigning
+from autopilot.records import Reference, TrackingError, VehicleState
+from autopilot.services.supervisor import Supervisor
+from marscoax_base.controller_record import CONTROLLER_FIELDS, ControllerRecord, controller_values
+from marscoax_base.controller_record import TOPIC as CONTROLLER_TOPIC
+from marscoax_base.frames import tilt_rad
+from marscoax_base.wire import (
+    ACTUATOR_ARMED_FLAG,
+    ACTUATOR_HOLD_FLAG,
+    ACTUATOR_LOCKSTEP_FLAG,
+    AUTOPILOT_COMPONENT_ID,
+    SIM_COMPONENT_ID,
+)
 
-ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
-SIM_COMPID = SIM_COMPONENT_ID
 SIM_RESTART_BACKSTEP_US = 1_000_000  # time going back further than this (or to 0) = a new sim run
-LOCKSTEP_FLAG = ACTUATOR_LOCKSTEP_FLAG
 GROUND_BUDGET = 64       # ground datagrams read per service (HIL polled between them), and at most
 GROUND_BUDGET_S = 0.0005  # this much wall time: a flood on the ground port cannot starve the HIL link
 ZERO16 = [0.0] * 16
@@ -54,12 +59,13 @@ GROUND_PERIOD_S = 0.005  # service the ground link at least this often (wall)
 ZENOH_PERIOD_S = 0.05    # live JSON telemetry on Zenoh (wall)
 DEFAULT_PERIOD_S = 0.004  # the sim's default control period (250 Hz), until two frames tell it
 HIL_SPIN_S = 0.0005      # poll the HIL socket this long before sleeping (lockstep answers come fast)
-# Layout of the 'controller' record (MCAP /controller): the state and reference the
-# controller used at this step, the step length counted into the IAE (0 when the step
-# is not part of the scored flight), then ControllerRecord.FIELDS.
-STATE_REF_FIELDS = ("x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",
-                    "phi_rad", "theta_rad", "psi_rad",
-                    "ref_x_m", "ref_y_m", "ref_z_m", "ref_psi_rad", "iae_dt_s")
+
+
+def controller_sample(state: VehicleState, ref: Reference, iae_dt_s: float, rec: ControllerRecord
+                      ) -> tuple[float, ...]:
+    """The values of the record published each control step (``CONTROLLER_FIELDS`` order)."""
+    return controller_values(state.pos_enu_m, state.vel_enu_mps, state.euler_rad,
+                             (ref.x_m[0], ref.y_m[0], ref.z_m[0], ref.psi_rad[0]), iae_dt_s, rec)
 
 
 @dataclass(slots=True)
@@ -68,7 +74,7 @@ class FlightStats:
 
     control_steps: int = 0
     flight_steps: int = 0
-    max_tilt_rad: float = 0.0      # angle of the thrust axis from vertical, acos(cos phi cos theta)
+    max_tilt_rad: float = 0.0      # marscoax_base.frames.tilt_rad: body z axis from world up
     max_abs_phi_rad: float = 0.0
     max_abs_theta_rad: float = 0.0
     u1_min: float = math.inf
@@ -142,6 +148,9 @@ class Autopilot:
         self.period_s: float | None = None
         self._next_zenoh = 0.0
         self._path_version = -1
+        self._published_params: dict[str, float] | None = None
+        self._published_armed = False
+        self._params_for_logger = False
         self.paper_ref: Any = None
         self.paper_done = False
         if cfg.paper == "h3":
@@ -153,9 +162,8 @@ class Autopilot:
         self._last_sim_hb = 0.0
         self._next_ground = 0.0
         if self.bridge is not None:
-            from autopilot.control.controller import ControllerRecord
 
-            self.bridge.declare_record("controller", STATE_REF_FIELDS + ControllerRecord.FIELDS)
+            self.bridge.declare_record(CONTROLLER_TOPIC, CONTROLLER_FIELDS)
 
     # ------------------------------------------------------------------ status
     @property
@@ -227,7 +235,7 @@ class Autopilot:
         # only our simulator may drive the HIL link: its address, our system, its component
         from_sim = addr == hil.sim_addr
         for msg in msgs:
-            if from_sim and msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == SIM_COMPID:
+            if from_sim and msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == SIM_COMPONENT_ID:
                 hil.stats.note_seq(msg)
                 self.on_hil(msg)
             else:
@@ -298,9 +306,9 @@ class Autopilot:
                          "for it, the log may lose data", mavlink2.MAV_SEVERITY_WARNING)
 
     def _answer(self, t_us: int, u: tuple[float, float, float, float]) -> None:
-        mode = ARMED if self.armed else 0
+        mode = ACTUATOR_ARMED_FLAG if self.armed else 0
         controls = [u[0], u[1], u[2], u[3]] + ZERO16[4:]
-        flags = LOCKSTEP_FLAG | (ACTUATOR_HOLD_FLAG if self.holding else 0)
+        flags = ACTUATOR_LOCKSTEP_FLAG | (ACTUATOR_HOLD_FLAG if self.holding else 0)
         act = self.hil.mav.hil_actuator_controls_encode(t_us, controls, mode, flags)
         self.last_actuator_raw = self.hil.send(act)
 
@@ -342,7 +350,7 @@ class Autopilot:
             st.tracking.add(ref, state.pos_enu_m, dt_s)
             st.flight_steps += 1
             phi, theta, _ = state.euler_rad
-            tilt = math.acos(max(-1.0, min(1.0, math.cos(phi) * math.cos(theta))))
+            tilt = tilt_rad(phi, theta)
             if tilt > st.max_tilt_rad:
                 st.max_tilt_rad = tilt
             if abs(phi) > st.max_abs_phi_rad:
@@ -356,10 +364,7 @@ class Autopilot:
         if rec.fault:
             st.faults += 1
         if self.bridge is not None:
-            self.bridge.record("controller", self.t_us,
-                               state.pos_enu_m + state.vel_enu_mps + state.euler_rad
-                               + (ref.x_m[0], ref.y_m[0], ref.z_m[0], ref.psi_rad[0], dt_s if scored else 0.0)
-                               + rec.as_tuple())
+            self.bridge.record(CONTROLLER_TOPIC, self.t_us, controller_sample(state, ref, dt_s if scored else 0.0, rec))
 
     def on_sim_restart(self, t_us: int) -> None:
         self.stats.sim_restarts += 1
@@ -408,7 +413,8 @@ class Autopilot:
         if now - self._last_sim_hb >= (1.0 if self.hil_alive else 0.5):
             self._last_sim_hb = now
             hb = self.hil.mav.heartbeat_encode(mavlink2.MAV_TYPE_COAXIAL, mavlink2.MAV_AUTOPILOT_GENERIC,
-                                               ARMED if self.armed else 0, self.session_id,
+                                               mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0,
+                                               self.session_id,
                                                mavlink2.MAV_STATE_ACTIVE)
             self.hil.send(hb)
         alive = self.hil.stats.last_rx_wall_s >= 0 and now - self.hil.stats.last_rx_wall_s < self.cfg.hil_timeout_s
@@ -431,6 +437,27 @@ class Autopilot:
         if self.sup.mission_version != self._path_version:
             self._path_version = self.sup.mission_version
             b.publish("path", self.t_us, {"poses_enu_m": [list(p) for p in self.sup.mission_path_enu()]})
+        self._publish_params(b, st.armed)
+
+    def _publish_params(self, b: Any, armed: bool) -> None:
+        """``params``: every parameter value and the controller's gains as used, at boot, when a
+        logger appears (Zenoh keeps no history: it missed the boot sample), at each arming and
+        whenever a value changed (the logger keeps them in the log's metadata)."""
+        store = self.sup.params
+        values = {n: store.get(n) for n in store.names()}
+        prev = self._published_params
+        arming = armed and not self._published_armed
+        self._published_armed = armed
+        logger = bool(self.logger_alive())
+        new_logger = logger and not self._params_for_logger
+        self._params_for_logger = logger
+        if prev is not None and values == prev and not arming and not new_logger:
+            return
+        changed = {n: v for n, v in values.items() if prev is None or prev.get(n) != v}
+        event = ("arming" if arming else "boot" if prev is None else "change" if changed else "snapshot")
+        self._published_params = values
+        b.publish("params", self.t_us, {"event": event, "changed": changed, "values": values,
+                                        "gains": dataclasses.asdict(self.controller.config)})
 
     def run(self) -> int:
         sim_host, sim_port = self.cfg.sim_addr

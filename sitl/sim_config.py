@@ -4,9 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from marscoax_base.wire import HIL_BASE_PORT, SIM_COMPONENT_ID, autopilot_hil_port
-
-__all__ = ["HIL_BASE_PORT", "SIM_COMPONENT_ID", "SimConfig"]
+from marscoax_base.wire import MAX_INSTANCE, autopilot_hil_port, hil_port, sysid_of
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,7 +32,7 @@ class SimConfig:
 
     @property
     def hil_port(self) -> int:
-        return self.bind_port if self.bind_port is not None else HIL_BASE_PORT + self.instance
+        return self.bind_port if self.bind_port is not None else hil_port(self.instance)
 
     @property
     def autopilot_addr(self) -> tuple[str, int]:
@@ -43,7 +41,7 @@ class SimConfig:
 
     @property
     def sysid(self) -> int:
-        return self.instance + 1
+        return sysid_of(self.instance)
 
     @property
     def step_us(self) -> int:
@@ -54,8 +52,8 @@ class SimConfig:
         return self.plant_rate_hz // self.hil_rate_hz
 
     def validate(self) -> None:
-        if not 0 <= self.instance <= 99:
-            raise ValueError(f"instance must be 0..99, got {self.instance}")
+        if not 0 <= self.instance <= MAX_INSTANCE:
+            raise ValueError(f"instance must be 0..{MAX_INSTANCE}, got {self.instance}")
         if 1_000_000 % self.hil_rate_hz or self.plant_rate_hz % self.hil_rate_hz:
             raise ValueError("hil rate must divide 1 MHz and the plant rate")
         if self.speed <= 0:

@@ -71,7 +71,8 @@ class VehicleView:
         armed_s = "-" if armed is None else ("ARMED" if armed else "disarmed")
         t_s = f"{f['t_us'] / 1e6:8.2f}" if isinstance(f.get("t_us"), (int, float)) else "-"
         age = f"{time.monotonic() - self.last_wall:5.1f}s" if self.last_wall else "never"
-        return (f"sys{self.sysid:<3d} {'alive' if self.alive else 'LOST ':5s} {str(f.get('mode', '-')):>10s} "
+        name = f"instance {self.sysid - 1} (sysid {self.sysid})"
+        return (f"{name} {'alive' if self.alive else 'LOST ':5s} {str(f.get('mode', '-')):>10s} "
                 f"{armed_s:>8s} pos_enu {pos_s} alt {alt} item {cur}/{cnt} t {t_s} age {age}")
 
 
@@ -81,7 +82,7 @@ def _is_vec3(v: Any) -> bool:
 
 def describe_raw(key: str, payload: bytes) -> str:
     """One line for a raw sample: JSON as text, tap batches decoded to a summary."""
-    from autopilot.io.zenoh_bridge import BatchFormatError, decode_frame_batch, decode_record_batch
+    from marscoax_base.zenoh_batch import BatchFormatError, decode_frame_batch, decode_record_batch
 
     if key.endswith("/tap/mavlink"):
         try:

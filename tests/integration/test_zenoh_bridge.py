@@ -17,8 +17,9 @@ import time
 
 import pytest
 
-from autopilot.io.zenoh_bridge import ZenohBridge, decode_frame_batch, decode_record_batch
+from autopilot.io.zenoh_bridge import ZenohBridge
 from autopilot.io.zenoh_config import config_dict, to_zenoh_config
+from marscoax_base.zenoh_batch import decode_frame_batch, decode_record_batch
 
 FIELDS = ("x_m", "y_m", "z_m", "ref_x_m", "ref_y_m", "ref_z_m")
 
@@ -302,7 +303,7 @@ def test_router_client_mode_and_monitor_once() -> None:
                 th.join()
         assert out.returncode == 0, out.stderr
         line = out.stdout.strip()
-        assert line.startswith("sys5") and "alive" in line and "MISSION" in line and "ARMED" in line
+        assert line.startswith("instance 4 (sysid 5)") and "alive" in line and "MISSION" in line and "ARMED" in line
         assert "1.50" in line and "-2.25" in line and "item 3/7" in line
     finally:
         router.send_signal(signal.SIGTERM)

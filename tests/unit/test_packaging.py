@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from marscoax_base.wire import hil_port
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -65,7 +67,8 @@ def test_help_lists_every_subcommand_with_one_line():
         assert "\n" not in help_text and len(help_text) < 100
 
 
-@pytest.mark.parametrize("sub", ["demo", "reproduce", "mission", "arm", "start", "fly", "param", "monitor", "log"])
+@pytest.mark.parametrize("sub", ["demo", "reproduce", "mission", "arm", "start", "fly", "param", "monitor", "log",
+                                 "takeoff", "hold", "rtl", "land"])
 def test_each_subcommand_help(sub):
     out = _run("gcs_tools.cli", sub, "--help")
     assert out.returncode == 0, out.stderr
@@ -84,7 +87,7 @@ def test_bind_failure_names_the_port():
     import socket
 
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 4560 + 97))
+    s.bind(("127.0.0.1", hil_port(97)))
     try:
         out = _run("sitl", "--instance", "97")
     finally:
