@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from marscoax_base.wire import GCS_PORT, api_port, ground_port, hil_port, sysid_of
+from marscoax_base.wire import GCS_PORT, api_port, autopilot_hil_port, ground_port, hil_port, sysid_of
 
 
 @dataclass(frozen=True, slots=True)
@@ -30,6 +30,7 @@ class AutopilotConfig:
     gcs_targets: tuple[tuple[str, int], ...] | None = None
     sim_host: str = "127.0.0.1"
     sim_port: int | None = None          # default 4560 + instance
+    hil_bind: tuple[str, int] | None = None  # our HIL socket; default 127.0.0.1:4660+N, the sim's --autopilot
     hil_timeout_s: float = 1.0           # start value of FS_HIL_TIMEOUT (wall s without HIL data -> failsafe)
     state_source: StateSourceConfig = field(default_factory=StateSourceConfig)
     zenoh: bool = True
@@ -48,6 +49,10 @@ class AutopilotConfig:
     @property
     def sim_addr(self) -> tuple[str, int]:
         return (self.sim_host, self.sim_port if self.sim_port is not None else hil_port(self.instance))
+
+    @property
+    def hil_bind_addr(self) -> tuple[str, int]:
+        return self.hil_bind or ("127.0.0.1", autopilot_hil_port(self.instance))
 
     @property
     def ground_addr(self) -> tuple[str, int]:

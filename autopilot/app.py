@@ -5,6 +5,13 @@ or the paper's trajectory) -> FlatnessController -> HIL_ACTUATOR_CONTROLS; the g
 -> ground-station services (autopilot.ground); the Zenoh bridge (telemetry, raw tap for the
 MCAP logger). Time is the simulator's ``time_usec`` (lockstep: nobody reads the wall clock
 for the flight); the wall clock only drives link timeouts and ground-station pacing.
+
+Reproducible missions (design §5.2): while the vehicle waits on the ground for its ground station
+(disarmed, or armed with nothing to fly), every answer to the simulator carries
+``ACTUATOR_HOLD_FLAG``: a lockstep sim keeps that frame, so sim time stands still until the
+ground station's arm + start has been taken, and the mission starts at the same sim time and from
+the same state whenever the commands arrive on the wall clock. The ground link, HEARTBEATs and
+the mission protocol keep running on the wall clock meanwhile.
 """
 
 from __future__ import annotations
@@ -12,8 +19,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import secrets
 import signal
-import socket
 import sys
 import time
 import traceback
@@ -26,6 +33,7 @@ from autopilot import __version__
 from autopilot.ap_config import AutopilotConfig
 from autopilot.control.controller import ControllerConfig, FlatnessController
 from autopilot.estimation.state_source import StateSource
+from autopilot.guidance.navigator import NavMode
 from autopilot.guidance.reference import CircleReference, H3Reference
 from autopilot.io.links import GroundLink, HilLink
 from autopilot.io.log_pacer import LogPacer
@@ -38,12 +46,15 @@ from marscoax_base.controller_record import TOPIC as CONTROLLER_TOPIC
 from marscoax_base.frames import tilt_rad
 from marscoax_base.wire import (
     ACTUATOR_ARMED_FLAG,
+    ACTUATOR_HOLD_FLAG,
     ACTUATOR_LOCKSTEP_FLAG,
     AUTOPILOT_COMPONENT_ID,
     SIM_COMPONENT_ID,
 )
 
 SIM_RESTART_BACKSTEP_US = 1_000_000  # time going back further than this (or to 0) = a new sim run
+GROUND_BUDGET = 64       # ground datagrams read per service (HIL polled between them), and at most
+GROUND_BUDGET_S = 0.0005  # this much wall time: a flood on the ground port cannot starve the HIL link
 ZERO16 = [0.0] * 16
 GROUND_PERIOD_S = 0.005  # service the ground link at least this often (wall)
 ZENOH_PERIOD_S = 0.05    # live JSON telemetry on Zenoh (wall)
@@ -116,7 +127,11 @@ class Autopilot:
             self.signing = GroundSigning(cfg.signing_key, self.sysid, AUTOPILOT_COMPONENT_ID,
                                          frozenset(cfg.allow_unsigned))
             codec, before = self.signing.mav, self.signing.set_sender
-        self.hil = HilLink(cfg.sim_addr, self.sysid, AUTOPILOT_COMPONENT_ID, tap_hil)
+        self.hil = HilLink(cfg.sim_addr, self.sysid, AUTOPILOT_COMPONENT_ID, tap_hil, bind=cfg.hil_bind_addr)
+        # announced in our HIL HEARTBEAT's custom_mode: the sim reports a change (a restart)
+        self.session_id = secrets.randbits(32)
+        self.holding = False           # our answer to the current frame asked the sim to hold it
+        self.held_frames = 0
         self.ground = GroundLink(cfg.ground_addr, list(cfg.targets), self.sysid, AUTOPILOT_COMPONENT_ID, tap_gcs,
                                  codec=codec, before_decode=before)
         self._reported_rejects = 0
@@ -204,7 +219,7 @@ class Autopilot:
             "hil_link": _link_dict(self.hil), "ground_link": _link_dict(self.ground),
             "zenoh": self.bridge.stats() if self.bridge is not None else None,
             "log_pacing": self.pacer.stats() if self.pacer is not None else None,
-            "sim_lockstep": self.sim_lockstep,
+            "sim_lockstep": self.sim_lockstep, "held_frames": self.held_frames,
             "signing": self.signing.counters() if self.signing is not None else None,
         }
 
@@ -220,10 +235,29 @@ class Autopilot:
         elif mid == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
             self.sim_lockstep = sim_is_lockstep(msg)
 
+    def on_hil_datagram(self, msgs: list[Any], addr: tuple[str, int]) -> None:
+        """The messages of one HIL datagram from ``addr``."""
+        hil = self.hil
+        # only our simulator may drive the HIL link: its address, our system, its component
+        from_sim = addr == hil.sim_addr
+        for msg in msgs:
+            if from_sim and msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == SIM_COMPONENT_ID:
+                hil.stats.note_seq(msg)
+                self.on_hil(msg)
+            else:
+                hil.stats.rx_foreign += 1
+
     def control_step(self, msg: Any) -> None:
         t_us = int(msg.time_usec)
         if t_us == self.last_step_t_us and self.last_actuator_raw is not None:
-            self.hil.resend(self.last_actuator_raw)  # the sim resent its frame: answer the same
+            if self.holding:
+                # the held frame's keep-alive: sim time stands still, so its data stays current
+                now = time.monotonic()
+                self.sup.on_hil_sensor(now, gps=False)
+                self.sup.on_hil_sensor(now, gps=True)
+                self.answer_held()
+            else:
+                self.hil.resend(self.last_actuator_raw)  # the sim resent its frame: answer the same
             return
         if not _finite_odometry(msg):
             self.stats.bad_frames += 1  # never let a non-finite state near the controller
@@ -254,10 +288,10 @@ class Autopilot:
             u = self.step_fault(state, exc)
         self.last_u = u
         self.last_step_t_us = t_us
-        mode = ACTUATOR_ARMED_FLAG if self.armed else 0
-        controls = [u[0], u[1], u[2], u[3]] + ZERO16[4:]
-        act = self.hil.mav.hil_actuator_controls_encode(t_us, controls, mode, ACTUATOR_LOCKSTEP_FLAG)
-        self.last_actuator_raw = self.hil.send(act)
+        self.holding = self.waiting_on_ground()
+        if self.holding:
+            self.held_frames += 1
+        self._answer(t_us, u)
         if self.pacer is not None and self.sim_lockstep and self.logger_alive():
             # after the answer went out: the sim integrates its step while we wait for the logger
             if self.pacer.pace(self.bridge.last_frame_seq):
@@ -305,6 +339,29 @@ class Autopilot:
         if count <= 3 or count % 1000 == 0:
             tb = "".join(traceback.format_exception(exc)).rstrip().replace("\n", "\n    ")
             self._log_line(f"CRITICAL internal error #{count} in {where}: {tb}")
+
+    def _answer(self, t_us: int, u: tuple[float, ...]) -> None:
+        mode = ACTUATOR_ARMED_FLAG if self.armed else 0
+        controls = [u[0], u[1], u[2], u[3]] + ZERO16[4:]
+        flags = ACTUATOR_LOCKSTEP_FLAG | (ACTUATOR_HOLD_FLAG if self.holding else 0)
+        act = self.hil.mav.hil_actuator_controls_encode(t_us, controls, mode, flags)
+        self.last_actuator_raw = self.hil.send(act)
+
+    def waiting_on_ground(self) -> bool:
+        """The vehicle waits on the ground for its ground station: disarmed, or armed with nothing
+        to fly (design §5.2). Never in --paper mode (armed from t = 0) nor in the air."""
+        if self.paper_ref is not None or self.flying or self.state is None:
+            return False
+        st = self.sup.status
+        return (st.landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND
+                and (not st.armed or self.sup.navigator.mode == NavMode.IDLE))
+
+    def answer_held(self) -> None:
+        """Answer the held frame again: hold on, or (armed and started) release it with the idle
+        command, so the sim steps and the next frame flies. The released state only depends on
+        the held frame and the ground commands taken, never on when they came."""
+        self.holding = self.waiting_on_ground()
+        self._answer(self.last_step_t_us, (0.0, 0.0, 0.0, 0.0))
 
     def start_flight(self, state: VehicleState) -> None:
         self.controller.reset(state)
@@ -355,7 +412,14 @@ class Autopilot:
     def service_ground(self, now: float) -> None:
         sup = self.sup
         ground = self.ground
-        while True:
+        hil = self.hil
+        budget_end = time.monotonic() + GROUND_BUDGET_S
+        for _ in range(GROUND_BUDGET):
+            # the HIL link first: a lockstep answer must not wait behind a flood on the ground port
+            while (h := hil.recv(0.0)) is not None:
+                self.on_hil_datagram(h[0], h[2])
+            if time.monotonic() > budget_end:
+                break  # a flood: the rest waits in the socket (or the kernel drops it), we sleep
             r = ground.recv(0.0)
             if r is None:
                 break
@@ -395,7 +459,8 @@ class Autopilot:
         if now - self._last_sim_hb >= (1.0 if self.hil_alive else 0.5):
             self._last_sim_hb = now
             hb = self.hil.mav.heartbeat_encode(mavlink2.MAV_TYPE_COAXIAL, mavlink2.MAV_AUTOPILOT_GENERIC,
-                                               mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0, 0,
+                                               mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0,
+                                               self.session_id,
                                                mavlink2.MAV_STATE_ACTIVE)
             self.hil.send(hb)
         alive = self.sup.hil_link_alive(now, self.hil.stats.last_rx_wall_s)
@@ -460,7 +525,6 @@ class Autopilot:
         print(f"[autopilot {self.cfg.instance}] sysid {self.sysid}; HIL -> {sim_host}:{sim_port} from UDP port "
               f"{self.hil.local_addr[1]}; ground link on {g_host}:{g_port}", file=self.log, flush=True)
         hil = self.hil
-        sim_addr = (socket.gethostbyname(sim_host), sim_port)
         if self.bridge is not None and self.cfg.wait_logger_s > 0:
             if self.bridge.wait_for_token("logger", self.cfg.wait_logger_s):
                 self._log_line("logger linked")
@@ -470,20 +534,13 @@ class Autopilot:
             while not self.stop:
                 r = hil.recv(GROUND_PERIOD_S, HIL_SPIN_S if self.hil_alive else 0.0)
                 if r is not None:
-                    msgs, _raws, addr = r
-                    # only our simulator may drive the HIL link: its address, our system, its component
-                    from_sim = addr == sim_addr
-                    for msg in msgs:
-                        if (from_sim and msg.get_srcSystem() == self.sysid
-                                and msg.get_srcComponent() == SIM_COMPONENT_ID):
-                            hil.stats.note_seq(msg)
-                            self.on_hil(msg)
-                        else:
-                            hil.stats.rx_foreign += 1
+                    self.on_hil_datagram(r[0], r[2])
                 now = time.monotonic()
                 if now >= self._next_ground:
                     self._next_ground = now + GROUND_PERIOD_S
                     self.service_ground(now)
+                    if self.holding and not self.waiting_on_ground():
+                        self.answer_held()  # released by a ground command: no need to wait for a resend
                 if self.paper_done and self.cfg.exit_when_done:
                     break
         finally:

@@ -7,6 +7,8 @@ follows it with a progress bar (lockstep by default; ``--realtime`` flies at wal
 can watch), waits for landing and disarm, stops every process it started (also on Ctrl-C or a
 failure), reads the flight log back and prints the summary (design §7; ``--json``: one object).
 ``--paper h3|h5`` flies the paper's exact reference instead of a mission (no upload).
+``--inprocess`` flies the mission in this process (gcs_tools.research.mission_cosim): no
+processes, no log, the same IAE as the lockstep flight to the last bit.
 """
 
 from __future__ import annotations
@@ -45,6 +47,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--logs", type=Path, default=Path("logs"), help="directory for flight logs")
     parser.add_argument("--timeout", type=float, default=600.0, help="give up after this many wall seconds")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--inprocess", action="store_true",
+                        help="fly the mission in one process (the same sim and autopilot code, no UDP, "
+                             "no logger): the same IAE as the lockstep two-process flight, bit for bit")
 
 
 def check_args(args: argparse.Namespace) -> str | None:
@@ -170,6 +175,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"marscoax demo: error: {problem}", file=sys.stderr)
         return 2
     signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
+    if args.inprocess:
+        return _run_inprocess(args)
 
     started = time.monotonic()
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
@@ -272,3 +279,43 @@ def run(args: argparse.Namespace) -> int:
     else:
         print_summary("marscoax demo summary", summary)
     return 0 if summary["completed"] else 1
+
+
+def _run_inprocess(args: argparse.Namespace) -> int:
+    from gcs_tools.client.mission_plan import planned_touchdown_enu
+    from gcs_tools.client.plan_files import load_mission_file
+    from gcs_tools.commands.missions import resolve_mission
+    from gcs_tools.research.mission_cosim import fly_mission_inprocess
+
+    if args.paper or args.realtime:
+        print("marscoax demo: --inprocess flies missions in lockstep (for --paper use marscoax reproduce)",
+              file=sys.stderr)
+        return 2
+    started = time.monotonic()
+    try:
+        home, items = load_mission_file(resolve_mission(args.mission or DEMO_MISSION))
+        res = fly_mission_inprocess(items, instance=args.instance, preset=args.preset)
+    except (GcsError, OSError, RuntimeError) as exc:
+        print(f"marscoax demo: {exc}", file=sys.stderr)
+        return 1
+    ap = res.summary
+    planned = planned_touchdown_enu(items, home)
+    final = ap.get("final_pos_enu_m")
+    summary = {
+        "landed": bool(res.touchdowns and not ap.get("armed", True)), "reason": "landed and disarmed"
+        if res.touchdowns else "no touchdown", "mode": "mission-inprocess",
+        "iae_m_s": ap["iae_m_s"], "iae_x_m_s": ap["iae_x_m_s"], "iae_y_m_s": ap["iae_y_m_s"],
+        "iae_z_m_s": ap["iae_z_m_s"], "log_iae_m_s": None, "max_tilt_deg": ap["max_tilt_deg"],
+        "sim_s": res.sim_s, "flight_s": ap["flight_steps"] / 250.0, "wall_s": time.monotonic() - started,
+        "loop_wall_s": None, "rtf": None,
+        "touchdown_error_m": math.hypot(final[0] - planned[0], final[1] - planned[1])
+        if planned is not None and final else None,
+        "final_pos_enu_m": final, "log": None, "log_messages": None, "process_logs": None,
+    }
+    summary["completed"] = summary["landed"]
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"marscoax demo --inprocess: {summary['reason']}; IAE {summary['iae_m_s']:.6f} m*s, "
+              f"max tilt {summary['max_tilt_deg']:.1f} deg, sim {summary['sim_s']:.1f} s")
+    return 0 if summary["landed"] else 1

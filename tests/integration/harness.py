@@ -10,11 +10,11 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
-from marscoax_base.wire import MAX_INSTANCE, api_port, ground_port, hil_port, zenoh_port
+from marscoax_base.wire import MAX_INSTANCE, api_port, autopilot_hil_port, ground_port, hil_port, zenoh_port
 
 PY = sys.executable
 
@@ -31,12 +31,14 @@ def _port_free(port: int, kind: socket.SocketKind) -> bool:
 
 
 def free_instances(n: int = 1) -> list[int]:
-    """``n`` instance numbers in 10..MAX_INSTANCE whose HIL, ground, API and Zenoh ports are all free."""
+    """``n`` instance numbers in 10..MAX_INSTANCE whose HIL (sim and autopilot), ground, API and
+    Zenoh ports are all free."""
     candidates = list(range(10, MAX_INSTANCE + 1))
     random.shuffle(candidates)
     out: list[int] = []
     for i in candidates:
-        if (all(_port_free(p, socket.SOCK_DGRAM) for p in (hil_port(i), ground_port(i), api_port(i)))
+        udp = (hil_port(i), autopilot_hil_port(i), ground_port(i), api_port(i))
+        if (all(_port_free(p, socket.SOCK_DGRAM) for p in udp)
                 and _port_free(zenoh_port(i), socket.SOCK_STREAM)):
             out.append(i)
             if len(out) == n:
@@ -119,6 +121,16 @@ def wait_line(procs: Procs, name: str, text: str, timeout_s: float) -> float:
             return time.monotonic() - t0
         time.sleep(0.01)
     raise AssertionError(f"{name}: {text!r} not logged within {timeout_s}s")
+
+
+def wait_until(cond: Callable[[], object], timeout_s: float, what: str) -> None:
+    """Poll ``cond`` until it is true (AssertionError naming ``what`` after ``timeout_s``)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if cond():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
 
 
 def wait_exit(p: subprocess.Popen[bytes], timeout_s: float) -> int:
