@@ -10,18 +10,74 @@ quoting the vehicle's STATUSTEXT when it sent one.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from autopilot.guidance.mission import E7, GLOBAL_FRAMES, LOCAL_SCALE, MissionResult, command_has_position
+from autopilot.guidance.mission import (
+    E7,
+    GLOBAL_FRAMES,
+    LOCAL_SCALE,
+    MissionLimits,
+    MissionResult,
+    command_has_position,
+    validate_item,
+)
 from autopilot.records import MissionItem
 from gcs_tools.client.connection import GcsError
+from marscoax_base.geo import GeoPoint
 
 MISSION = 0
 MAV_MISSION_ACCEPTED = 0
 STATUSTEXT_LEN = 50
+FLT_MAX = 3.4028234663852886e38
+MAX_WIRE_ITEMS = 0xFFFF  # MISSION_COUNT.count is a uint16
+_U8, _U16, _I32 = (0, 0xFF), (0, 0xFFFF), (-(2**31), 2**31 - 1)
+# What the vehicle's own validator checks, without its limits (the vehicle applies MIS_MAX_*).
+UNLIMITED = MissionLimits(max_alt_m=math.inf, max_distance_m=math.inf, max_speed_mps=math.inf,
+                          max_loiter_radius_m=math.inf, max_loiter_turns=math.inf, max_items=MAX_WIRE_ITEMS)
+
+
+def _wire_problem(item: MissionItem) -> str | None:
+    """Why ``item`` cannot be packed into MISSION_ITEM_INT (pymavlink would raise mid-upload)."""
+    ints = {"seq": (item.seq, _U16), "frame": (item.frame, _U8), "command": (item.command, _U16),
+            "current": (item.current, _U8), "autocontinue": (item.autocontinue, _U8),
+            "mission_type": (item.mission_type, _U8), "x": (item.x, _I32), "y": (item.y, _I32)}
+    for name, (v, (lo, hi)) in ints.items():
+        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+            return f"{name} {v!r} outside the wire range {lo}..{hi}"
+    floats = {"param1": item.param1, "param2": item.param2, "param3": item.param3, "param4": item.param4,
+              "z": item.z}
+    for name, v in floats.items():
+        if not isinstance(v, int | float) or (math.isfinite(v) and abs(v) > FLT_MAX):
+            return f"{name} {v!r} is not a float32"
+    return None
+
+
+def check_upload(items: Sequence[MissionItem], home: GeoPoint | None = None) -> str | None:
+    """The first reason ``items`` must not be uploaded, or None (nothing is sent before this).
+
+    Always: at most 65535 items, seq 0..n-1, every field within its MISSION_ITEM_INT wire type.
+    With ``home`` (the planned home the file gives): also the vehicle's own item validator
+    (supported command and frame, parameters, latitude/longitude) without its range limits,
+    which only the vehicle knows (MIS_MAX_*)."""
+    if len(items) > MAX_WIRE_ITEMS:
+        return f"{len(items)} items: MAVLink missions hold at most {MAX_WIRE_ITEMS}"
+    for i, it in enumerate(items):
+        if not isinstance(it, MissionItem):
+            return f"item {i} is not a mission item"
+        if it.seq != i:
+            return f"item at index {i} has seq {it.seq}: renumber before upload"
+        why = _wire_problem(it)
+        if why is not None:
+            return f"item {i}: {why}"
+        if home is not None:
+            res = validate_item(it, UNLIMITED, home)
+            if not res.ok:
+                return f"{res.reason} ({result_name(res.result)})"
+    return None
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,6 +104,7 @@ class MissionClient:
         self.tc = target_component
         self.timing = timing or ClientTiming()
         self.status_texts: list[str] = []
+        self._upload_open = False  # MISSION_COUNT sent, no MISSION_ACK yet
         self._chunks: dict[int, dict[int, str]] = {}
 
     # ------------------------------------------------------------- helpers
@@ -106,17 +163,36 @@ class MissionClient:
                               item.autocontinue, *p, x, y, item.z, MISSION)
 
     # ---------------------------------------------------------- operations
-    def upload(self, items: Sequence[MissionItem]) -> None:
-        """Upload ``items`` (seq must be 0..n-1); returns when the vehicle accepts."""
+    def upload(self, items: Sequence[MissionItem], home: GeoPoint | None = None) -> None:
+        """Upload ``items`` (seq must be 0..n-1); returns when the vehicle accepts.
+
+        :func:`check_upload` runs first (with ``home``, the vehicle's validator too), so a bad
+        item is refused before anything is sent. If the upload fails after MISSION_COUNT (an
+        error, Ctrl-C), the vehicle gets MISSION_ACK(OPERATION_CANCELLED): it is free for other
+        ground stations at once instead of after its own timeout."""
         items = list(items)
-        for i, it in enumerate(items):
-            if it.seq != i:
-                raise GcsError(f"item at index {i} has seq {it.seq}: renumber before upload")
+        problem = check_upload(items, home)
+        if problem is not None:
+            raise GcsError(f"mission refused before upload: {problem}")
+        self._upload_open = False
+        try:
+            self._upload(items)
+        finally:
+            if self._upload_open:  # the vehicle still waits for us
+                self._upload_open = False
+                try:
+                    self.conn.mav.mission_ack_send(self.ts, self.tc, int(MissionResult.OPERATION_CANCELLED),
+                                                   MISSION)
+                except Exception:  # noqa: S110 - the link itself failed; the vehicle times out
+                    pass
+
+    def _upload(self, items: list[MissionItem]) -> None:
         t = self.timing
         self.status_texts.clear()
         retries = 0
         last_sent: int | None = None
         legacy = False
+        self._upload_open = True
         self.conn.mav.mission_count_send(self.ts, self.tc, len(items), MISSION)
         deadline = time.monotonic() + t.ack_timeout_s
         while True:
@@ -132,6 +208,7 @@ class MissionClient:
                 deadline = time.monotonic() + t.ack_timeout_s
                 continue
             if msg.get_type() == "MISSION_ACK":
+                self._upload_open = False  # the vehicle has closed the transaction
                 if msg.type != MAV_MISSION_ACCEPTED:
                     raise self._rejected("mission upload", msg.type)
                 if len(items) == 0 or last_sent == len(items) - 1:

@@ -33,6 +33,7 @@ from marscoax_base.geo import JEZERO_HOME, GeoPoint
 
 WPL_HEADER = "QGC WPL 110"
 MAV_TYPE_COAXIAL = 3
+MAX_FILE_BYTES = 16 * 2**20  # a 65535-item plan is ~20 MB of indented JSON; ours are < 20 KB
 
 
 class PlanFileError(GcsError):
@@ -109,17 +110,30 @@ def plan_to_dict(home: GeoPoint, items: Sequence[MissionItem], cruise_speed_mps:
             "rallyPoints": {"version": 2, "points": []}}
 
 
+def _home(lat: float, lon: float, alt: float) -> GeoPoint:
+    if not (abs(lat) <= 90.0 and abs(lon) <= 180.0 and math.isfinite(alt)):
+        raise PlanFileError(f"planned home ({lat!r}, {lon!r}, {alt!r}) is not a position")
+    return GeoPoint(lat, lon, alt)
+
+
 def plan_from_dict(doc: dict[str, Any]) -> tuple[GeoPoint, list[MissionItem]]:
-    """Parse a QGC plan document (SimpleItems only)."""
+    """Parse a QGC plan document (SimpleItems only); anything else raises PlanFileError."""
     try:
-        if doc.get("fileType") != "Plan":
-            raise PlanFileError(f"not a QGC plan (fileType={doc.get('fileType')!r})")
+        if not isinstance(doc, dict) or doc.get("fileType") != "Plan":
+            kind = doc.get("fileType") if isinstance(doc, dict) else type(doc).__name__
+            raise PlanFileError(f"not a QGC plan (fileType={kind!r})")
         mission = doc["mission"]
         lat, lon, alt = (float(v) for v in mission["plannedHomePosition"][:3])
         items = []
+        if not isinstance(mission["items"], list):
+            raise PlanFileError("mission.items is not a list")
         for seq, raw in enumerate(mission["items"]):
+            if not isinstance(raw, dict):
+                raise PlanFileError(f"item {seq}: not an object")
             if raw.get("type") != "SimpleItem":
                 raise PlanFileError(f"item {seq}: type {raw.get('type')!r} unsupported (SimpleItem only)")
+            if not isinstance(raw["params"], list):
+                raise PlanFileError(f"item {seq}: params is not a list")
             params = [_num(v) for v in raw["params"]]
             if len(params) != 7:
                 raise PlanFileError(f"item {seq}: {len(params)} params, 7 expected")
@@ -128,11 +142,11 @@ def plan_from_dict(doc: dict[str, Any]) -> tuple[GeoPoint, list[MissionItem]]:
             items.append(MissionItem(seq=seq, frame=frame, command=command, param1=params[0],
                                      param2=params[1], param3=params[2], param4=params[3], x=x, y=y,
                                      z=params[6], autocontinue=int(bool(raw.get("autoContinue", True)))))
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, OverflowError, AttributeError) as exc:
         if isinstance(exc, PlanFileError):
             raise
-        raise PlanFileError(f"malformed plan: {exc!r}") from exc
-    return GeoPoint(lat, lon, alt), items
+        raise PlanFileError(f"malformed plan: {exc!r}"[:200]) from None
+    return _home(lat, lon, alt), items
 
 
 def save_plan(path: str | Path, home: GeoPoint, items: Sequence[MissionItem], **speeds: float) -> None:
@@ -140,12 +154,31 @@ def save_plan(path: str | Path, home: GeoPoint, items: Sequence[MissionItem], **
     Path(path).write_text(text + "\n")
 
 
-def load_plan(path: str | Path) -> tuple[GeoPoint, list[MissionItem]]:
+def _read_text(path: str | Path) -> str:
+    """The file as text: at most MAX_FILE_BYTES, UTF-8 (a binary file is refused, not raised)."""
     try:
-        doc = json.loads(Path(path).read_text())
-    except json.JSONDecodeError as exc:
-        raise PlanFileError(f"{path}: not JSON ({exc})") from exc
+        with open(path, "rb") as f:
+            data = f.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise PlanFileError(f"{path}: {exc.strerror or exc}") from None
+    if len(data) > MAX_FILE_BYTES:
+        raise PlanFileError(f"{path}: larger than {MAX_FILE_BYTES} bytes, not a mission file")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise PlanFileError(f"{path}: not a text file (byte {exc.start} is not UTF-8)") from None
+
+
+def _plan_text(path: str | Path, text: str) -> tuple[GeoPoint, list[MissionItem]]:
+    try:
+        doc = json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as exc:
+        raise PlanFileError(f"{path}: not JSON ({str(exc)[:120]})") from None
     return plan_from_dict(doc)
+
+
+def load_plan(path: str | Path) -> tuple[GeoPoint, list[MissionItem]]:
+    return _plan_text(path, _read_text(path))
 
 
 # -------------------------------------------------------------- .waypoints
@@ -203,7 +236,7 @@ def waypoints_from_text(text: str, default_home: GeoPoint = JEZERO_HOME) -> tupl
         if index != n:
             raise PlanFileError(f"line {n + 1}: index {index}, expected {n}")
         if n == 0 and command == Cmd.NAV_WAYPOINT and frame == Frame.GLOBAL:
-            home = GeoPoint(p[4], p[5], p[6])
+            home = _home(p[4], p[5], p[6])
             continue
         x, y = _xy_from_file(frame, command, p[4], p[5])
         items.append(MissionItem(seq=len(items), frame=frame, command=command, param1=p[0],
@@ -217,19 +250,22 @@ def save_waypoints(path: str | Path, home: GeoPoint, items: Sequence[MissionItem
 
 
 def load_waypoints(path: str | Path) -> tuple[GeoPoint, list[MissionItem]]:
-    return waypoints_from_text(Path(path).read_text())
+    return waypoints_from_text(_read_text(path))
 
 
 # ----------------------------------------------------------------- either
 def load_mission_file(path: str | Path) -> tuple[GeoPoint, list[MissionItem]]:
-    """Load a ``.plan`` or a ``.waypoints``/``.txt`` (WPL) file, by content."""
-    text = Path(path).read_text()
-    if text.lstrip().startswith("{"):
-        try:
-            return plan_from_dict(json.loads(text))
-        except json.JSONDecodeError as exc:
-            raise PlanFileError(f"{path}: not JSON ({exc})") from exc
-    return waypoints_from_text(text)
+    """Load a ``.plan`` or a ``.waypoints``/``.txt`` (WPL) file, by content, and check it for
+    upload (``mission_client.check_upload`` against the file's planned home): every problem is
+    a PlanFileError naming it, found before anything is sent."""
+    from gcs_tools.client.mission_client import check_upload
+
+    text = _read_text(path)
+    home, items = _plan_text(path, text) if text.lstrip().startswith("{") else waypoints_from_text(text)
+    problem = check_upload(items, home)
+    if problem is not None:
+        raise PlanFileError(f"{path}: {problem}")
+    return home, items
 
 
 def save_mission_file(path: str | Path, home: GeoPoint, items: Sequence[MissionItem]) -> None:

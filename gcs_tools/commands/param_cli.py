@@ -19,6 +19,25 @@ from gcs_tools.client.connection import GcsError, add_connection_args, connect, 
 
 REAL32 = 9
 INT_TYPES = {1: ("<B", 1), 2: ("<b", 1), 3: ("<H", 2), 4: ("<h", 2), 5: ("<I", 4), 6: ("<i", 4)}
+INT_RANGES = {1: (0, 2**8 - 1), 2: (-(2**7), 2**7 - 1), 3: (0, 2**16 - 1), 4: (-(2**15), 2**15 - 1),
+              5: (0, 2**32 - 1), 6: (-(2**31), 2**31 - 1)}
+FLT_MAX = 3.4028234663852886e38
+
+
+def value_problem(value: float, ptype: int | None = None) -> str | None:
+    """Why ``value`` cannot travel as a parameter of MAV_PARAM_TYPE ``ptype`` (None: as a float
+    of any type), checked before anything is sent; None when it can."""
+    if not math.isfinite(value):
+        return f"{value} is not a finite number"
+    if abs(value) > FLT_MAX:
+        return f"{value:g} is outside the float32 range of PARAM_SET (|v| <= {FLT_MAX:.7g})"
+    if ptype in INT_TYPES:
+        lo, hi = INT_RANGES[ptype]
+        if value != int(value):
+            return f"an integer parameter; {value:g} is not an integer"
+        if not lo <= value <= hi:
+            return f"an integer parameter of range {lo}..{hi}; {value:g} is outside it"
+    return None
 
 
 def decode_value(raw: float, ptype: int) -> float | int:
@@ -76,8 +95,9 @@ def set_param(conn: Any, name: str, value: float, timeout_s: float = 1.0, retrie
     """Set ``name`` to ``value``; returns the value the vehicle now holds (GcsError if refused)."""
     current = read_param(conn, name, timeout_s, retries)
     ptype = int(current.param_type)
-    if ptype in INT_TYPES and value != int(value):
-        raise GcsError(f"parameter {name} is an integer; {value:g} is not")
+    problem = value_problem(value, ptype)
+    if problem is not None:
+        raise GcsError(f"parameter {name}: {problem}; nothing sent")
     texts: list[str] = []
     for _ in range(retries):
         conn.mav.param_set_send(conn.target_system, conn.target_component, name.encode(),
@@ -143,8 +163,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     url = url_from_args(args)
     try:
-        if args.param_action == "set" and not math.isfinite(args.value):
-            raise GcsError(f"{args.value} is not a finite number")
+        if args.param_action == "set" and (problem := value_problem(args.value)) is not None:
+            raise GcsError(f"{args.name.upper()}: {problem}; nothing sent")
         conn = connect(url, args.timeout)
         try:
             if args.param_action == "get":

@@ -3,18 +3,48 @@
 Used by ``marscoax demo``. Every child writes its output to a log file next to the flight
 log, so a crashed process leaves something readable; ``stop()`` always runs (also on
 Ctrl-C or an exception) and escalates SIGTERM to SIGKILL after a grace period.
+
+Children never outlive this process (design §8): each is started with
+:func:`parent_death_guard`, so even a SIGKILL of the parent (a CI timeout, the OOM killer),
+which runs none of our clean-up, makes the kernel send the child SIGTERM (its clean stop: the
+logger closes its file, the autopilot writes its summary).
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
+
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def parent_death_guard(sig: int = signal.SIGTERM) -> Callable[[], None] | None:
+    """A ``preexec_fn`` for ``subprocess.Popen`` that makes the child get ``sig`` when this
+    process dies, by any signal (Linux ``prctl(PR_SET_PDEATHSIG)``; None elsewhere).
+
+    The kernel ties the signal to the thread that forks: call ``Popen`` from a thread that
+    lives as long as the children (the main thread). A parent that died between fork and
+    prctl is caught by the ``getppid`` check. libc is loaded here, before the fork, so the
+    child runs no import."""
+    if not sys.platform.startswith("linux"):
+        return None
+    parent = os.getpid()
+    prctl = ctypes.CDLL(None, use_errno=True).prctl
+
+    def guard() -> None:
+        prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+        if os.getppid() != parent:
+            os._exit(1)
+
+    return guard
 
 
 class StackError(RuntimeError):
@@ -47,7 +77,8 @@ class Stack:
         log_path = self.run_dir / f"{name}.log"
         with open(log_path, "wb") as fh:
             proc = subprocess.Popen([sys.executable, "-m", module, *args], stdout=fh, stderr=subprocess.STDOUT,
-                                    env=dict(os.environ, PYTHONUNBUFFERED="1"), start_new_session=True)
+                                    env=dict(os.environ, PYTHONUNBUFFERED="1"), start_new_session=True,
+                                    preexec_fn=parent_death_guard())
         child = Child(name, proc, log_path)
         self.children.append(child)
         return child

@@ -182,6 +182,8 @@ class FlightLogWriter:
 
     def _write(self, cid: int, topic: str, t_us: int, data: bytes) -> None:
         t_ns = max(0, int(t_us)) * 1000
+        if t_ns >= 2**64:  # MCAP times are u64 ns: refuse before the writer packs it
+            raise ValueError(f"t_us {t_us} beyond the MCAP time range")
         self._w.add_message(cid, log_time=t_ns, data=data, publish_time=t_ns)
         self.counts[topic] = self.counts.get(topic, 0) + 1
         self.tick()
@@ -304,92 +306,147 @@ class FlightLogWriter:
 
 @dataclass(frozen=True)
 class RecoverReport:
+    """What ``recover`` kept and what it dropped (``intact``: a footer and nothing dropped)."""
+
     messages: int
     channels: int
     schemas: int
     metadata: int
+    attachments: int
     chunks: int
     bytes_read: int
-    bytes_dropped: int
     end_time_ns: int
     had_footer: bool
+    bytes_dropped: int = 0              # the incomplete (or unreadable) tail
+    chunks_dropped: int = 0             # corrupt / oversized / CRC-failing chunks
+    records_dropped: int = 0            # malformed top-level records
+    messages_dropped: int = 0           # messages whose channel was never declared
+    drop_reasons: tuple[str, ...] = ()  # the first few reasons, one line each
 
-
-def _complete_prefix(data: bytes) -> tuple[int, bool]:
-    """Offset after the last complete MCAP record (records are opcode u8 + length u64)."""
-    import struct
-
-    off, n = 8, len(data)
-    while off + 9 <= n:
-        opcode, length = struct.unpack_from("<BQ", data, off)
-        end = off + 9 + length
-        if end > n:
-            break
-        off = end
-        if opcode == 0x02:  # footer
-            return off, True
-    return off, False
+    @property
+    def intact(self) -> bool:
+        return (self.had_footer and not self.bytes_dropped and not self.chunks_dropped
+                and not self.records_dropped and not self.messages_dropped)
 
 
 def recover(src_path: str, dst_path: str) -> RecoverReport:
-    """Rebuild ``src_path`` (possibly truncated by a kill) into an indexed ``dst_path``.
+    """Rebuild ``src_path`` (possibly truncated by a kill, or damaged) into an indexed ``dst_path``.
 
-    Keeps every complete record in order (schemas, channels, messages, metadata, attachments);
-    the incomplete tail is dropped. Works on intact files too (a plain re-index).
+    Streams one record at a time through ``gcs_tools.flightlog.log_check`` (bounded memory:
+    a record and a decompressed chunk are capped), keeping every complete, well-formed record
+    in order (schemas, channels, messages, metadata, attachments). Dropped and counted: a
+    corrupt chunk (whole), a malformed record, a message on an undeclared channel, and the
+    tail from the first incomplete or oversized record on (records cannot be re-synchronised
+    after a bad length). The summary section is regenerated, not copied. Raises
+    ``LogFileError`` when the file is not an MCAP log (empty, bad magic) or nothing in it is
+    recoverable (then no output is left behind).
     """
-    from io import BytesIO
+    import os
 
     from mcap.records import Attachment, Channel, Chunk, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader, breakup_chunk
 
-    with open(src_path, "rb") as f:
-        data = f.read()
-    end, had_footer = _complete_prefix(data)
-    reader = StreamReader(BytesIO(data[8:end]), emit_chunks=True, skip_magic=True)
+    from gcs_tools.flightlog.log_check import (
+        OP_CHUNK,
+        OP_DATA_END,
+        OP_FOOTER,
+        LogFileError,
+        Truncated,
+        chunk_records,
+        file_size,
+        parse_record,
+        read_magic,
+        walk_records,
+    )
+
     schema_map: dict[int, int] = {}
     chan_map: dict[int, int] = {}
-    counts = {"messages": 0, "metadata": 0, "chunks": 0}
+    n = {"messages": 0, "metadata": 0, "attachments": 0, "chunks": 0, "chunks_dropped": 0,
+         "records_dropped": 0, "messages_dropped": 0}
+    reasons: list[str] = []
     end_ns = 0
-    with open(dst_path, "wb") as out:
-        w = Writer(out)
-        w.start(profile="", library="marscoax-recover")
+    had_footer = False
+    in_summary = False
 
-        def handle(rec: Any) -> None:
-            nonlocal end_ns
-            if isinstance(rec, Schema):
-                if rec.id not in schema_map:
-                    schema_map[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
-            elif isinstance(rec, Channel):
-                if rec.id not in chan_map:
-                    chan_map[rec.id] = w.register_channel(
-                        rec.topic, rec.message_encoding, schema_map.get(rec.schema_id, 0), dict(rec.metadata))
-            elif isinstance(rec, Message):
-                if rec.channel_id in chan_map:
+    def drop(kind: str, why: str) -> None:
+        n[kind] += 1
+        if len(reasons) < 5:
+            reasons.append(why)
+
+    with open(src_path, "rb") as src:
+        size = file_size(src)
+        read_magic(src)
+        with open(dst_path, "wb") as out:
+            w = Writer(out)
+            w.start(profile="", library="marscoax-recover")
+
+            def handle(rec: Any) -> None:
+                nonlocal end_ns
+                if isinstance(rec, Schema):
+                    if rec.id not in schema_map:
+                        schema_map[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
+                elif isinstance(rec, Channel):
+                    if rec.id not in chan_map:
+                        chan_map[rec.id] = w.register_channel(
+                            rec.topic, rec.message_encoding, schema_map.get(rec.schema_id, 0),
+                            dict(rec.metadata))
+                elif in_summary:
+                    return  # indexes and statistics: regenerated by the writer
+                elif isinstance(rec, Message):
+                    if rec.channel_id not in chan_map:
+                        drop("messages_dropped", f"message on undeclared channel {rec.channel_id}")
+                        return
                     w.add_message(chan_map[rec.channel_id], rec.log_time, rec.data, rec.publish_time,
                                   rec.sequence)
-                    counts["messages"] += 1
+                    n["messages"] += 1
                     end_ns = max(end_ns, rec.log_time)
-            elif isinstance(rec, Metadata):
-                w.add_metadata(rec.name, dict(rec.metadata))
-                counts["metadata"] += 1
-            elif isinstance(rec, Attachment):
-                w.add_attachment(rec.create_time, rec.log_time, rec.name, rec.media_type, rec.data)
+                elif isinstance(rec, Metadata):
+                    w.add_metadata(rec.name, dict(rec.metadata))
+                    n["metadata"] += 1
+                elif isinstance(rec, Attachment):
+                    w.add_attachment(rec.create_time, rec.log_time, rec.name, rec.media_type, rec.data)
+                    n["attachments"] += 1
 
-        try:
-            for rec in reader.records:
-                if isinstance(rec, Chunk):
-                    try:
-                        inner = breakup_chunk(rec, validate_crc=True)
-                    except Exception:  # a corrupt chunk: skip it, keep the rest
+            end = size
+            try:
+                for raw in walk_records(src, size):
+                    if raw.opcode == OP_FOOTER:
+                        had_footer = True
+                        break
+                    if raw.opcode == OP_DATA_END:
+                        in_summary = True
                         continue
-                    counts["chunks"] += 1
+                    try:
+                        rec = parse_record(raw.opcode, raw.body)
+                        if raw.opcode != OP_CHUNK:
+                            handle(rec)
+                            continue
+                        if in_summary:
+                            continue
+                        inner = [parse_record(op, body) for op, body in chunk_records(rec)]
+                    except LogFileError as exc:
+                        drop("chunks_dropped" if raw.opcode == OP_CHUNK else "records_dropped",
+                             f"offset {raw.offset}: {exc}")
+                        continue
+                    assert isinstance(rec, Chunk)
+                    n["chunks"] += 1
                     for r in inner:
                         handle(r)
-                else:
-                    handle(rec)
-        except Exception:  # the complete prefix can still end inside the summary section
-            pass
-        w.finish()
-    return RecoverReport(messages=counts["messages"], channels=len(chan_map), schemas=len(schema_map),
-                         metadata=counts["metadata"], chunks=counts["chunks"], bytes_read=end,
-                         bytes_dropped=len(data) - end, end_time_ns=end_ns, had_footer=had_footer)
+            except Truncated as exc:
+                end = exc.offset
+            except LogFileError as exc:  # an oversized record: nothing after it can be trusted
+                end = src.tell()
+                reasons.append(str(exc))
+            else:
+                end = src.tell()
+            w.finish()
+    kept = n["messages"] + n["metadata"] + n["attachments"] + len(chan_map) + len(schema_map)
+    if kept == 0:
+        os.remove(dst_path)
+        why = "; ".join(reasons) or f"{size - end} bytes of incomplete records"
+        raise LogFileError(f"nothing recoverable ({why})")
+    return RecoverReport(messages=n["messages"], channels=len(chan_map), schemas=len(schema_map),
+                         metadata=n["metadata"], attachments=n["attachments"], chunks=n["chunks"],
+                         bytes_read=end, end_time_ns=end_ns, had_footer=had_footer,
+                         bytes_dropped=size - end if not had_footer else 0,
+                         chunks_dropped=n["chunks_dropped"], records_dropped=n["records_dropped"],
+                         messages_dropped=n["messages_dropped"], drop_reasons=tuple(reasons))

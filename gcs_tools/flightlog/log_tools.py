@@ -55,8 +55,27 @@ def configure_log(parser: argparse.ArgumentParser) -> None:
 
 
 def run_log(args: argparse.Namespace) -> int:
-    return {"summary": _run_summary, "plot": _run_plot, "replay": _run_replay,
-            "recover": _run_recover}[args.log_command](args)
+    """Run one action; a damaged or hostile file is refused with one line and exit code 1."""
+    from gcs_tools.flightlog.log_check import LogFileError
+
+    action = {"summary": _run_summary, "plot": _run_plot, "replay": _run_replay,
+              "recover": _run_recover}[args.log_command]
+    try:
+        return action(args)
+    except LogFileError as exc:
+        problem = str(exc)
+    except json.JSONDecodeError as exc:
+        problem = f"a message is not valid JSON ({exc.msg} at char {exc.pos})"
+    except KeyError as exc:
+        problem = f"a record lacks {exc} (not a marscoax flight log?)"
+    except (ValueError, TypeError, OverflowError) as exc:
+        problem = f"a record holds an unusable value ({type(exc).__name__}: {str(exc)[:120]})"
+    except OSError as exc:
+        problem = exc.strerror or str(exc)
+    except Exception as exc:  # the mcap library's own errors on a file check_log let through
+        problem = f"unreadable ({type(exc).__name__}: {str(exc)[:120]})"
+    print(f"marscoax log {args.log_command}: {args.log}: {problem}", file=sys.stderr)
+    return 1
 
 
 configure = configure_log
@@ -69,9 +88,14 @@ class LogNotIndexed(RuntimeError):
 
 
 def _open_reader(f: Any) -> Any:
+    """A seeking mcap reader over ``f``, after ``log_check.check_log`` (bounded; refuses a
+    damaged or hostile file with ``LogFileError``)."""
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
+    from gcs_tools.flightlog.log_check import check_log
+
+    check_log(f)
     reader = make_reader(f)
     try:
         summary = reader.get_summary()
@@ -163,7 +187,7 @@ def _run_summary(args: argparse.Namespace) -> int:
     except LogNotIndexed as exc:
         print(f"marscoax log summary: {args.log} is not indexed ({exc}); "
               f"run `marscoax log recover {args.log}` first", file=sys.stderr)
-        return 2
+        return 1
     if args.json:
         print(json.dumps(s, allow_nan=True))
         return 0
@@ -190,8 +214,8 @@ def _run_plot(args: argparse.Namespace) -> int:
 
     cols = controller_series(args.log)
     if not cols:
-        print("marscoax log plot: no /controller records in the log", file=sys.stderr)
-        return 2
+        print(f"marscoax log plot: {args.log}: no /controller records in the log", file=sys.stderr)
+        return 1
 
     def stack(names: tuple[str, ...]) -> Any:
         if not all(n in cols for n in names):
@@ -217,9 +241,18 @@ def _run_recover(args: argparse.Namespace) -> int:
 
     out = args.out or (args.log[:-5] if args.log.endswith(".mcap") else args.log) + ".recovered.mcap"
     rep = recover(args.log, out)
-    state = "intact" if rep.had_footer else f"truncated, {rep.bytes_dropped} bytes of incomplete tail dropped"
-    print(f"{out}: {rep.messages} messages on {rep.channels} channels, {rep.metadata} metadata, "
-          f"up to t = {rep.end_time_ns / 1e9:.3f} s ({state})")
+    print(f"{out}: kept {rep.messages} messages on {rep.channels} channels, {rep.schemas} schemas, "
+          f"{rep.metadata} metadata, {rep.attachments} attachments in {rep.chunks} chunks, "
+          f"up to t = {rep.end_time_ns / 1e9:.3f} s")
+    if rep.intact:
+        print("intact: nothing dropped")
+        return 0
+    dropped = [f"{rep.chunks_dropped} corrupt chunks", f"{rep.records_dropped} malformed records",
+               f"{rep.messages_dropped} messages on undeclared channels",
+               f"{rep.bytes_dropped} bytes of tail" + ("" if rep.had_footer else " (no footer)")]
+    print("dropped: " + ", ".join(dropped))
+    for why in rep.drop_reasons:
+        print(f"  {why}")
     return 0
 
 

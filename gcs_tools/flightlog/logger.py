@@ -12,9 +12,16 @@ Per vehicle (sysid = instance + 1) the logger
 * subscribes to ``marscoax/<sysid>/**`` through a ring of ``--queue`` samples inside Zenoh
   (bounded memory however far behind it falls; what the ring overwrites shows up as lost
   batches) and writes one MCAP file per autopilot process it follows,
-  ``<out>/marscoax-sys<sysid>-<UTC YYYYmmddTHHMMSSZ>.mcap``: a new file when the vehicle's batch
-  seq starts again (a new autopilot: sim time would otherwise run backwards inside one log),
-  not on re-arm; channels as in ``gcs_tools.flightlog.flight_log``;
+  ``<out>/marscoax-sys<sysid>-<UTC YYYYmmddTHHMMSSZ>.mcap``; channels as in
+  ``gcs_tools.flightlog.flight_log``. Rotation rule (not on re-arm): a new file when the frame
+  batches (``tap/mavlink``) start again - a batch whose seq went back to below
+  ``RESTART_SEQ_MAX``, what a new autopilot process sends (sim time would otherwise run
+  backwards inside one log) - and the current file is at least ``--min-file-s`` (wall) old.
+  Any other backwards seq, on any key, is counted (``seq_regressions``) and written to the
+  current file, so forged samples open at most one file per ``--min-file-s``;
+* counts and drops a sample it cannot use (``bad_samples``: telemetry that is not a JSON
+  object with a usable ``t_us``, a record or frame it cannot store), never raising out of
+  ``handle``: one hostile sample cannot stop the logger;
 * decodes every frame of ``tap/mavlink`` with pymavlink's socket-free codec and republishes it
   as JSON on ``marscoax/<sysid>/mavlink/<MSGNAME>`` (``--republish``: only the gcs link's, the
   default, all frames, or none), payload ``{"schema": "marscoax.mavlink/1", "t_us", "link", "dir", "msg": {...}}``;
@@ -32,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import sys
@@ -52,6 +60,10 @@ QUEUE_DEFAULT = 1000   # samples per vehicle (~8 s of a real-time vehicle's batc
 SERVICE_BUDGET = 8
 IDLE_SLEEP_S = 0.002   # nothing to read on any subscriber: sleep this long
 FRAMES_KEY = "tap/mavlink"  # key suffix of the frame batches, the ones acknowledged
+# A restarted ZenohBridge counts batch seqs from 0; a few may be lost before we see one.
+RESTART_SEQ_MAX = 16
+MIN_FILE_S_DEFAULT = 10.0  # a file is at least this old (wall) before a restart rotates it
+MAX_T_US = 2**63 // 1000 - 1  # MCAP times are u64 ns; later stamps are refused, not raised
 
 
 def log_path(out_dir: str, sysid: int, now: datetime | None = None) -> str:
@@ -80,10 +92,12 @@ class VehicleLogger:
 
     def __init__(self, sysid: int, writer: FlightLogWriter, republish: Any = None,
                  republish_links: tuple[str, ...] = ("hil", "gcs"),
-                 reopen: Callable[[], FlightLogWriter] | None = None) -> None:
+                 reopen: Callable[[], FlightLogWriter] | None = None,
+                 min_file_s: float = MIN_FILE_S_DEFAULT, clock: Callable[[], float] = time.monotonic) -> None:
         """``reopen`` (optional) gives a fresh writer: when the vehicle's publisher restarts (a
-        new autopilot process: its batch seq starts again), the current file is closed and the
-        new flight goes to a new one, so sim time never runs backwards inside a log."""
+        new autopilot process: its frame batch seq starts again) and the current file is at
+        least ``min_file_s`` old on ``clock``, the current file is closed and the new flight
+        goes to a new one (the rotation rule in the module docstring)."""
         from pymavlink.dialects.v20 import common as mavlink2
 
         self.sysid = sysid
@@ -95,6 +109,8 @@ class VehicleLogger:
         self._republish_links = republish_links
         self.acked_seq: int | None = None  # seq of the last frame batch written (see AckPublisher)
         self._reopen = reopen
+        self._min_file_s = min_file_s
+        self._clock = clock
         self.files = 1
         self._start_file_counts()
 
@@ -105,7 +121,10 @@ class VehicleLogger:
         self.publisher_restarts = 0
         self.bad_frames = 0
         self.bad_batches = 0
+        self.bad_samples = 0
+        self.seq_regressions = 0
         self.samples = 0
+        self._file_t0 = self._clock()
         self._params: dict[str, float] = {}
         self._mission: dict[str, str] = {}
 
@@ -132,8 +151,10 @@ class VehicleLogger:
                     self.writer.write_record(topic, t_us, fields, values)
             elif "/" not in suffix:
                 self._telemetry(suffix, payload)
-        except (BatchFormatError, ValueError, KeyError, TypeError):
+        except BatchFormatError:
             self.bad_batches += 1
+        except Exception:  # counted and dropped: no sample may stop the logger (design §8)
+            self.bad_samples += 1
 
     def _check_seq(self, key: str, seq: int) -> None:
         expected = self._next_seq.get(key)
@@ -141,11 +162,14 @@ class VehicleLogger:
             gap = (seq - expected) & 0xFFFFFFFF
             if gap < 0x80000000:  # a forward jump: batches lost in transit
                 self.lost_batches[key] = self.lost_batches.get(key, 0) + gap
-            else:  # seq went back: the publisher restarted (a new autopilot), nothing was lost
-                if self._reopen is not None:
+            elif key == FRAMES_KEY and seq < RESTART_SEQ_MAX:
+                # the publisher restarted (a new autopilot), nothing was lost
+                if self._reopen is not None and self._clock() - self._file_t0 >= self._min_file_s:
                     self._rotate()  # the new flight starts a new file
                 else:
                     self.publisher_restarts += 1
+            else:  # went back, not to a fresh start: reordered or forged
+                self.seq_regressions += 1
         self._next_seq[key] = (seq + 1) & 0xFFFFFFFF
 
     def _rotate(self) -> None:
@@ -177,10 +201,20 @@ class VehicleLogger:
 
     def _telemetry(self, topic: str, payload: bytes) -> None:
         body = json.loads(payload)
-        t_us = int(body.get("t_us", 0))
+        if not isinstance(body, dict):
+            raise ValueError("telemetry is not a JSON object")
+        t = body.get("t_us", 0)
+        if isinstance(t, bool) or not isinstance(t, int | float) or not 0 <= t <= MAX_T_US:
+            raise ValueError(f"t_us {t!r} unusable")
+        t_us = int(t)
+        path = body.get("poses_enu_m") if topic == "path" else None
+        if path is not None:
+            points = [tuple(float(v) for v in p) for p in path]
+            if not all(len(p) == 3 and all(math.isfinite(v) for v in p) for p in points):
+                raise ValueError("path points are not finite (x, y, z)")
         self.writer.write_telemetry(topic, t_us, payload)
-        if topic == "path" and "poses_enu_m" in body:
-            self.writer.write_planned_path(t_us, body["poses_enu_m"])
+        if path is not None:
+            self.writer.write_planned_path(t_us, points)
 
     def close(self, extra_status: dict[str, Any] | None = None) -> None:
         if self._params:
@@ -192,7 +226,8 @@ class VehicleLogger:
         self.writer.add_metadata("logger", {
             "samples": self.samples, "lost_batches": self.lost_batches,
             "publisher_restarts": self.publisher_restarts, "bad_frames": self.bad_frames,
-            "bad_batches": self.bad_batches, "messages_per_channel": self.writer.counts})
+            "bad_batches": self.bad_batches, "bad_samples": self.bad_samples,
+            "seq_regressions": self.seq_regressions, "messages_per_channel": self.writer.counts})
         self.writer.close()
 
 
@@ -218,6 +253,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--queue", type=int, default=QUEUE_DEFAULT,
                    help="samples buffered per vehicle inside Zenoh; when full the oldest are "
                         "overwritten and show up as lost batches (bounds memory)")
+    p.add_argument("--min-file-s", type=float, default=MIN_FILE_S_DEFAULT,
+                   help="a restarted autopilot starts a new file only once the current one is this "
+                        "old (wall s; bounds the files forged samples can open)")
     p.add_argument("--flush-period-s", type=float, default=0.5,
                    help="upper bound on data held in memory (a kill -9 loses at most this)")
     add_zenoh_args(p)
@@ -265,7 +303,8 @@ def main(argv: list[str] | None = None) -> int:
     for inst in dict.fromkeys(args.instance):
         sysid = inst + 1
         vehicles[sysid] = VehicleLogger(sysid, open_writer(inst), republish if links else None, links,
-                                        reopen=lambda inst=inst: open_writer(inst))
+                                        reopen=lambda inst=inst: open_writer(inst),
+                                        min_file_s=args.min_file_s)
         # A ring inside Zenoh, not a Python callback: zenoh-python hands callbacks to a thread of
         # its own, with no bound we set, and our old inbox behind it was a second queue. The ring
         # keeps memory bounded in one place; what it overwrites shows up as batch-seq gaps. (The soak's 2.4 GiB was
@@ -321,7 +360,8 @@ def main(argv: list[str] | None = None) -> int:
         session.close()
         for sysid, v in vehicles.items():
             print(f"marscoax-logger: sysid {sysid} closed ({sum(v.writer.counts.values())} messages, "
-                  f"lost batches {sum(v.lost_batches.values())}, files {v.files})", flush=True)
+                  f"lost batches {sum(v.lost_batches.values())}, bad samples {v.bad_samples}, "
+                  f"files {v.files})", flush=True)
     return 0
 
 

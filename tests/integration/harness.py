@@ -14,6 +14,8 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
+from gcs_tools.commands.stack import parent_death_guard
+
 PY = sys.executable
 
 
@@ -43,7 +45,8 @@ def free_instances(n: int = 1) -> list[int]:
 
 
 class Procs:
-    """Started processes with their logs in files; ``dump()`` prints them all."""
+    """Started processes with their logs in files; ``dump()`` prints them all. Each child gets
+    SIGTERM when the test process dies, even by SIGKILL (``parent_death_guard``)."""
 
     def __init__(self, workdir: Path) -> None:
         self.workdir = workdir
@@ -54,7 +57,7 @@ class Procs:
         fh = open(log, "wb")  # noqa: SIM115 - closed with the process
         full_env = dict(os.environ, PYTHONUNBUFFERED="1", **(env or {}))
         p = subprocess.Popen([PY, *args], stdout=fh, stderr=subprocess.STDOUT, env=full_env,
-                             cwd=self.workdir, start_new_session=True)
+                             cwd=self.workdir, start_new_session=True, preexec_fn=parent_death_guard())
         fh.close()
         self.procs.append((name, p, log))
         return p

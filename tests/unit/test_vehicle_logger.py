@@ -80,7 +80,7 @@ def test_a_new_autopilot_process_starts_a_new_log_file() -> None:
         return FlightLogWriter(bufs[-1], {})
 
     first = reopen()
-    v = VehicleLogger(1, first, None, (), reopen=reopen)
+    v = VehicleLogger(1, first, None, (), reopen=reopen, min_file_s=0.0)
     for seq in range(3):  # flight 1: batches 0..2
         v.handle("marscoax/1/tap/mavlink", encode_frame_batch(seq, _frames(1000 * seq)))
     v.handle("marscoax/1/tap/mavlink", encode_frame_batch(5, _frames(4000)))  # 3, 4 lost
