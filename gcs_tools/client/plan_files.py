@@ -29,6 +29,7 @@ from typing import Any
 from autopilot.guidance.mission import E7, GLOBAL_FRAMES, LOCAL_SCALE, Cmd, Frame, command_has_position, is_home_line
 from autopilot.records import MissionItem
 from gcs_tools.client.connection import GcsError
+from gcs_tools.client.mission_client import MAX_WIRE_ITEMS, check_upload
 from marscoax_base.geo import JEZERO_HOME, GeoPoint
 
 WPL_HEADER = "QGC WPL 110"
@@ -127,6 +128,8 @@ def plan_from_dict(doc: dict[str, Any]) -> tuple[GeoPoint, list[MissionItem]]:
         items = []
         if not isinstance(mission["items"], list):
             raise PlanFileError("mission.items is not a list")
+        if len(mission["items"]) > MAX_WIRE_ITEMS:
+            raise PlanFileError(f"{len(mission['items'])} items: MAVLink missions hold at most {MAX_WIRE_ITEMS}")
         for seq, raw in enumerate(mission["items"]):
             if not isinstance(raw, dict):
                 raise PlanFileError(f"item {seq}: not an object")
@@ -222,6 +225,8 @@ def waypoints_from_text(text: str, default_home: GeoPoint = JEZERO_HOME) -> tupl
     rows = [ln.split() for ln in lines[1:] if ln and not ln.startswith("#")]
     if not rows:
         raise PlanFileError("no home line")
+    if len(rows) > MAX_WIRE_ITEMS + 1:  # + the home line; refused before parsing them all
+        raise PlanFileError(f"{len(rows)} lines: MAVLink missions hold at most {MAX_WIRE_ITEMS} items")
     home: GeoPoint | None = None
     items: list[MissionItem] = []
     for n, a in enumerate(rows):
@@ -258,8 +263,6 @@ def load_mission_file(path: str | Path) -> tuple[GeoPoint, list[MissionItem]]:
     """Load a ``.plan`` or a ``.waypoints``/``.txt`` (WPL) file, by content, and check it for
     upload (``mission_client.check_upload`` against the file's planned home): every problem is
     a PlanFileError naming it, found before anything is sent."""
-    from gcs_tools.client.mission_client import check_upload
-
     text = _read_text(path)
     home, items = _plan_text(path, text) if text.lstrip().startswith("{") else waypoints_from_text(text)
     problem = check_upload(items, home)

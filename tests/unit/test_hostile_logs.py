@@ -1,4 +1,4 @@
-"""Issue 13, finding 9 (log side): ``marscoax log summary|plot|recover`` on damaged or hostile
+"""Issue 13, finding 9 (log side): ``marscoax log summary|plot|replay|recover`` on damaged or hostile
 MCAP files refuse with one line and exit code 1, in bounded memory; ``recover`` reports exactly
 what it kept and dropped. Files are real MCAP written by ``FlightLogWriter``, then damaged.
 
@@ -99,7 +99,7 @@ def run_cli(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, s
     return rc, out, err
 
 
-@pytest.mark.parametrize("action", ["summary", "plot", "recover"])
+@pytest.mark.parametrize("action", ["summary", "plot", "replay", "recover"])
 def test_damaged_files_are_refused_with_one_line_and_rc_1(tmp_path, capsys, action) -> None:
     """Old code: tracebacks (EndOfFile, InvalidMagic, ZstdError, ...) or rc 0 on garbage."""
     for name, data in damaged_files(good_log()).items():

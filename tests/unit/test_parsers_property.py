@@ -222,3 +222,71 @@ def test_validate_mission_returns_a_mav_mission_result(items: list[MissionItem],
     assert res.ok == (res.result == 0)
     if not res.ok and res.seq is not None:
         assert 0 <= res.seq < max(1, len(items)) or res.seq in {it.seq for it in items}
+
+
+# ---- mission file parsers (issue 13, finding 9): refuse with PlanFileError, never raise -------
+json_leaf = st.one_of(st.none(), st.booleans(), st.integers(-(2**70), 2**70), st.floats(allow_nan=True),
+                      st.text(max_size=8))
+json_any = st.recursive(json_leaf, lambda kids: st.one_of(st.lists(kids, max_size=8),
+                                                          st.dictionaries(st.text(max_size=6), kids, max_size=6)),
+                        max_leaves=30)
+plan_item = st.fixed_dictionaries({
+    "type": st.sampled_from(["SimpleItem", "SimpleItem", "ComplexItem"]) | json_leaf,
+    "command": st.sampled_from([16, 18, 19, 20, 21, 22, 93, 178]) | st.integers(-5, 2**33) | json_leaf,
+    "frame": st.sampled_from([0, 1, 2, 3, 6]) | st.integers(-5, 2**33) | json_leaf,
+    "params": st.lists(st.none() | st.floats(allow_nan=True) | st.integers(-(2**64), 2**64),
+                       min_size=7, max_size=7) | json_any,
+    "autoContinue": st.booleans() | json_leaf,
+}) | json_any
+
+
+def _check_loaded(path) -> None:
+    """What a parser returns must upload cleanly: check_upload passes and pymavlink packs it."""
+    from gcs_tools.client.mission_client import check_upload
+    from gcs_tools.client.plan_files import PlanFileError, load_mission_file
+
+    try:
+        home, items = load_mission_file(path)
+    except PlanFileError:
+        return
+    assert check_upload(items, home) is None
+    mav = _parser()
+    for it in items:
+        mavlink2.MAVLink_mission_item_int_message(1, 1, it.seq, it.frame, it.command, it.current,
+                                                  it.autocontinue, it.param1, it.param2, it.param3,
+                                                  it.param4, it.x, it.y, it.z, 0).pack(mav)
+
+
+PARSER_SETTINGS = settings(max_examples=120, deadline=None,
+                           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+
+
+@PARSER_SETTINGS
+@given(home=st.lists(st.floats(allow_nan=True) | st.integers(-(2**40), 2**40), min_size=0, max_size=4) | json_any,
+       items=st.lists(plan_item, max_size=6) | json_any, top=json_any)
+def test_plan_parser_refuses_or_returns_uploadable_items(tmp_path, home, items, top) -> None:
+    """Old code: AttributeError / OverflowError / TypeError escaped for non-object items,
+    infinite frames, odd homes; struct.error later at upload for out-of-range fields."""
+    import json
+
+    path = tmp_path / "m.plan"
+    doc = {"fileType": "Plan", "mission": {"plannedHomePosition": home, "items": items}, "x": top}
+    path.write_text(json.dumps(doc))
+    _check_loaded(path)
+
+
+wpl_field = st.sampled_from(["0", "1", "3", "16", "22", "5.5", "-1", "nan", "inf", "-inf", "1e39",
+                             "99999999999", "18.44", "77.45", "x", ""]) | st.integers(-(2**40), 2**40).map(str)
+
+
+@PARSER_SETTINGS
+@given(rows=st.lists(st.lists(wpl_field, min_size=11, max_size=13), max_size=6), raw=st.binary(max_size=200))
+def test_waypoints_parser_refuses_or_returns_uploadable_items(tmp_path, rows, raw) -> None:
+    """WPL text with hostile fields (and arbitrary bytes) is refused, never raised."""
+    base = tmp_path
+    lines = ["QGC WPL 110", "0\t1\t0\t16\t0\t0\t0\t0\t18.4447\t77.4508\t-2569\t1"]
+    lines += ["\t".join([str(k + 1), *r[1:]]) for k, r in enumerate(rows)]
+    (base / "m.waypoints").write_text("\n".join(lines) + "\n")
+    _check_loaded(base / "m.waypoints")
+    (base / "raw.waypoints").write_bytes(b"QGC WPL 110\n" + raw)
+    _check_loaded(base / "raw.waypoints")

@@ -100,3 +100,57 @@ def test_a_new_autopilot_process_starts_a_new_log_file() -> None:
     assert t2 == [0, 0, 10_000, 10_000]
     assert m1["lost_batches"] == '{"tap/mavlink": 2}' and m2["lost_batches"] == "{}"
     assert m1["publisher_restarts"] == "0" and m2["publisher_restarts"] == "0"
+
+
+# ---- issue 13, finding 6: one hostile sample must not stop the logger -----------------------
+class _Clock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_hostile_telemetry_is_counted_and_dropped() -> None:
+    """Old code: a JSON list on ``pose`` raised AttributeError and an infinite ``t_us``
+    OverflowError out of ``handle`` (the logger process exited)."""
+    v, _ = _logger(())
+    hostile = [b"[1, 2, 3]", b'{"t_us": Infinity}', b'{"t_us": 1e300}', b'{"t_us": -5}', b'"text"',
+               b'{"t_us": "soon"}', b"\xff\xfe", b"", b'{"t_us": true}', b"[" * 100_000,
+               b'{"t_us": 1, "poses_enu_m": [[1, 2]]}', b'{"t_us": 1, "poses_enu_m": 7}']
+    for payload in hostile:
+        v.handle("marscoax/1/path" if b"poses" in payload else "marscoax/1/pose", payload)
+    assert v.bad_samples == len(hostile)
+    v.handle("marscoax/1/pose", b'{"t_us": 5, "pos_enu_m": [1, 2, 3]}')
+    v.handle("marscoax/1/tap/mavlink", encode_frame_batch(0, [(2**62, "gcs", "tx", b"\xfd")]))
+    assert v.bad_samples == len(hostile) + 1  # a time beyond the MCAP range
+    v.close()
+    assert v.writer.counts == {"/telemetry/pose": 1}
+
+
+def test_backwards_sequences_cannot_open_a_file_each() -> None:
+    """Old code: 300 frame batches whose seq goes back opened 301 files. Rule: a restart (seq
+    back below RESTART_SEQ_MAX) rotates only when the file is >= min_file_s old; any other
+    backward seq is counted in the current file."""
+    from gcs_tools.flightlog.logger import RESTART_SEQ_MAX
+
+    clock = _Clock()
+    opened: list[FlightLogWriter] = []
+
+    def reopen() -> FlightLogWriter:
+        opened.append(FlightLogWriter(io.BytesIO(), {}))
+        return opened[-1]
+
+    v = VehicleLogger(1, reopen(), None, (), reopen=reopen, min_file_s=10.0, clock=clock)
+    for k in range(300):  # 300 samples in 3 s: 150 steps back, then 150 alternating restarts
+        clock.t = k * 0.01
+        seq = 5000 - k if k < 150 else k % 2
+        v.handle("marscoax/1/tap/mavlink", encode_frame_batch(seq, _frames(k)))
+    assert v.files == 1 and len(opened) == 1
+    assert v.seq_regressions == 149 and v.publisher_restarts == 75
+    for k in range(300):  # the same for 300 s: at most one new file per 10 s
+        clock.t = 3.0 + k
+        v.handle("marscoax/1/tap/mavlink", encode_frame_batch(k % 2, _frames(k)))
+    assert v.files <= 1 + 300 // 10 + 1
+    assert RESTART_SEQ_MAX < 4850  # the backward steps above never counted as restarts
+    v.handle("marscoax/1/tap/other", encode_frame_batch(0, _frames(1)))  # other keys never rotate
