@@ -22,7 +22,8 @@ from typing import IO
 MAGIC = b"\x89MCAP0\r\n"
 MAX_RECORD_BYTES = 64 * 2**20   # any top-level record (a chunk's compressed bytes included)
 MAX_CHUNK_BYTES = 64 * 2**20    # a chunk's uncompressed size
-OP_HEADER, OP_FOOTER, OP_CHUNK, OP_CHUNK_INDEX, OP_DATA_END = 0x01, 0x02, 0x06, 0x08, 0x0F
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_CHUNK, OP_CHUNK_INDEX, OP_DATA_END = (
+    0x01, 0x02, 0x03, 0x04, 0x06, 0x08, 0x0F)
 _REC_HEAD = struct.Struct("<BQ")
 
 
@@ -179,7 +180,9 @@ def _check_chunk_index(body: bytes, chunks: dict[int, int]) -> None:
 def check_log(f: IO[bytes]) -> None:
     """Refuse (``LogFileError``) a file the mcap reader must not be given: no magic, a record
     cut short or too large, a chunk that does not decompress within its declared size or fails
-    its CRC, a malformed record, no footer or no trailing magic."""
+    its CRC, a malformed schema/channel/metadata record, a chunk index pointing elsewhere, no
+    footer or no trailing magic. (A message's body is only bounds-checked here: its contents
+    are the tools' to judge.)"""
     size = file_size(f)
     read_magic(f)
     footer = False
@@ -195,7 +198,8 @@ def check_log(f: IO[bytes]) -> None:
         if rec.opcode == OP_CHUNK:
             chunks[rec.offset] = len(rec.body) + _REC_HEAD.size
             for opcode, body in chunk_records(parsed):
-                parse_record(opcode, body)
+                if opcode in (OP_SCHEMA, OP_CHANNEL):  # few; messages are only bounds-checked
+                    parse_record(opcode, body)
     if not footer:
         raise LogFileError("no footer (a killed writer?): run `marscoax log recover` first")
     if f.read(len(MAGIC)) != MAGIC:

@@ -108,17 +108,20 @@ def _open_reader(f: Any) -> Any:
 
 def controller_series(path: str) -> dict[str, list[float]]:
     """Columns of the ``/controller`` records: ``t_us`` and every declared field."""
-    cols: dict[str, list[float]] = {}
     with open(path, "rb") as f:
-        msgs = _open_reader(f).iter_messages(topics=["/controller"], log_time_order=True)
-        for _s, channel, message in msgs:
-            body = json.loads(message.data)
-            declared = channel.metadata.get("fields")
-            fields = declared.split(",") if declared else [k for k in body if k not in ("t_us", "timestamp")]
-            cols.setdefault("t_us", []).append(body["t_us"])
-            for k in fields:
-                v = body.get(k)
-                cols.setdefault(k, []).append(math.nan if v is None else float(v))
+        return _controller_columns(_open_reader(f))
+
+
+def _controller_columns(reader: Any) -> dict[str, list[float]]:
+    cols: dict[str, list[float]] = {}
+    for _s, channel, message in reader.iter_messages(topics=["/controller"], log_time_order=True):
+        body = json.loads(message.data)
+        declared = channel.metadata.get("fields")
+        fields = declared.split(",") if declared else [k for k in body if k not in ("t_us", "timestamp")]
+        cols.setdefault("t_us", []).append(body["t_us"])
+        for k in fields:
+            v = body.get(k)
+            cols.setdefault(k, []).append(math.nan if v is None else float(v))
     return cols
 
 
@@ -156,7 +159,7 @@ def summarize(path: str) -> dict[str, Any]:
             texts.append({"t_s": message.log_time / 1e9, "severity": body.get("severity"),
                           "text": body.get("text", "")})
         meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-    cols = controller_series(path)
+        cols = _controller_columns(reader)
     iae = iae_from_series(cols)
     max_tilt = 0.0
     for phi, theta in zip(cols.get("phi_rad", []), cols.get("theta_rad", []), strict=True):
