@@ -5,46 +5,23 @@ log, so a crashed process leaves something readable; ``stop()`` always runs (als
 Ctrl-C or an exception) and escalates SIGTERM to SIGKILL after a grace period.
 
 Children never outlive this process (design §8): each is started with
-:func:`parent_death_guard`, so even a SIGKILL of the parent (a CI timeout, the OOM killer),
+``marscoax_base.parent_death.parent_death_guard``, so even a SIGKILL of the parent (a CI timeout, the OOM killer),
 which runs none of our clean-up, makes the kernel send the child SIGTERM (its clean stop: the
 logger closes its file, the autopilot writes its summary).
 """
 
 from __future__ import annotations
 
-import ctypes
 import os
 import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
 
-PR_SET_PDEATHSIG = 1  # linux/prctl.h
-
-
-def parent_death_guard(sig: int = signal.SIGTERM) -> Callable[[], None] | None:
-    """A ``preexec_fn`` for ``subprocess.Popen`` that makes the child get ``sig`` when this
-    process dies, by any signal (Linux ``prctl(PR_SET_PDEATHSIG)``; None elsewhere).
-
-    The kernel ties the signal to the thread that forks: call ``Popen`` from a thread that
-    lives as long as the children (the main thread). A parent that died between fork and
-    prctl is caught by the ``getppid`` check. libc is loaded here, before the fork, so the
-    child runs no import."""
-    if not sys.platform.startswith("linux"):
-        return None
-    parent = os.getpid()
-    prctl = ctypes.CDLL(None, use_errno=True).prctl
-
-    def guard() -> None:
-        prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
-        if os.getppid() != parent:
-            os._exit(1)
-
-    return guard
+from marscoax_base.parent_death import parent_death_guard
 
 
 class StackError(RuntimeError):

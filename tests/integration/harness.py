@@ -14,7 +14,7 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
-from gcs_tools.commands.stack import parent_death_guard
+from marscoax_base.parent_death import parent_death_guard
 
 PY = sys.executable
 

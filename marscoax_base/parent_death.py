@@ -1,0 +1,36 @@
+"""Children never outlive their parent (design §8), even when it dies by SIGKILL (its
+clean-up never runs then): :func:`parent_death_guard` is a ``subprocess.Popen`` ``preexec_fn``
+that asks the kernel (Linux ``prctl(PR_SET_PDEATHSIG)``) to signal the child when the parent
+dies. Used by ``gcs_tools.commands.stack`` (demo, campaign replay) and the test harness.
+(The campaign's Dask workers have their own: distributed's parent-alive pipe.)
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import sys
+from collections.abc import Callable
+
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def parent_death_guard(sig: int = signal.SIGTERM) -> Callable[[], None] | None:
+    """A ``preexec_fn`` that makes the child get ``sig`` when this process dies (None off Linux).
+
+    The kernel ties the signal to the thread that forks: call ``Popen`` from a thread that
+    lives as long as the children (the main thread). A parent that died between fork and
+    prctl is caught by the ``getppid`` check. libc is loaded here, before the fork, so the
+    child runs no import."""
+    if not sys.platform.startswith("linux"):
+        return None
+    parent = os.getpid()
+    prctl = ctypes.CDLL(None, use_errno=True).prctl
+
+    def guard() -> None:
+        prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+        if os.getppid() != parent:
+            os._exit(1)
+
+    return guard
