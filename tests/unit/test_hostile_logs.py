@@ -202,8 +202,10 @@ def test_compression_bomb_is_refused_in_bounded_memory(tmp_path) -> None:
     assert src.stat().st_size < 70_000
     for action in ("recover", "summary"):
         p = subprocess.run([sys.executable, "-c", (
-            "import resource, sys; from gcs_tools.cli import main; rc = main(sys.argv[1:]); "
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr); sys.exit(rc)"),
+            # VmHWM: this process image's peak RSS (ru_maxrss would carry pytest's over the exec)
+            "import re, sys; from gcs_tools.cli import main; rc = main(sys.argv[1:]); "
+            "print(re.search(r'VmHWM:\\s+(\\d+)', open('/proc/self/status').read()).group(1), file=sys.stderr); "
+            "sys.exit(rc)"),
             "log", action, str(src)], cwd=REPO, capture_output=True, text=True, timeout=120,
             env=dict(os.environ, PYTHONPATH=str(REPO)))
         lines = p.stderr.strip().splitlines()
