@@ -8,21 +8,19 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot.guidance.mission import Cmd, Frame, MissionLimits, MissionResult, item_at_enu
 from autopilot.records import MissionItem
 from autopilot.services.mission_protocol import MissionProtocol, ProtocolTiming
 from marscoax_base.geo import JEZERO_HOME, to_e7
-
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from marscoax_base.wire import api_port
 
 SYSID, COMPID = 1, 1
 GCS_SYS, GCS_COMP = 255, 190
-ADDR = ("127.0.0.1", 14540)
+ADDR = ("127.0.0.1", api_port(0))
 NAN = math.nan
 
 

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import pytest
 
-from autopilot.io.zenoh_bridge import encode_frame_batch
 from autopilot.io.zenoh_config import config_dict, to_zenoh_config
+from marscoax_base.zenoh_batch import encode_frame_batch
 from tests.integration.harness import free_instances
 from tests.integration.test_zenoh_bridge import free_port
 
