@@ -118,8 +118,9 @@ def test_damaged_files_are_refused_with_one_line_and_rc_1(tmp_path, capsys, acti
 
 
 def test_usage_errors_exit_2(capsys) -> None:
+    assert cli_main(["log", "summary"]) == 2  # no LOG and no --latest
     with pytest.raises(SystemExit) as exc:
-        cli_main(["log", "summary"])
+        cli_main(["log", "plot"])
     assert exc.value.code == 2
     capsys.readouterr()
 
