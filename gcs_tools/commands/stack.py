@@ -3,6 +3,11 @@
 Used by ``marscoax demo``. Every child writes its output to a log file next to the flight
 log, so a crashed process leaves something readable; ``stop()`` always runs (also on
 Ctrl-C or an exception) and escalates SIGTERM to SIGKILL after a grace period.
+
+Children never outlive this process (design §8): each is started with
+``marscoax_base.parent_death.parent_death_guard``, so even a SIGKILL of the parent (a CI timeout, the OOM killer),
+which runs none of our clean-up, makes the kernel send the child SIGTERM (its clean stop: the
+logger closes its file, the autopilot writes its summary).
 """
 
 from __future__ import annotations
@@ -15,6 +20,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
+
+from marscoax_base.parent_death import parent_death_guard
 
 
 class StackError(RuntimeError):
@@ -47,7 +54,8 @@ class Stack:
         log_path = self.run_dir / f"{name}.log"
         with open(log_path, "wb") as fh:
             proc = subprocess.Popen([sys.executable, "-m", module, *args], stdout=fh, stderr=subprocess.STDOUT,
-                                    env=dict(os.environ, PYTHONUNBUFFERED="1"), start_new_session=True)
+                                    env=dict(os.environ, PYTHONUNBUFFERED="1"), start_new_session=True,
+                                    preexec_fn=parent_death_guard())
         child = Child(name, proc, log_path)
         self.children.append(child)
         return child

@@ -76,8 +76,33 @@ def configure_log(parser: argparse.ArgumentParser) -> None:
 
 
 def run_log(args: argparse.Namespace) -> int:
-    return {"summary": _run_summary, "plot": _run_plot, "replay": _run_replay,
-            "recover": _run_recover}[args.log_command](args)
+    """Run one action; a damaged or hostile file is refused with one line and exit code 1."""
+    action = {"summary": _run_summary, "plot": _run_plot, "replay": _run_replay,
+              "recover": _run_recover}[args.log_command]
+    try:
+        return action(args)
+    except Exception as exc:
+        log = args.log if isinstance(args.log, str) else ", ".join(args.log)
+        print(f"marscoax log {args.log_command}: {log}: {refusal(exc)}", file=sys.stderr)
+        return 1
+
+
+def refusal(exc: Exception) -> str:
+    """One line naming what is wrong with a log file, from what reading it raised."""
+    from gcs_tools.flightlog.log_check import LogFileError
+
+    if isinstance(exc, LogFileError):
+        return str(exc)
+    if isinstance(exc, json.JSONDecodeError):
+        return f"a message is not valid JSON ({exc.msg} at char {exc.pos})"
+    if isinstance(exc, KeyError):
+        return f"a record lacks {exc} (not a marscoax flight log?)"
+    if isinstance(exc, ValueError | TypeError | OverflowError):
+        return f"a record holds an unusable value ({type(exc).__name__}: {str(exc)[:120]})"
+    if isinstance(exc, OSError):
+        return exc.strerror or str(exc)
+    # the mcap library's own errors on a file check_log let through
+    return f"unreadable ({type(exc).__name__}: {str(exc)[:120]})"
 
 
 configure = configure_log
@@ -90,9 +115,14 @@ class LogNotIndexed(RuntimeError):
 
 
 def _open_reader(f: Any) -> Any:
+    """A seeking mcap reader over ``f``, after ``log_check.check_log`` (bounded; refuses a
+    damaged or hostile file with ``LogFileError``)."""
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
+    from gcs_tools.flightlog.log_check import check_log
+
+    check_log(f)
     reader = make_reader(f)
     try:
         summary = reader.get_summary()
@@ -105,17 +135,20 @@ def _open_reader(f: Any) -> Any:
 
 def controller_series(path: str) -> dict[str, list[float]]:
     """Columns of the ``/controller`` records: ``t_us`` and every declared field."""
-    cols: dict[str, list[float]] = {}
     with open(path, "rb") as f:
-        msgs = _open_reader(f).iter_messages(topics=[CONTROLLER_CHANNEL], log_time_order=True)
-        for _s, channel, message in msgs:
-            body = json.loads(message.data)
-            declared = channel.metadata.get("fields")
-            fields = declared.split(",") if declared else [k for k in body if k not in ("t_us", "timestamp")]
-            cols.setdefault("t_us", []).append(body["t_us"])
-            for k in fields:
-                v = body.get(k)
-                cols.setdefault(k, []).append(math.nan if v is None else float(v))
+        return _controller_columns(_open_reader(f))
+
+
+def _controller_columns(reader: Any) -> dict[str, list[float]]:
+    cols: dict[str, list[float]] = {}
+    for _s, channel, message in reader.iter_messages(topics=[CONTROLLER_CHANNEL], log_time_order=True):
+        body = json.loads(message.data)
+        declared = channel.metadata.get("fields")
+        fields = declared.split(",") if declared else [k for k in body if k not in ("t_us", "timestamp")]
+        cols.setdefault("t_us", []).append(body["t_us"])
+        for k in fields:
+            v = body.get(k)
+            cols.setdefault(k, []).append(math.nan if v is None else float(v))
     return cols
 
 
@@ -149,7 +182,7 @@ def summarize(path: str) -> dict[str, Any]:
         msgs = reader.iter_messages(topics=["/mavlink/gcs/tx/STATUSTEXT"], log_time_order=True)
         texts = join_statustexts((message.log_time / 1e9, json.loads(message.data)) for _s, _c, message in msgs)
         meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-    cols = controller_series(path)
+        cols = _controller_columns(reader)
     iae = iae_from_series(cols)
     max_tilt = 0.0
     for phi, theta in zip(cols.get(EULER_FIELDS[0], []), cols.get(EULER_FIELDS[1], []), strict=True):
@@ -199,10 +232,13 @@ def _summary_one(path: str, as_json: bool) -> int:
     except LogNotIndexed as exc:
         print(f"marscoax log summary: {path} is not indexed ({exc}); "
               f"run `marscoax log recover {path}` first", file=sys.stderr)
-        return 2
+        return 1
     except OSError as exc:
         print(f"marscoax log summary: {exc}", file=sys.stderr)
         return 2
+    except Exception as exc:  # a damaged or hostile file: one line, rc 1, the next file still read
+        print(f"marscoax log summary: {path}: {refusal(exc)}", file=sys.stderr)
+        return 1
     if as_json:
         print(json.dumps(s, allow_nan=True))
         return 0
@@ -246,8 +282,8 @@ def _run_plot(args: argparse.Namespace) -> int:
 
     cols = controller_series(args.log)
     if not cols:
-        print("marscoax log plot: no /controller records in the log", file=sys.stderr)
-        return 2
+        print(f"marscoax log plot: {args.log}: no /controller records in the log", file=sys.stderr)
+        return 1
     paths = plot_flight(args.out, **plot_arrays(cols), dist_labels=DISTURBANCE_LABELS, prefix=args.prefix,
                         max_tilt_deg=_max_tilt_param(args.log), events=_plot_events(args.log))
     for p in paths:
@@ -285,9 +321,18 @@ def _run_recover(args: argparse.Namespace) -> int:
 
     out = args.out or (args.log[:-5] if args.log.endswith(".mcap") else args.log) + ".recovered.mcap"
     rep = recover(args.log, out)
-    state = "intact" if rep.had_footer else f"truncated, {rep.bytes_dropped} bytes of incomplete tail dropped"
-    print(f"{out}: {rep.messages} messages on {rep.channels} channels, {rep.metadata} metadata, "
-          f"up to t = {rep.end_time_ns / 1e9:.3f} s ({state})")
+    print(f"{out}: kept {rep.messages} messages on {rep.channels} channels, {rep.schemas} schemas, "
+          f"{rep.metadata} metadata, {rep.attachments} attachments in {rep.chunks} chunks, "
+          f"up to t = {rep.end_time_ns / 1e9:.3f} s")
+    if rep.intact:
+        print("intact: nothing dropped")
+        return 0
+    dropped = [f"{rep.chunks_dropped} corrupt chunks", f"{rep.records_dropped} malformed records",
+               f"{rep.messages_dropped} messages on undeclared channels",
+               f"{rep.bytes_dropped} bytes of tail" + ("" if rep.had_footer else " (no footer)")]
+    print("dropped: " + ", ".join(dropped))
+    for why in rep.drop_reasons:
+        print(f"  {why}")
     return 0
 
 

@@ -14,6 +14,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
+from marscoax_base.parent_death import parent_death_guard
 from marscoax_base.wire import MAX_INSTANCE, api_port, autopilot_hil_port, ground_port, hil_port, zenoh_port
 
 PY = sys.executable
@@ -47,7 +48,8 @@ def free_instances(n: int = 1) -> list[int]:
 
 
 class Procs:
-    """Started processes with their logs in files; ``dump()`` prints them all."""
+    """Started processes with their logs in files; ``dump()`` prints them all. Each child gets
+    SIGTERM when the test process dies, even by SIGKILL (``parent_death_guard``)."""
 
     def __init__(self, workdir: Path) -> None:
         self.workdir = workdir
@@ -58,7 +60,7 @@ class Procs:
         fh = open(log, "wb")  # noqa: SIM115 - closed with the process
         full_env = dict(os.environ, PYTHONUNBUFFERED="1", **(env or {}))
         p = subprocess.Popen([PY, *args], stdout=fh, stderr=subprocess.STDOUT, env=full_env,
-                             cwd=self.workdir, start_new_session=True)
+                             cwd=self.workdir, start_new_session=True, preexec_fn=parent_death_guard())
         fh.close()
         self.procs.append((name, p, log))
         return p
