@@ -22,7 +22,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="marscoax-autopilot",
         description="Run the FESO + differential-flatness autopilot for instance N (HIL 4560+N, ground 18570+N).")
     p.add_argument("--instance", "-i", type=int, default=0, help="vehicle instance N (sysid N+1)")
-    p.add_argument("--preset", default="paper", help="controller preset: paper, paper_h1, tuned")
+    p.add_argument("--preset", default=None,
+                   help="controller preset: paper, paper_h1, tuned, mission (default: paper with --paper, "
+                        "else mission = tuned + flight envelope at MAX_TILT_DEG 35)")
     p.add_argument("--paper", choices=("h3", "h5"), default=None,
                    help="fly the paper's reference (H.3 or H.5) armed from t = 0 instead of missions")
     p.add_argument("--exit-when-done", action="store_true", help="with --paper: exit after the reference ends")
@@ -62,7 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     src = StateSourceConfig(pos_noise_m=noise[0], vel_noise_mps=noise[1], att_noise_rad=noise[2],
                             rate_noise_radps=noise[3], latency_steps=args.state_latency_steps, seed=args.seed)
     sim_host, sim_port = args.sim if args.sim else ("127.0.0.1", None)
-    cfg = AutopilotConfig(instance=args.instance, preset=args.preset, paper=args.paper,
+    preset = args.preset or ("paper" if args.paper else "mission")
+    cfg = AutopilotConfig(instance=args.instance, preset=preset, paper=args.paper,
                           sim_host=sim_host, sim_port=sim_port,
                           ground_bind=args.ground_bind, gcs_targets=tuple(args.gcs) if args.gcs else None,
                           hil_timeout_s=args.hil_timeout_s, state_source=src, zenoh=not args.no_zenoh,

@@ -28,7 +28,7 @@ class StateSourceConfig:
 @dataclass(frozen=True, slots=True)
 class AutopilotConfig:
     instance: int = 0
-    preset: str = "paper"
+    preset: str = "mission"              # the paper's experiments (--paper) pass "paper"
     paper: str | None = None             # 'h3' | 'h5': fly the paper's reference, armed from t = 0
     ground_bind: tuple[str, int] | None = None
     gcs_targets: tuple[tuple[str, int], ...] | None = None

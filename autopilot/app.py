@@ -181,6 +181,7 @@ class Autopilot:
             "u1_min_mps2": st.u1_min if st.flight_steps else None,
             "u1_max_mps2": st.u1_max if st.flight_steps else None,
             "controller_faults": st.faults, "saturated_steps": st.saturated_steps,
+            "envelope_steps": self.controller.envelope_steps,
             "sim_s": sim_s, "wall_s": wall_s, "rtf": sim_s / wall_s if wall_s > 0 else None,
             "sim_restarts": st.sim_restarts, "hil_losses": st.hil_losses,
             "hil_stale_frames": st.stale_frames, "hil_bad_frames": st.bad_frames,
@@ -298,6 +299,8 @@ class Autopilot:
                 st.u1_max = u[0]
         if rec.fault:
             st.faults += 1
+        if rec.sat_u1 or rec.sat_u2 or rec.sat_u3 or rec.sat_u4 or rec.sat_tilt:
+            st.saturated_steps += 1
         if self.bridge is not None:
             self.bridge.record("controller", self.t_us,
                                state.pos_enu_m + state.vel_enu_mps + state.euler_rad

@@ -19,12 +19,14 @@ from operator import attrgetter
 from typing import Any, ClassVar
 
 from autopilot.control import feso as fe
+from autopilot.control import envelope as env
 from autopilot.control.backstepping import AltitudeLaw, YawLaw, altitude_tau, position_gains, position_v, yaw_u4
 from autopilot.control.flatness import a_xy_accel, a_xy_rate, attitude_from_flat, invert_accel
 from autopilot.records import Reference, VehicleState
 
 TAU_DERIVS = ("lumped", "numeric", "extension")
 CHAIN_SOURCES = ("feso", "truth")
+ENVELOPES = ("off", "on")
 _HALF_PI = 0.5 * math.pi
 
 
@@ -46,6 +48,12 @@ class ControllerConfig:
     extension only pays off when the control rate is high enough for its 40 rad/s
     filter (held over 4 ms at 250 Hz). chain 'truth' gives 141 m s: the model chain has
     no gust term, and the backstepping law (no integral action) then keeps an offset.
+
+    envelope (design §3.9, docs/envelope.md): 'off' = the paper's unconstrained chain with the
+    reactive tilt guard at max_tilt_deg; 'on' = the flat chain is shaped so the realised tilt
+    stays within max_tilt_deg and u1 within u1_max_mps2 (altitude priority, env_xy_margin =
+    the fraction of U1_MAX always left for horizontal control, env_thrust_min_g = the thrust
+    floor T >= 0.3 g that keeps the chain's 1/T bounded), autopilot.control.envelope.
     """
 
     observer_kind: str = "feso"
@@ -76,6 +84,9 @@ class ControllerConfig:
     tau_filter_zeta: float = 0.8
     chain_source: str = "feso"
     max_tilt_deg: float = 75.0
+    envelope: str = "off"
+    env_xy_margin: float = 0.3
+    env_thrust_min_g: float = 0.3
     u1_min_mps2: float = 0.1
     u1_max_mps2: float = 20.0
     u2u3_max_radps2: float = 200.0
@@ -96,6 +107,8 @@ class ControllerConfig:
             raise ValueError(f"tau_derivs must be one of {TAU_DERIVS}")
         if self.chain_source not in CHAIN_SOURCES:
             raise ValueError(f"chain_source must be one of {CHAIN_SOURCES}")
+        if self.envelope not in ENVELOPES:
+            raise ValueError(f"envelope must be one of {ENVELOPES}")
         if len(self.pos_l_lin) != 5 or len(self.alt_l_lin) != 3:
             raise ValueError("position observer has 5 states, altitude observer 3")
 
@@ -106,6 +119,7 @@ class ControllerConfig:
         'paper': Tables H2-H4 exactly (l_41 = 2500 as printed), the open choices of design §3 at
         their defaults (tau_derivs 'lumped', chain 'feso', measured best at 250 Hz).
         'paper_h1': the same with l_41 = 3125 (H1 rule, all position-observer poles at -5).
+        'mission' (what missions fly): 'tuned' with the envelope on at MAX_TILT_DEG = 35 deg.
         'tuned': observer gains only, controller gains unchanged: H1 rule with
         omega_1 = omega_2 = 10 rad/s (all linear poles at -10) and fractional gains
         proportional to the linear ones, l_i2 = 0.01 l_i1. Why: with one exponent alpha = 0.5
@@ -128,12 +142,18 @@ class ControllerConfig:
                 pos_l_frac=tuple(TUNED_FRAC_RATIO * v for v in fe.h1_position_gains(TUNED_OMEGA_RADPS)),
                 alt_l_lin=fe.h1_altitude_gains(TUNED_OMEGA_RADPS),
                 alt_l_frac=tuple(TUNED_FRAC_RATIO * v for v in fe.h1_altitude_gains(TUNED_OMEGA_RADPS)))
-        raise ValueError(f"unknown preset {name!r} (paper, paper_h1, tuned)")
+        if name == "mission":
+            return replace(ControllerConfig.preset("tuned"), envelope="on", max_tilt_deg=MISSION_MAX_TILT_DEG)
+        raise ValueError(f"unknown preset {name!r} ({', '.join(PRESETS)})")
 
 
 TUNED_OMEGA_RADPS = 10.0
 TUNED_FRAC_RATIO = 0.01  # l_i2 / l_i1 of the 'tuned' preset
-PRESETS = ("paper", "paper_h1", "tuned")
+# Missions' tilt limit: 2 m/s^2 of steady gust alone needs atan(2 / 3.71) = 28.3 deg; 35 deg
+# leaves tan 35 * 3.71 - 2 = 0.6 m/s^2 for manoeuvring in that gust (docs/envelope.md).
+MISSION_MAX_TILT_DEG = 35.0
+ENV_Z_MARGIN_G = 0.1  # vertical acceleration (in g) the altitude filter leaves to E4
+PRESETS = ("paper", "paper_h1", "tuned", "mission")
 
 
 @dataclass(slots=True)
@@ -247,6 +267,11 @@ class FlatnessController:
         self._prev_cmd: tuple[float, float, float, float] = (c.g_mps2, 0.0, 0.0, 0.0)
         self.record = ControllerRecord()
         self.fault_count = 0
+        self._filter = env.CommandFilter()
+        self._zfilter = env.AltitudeFilter()
+        self._env_fresh = True
+        self._env_gains = env.EnvelopeGains()
+        self.envelope_steps = 0      # steps on which the envelope shaped the command
         self.set_config(c)
 
     @property
@@ -268,6 +293,9 @@ class FlatnessController:
         self._k = (s * c.k_x_per_s, s * c.k_y_per_s, s * c.k_z_per_s,
                    s * c.k_phi_per_s, s * c.k_theta_per_s, s * c.k_psi_per_s)
         self._tilt_max = math.radians(c.max_tilt_deg)
+        self._tan_tilt = math.tan(self._tilt_max)
+        if c.envelope != "on":
+            self._env_fresh = True   # re-align the command filter when it is switched on
         self._zoh.clear()
 
     def reset(self, state: VehicleState) -> None:
@@ -282,6 +310,10 @@ class FlatnessController:
         self._prev_cmd = (self._cfg.g_mps2, 0.0, 0.0, 0.0)
         self.record = ControllerRecord(t_s=state.t_s)
         self.fault_count = 0
+        self._filter.reset((x, y), (vx, vy))
+        self._zfilter.reset(z, vz)
+        self._env_fresh = True
+        self.envelope_steps = 0
 
     # -- fault path ---------------------------------------------------------------
     def _safe(self, state: VehicleState, code: int) -> tuple[float, float, float, float]:
@@ -343,6 +375,17 @@ class FlatnessController:
 
         # altitude (E2 estimates, E4 law) -> tau_z, T
         zh = self._obs_z.xhat
+        shaped = c.envelope == "on"
+        if shaped:
+            if self._env_fresh:
+                self._filter.align(rx, ry)
+                self._zfilter.align(rz)
+                self._env_fresh = False
+            # E4 tracks z_f, whose acceleration stays inside what the thrust range allows
+            t_floor = c.env_thrust_min_g * g
+            t_cap = env.thrust_priority(math.inf, c.u1_max_mps2, c.env_xy_margin, self._filter.demand)[0]
+            m_z = ENV_Z_MARGIN_G * g
+            rz = self._zfilter.output(rz, zh[2] + t_floor - g + m_z, zh[2] + t_cap - g - m_z)
         tau_c, e_z1, s_z = altitude_tau(self._alt, rz, z, vz if truth else zh[1], zh[2])
         mode = c.tau_derivs
         if mode == "lumped":
@@ -356,7 +399,19 @@ class FlatnessController:
         ct = cph * cth
         thrust = tau + g
         t_lo, t_hi = c.u1_min_mps2 * ct, c.u1_max_mps2 * ct
-        thrust, sat_u1 = _clip(thrust, t_lo, t_hi)
+        r_max = math.inf
+        if shaped:
+            # altitude priority: vertical thrust first, the tilt gets what remains (envelope.py)
+            # and a thrust floor that keeps the flat chain's 1/T (horizontal authority) bounded
+            # z_f at its climb limit: all the vertical thrust there is (E4's margin is not tilt)
+            t_dem = t_cap if self._zfilter.clipped_high else max(thrust, t_floor)
+            thrust_v, r_thr = env.thrust_priority(t_dem, c.u1_max_mps2, c.env_xy_margin,
+                                                  self._filter.demand)
+            r_max = min(self._tan_tilt, r_thr)
+            thrust, sat_u1 = _clip(thrust_v, max(t_lo, min(t_floor, t_hi)), t_hi)
+            sat_u1 = sat_u1 or thrust_v != tau + g
+        else:
+            thrust, sat_u1 = _clip(thrust, t_lo, t_hi)
         if tau + g <= 0.0:
             code |= FAULT_THRUST_NONPOSITIVE
 
@@ -372,8 +427,13 @@ class FlatnessController:
         else:
             cx = (xh[1], xh[2], xh[3])
             cy = (yh[1], yh[2], yh[3])
-        v_x, s_x = position_v(rx, x, cx[0], cx[1], cx[2], xh[4], self._k_vec, self._m4, c.k_s, c.gamma)
-        v_y, s_y = position_v(ry, y, cy[0], cy[1], cy[2], yh[4], self._k_vec, self._m4, c.k_s, c.gamma)
+        rfx, rfy = rx, ry
+        if shaped:
+            # the law tracks the constrained command filter's x_f (compensated error x_f - p)
+            w_hat = (xh[2] - thrust * ax, yh[2] - thrust * ay)
+            rfx, rfy = self._filter.output(rx, ry, w_hat, thrust * r_max)
+        v_x, s_x = position_v(rfx, x, cx[0], cx[1], cx[2], xh[4], self._k_vec, self._m4, c.k_s, c.gamma)
+        v_y, s_y = position_v(rfy, y, cy[0], cy[1], cy[2], yh[4], self._k_vec, self._m4, c.k_s, c.gamma)
         axdd = (v_x - 2.0 * tau_d * axd - tau_dd * ax) / thrust
         aydd = (v_y - 2.0 * tau_d * ayd - tau_dd * ay) / thrust
 
@@ -383,15 +443,20 @@ class FlatnessController:
         psi_dd = u4 + k_psi * r
 
         # inversion (§2.3) and limits
-        phi_dd, theta_dd = invert_accel(axdd, aydd, phi, theta, psi, p, q, r, psi_dd)
         sat_tilt = False
+        axdd_c, aydd_c = axdd, aydd
+        if shaped:
+            (axdd, aydd), sat_tilt = env.tilt_barrier((ax, ay), (axd, ayd), (axdd, aydd), r_max,
+                                                      self._env_gains.barrier_omega,
+                                                      self._env_gains.accel_frac * c.u2u3_max_radps2)
+        phi_dd, theta_dd = invert_accel(axdd, aydd, phi, theta, psi, p, q, r, psi_dd)
         tm = self._tilt_max
-        # Tilt guard: past max_tilt, a critically damped pull-back replaces the command
-        # whenever the command would tilt further.
-        if abs(theta) > tm and theta * theta_dd > 0.0:
+        # Tilt guard (envelope off): past max_tilt, a critically damped pull-back replaces
+        # the command whenever the command would tilt further.
+        if not shaped and abs(theta) > tm and theta * theta_dd > 0.0:
             theta_dd = -100.0 * (theta - math.copysign(tm, theta)) - 20.0 * q
             sat_tilt = True
-        if abs(phi) > tm and phi * phi_dd > 0.0:
+        if not shaped and abs(phi) > tm and phi * phi_dd > 0.0:
             phi_dd = -100.0 * (phi - math.copysign(tm, phi)) - 20.0 * p
             sat_tilt = True
         lim = c.u2u3_max_radps2
@@ -408,6 +473,12 @@ class FlatnessController:
             axdd_r, aydd_r = axdd, aydd
         vx_known = thrust * axdd_r + 2.0 * tau_d * axd + tau_dd * ax
         vy_known = thrust * aydd_r + 2.0 * tau_d * ayd + tau_dd * ay
+        if shaped:
+            # what the limits removed from x^(4) moves x_f with the vehicle (no wind-up)
+            self._filter.advance(dt_s, (thrust * (axdd_r - axdd_c), thrust * (aydd_r - aydd_c)))
+            self._zfilter.advance(dt_s, thrust - (tau + g))
+            if sat_tilt or sat_u1 or self._filter.clipped or self._zfilter.clipped:
+                self.envelope_steps += 1
         self._obs_x.update(x, vx_known, dt_s)
         self._obs_y.update(y, vy_known, dt_s)
         self._obs_z.update(z, thrust - g, dt_s)

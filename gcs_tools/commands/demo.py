@@ -45,7 +45,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="fly the paper's reference (H.3 / H.5) instead of the mission")
     parser.add_argument("--mission", type=Path, default=None, help="mission file (default: the demo mission)")
     parser.add_argument("--instance", type=int, default=0, help="vehicle instance N (ports 4560+N, 14540+N, ...)")
-    parser.add_argument("--preset", default="paper", help="controller preset (paper, paper_h1, tuned)")
+    parser.add_argument("--preset", default=None,
+                        help="controller preset (paper, paper_h1, tuned, mission; default: mission, "
+                             "with --paper: paper)")
     parser.add_argument("--logs", type=Path, default=Path("logs"), help="directory for flight logs")
     parser.add_argument("--timeout", type=float, default=600.0, help="give up after this many wall seconds")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -113,7 +115,8 @@ def run(args: argparse.Namespace) -> int:
             home, items = load_mission_file(mission)
             planned = planned_touchdown_enu(items, home)
         with Stack(inst, run_dir) as stack:
-            ap_args = ["--instance", str(inst), "--preset", args.preset, "--summary", str(summary_path)]
+            preset = args.preset or ("paper" if args.paper else "mission")
+            ap_args = ["--instance", str(inst), "--preset", preset, "--summary", str(summary_path)]
             if args.paper:
                 ap_args += ["--paper", args.paper, "--exit-when-done"]
             ap = stack.start("autopilot", "autopilot", ap_args)
@@ -167,6 +170,8 @@ def run(args: argparse.Namespace) -> int:
         "iae_z_m_s": ap_summary.get("iae_z_m_s"),
         "log_iae_m_s": log_summary.get("iae_m_s"),
         "max_tilt_deg": ap_summary.get("max_tilt_deg"),
+        "preset": ap_summary.get("preset"), "saturated_steps": ap_summary.get("saturated_steps"),
+        "envelope_steps": ap_summary.get("envelope_steps"),
         "sim_s": ap_summary.get("sim_s"), "flight_s": ap_summary.get("flight_steps", 0) / 250.0,
         "wall_s": time.monotonic() - started, "loop_wall_s": ap_summary.get("wall_s"),
         "rtf": ap_summary.get("rtf"),
@@ -192,7 +197,8 @@ def _print_table(s: dict[str, Any]) -> None:
     print(f"  IAE             {_fmt(s['iae_m_s'], '.4f')} m*s  (x {_fmt(s['iae_x_m_s'], '.3f')}, "
           f"y {_fmt(s['iae_y_m_s'], '.3f')}, z {_fmt(s['iae_z_m_s'], '.3f')}); from the log "
           f"{_fmt(s['log_iae_m_s'], '.4f')}")
-    print(f"  max tilt        {_fmt(s['max_tilt_deg'], '.1f')} deg")
+    print(f"  max tilt        {_fmt(s['max_tilt_deg'], '.1f')} deg  (preset {s['preset']}; "
+          f"{s['saturated_steps']} saturated steps, {s['envelope_steps']} shaped by the envelope)")
     if s["touchdown_error_m"] is not None:
         print(f"  touchdown       {s['touchdown_error_m']:.3f} m from the planned point")
     print(f"  sim time        {_fmt(s['sim_s'], '.1f')} s   wall {s['wall_s']:.1f} s   "
