@@ -18,8 +18,8 @@ from dataclasses import dataclass, fields, replace
 from operator import attrgetter
 from typing import Any, ClassVar
 
-from autopilot.control import feso as fe
 from autopilot.control import envelope as env
+from autopilot.control import feso as fe
 from autopilot.control.backstepping import AltitudeLaw, YawLaw, altitude_tau, position_gains, position_v, yaw_u4
 from autopilot.control.flatness import a_xy_accel, a_xy_rate, attitude_from_flat, invert_accel
 from autopilot.records import Reference, VehicleState

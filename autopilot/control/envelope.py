@@ -41,6 +41,7 @@ class EnvelopeGains:
     brake_frac: fraction of that acceleration, less |w_hat|, the filter plans to brake with
     (sqrt law), never below min_brake_mps2.
     kp_z, kv_z: the altitude filter's loops (same double pole at -2).
+    v_return_mps, vz_return_mps: the filters' return speed to the reference (beyond its own).
     """
 
     barrier_omega: float = 15.0
@@ -49,10 +50,12 @@ class EnvelopeGains:
     kv: float = 4.0
     omega_a: float = 10.0
     zeta_a: float = 0.9
-    accel_margin: float = 0.2
+    accel_margin: float = 0.05
     brake_frac: float = 0.5
     min_brake_mps2: float = 0.05
     kp_z: float = 1.0
+    v_return_mps: float = 1.5
+    vz_return_mps: float = 1.0
     kv_z: float = 4.0
 
 
@@ -161,7 +164,10 @@ class CommandFilter:
             # brake with what the disturbance leaves of the reachable acceleration
             brake = max(g.brake_frac * (acc - math.hypot(w_hat[0], w_hat[1])), g.min_brake_mps2)
             k = min(k, math.sqrt(2.0 * brake / e))
-        vdx, vdy = rx[1] + k * ex, ry[1] + k * ey
+        # the way back is flown no faster than v_return: past it the airframe's + k v drag
+        # (design §2.1) eats the margin the disturbance left
+        cvx, cvy, _ = _clip_norm(k * ex, k * ey, g.v_return_mps)
+        vdx, vdy = rx[1] + cvx, ry[1] + cvy
         adx, ady = rx[2] + g.kv * (vdx - v[0]), ry[2] + g.kv * (vdy - v[1])
         self.demand = math.hypot(adx - w_hat[0], ady - w_hat[1])
         cx, cy, clipped = _clip_norm(adx - w_hat[0], ady - w_hat[1], acc)
@@ -223,7 +229,7 @@ class AltitudeFilter:
         k = g.kp_z
         if abs(e) > 1e-12:
             k = min(k, math.sqrt(2.0 * brake / abs(e)))
-        a_d = rz[2] + g.kv_z * (rz[1] + k * e - self._v)
+        a_d = rz[2] + g.kv_z * (rz[1] + min(max(k * e, -g.vz_return_mps), g.vz_return_mps) - self._v)
         lo, hi = a_lo, max(a_hi, a_lo)
         self.clipped = not lo <= a_d <= hi
         self.clipped_high = a_d > hi

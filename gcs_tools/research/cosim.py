@@ -32,6 +32,7 @@ import numpy as np
 from autopilot.control.controller import ControllerConfig, ControllerRecord, FlatnessController
 from autopilot.records import Reference, TrackingError, Vec3, VehicleState
 from marscoax_base.airframe import AirframeParams
+from sitl.ground import GroundParams
 from sitl.gusts import SinusoidalGust
 from sitl.plant import Gust, hover_state
 from sitl.simulator import advance
@@ -60,7 +61,10 @@ def exact_command_codec(u: tuple[float, ...]) -> tuple[float, float, float, floa
 @dataclass(frozen=True)
 class CosimConfig:
     """One co-simulated flight. ``initial_state`` None = hover at rest at the reference
-    start, zero attitude (design §3.8). ``duration_s`` None = the reference's."""
+    start, zero attitude (design §3.8). ``duration_s`` None = the reference's. ``ground``
+    given: the SITL's ground contact after every substep (missions start and end on it).
+    A reference with ``update(t, pos, vel)`` (a navigator, gcs_tools.research.mission_flight)
+    is called with the state instead of ``sample(t)``, and the flight ends when its ``done``."""
 
     plant_rate_hz: int = 1000
     control_rate_hz: int = 250
@@ -72,6 +76,7 @@ class CosimConfig:
     state_codec: Callable[[list[float], float], VehicleState] = exact_state_codec
     command_codec: Callable[[tuple[float, ...]], tuple[float, ...]] = exact_command_codec
     keep_records: bool = True
+    ground: GroundParams | None = None
     make_controller: Callable[[ControllerConfig], Any] | None = None
 
 
@@ -145,10 +150,11 @@ def run_cosim(config: CosimConfig, reference: ReferenceLike) -> CosimResult:
     gusts: list[tuple[float, float, float]] = []
     recs: list[tuple[float, ...]] = []
     sat = 0
+    closed = getattr(reference, "update", None)
     for k in range(n_steps):
         t = k / cr
         vs = enc(s, t)
-        ref = reference.sample(t)
+        ref = closed(t, vs.pos_enu_m, vs.vel_enu_mps) if closed is not None else reference.sample(t)
         u = dec(ctrl.update(vs, ref, dt_c))
         tracking.add(ref, vs.pos_enu_m, dt_c)
         if flatness:
@@ -162,7 +168,9 @@ def run_cosim(config: CosimConfig, reference: ReferenceLike) -> CosimResult:
         refs.append((ref.x_m[0], ref.y_m[0], ref.z_m[0]))
         us.append(u)
         gusts.append(gust.accel_enu_mps2(t))
-        s = advance(s, u, k * n_sub, n_sub, pr, air, gust)
+        s = advance(s, u, k * n_sub, n_sub, pr, air, gust, config.ground)
+        if closed is not None and getattr(reference, "done", False):
+            break
     st = np.asarray(states, dtype=float).reshape(-1, 12)
     u_arr = np.asarray(us, dtype=float).reshape(-1, 4)
     g_arr = np.asarray(gusts, dtype=float).reshape(-1, 3)
