@@ -24,7 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--instance", "-i", type=int, default=0, help="vehicle instance N (sysid N+1)")
     p.add_argument("--preset", default=None,
                    help="controller preset: paper, paper_h1, tuned, mission (default: paper with --paper, "
-                        "else mission = tuned + flight envelope at MAX_TILT_DEG 35)")
+                        "else mission = tuned + flight envelope, docs/envelope.md)")
     p.add_argument("--paper", choices=("h3", "h5"), default=None,
                    help="fly the paper's reference (H.3 or H.5) armed from t = 0 instead of missions")
     p.add_argument("--exit-when-done", action="store_true", help="with --paper: exit after the reference ends")

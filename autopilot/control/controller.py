@@ -119,7 +119,7 @@ class ControllerConfig:
         'paper': Tables H2-H4 exactly (l_41 = 2500 as printed), the open choices of design §3 at
         their defaults (tau_derivs 'lumped', chain 'feso', measured best at 250 Hz).
         'paper_h1': the same with l_41 = 3125 (H1 rule, all position-observer poles at -5).
-        'mission' (what missions fly): 'tuned' with the envelope on at MAX_TILT_DEG = 35 deg.
+        'mission' (what missions fly): 'tuned' with the envelope on at MISSION_MAX_TILT_DEG.
         'tuned': observer gains only, controller gains unchanged: H1 rule with
         omega_1 = omega_2 = 10 rad/s (all linear poles at -10) and fractional gains
         proportional to the linear ones, l_i2 = 0.01 l_i1. Why: with one exponent alpha = 0.5
@@ -149,9 +149,12 @@ class ControllerConfig:
 
 TUNED_OMEGA_RADPS = 10.0
 TUNED_FRAC_RATIO = 0.01  # l_i2 / l_i1 of the 'tuned' preset
-# Missions' tilt limit: 2 m/s^2 of steady gust alone needs atan(2 / 3.71) = 28.3 deg; 35 deg
-# leaves tan 35 * 3.71 - 2 = 0.6 m/s^2 for manoeuvring in that gust (docs/envelope.md).
-MISSION_MAX_TILT_DEG = 35.0
+# Missions' tilt limit (docs/envelope.md §4): one axis of 2 m/s^2 needs atan(2 / 3.71) = 28 deg,
+# but the paper's gust (the sim's default) reaches |w_xy| = 2.8 m/s^2 while its vertical part
+# cuts hover thrust to 1.71 m/s^2: holding station needs atan(2.83 / 1.71) = 59 deg. At 35 deg
+# the demo mission is blown 15-20 m off and never lands; 65 deg flies it at 1.05x the
+# unconstrained IAE (measured, benchmarks/envelope.py). Calmer skies: set MAX_TILT_DEG lower.
+MISSION_MAX_TILT_DEG = 65.0
 ENV_Z_MARGIN_G = 0.1  # vertical acceleration (in g) the altitude filter leaves to E4
 PRESETS = ("paper", "paper_h1", "tuned", "mission")
 

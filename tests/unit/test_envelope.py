@@ -125,7 +125,8 @@ def test_paper_flights_hold_35_degrees(ref):
     """H.3 / H.5 with the paper's gust at MAX_TILT_DEG 35 (the unconstrained flights tilt to
     ~62 deg): the bound holds; the price is tracking (docs/envelope.md table)."""
     reference = H3Reference() if ref == "h3" else CircleReference()
-    res = run_cosim(CosimConfig(controller=ControllerConfig.preset("mission"), keep_records=False), reference)
+    cfg = replace(ControllerConfig.preset("mission"), max_tilt_deg=35.0)
+    res = run_cosim(CosimConfig(controller=cfg, keep_records=False), reference)
     assert tilt_deg(res).max() <= 36.0
     assert res.fault_count == 0 and np.isfinite(res.pos_enu_m).all()
 
@@ -152,12 +153,12 @@ def test_thrust_saturated_h3_diverges_without_envelope_and_recovers_with_it():
 
 # ------------------------------------------------------------- anti-windup
 def test_three_second_saturation_does_not_wind_up():
-    """H.5 without gust, preset 'mission' (35 deg); a 3 m/s^2 gust from t = 10 to 13 s is more
+    """H.5 without gust, preset 'mission' at 35 deg; a 3 m/s^2 gust from t = 10 to 13 s is more
     than tan 35 * 3.71 = 2.6 m/s^2, so the tilt sits on its limit and the vehicle is blown off.
     The filters carry the saturation (compensated error), so afterwards the tracking error
     returns to its unsaturated envelope (twice the no-pulse error + 2 cm) within 15 s of the
     pulse's end (measured: 12.1 s, peak error 11.5 m) and stays there."""
-    cfg = ControllerConfig.preset("mission")
+    cfg = replace(ControllerConfig.preset("mission"), max_tilt_deg=35.0)
     base = run_cosim(CosimConfig(controller=cfg, gust=NoGust(), keep_records=False, duration_s=40.0),
                      CircleReference())
     pulse = run_cosim(CosimConfig(controller=cfg, gust=Pulse(), duration_s=40.0), CircleReference())
