@@ -64,10 +64,10 @@ class PaperGustUntil:
 # ------------------------------------------------------------------- pure pieces
 def test_tilt_is_the_norm_of_a():
     """|a| = tan(tilt), tilt = acos(cos phi cos theta): the disc the barrier keeps a in."""
-    from autopilot.control.flatness import a_xy
+    from autopilot.control.flatness import a_xy_rate
 
     for phi, theta, psi in ((0.3, -0.5, 1.0), (-1.1, 0.2, -2.5), (0.7, 0.7, 0.0)):
-        ax, ay = a_xy(phi, theta, psi)
+        ax, ay, _, _ = a_xy_rate(phi, theta, psi, 0.0, 0.0, 0.0)
         assert math.hypot(ax, ay) == pytest.approx(math.tan(math.acos(math.cos(phi) * math.cos(theta))))
 
 
