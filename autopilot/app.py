@@ -9,6 +9,7 @@ for the flight); the wall clock only drives link timeouts and ground-station pac
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import signal
@@ -33,6 +34,7 @@ from autopilot.records import Reference, TrackingError, VehicleState
 from autopilot.services.supervisor import Supervisor
 from marscoax_base.controller_record import CONTROLLER_FIELDS, ControllerRecord, controller_values
 from marscoax_base.controller_record import TOPIC as CONTROLLER_TOPIC
+from marscoax_base.frames import tilt_rad
 from marscoax_base.wire import (
     ACTUATOR_ARMED_FLAG,
     ACTUATOR_LOCKSTEP_FLAG,
@@ -61,7 +63,7 @@ class FlightStats:
 
     control_steps: int = 0
     flight_steps: int = 0
-    max_tilt_rad: float = 0.0      # angle of the thrust axis from vertical, acos(cos phi cos theta)
+    max_tilt_rad: float = 0.0      # marscoax_base.frames.tilt_rad: body z axis from world up
     max_abs_phi_rad: float = 0.0
     max_abs_theta_rad: float = 0.0
     u1_min: float = math.inf
@@ -131,6 +133,9 @@ class Autopilot:
         self.period_s: float | None = None
         self._next_zenoh = 0.0
         self._path_version = -1
+        self._published_params: dict[str, float] | None = None
+        self._published_armed = False
+        self._params_for_logger = False
         self.paper_ref: Any = None
         self.paper_done = False
         if cfg.paper == "h3":
@@ -289,7 +294,7 @@ class Autopilot:
             st.tracking.add(ref, state.pos_enu_m, dt_s)
             st.flight_steps += 1
             phi, theta, _ = state.euler_rad
-            tilt = math.acos(max(-1.0, min(1.0, math.cos(phi) * math.cos(theta))))
+            tilt = tilt_rad(phi, theta)
             if tilt > st.max_tilt_rad:
                 st.max_tilt_rad = tilt
             if abs(phi) > st.max_abs_phi_rad:
@@ -370,6 +375,27 @@ class Autopilot:
         if self.sup.mission_version != self._path_version:
             self._path_version = self.sup.mission_version
             b.publish("path", self.t_us, {"poses_enu_m": [list(p) for p in self.sup.mission_path_enu()]})
+        self._publish_params(b, st.armed)
+
+    def _publish_params(self, b: Any, armed: bool) -> None:
+        """``params``: every parameter value and the controller's gains as used, at boot, when a
+        logger appears (Zenoh keeps no history: it missed the boot sample), at each arming and
+        whenever a value changed (the logger keeps them in the log's metadata)."""
+        store = self.sup.params
+        values = {n: store.get(n) for n in store.names()}
+        prev = self._published_params
+        arming = armed and not self._published_armed
+        self._published_armed = armed
+        logger = bool(self.logger_alive())
+        new_logger = logger and not self._params_for_logger
+        self._params_for_logger = logger
+        if prev is not None and values == prev and not arming and not new_logger:
+            return
+        changed = {n: v for n, v in values.items() if prev is None or prev.get(n) != v}
+        event = ("arming" if arming else "boot" if prev is None else "change" if changed else "snapshot")
+        self._published_params = values
+        b.publish("params", self.t_us, {"event": event, "changed": changed, "values": values,
+                                        "gains": dataclasses.asdict(self.controller.config)})
 
     def run(self) -> int:
         sim_host, sim_port = self.cfg.sim_addr

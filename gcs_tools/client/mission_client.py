@@ -17,11 +17,11 @@ from typing import Any
 
 from autopilot.guidance.mission import E7, GLOBAL_FRAMES, LOCAL_SCALE, MissionResult, command_has_position
 from autopilot.records import MissionItem
-from gcs_tools.client.connection import GcsError
+from gcs_tools.client.connection import GcsError, no_answer
+from gcs_tools.client.statustext import StatusTextJoiner
 
 MISSION = 0
 MAV_MISSION_ACCEPTED = 0
-STATUSTEXT_LEN = 50
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,7 +48,7 @@ class MissionClient:
         self.tc = target_component
         self.timing = timing or ClientTiming()
         self.status_texts: list[str] = []
-        self._chunks: dict[int, dict[int, str]] = {}
+        self._joiner = StatusTextJoiner()
 
     # ------------------------------------------------------------- helpers
     def _recv(self, types: list[str], deadline: float) -> Any:
@@ -75,15 +75,9 @@ class MissionClient:
 
     def _add_statustext(self, msg: Any) -> None:
         """Collect STATUSTEXT, joining MAVLink 2 chunks (id != 0; a chunk with a NUL is the last)."""
-        text_id = getattr(msg, "id", 0)
-        if not text_id:
-            self.status_texts.append(msg.text)
-            return
-        parts = self._chunks.setdefault(text_id, {})
-        parts[getattr(msg, "chunk_seq", 0)] = msg.text
-        if len(msg.text) < STATUSTEXT_LEN:
-            del self._chunks[text_id]
-            self.status_texts.append("".join(parts[k] for k in sorted(parts)))
+        text = self._joiner.add(getattr(msg, "id", 0), getattr(msg, "chunk_seq", 0), str(msg.text))
+        if text is not None:
+            self.status_texts.append(text)
 
     def _rejected(self, what: str, code: int) -> GcsError:
         recent = f" ({self.status_texts[-1]})" if self.status_texts else ""
@@ -124,7 +118,7 @@ class MissionClient:
             if msg is None:
                 retries += 1
                 if retries > t.max_retries:
-                    raise GcsError(f"mission upload timed out (last item sent: {last_sent})")
+                    raise no_answer(self.conn, f"mission upload timed out (last item sent: {last_sent})")
                 if last_sent is None:
                     self.conn.mav.mission_count_send(self.ts, self.tc, len(items), MISSION)
                 elif last_sent == len(items) - 1:
@@ -190,7 +184,7 @@ class MissionClient:
                 raise GcsError(f"set current {seq} refused: {self.status_texts[-1]}")
             if msg is None:
                 if last is None:
-                    raise GcsError(f"no MISSION_CURRENT after setting item {seq}")
+                    raise no_answer(self.conn, f"no MISSION_CURRENT after setting item {seq}")
                 return last  # the vehicle chose another item (e.g. past a home line)
             last = int(msg.seq)
             if last == seq:
@@ -210,4 +204,4 @@ class MissionClient:
                 return msg
         if seq is not None:
             self.conn.mav.mission_ack_send(self.ts, self.tc, int(MissionResult.OPERATION_CANCELLED), MISSION)
-        raise GcsError(f"timed out waiting for {what} after {self.timing.max_retries} retries")
+        raise no_answer(self.conn, f"timed out waiting for {what} after {self.timing.max_retries} retries")
