@@ -350,8 +350,9 @@ class Autopilot:
 
     def waiting_on_ground(self) -> bool:
         """The vehicle waits on the ground for its ground station: disarmed, or armed with nothing
-        to fly (design §5.2). Never in --paper mode (armed from t = 0) nor in the air."""
-        if self.paper_ref is not None or self.flying or self.state is None:
+        to fly (design §5.2). Never in --paper mode (armed from t = 0) nor in the air, nor while
+        a touchdown's LND_DISARM_S (sim time) runs: holding then would keep the vehicle armed forever."""
+        if self.paper_ref is not None or self.flying or self.state is None or self.sup.landed_disarm_pending:
             return False
         st = self.sup.status
         return (st.landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND

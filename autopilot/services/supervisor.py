@@ -360,6 +360,11 @@ class Supervisor:
                 self.text(f"landed at E{x:.2f} N{y:.2f}: staying armed (LND_DISARM_S 0)")
             self._landed_disarm(ev.t_s)
 
+    @property
+    def landed_disarm_pending(self) -> bool:
+        """Touched down, armed, and LND_DISARM_S > 0 still counting (sim time)."""
+        return self._landed is not None and self.status.armed and self.config.land_disarm_s > 0
+
     def _landed_disarm(self, t_s: float) -> None:
         """Disarm LND_DISARM_S (sim time) after a touchdown, unless it is 0 (PX4's COM_DISARM_LAND)."""
         if self._landed is None or not self.status.armed:
