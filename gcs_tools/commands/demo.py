@@ -299,7 +299,7 @@ def _run_inprocess(args: argparse.Namespace) -> int:
     started = time.monotonic()
     try:
         home, items = load_mission_file(resolve_mission(args.mission or DEMO_MISSION))
-        res = fly_mission_inprocess(items, instance=args.instance, preset=args.preset)
+        res = fly_mission_inprocess(items, instance=args.instance, preset=args.preset or "mission")
     except (GcsError, OSError, RuntimeError) as exc:
         print(f"marscoax demo: {exc}", file=sys.stderr)
         return 1

@@ -90,7 +90,7 @@ class MissionCosimResult:
     held_frames: int
 
 
-def fly_mission_inprocess(items: list[MissionItem], *, instance: int = 0, preset: str = "paper",
+def fly_mission_inprocess(items: list[MissionItem], *, instance: int = 0, preset: str = "mission",
                           gust: str = "paper", seed: int = 0, max_sim_s: float = 1200.0) -> MissionCosimResult:
     """Fly ``items`` as ``marscoax demo`` does (sim defaults: start at rest at home, ``gust``), in process."""
     ap = Autopilot(AutopilotConfig(instance=instance, preset=preset, zenoh=False, sim_port=9,
