@@ -64,6 +64,9 @@ from marscoax_base.geo import GeoPoint
 from marscoax_base.numeric import INT32_MAX, UINT16_MAX
 
 MISSION = mavlink2.MAV_MISSION_TYPE_MISSION
+# AUTOPILOT_VERSION bits this module makes true: MISSION_ITEM_INT transfers, and the legacy
+# MISSION_ITEM / MISSION_REQUEST path (float x/y) it serves as well.
+CAPABILITIES = mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
 MISSION_TYPE_ALL = mavlink2.MAV_MISSION_TYPE_ALL
 STATUSTEXT_LEN = 50
 
