@@ -41,3 +41,20 @@ def api_port(instance: int) -> int:
 
 def zenoh_port(instance: int) -> int:
     return ZENOH_BASE_PORT + instance
+
+
+STATUSTEXT_LEN = 50           # STATUSTEXT.text bytes per message (MAVLink common)
+STATUSTEXT_MAX_CHUNKS = 256   # chunk_seq is a uint8
+
+
+def statustext_chunks(text: str) -> list[bytes]:
+    """``text`` as STATUSTEXT payloads: one when it fits 50 bytes, else 50-byte chunks whose last
+    always holds a NUL (an empty chunk is added when the text is a multiple of 50), as the spec
+    requires of MAVLink 2 chunked texts (sent with one non-zero id and chunk_seq 0, 1, ...)."""
+    data = text.encode("ascii", errors="replace")
+    if len(data) <= STATUSTEXT_LEN:
+        return [data]
+    chunks = [data[i:i + STATUSTEXT_LEN] for i in range(0, len(data), STATUSTEXT_LEN)]
+    if len(chunks[-1]) == STATUSTEXT_LEN:
+        chunks.append(b"")
+    return chunks[:STATUSTEXT_MAX_CHUNKS]

@@ -62,13 +62,13 @@ from autopilot.guidance.mission import (
 from autopilot.records import MissionItem
 from marscoax_base.geo import GeoPoint
 from marscoax_base.numeric import INT32_MAX, UINT16_MAX
+from marscoax_base.wire import statustext_chunks
 
 MISSION = mavlink2.MAV_MISSION_TYPE_MISSION
 # AUTOPILOT_VERSION bits this module makes true: MISSION_ITEM_INT transfers, and the legacy
 # MISSION_ITEM / MISSION_REQUEST path (float x/y) it serves as well.
 CAPABILITIES = mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
 MISSION_TYPE_ALL = mavlink2.MAV_MISSION_TYPE_ALL
-STATUSTEXT_LEN = 50
 
 
 @dataclass(frozen=True, slots=True)
@@ -189,13 +189,10 @@ class MissionProtocol:
 
     def statustext(self, text: str, severity: int = mavlink2.MAV_SEVERITY_WARNING) -> list:
         """STATUSTEXT(s) for ``text``; long texts are chunked (MAVLink 2 id/chunk_seq)."""
-        raw = text.encode("ascii", errors="replace")
-        if len(raw) <= STATUSTEXT_LEN:
-            return [self.mav.statustext_encode(severity, raw, 0, 0)]
+        chunks = statustext_chunks(text)
+        if len(chunks) == 1:
+            return [self.mav.statustext_encode(severity, chunks[0], 0, 0)]
         self._text_id = self._text_id % UINT16_MAX + 1
-        chunks = [raw[i:i + STATUSTEXT_LEN] for i in range(0, len(raw), STATUSTEXT_LEN)]
-        if len(chunks[-1]) == STATUSTEXT_LEN:
-            chunks.append(b"")  # the last chunk must contain a NUL (spec)
         return [self.mav.statustext_encode(severity, c, self._text_id, i) for i, c in enumerate(chunks)]
 
     def _request(self, up: _Upload, seq: int) -> mavlink2.MAVLink_message:

@@ -26,6 +26,7 @@ from autopilot.services.vehicle_status import FlightMode, VehicleStatus, prearm_
 from marscoax_base.frames import body_rates_flu, enu_to_ned, euler_ned_from_enu, flu_to_frd
 from marscoax_base.geo import enu_to_geo, geo_to_enu, to_e7
 from marscoax_base.numeric import UINT16_MAX, clamp_i16
+from marscoax_base.wire import statustext_chunks
 
 Vec3 = tuple[float, float, float]
 
@@ -95,7 +96,6 @@ PARAMS: tuple[ParamSpec, ...] = (
 )
 BINDING = Binding.of(TelemetryConfig, PARAMS)
 
-STATUSTEXT_LEN = 50
 
 
 def _heading_deg(psi_rad: float) -> float:
@@ -335,12 +335,8 @@ class TelemetryEncoder:
         """STATUSTEXT(s) for ``text``: one message with id 0 when it fits 50 chars, else chunks
         sharing a fresh non-zero id with chunk_seq 0, 1, ...; the last chunk always holds a
         NUL (an empty chunk is added when the text is a multiple of 50), as the spec requires."""
-        data = text.encode("ascii", errors="replace")
-        if len(data) <= STATUSTEXT_LEN:
-            return [self.mav.statustext_encode(severity, data, 0, 0)]
+        chunks = statustext_chunks(text)
+        if len(chunks) == 1:
+            return [self.mav.statustext_encode(severity, chunks[0], 0, 0)]
         self._statustext_id = self._statustext_id % UINT16_MAX + 1
-        chunks = [data[i:i + STATUSTEXT_LEN] for i in range(0, len(data), STATUSTEXT_LEN)]
-        if len(chunks[-1]) == STATUSTEXT_LEN:
-            chunks.append(b"")
-        chunks = chunks[:256]
         return [self.mav.statustext_encode(severity, c, self._statustext_id, i) for i, c in enumerate(chunks)]

@@ -18,10 +18,10 @@ from typing import Any
 from autopilot.guidance.mission import E7, GLOBAL_FRAMES, LOCAL_SCALE, MissionResult, command_has_position
 from autopilot.records import MissionItem
 from gcs_tools.client.connection import GcsError
+from marscoax_base.wire import STATUSTEXT_LEN
 
-MISSION = 0
+MISSION = 0  # MAV_MISSION_TYPE_MISSION
 MAV_MISSION_ACCEPTED = 0
-STATUSTEXT_LEN = 50
 
 
 @dataclass(frozen=True, slots=True)

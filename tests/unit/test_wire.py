@@ -29,3 +29,14 @@ def test_both_processes_derive_their_addresses_from_the_wire_contract() -> None:
     assert sim.sysid == ap.sysid == wire.sysid_of(7)
     assert ap.ground_addr == ("127.0.0.1", wire.ground_port(7))
     assert ap.targets == (("127.0.0.1", wire.GCS_PORT), ("127.0.0.1", wire.api_port(7)))
+
+
+def test_statustext_chunks_follow_the_spec() -> None:
+    from marscoax_base.wire import STATUSTEXT_LEN, statustext_chunks
+
+    assert statustext_chunks("hello") == [b"hello"]
+    assert statustext_chunks("x" * 50) == [b"x" * 50]
+    assert statustext_chunks("x" * 100) == [b"x" * 50, b"x" * 50, b""]   # the last chunk holds a NUL
+    assert [len(c) for c in statustext_chunks("y" * 120)] == [50, 50, 20]
+    assert len(statustext_chunks("z" * (STATUSTEXT_LEN * 300))) == 256     # chunk_seq is a uint8
+    assert statustext_chunks("é") == [b"?"]
