@@ -30,7 +30,7 @@ from gcs_tools.client.connection import GcsError, no_answer
 from gcs_tools.client.statustext import StatusTextJoiner
 from marscoax_base.geo import GeoPoint
 
-MISSION = 0
+MISSION = 0  # MAV_MISSION_TYPE_MISSION
 MAV_MISSION_ACCEPTED = 0
 FLT_MAX = 3.4028234663852886e38
 MAX_WIRE_ITEMS = 0xFFFF  # MISSION_COUNT.count is a uint16
