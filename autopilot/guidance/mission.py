@@ -153,6 +153,16 @@ def command_has_position(command: int) -> bool:
     return command in POSITIONAL_COMMANDS
 
 
+def legacy_xy(item: MissionItem) -> tuple[float, float]:
+    """x, y as legacy MISSION_ITEM (float) carries them: degrees for global frames, metres for
+    MAV_FRAME_LOCAL_NED, the raw value otherwise (MISSION_ITEM_INT's scaled ints undone)."""
+    if command_has_position(item.command) and item.frame in GLOBAL_FRAMES:
+        return item.x / E7, item.y / E7
+    if command_has_position(item.command) and item.frame == 1:
+        return item.x / LOCAL_SCALE, item.y / LOCAL_SCALE
+    return float(item.x), float(item.y)
+
+
 def is_home_line(item: MissionItem) -> bool:
     """The planned-home rule of the module docstring (a WPL line 0 uploaded as seq 0)."""
     return (item.seq == 0 and item.command == Cmd.NAV_WAYPOINT and item.frame == Frame.GLOBAL

@@ -56,6 +56,7 @@ from autopilot.guidance.mission import (
     first_flight_seq,
     flight_items,
     is_home_line,
+    legacy_xy,
     validate_item,
     validate_mission,
 )
@@ -208,12 +209,7 @@ class MissionProtocol:
             return self.mav.mission_item_int_encode(
                 to[1], to[2], item.seq, item.frame, item.command, current, item.autocontinue,
                 *fields, item.x, item.y, item.z, item.mission_type)
-        if command_has_position(item.command) and item.frame in GLOBAL_FRAMES:
-            x, y = item.x / E7, item.y / E7
-        elif command_has_position(item.command) and item.frame == 1:
-            x, y = item.x / LOCAL_SCALE, item.y / LOCAL_SCALE
-        else:
-            x, y = float(item.x), float(item.y)
+        x, y = legacy_xy(item)
         return self.mav.mission_item_encode(to[1], to[2], item.seq, item.frame, item.command, current,
                                             item.autocontinue, *fields, x, y, item.z, item.mission_type)
 

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from autopilot.guidance.mission import E7, GLOBAL_FRAMES, LOCAL_SCALE, MissionResult, command_has_position
+from autopilot.guidance.mission import MissionResult, legacy_xy
 from autopilot.records import MissionItem
 from gcs_tools.client.connection import GcsError
 from marscoax_base.wire import STATUSTEXT_LEN
@@ -96,12 +96,7 @@ class MissionClient:
             mav.mission_item_int_send(self.ts, self.tc, item.seq, item.frame, item.command, item.current,
                                       item.autocontinue, *p, item.x, item.y, item.z, MISSION)
             return
-        if command_has_position(item.command) and item.frame in GLOBAL_FRAMES:
-            x, y = item.x / E7, item.y / E7
-        elif command_has_position(item.command) and item.frame == 1:
-            x, y = item.x / LOCAL_SCALE, item.y / LOCAL_SCALE
-        else:
-            x, y = float(item.x), float(item.y)
+        x, y = legacy_xy(item)
         mav.mission_item_send(self.ts, self.tc, item.seq, item.frame, item.command, item.current,
                               item.autocontinue, *p, x, y, item.z, MISSION)
 
