@@ -33,7 +33,10 @@ def load(out_dir: Path) -> tuple[CampaignSpec, list[dict[str, Any]]]:
 
 
 def report(out_dir: Path) -> dict[str, Any]:
-    spec, rows = load(out_dir)
+    return _report(*load(out_dir))
+
+
+def _report(spec: CampaignSpec, rows: list[dict[str, Any]]) -> dict[str, Any]:
     out = summarize(rows)
     out["name"] = spec.name
     out["expected_flights"] = spec.n_flights()
@@ -136,7 +139,7 @@ def plots(out_dir: Path, plot_dir: Path) -> list[Path]:
         fig.colorbar(im, ax=ax, label="median IAE [m·s]")
         ax.set_title(f"{spec.name}: median IAE per cell")
         save(fig, f"heatmap_{ga.name}_{gb.name}.png")
-    worst = report(out_dir)["worst"]
+    worst = _report(spec, rows)["worst"]
     if worst:
         by_id = {r["row_id"]: r for r in rows}
         fig = _fig(7.0, 6.0)

@@ -57,7 +57,7 @@ def _flight_task(row: dict[str, Any]) -> dict[str, Any]:
     res = fly_row(row)
     try:
         from distributed import get_worker
-        res["worker"] = get_worker().name if not isinstance(get_worker().name, int) else str(get_worker().name)
+        res["worker"] = str(get_worker().name)
     except (ImportError, ValueError):
         res["worker"] = f"pid{os.getpid()}"
     return res
@@ -139,13 +139,13 @@ def run_campaign(spec: CampaignSpec, spec_path: Path, out_dir: Path, *, schedule
 
     rows = spec.rows(limit)
     _check_spec_copy(spec_path, out_dir)
-    done_ids = {r["row_id"] for r in read_rows(out_dir)}
+    prior = [r for r in read_rows(out_dir) if r["row_id"] < len(rows)]
+    done_ids = {r["row_id"] for r in prior}
     todo = [r for r in rows if r["row_id"] not in done_ids]
     parts = out_dir / "parts"
     next_part = 1 + max([int(p.stem.split("-")[1]) for p in parts.glob("part-*.parquet")], default=-1)
     t0 = time.monotonic()
     prog = Progress(total=len(rows), live=progress and sys.stderr.isatty(), started=t0)
-    prior = [r for r in read_rows(out_dir) if r["row_id"] < len(rows)]
     failed = sum(1 for r in prior if not r["passed"])
     n_done = len(rows) - len(todo)
     if todo:
