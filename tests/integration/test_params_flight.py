@@ -21,6 +21,10 @@ from tests.integration.harness import free_instances, processes, wait_line
 
 pytestmark = pytest.mark.slow
 REL_ALT = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+# East distance at which the ground station raises MIS_SPEED: far enough into the 40 m leg that the
+# 6 s before it are steady cruise, not the start of the leg where the lagging vehicle catches up with
+# its reference (measured 1.19-1.29 m/s over the 1.5 s before 4 m, depending on the gust phase).
+SWITCH_EAST_M = 12.0
 
 
 def _item(seq: int, command: int, e: float, n: float, up: float) -> MissionItem:
@@ -76,21 +80,21 @@ def test_parameters_reach_a_lockstep_flight(tmp_path):
                 disarmed = changed and not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
                 continue
             track.append((m.time_boot_ms / 1e3, m.y))
-            if not changed and m.y > 4.0:
+            if not changed and m.y > SWITCH_EAST_M:
                 assert set_param(conn, "MIS_SPEED", 2.0) == 2.0
                 changed = True
         assert changed and disarmed, procs.log("autopilot")[-2000:]
 
-        t_set = next(t for t, e in track if e > 4.0)
+        t_set = next(t for t, e in track if e > SWITCH_EAST_M)
 
         def mean_speed(t0: float, t1: float) -> float:
             (ta, xa), (tb, xb) = (next(p for p in track if p[0] >= t) for t in (t0, t1))
             return (xb - xa) / (tb - ta)
 
-        before, after = mean_speed(t_set - 1.5, t_set), mean_speed(t_set + 4.0, t_set + 10.0)
-        print(f"mean ground speed 1.5 s before MIS_SPEED 2: {before:.3f} m/s; 4..10 s after: {after:.3f} m/s; "
+        before, after = mean_speed(t_set - 6.0, t_set), mean_speed(t_set + 4.0, t_set + 10.0)
+        print(f"mean ground speed 6 s before MIS_SPEED 2: {before:.3f} m/s; 4..10 s after: {after:.3f} m/s; "
               f"track {[(round(t, 1), round(e, 2)) for t, e in track[::10]]}")
-        assert before == pytest.approx(1.0, abs=0.2)    # cruising at MIS_SPEED 1 (the paper gains lag a little)
+        assert before == pytest.approx(1.0, abs=0.15)   # steady cruise at MIS_SPEED 1 (measured 1.01-1.04)
         assert after == pytest.approx(2.0, abs=0.15)    # the same leg, re-timed to 2 m/s
         log = procs.log("autopilot")
         assert "landed at" in log and "Traceback" not in log
