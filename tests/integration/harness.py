@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import random
 import signal
@@ -30,16 +31,27 @@ def _port_free(port: int, kind: socket.SocketKind) -> bool:
         s.close()
 
 
+# When each instance number was last handed out in this test process (monotonic s): a reused
+# number gets the stray datagrams of the previous test's peers (a ground station's last heartbeat
+# arriving late counted as one extra valid ground message in the fuzz accounting), so numbers
+# never handed out come first, then the longest unused.
+_ISSUED_AT: dict[int, float] = {}
+
+
 def free_instances(n: int = 1) -> list[int]:
-    """``n`` instance numbers in 10..MAX_INSTANCE whose HIL, ground, API and Zenoh ports are all free."""
+    """``n`` instance numbers in 10..MAX_INSTANCE whose HIL, ground, API and Zenoh ports are all
+    free, least recently handed out first."""
     candidates = list(range(10, MAX_INSTANCE + 1))
     random.shuffle(candidates)
+    candidates.sort(key=lambda i: _ISSUED_AT.get(i, -math.inf))
     out: list[int] = []
     for i in candidates:
         if (all(_port_free(p, socket.SOCK_DGRAM) for p in (hil_port(i), ground_port(i), api_port(i)))
                 and _port_free(zenoh_port(i), socket.SOCK_STREAM)):
             out.append(i)
             if len(out) == n:
+                now = time.monotonic()
+                _ISSUED_AT.update(dict.fromkeys(out, now))
                 return out
     raise RuntimeError("no free instance numbers")
 
