@@ -17,12 +17,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from autopilot.guidance.mission import (
-    E7,
-    GLOBAL_FRAMES,
-    LOCAL_SCALE,
     MissionLimits,
     MissionResult,
-    command_has_position,
+    legacy_xy,
     validate_item,
 )
 from autopilot.records import MissionItem
@@ -147,12 +144,7 @@ class MissionClient:
             mav.mission_item_int_send(self.ts, self.tc, item.seq, item.frame, item.command, item.current,
                                       item.autocontinue, *p, item.x, item.y, item.z, MISSION)
             return
-        if command_has_position(item.command) and item.frame in GLOBAL_FRAMES:
-            x, y = item.x / E7, item.y / E7
-        elif command_has_position(item.command) and item.frame == 1:
-            x, y = item.x / LOCAL_SCALE, item.y / LOCAL_SCALE
-        else:
-            x, y = float(item.x), float(item.y)
+        x, y = legacy_xy(item)
         mav.mission_item_send(self.ts, self.tc, item.seq, item.frame, item.command, item.current,
                               item.autocontinue, *p, x, y, item.z, MISSION)
 
