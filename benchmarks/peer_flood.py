@@ -24,6 +24,7 @@ import socket
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -82,10 +83,13 @@ class Flooder:
 
 
 def fly(procs: Procs, inst: int, tag: str, *, realtime: bool, flood_hz: float, signing: bool,
-        duration_s: float, timeout_s: float = 300.0, sink: bool = False) -> dict[str, Any]:
+        duration_s: float, timeout_s: float = 300.0, sink: bool = False,
+        before_flood: Callable[[], None] | None = None) -> dict[str, Any]:
     """One H.3 flight of ``duration_s`` sim s; returns the autopilot summary, the sim's
     counters and what the flooder sent. ``sink``: the same flood to a port nobody listens on
-    (the control run: the flooder's own CPU cost on a shared machine, the autopilot unaffected)."""
+    (the control run: the flooder's own CPU cost on a shared machine, the autopilot unaffected).
+    ``before_flood`` runs once both processes are started and before the flood begins (a ground
+    station that connects first)."""
     sim_args = ["-m", "sitl", "--instance", str(inst), "--initial-pos", "3,0,1", "--gust", "paper",
                 "--duration-s", f"{duration_s + 0.004:g}"]
     if realtime:
@@ -98,6 +102,8 @@ def fly(procs: Procs, inst: int, tag: str, *, realtime: bool, flood_hz: float, s
         ap_args += ["--signing-key", str(key)]
     sim = procs.start(f"sitl-{tag}", sim_args)
     ap = procs.start(f"autopilot-{tag}", ap_args)
+    if before_flood is not None:
+        before_flood()
     flooder = Flooder(18570 + inst + (1000 if sink else 0), flood_hz) if flood_hz > 0 else None
     t0 = time.monotonic()
     if flooder is not None:

@@ -5,8 +5,11 @@ GCS HEARTBEATs per second, each from a new UDP source port (``benchmarks/peer_fl
 drives it and also measures the real-time case), with signing off and on. Asserted: the
 IAE is bit-identical, the peer table stayed bounded (the flood churned through the
 probationary slots), and a ground station connected before the flood — unsigned with
-signing off, signed with signing on — kept receiving the vehicle's HEARTBEAT (1 Hz) all
-along. On the old code the summary had no bounded table (every address became a peer:
+signing off, signed with signing on — kept receiving the vehicle's telemetry all along:
+its HEARTBEAT (1 Hz on the wall clock) and ATTITUDE with no gap in sim time. In lockstep the
+flight runs several times faster than real time, so the flight is long enough (20 sim s)
+for a few wall-clock heartbeats during the flood.
+On the old code the summary had no bounded table (every address became a peer:
 ``ground_peers`` missing), so this failed; the real-time flip the issue reports (2,145 late
 periods, 177.9 deg tilt) is the benchmark's figure, not a timed test.
 """
@@ -25,17 +28,19 @@ from tests.integration.harness import free_instances, processes
 
 pytestmark = pytest.mark.slow
 RATE_HZ = 500.0
-DURATION_S = 10.0
+DURATION_S = 20.0
 
 
 class Watcher(threading.Thread):
     """A ground station on udpout to the vehicle: sends its HEARTBEAT at 2 Hz, notes when the
-    vehicle's HEARTBEATs arrive."""
+    vehicle's HEARTBEATs arrive (wall s) and the sim time of each ATTITUDE (s)."""
 
     def __init__(self, inst: int, key: bytes | None) -> None:
         super().__init__(daemon=True)
         self.inst, self.key = inst, key
         self.arrivals: list[float] = []
+        self.attitude_t_s: list[float] = []
+        self.connected = threading.Event()
         self.stop = threading.Event()
         self.error: BaseException | None = None
 
@@ -44,11 +49,12 @@ class Watcher(threading.Thread):
             self._watch()
         except BaseException as exc:  # reported by the test
             self.error = exc
+        finally:
+            self.connected.set()
 
     def _watch(self) -> None:
-        conn = connect(f"udpout:127.0.0.1:{18570 + self.inst}", 30.0)
-        if self.key is not None:
-            conn.setup_signing(self.key, sign_outgoing=True)
+        conn = connect(f"udpout:127.0.0.1:{18570 + self.inst}", 30.0, signing_key=self.key)
+        self.connected.set()  # the vehicle's HEARTBEAT reached us: established before the flood
         next_hb = 0.0
         try:
             while not self.stop.is_set():
@@ -56,11 +62,20 @@ class Watcher(threading.Thread):
                 if now >= next_hb:
                     conn.mav.heartbeat_send(6, 8, 0, 0, 0)
                     next_hb = now + 0.5
-                m = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.1)
-                if m is not None and m.get_srcComponent() == 1:
+                m = conn.recv_match(type=["HEARTBEAT", "ATTITUDE"], blocking=True, timeout=0.1)
+                if m is None or m.get_srcComponent() != 1:
+                    continue
+                if m.get_type() == "HEARTBEAT":
                     self.arrivals.append(time.monotonic())
+                else:
+                    self.attitude_t_s.append(m.time_boot_ms / 1e3)
         finally:
             conn.close()
+
+    def start_and_wait(self) -> None:
+        """Start; return once the vehicle answers this ground station (called before the flood)."""
+        self.start()
+        assert self.connected.wait(40.0), "the watcher never heard the vehicle"
 
 
 @pytest.fixture(scope="module")
@@ -75,11 +90,10 @@ def test_lockstep_flood_of_fresh_ports_changes_nothing(tmp_path, inst, signing):
     with processes(tmp_path / "clean") as procs:
         clean = fly(procs, inst, "clean", realtime=False, flood_hz=0.0, signing=signing, duration_s=DURATION_S)
     watcher = Watcher(inst, hashlib.sha256(PASSPHRASE.encode()).digest() if signing else None)
-    watcher.start()
     try:
         with processes(tmp_path / "flood") as procs:
             flood = fly(procs, inst, "flood", realtime=False, flood_hz=RATE_HZ, signing=signing,
-                        duration_s=DURATION_S)
+                        duration_s=DURATION_S, before_flood=watcher.start_and_wait)
     finally:
         watcher.stop.set()
         watcher.join(5.0)
@@ -98,3 +112,7 @@ def test_lockstep_flood_of_fresh_ports_changes_nothing(tmp_path, inst, signing):
     assert len(arr) >= 2, "the watcher heard the vehicle"
     gaps = [b - a for a, b in zip(arr, arr[1:], strict=False)]
     assert max(gaps) < 2.5, gaps
+    att = watcher.attitude_t_s   # sim time: the telemetry streams never stopped for it
+    assert len(att) > 20 and att[-1] > DURATION_S - 2.0, (len(att), att[-1:])
+    att_gaps = [b - a for a, b in zip(att, att[1:], strict=False)]
+    assert max(att_gaps) < 1.0, max(att_gaps)
