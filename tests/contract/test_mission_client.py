@@ -280,6 +280,10 @@ def test_mavproxy_wp_load_sends_the_home_line_and_wp_list_reads_it_back(tmp_path
         proc = subprocess.Popen([exe, f"--master=udpin:127.0.0.1:{port}", f"--state-basedir={tmp_path}"],
                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                 text=True, start_new_session=True)
+        lines: list[str] = []  # MAVProxy's console, read as it prints (it may lag the vehicle)
+        reader = threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")), daemon=True)
+        reader.start()
+        saved = f"Saved {len(items) + 1} waypoints"
         try:
             assert _wait(lambda: bool(vehicle.peers), 20.0)
             time.sleep(1.0)  # let MAVProxy see a heartbeat and pick its target
@@ -289,13 +293,17 @@ def test_mavproxy_wp_load_sends_the_home_line_and_wp_list_reads_it_back(tmp_path
             proc.stdin.write("wp list\n")
             proc.stdin.flush()
             assert _wait(lambda: vehicle.proto.counters.items_served >= len(items) + 1, 20.0)
+            # the vehicle has served every item; MAVProxy says so once it has taken the last one
+            assert _wait(lambda: any(saved in line for line in lines), 20.0), "".join(lines)
         finally:
             proc.terminate()
             try:
-                out, _ = proc.communicate(timeout=10)
+                proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 proc.kill()
-                out, _ = proc.communicate()
+                proc.wait()
+            reader.join(5.0)
+        out = "".join(lines)
         stored = vehicle.proto.items
         assert len(stored) == len(items) + 1, out
         assert (stored[0].seq, stored[0].frame, stored[0].command, stored[0].current) == (0, 0, 16, 1)
@@ -304,7 +312,7 @@ def test_mavproxy_wp_load_sends_the_home_line_and_wp_list_reads_it_back(tmp_path
             assert (got.command, got.frame) == (want.command, want.frame)
             # MAVProxy converts degrees to degE7 by truncation: off by at most one unit
             assert abs(got.x - want.x) <= 1 and abs(got.y - want.y) <= 1
-        assert "ACCEPTED" in out and f"Saved {len(items) + 1} waypoints" in out
+        assert "ACCEPTED" in out and saved in out
 
 
 @pytest.mark.slow

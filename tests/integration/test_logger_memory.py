@@ -5,7 +5,8 @@ moved its >3 KiB batches through its own 16 MiB SHM pool and the logger kept eac
 for life: +19 MiB per autopilot process, 2.4 GiB after 120 flights. Here four producer
 processes in a row (each a real ZenohBridge in the autopilot's own Zenoh configuration) feed one
 real logger; its RSS may not grow by more than a fraction of one pool, and every frame is logged
-(one file per producer process).
+(one file per producer process: ``--min-file-s 0``, as each producer lives for less than the
+default 10 s a file must be old before a restart rotates it).
 """
 
 from __future__ import annotations
@@ -58,7 +59,8 @@ def test_logger_rss_stays_flat_across_autopilot_processes(tmp_path) -> None:
     (inst,) = free_instances(1)
     env = dict(os.environ, PYTHONPATH=str(REPO))
     logger = subprocess.Popen([sys.executable, "-m", "gcs_tools.flightlog.logger", "--instance", str(inst), "--out",
-                               str(tmp_path), "--republish", "none"], cwd=REPO, env=env,
+                               str(tmp_path), "--republish", "none",
+                               "--min-file-s", "0"], cwd=REPO, env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     rss = []
     try:
