@@ -54,7 +54,11 @@ from marscoax_base.wire import (
 
 SIM_RESTART_BACKSTEP_US = 1_000_000  # time going back further than this (or to 0) = a new sim run
 GROUND_BUDGET = 64       # ground datagrams read per service (HIL polled between them), and at most
-GROUND_BUDGET_S = 0.0005  # this much wall time: a flood on the ground port cannot starve the HIL link
+GROUND_BUDGET_S = 0.0005  # this much wall time of ground work: a ground flood cannot starve the HIL link
+# In lockstep no period has a deadline, so the ground may take half of each service period: a
+# flood at most halves the flight's speed, and a fuzzer's 33k ground datagrams fit in an H.3 flight
+# (at 0.5 ms the ground took ~1,250 datagrams/s and most of them were still queued at landing).
+GROUND_BUDGET_LOCKSTEP_S = 0.0025
 ZERO16 = [0.0] * 16
 GROUND_PERIOD_S = 0.005  # service the ground link at least this often (wall)
 ZENOH_PERIOD_S = 0.05    # live JSON telemetry on Zenoh (wall)
@@ -417,13 +421,15 @@ class Autopilot:
         sup = self.sup
         ground = self.ground
         hil = self.hil
-        budget_end = time.monotonic() + GROUND_BUDGET_S
+        budget_s = GROUND_BUDGET_LOCKSTEP_S if self.sim_lockstep else GROUND_BUDGET_S
+        spent_s = 0.0  # wall time of ground work only: the HIL steps taken in between do not count
         for _ in range(GROUND_BUDGET):
             # the HIL link first: a lockstep answer must not wait behind a flood on the ground port
             while (h := hil.recv(0.0)) is not None:
                 self.on_hil_datagram(h[0], h[2])
-            if time.monotonic() > budget_end:
+            if spent_s > budget_s:
                 break  # a flood: the rest waits in the socket (or the kernel drops it), we sleep
+            t0 = time.monotonic()
             r = ground.recv(0.0)
             if r is None:
                 break
@@ -441,6 +447,7 @@ class Autopilot:
                     sup.handle_ground(msg, now, addr, trusted)
                 except Exception as exc:  # a service's bug: this message is dropped, the loop lives
                     self.service_fault(exc)
+            spent_s += time.monotonic() - t0
         gs = ground.stats
         sup.on_link_counters(gs.rx_messages, gs.rx_seq_gaps, gs.rx_rejected)
         if self.signing is not None:
