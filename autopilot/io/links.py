@@ -58,11 +58,14 @@ class UdpMavlink:
     """A UDP socket with a MAVLink 2 codec of our system/component."""
 
     def __init__(self, name: str, bind: Addr, sysid: int, compid: int, tap: Tap | None = None,
-                 codec: Any = None, before_decode: Callable[[Addr], None] | None = None) -> None:
+                 codec: Any = None, before_decode: Callable[[Addr], None] | None = None,
+                 peer: Addr | None = None) -> None:
         self.name = name
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind(bind)
+            if peer is not None:  # at once: what others send between bind and connect is queued
+                self.sock.connect(peer)
         except OSError as exc:
             self.sock.close()
             raise LinkError(f"{name} link: cannot bind UDP {bind[0]}:{bind[1]}: {exc}") from exc
@@ -123,9 +126,8 @@ class HilLink(UdpMavlink):
 
     def __init__(self, sim_addr: Addr, sysid: int, compid: int, tap: Tap | None = None,
                  bind: Addr = ("127.0.0.1", 0)) -> None:
-        super().__init__("HIL", bind, sysid, compid, tap)
         self.sim_addr = (socket.gethostbyname(sim_addr[0]), sim_addr[1])
-        self.sock.connect(self.sim_addr)
+        super().__init__("HIL", bind, sysid, compid, tap, peer=self.sim_addr)
 
     def send_raw(self, data: bytes, addr: Addr | None = None) -> None:
         try:
