@@ -1,7 +1,9 @@
 """README quick-start line 1 proven: `marscoax demo --json`, run from a folder outside the
 repository, flies the bundled demo mission end to end
 (sim + autopilot + Zenoh + logger + mission upload) and leaves a readable, indexed MCAP log;
-`--paper h3` through the same processes gives reproduce's H.3 IAE to the last digit."""
+`--paper h3` through the same processes gives reproduce's H.3 IAE to the last digit; a second
+demo run gives the first one's numbers and ``/controller`` records to the last digit (lockstep
+missions are reproducible, design §5.2: before the hold, five runs gave IAE 20.51 .. 22.59 m*s)."""
 
 from __future__ import annotations
 
@@ -42,8 +44,20 @@ def _indexed_read(path: str) -> tuple[int, set[str]]:
     return n, schemas
 
 
-def test_demo_flies_the_mission_and_logs_it(tmp_path):
-    s = _demo(tmp_path)  # from a folder outside the repository: the bundled mission is package data
+@pytest.fixture(scope="module")
+def first_demo(tmp_path_factory) -> dict:
+    """One demo run, shared: the end-to-end checks and the first of the two determinism runs."""
+    return _demo(tmp_path_factory.mktemp("demo-a"))
+
+
+def _controller_records(path: str) -> str:
+    from gcs_tools.flightlog.log_tools import controller_series
+
+    return json.dumps(controller_series(path))  # NaN-safe equality of every column
+
+
+def test_demo_flies_the_mission_and_logs_it(first_demo):
+    s = first_demo  # from a folder outside the repository: the bundled mission is package data
     assert s["landed"] is True and s["completed"] is True
     assert s["items_reached"] == s["items_total"] > 0
     assert s["touchdown_error_m"] is not None and s["touchdown_error_m"] < 0.3
@@ -66,3 +80,12 @@ def test_demo_paper_h3_equals_reproduce(tmp_path):
     assert s["completed"] is True and s["landed"] is False and s["touchdowns"] == 0
     assert s["iae_m_s"] == pe.h3()["iae_m_s"]
     assert s["log_iae_m_s"] == pytest.approx(s["iae_m_s"], rel=1e-12)
+
+
+def test_demo_twice_is_identical_to_the_last_digit(tmp_path, first_demo):
+    a, b = first_demo, _demo(tmp_path)
+    assert a["landed"] and b["landed"]
+    for key in ("iae_m_s", "iae_x_m_s", "iae_y_m_s", "iae_z_m_s", "log_iae_m_s", "max_tilt_deg", "sim_s",
+                "touchdown_error_m", "final_pos_enu_m"):
+        assert a[key] == b[key], key
+    assert _controller_records(a["log"]) == _controller_records(b["log"])

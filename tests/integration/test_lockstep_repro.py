@@ -1,11 +1,12 @@
 """Lockstep missions reproducible to the last digit, flown in process too, and a link no flood jams.
 
-* Determinism: two ``marscoax demo`` runs, and two MAVSDK-driven flights of the demo mission, give
-  the same IAE to the last bit and the same ``/controller`` log records. Before the hold (design
-  §5.2) the mission started at whatever sim time the ground's arm + start arrived (five demo runs
-  gave IAE 20.51 .. 22.59 m*s); now sim time stands still while the vehicle waits on the ground.
+* Determinism: two MAVSDK-driven flights of the demo mission give the same IAE to the last bit
+  (two ``marscoax demo`` runs: test_demo.py). Before the hold (design §5.2) the mission started
+  at whatever sim time the ground's arm + start arrived (five demo runs gave IAE 20.51 .. 22.59
+  m*s); now sim time stands still while the vehicle waits on the ground.
 * Equivalence: every mission in missions/ flown by ``gcs_tools.research.mission_cosim`` in one
-  process gives the IAE of the two-process lockstep flight (``fly_mission`` over MAVLink) bit for bit.
+  process gives the IAE of the two-process lockstep flight bit for bit: the demo mission flown by
+  MAVSDK, the others by ``fly_mission`` over MAVLink.
 * Flood: hostile datagrams from before the processes start until the flight ends (see
   ``test_flood_from_before_startup_changes_nothing``).
 """
@@ -18,8 +19,6 @@ import os
 import random
 import signal
 import socket
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -34,30 +33,6 @@ MISSIONS = sorted((ROOT / "missions").glob("*.plan"))
 DEMO_PLAN = ROOT / "missions" / "takeoff_spiral_cruise_land.plan"
 FLIGHT_KEYS = ("iae_m_s", "iae_x_m_s", "iae_y_m_s", "iae_z_m_s", "max_tilt_deg", "flight_steps",
                "u1_min_mps2", "u1_max_mps2", "final_pos_enu_m")
-
-
-def _demo(tmp_path: Path, tag: str) -> dict:
-    (inst,) = free_instances(1)
-    out = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "demo", "--json", "--no-progress",
-                          "--instance", str(inst), "--logs", str(tmp_path / tag)],
-                         capture_output=True, text=True, timeout=400, cwd=ROOT)
-    assert out.returncode == 0, out.stderr[-3000:]
-    return json.loads(out.stdout.strip().splitlines()[-1])
-
-
-def _controller_records(path: str) -> str:
-    from gcs_tools.flightlog.log_tools import controller_series
-
-    return json.dumps(controller_series(path))  # NaN-safe equality of every column
-
-
-def test_demo_twice_is_identical_to_the_last_digit(tmp_path: Path) -> None:
-    a, b = _demo(tmp_path, "a"), _demo(tmp_path, "b")
-    assert a["landed"] and b["landed"]
-    for key in ("iae_m_s", "iae_x_m_s", "iae_y_m_s", "iae_z_m_s", "log_iae_m_s", "max_tilt_deg", "sim_s",
-                "touchdown_error_m", "final_pos_enu_m"):
-        assert a[key] == b[key], key
-    assert _controller_records(a["log"]) == _controller_records(b["log"])
 
 
 def _sigterm_summary(procs, ap, path: Path) -> dict:
@@ -108,7 +83,15 @@ def test_mavsdk_mission_twice_is_identical_and_equals_the_inprocess_flight() -> 
         assert a[key] == b[key] == inproc[key], key
 
 
-@pytest.mark.parametrize("plan", MISSIONS, ids=[p.stem for p in MISSIONS])
+# the demo mission's two-process flight is the MAVSDK test's (a == b == in process)
+OTHER_MISSIONS = [p for p in MISSIONS if p != DEMO_PLAN]
+
+
+def test_every_mission_is_covered() -> None:
+    assert DEMO_PLAN in MISSIONS and len(OTHER_MISSIONS) == len(MISSIONS) - 1 >= 2
+
+
+@pytest.mark.parametrize("plan", OTHER_MISSIONS, ids=[p.stem for p in OTHER_MISSIONS])
 def test_mission_inprocess_equals_two_process_lockstep(plan: Path) -> None:
     from gcs_tools.client.connection import connect, instance_url
     from gcs_tools.client.plan_files import load_mission_file
