@@ -39,10 +39,27 @@ def _port_free(port: int, kind: socket.SocketKind) -> bool:
 _ISSUED_AT: dict[int, float] = {}
 
 
+# Instances 90..MAX_INSTANCE stay out of the pool: a few tests name a fixed one (97 for the
+# bind-failure message).
+POOL = range(10, MAX_INSTANCE - 9)
+
+
+def _worker_instances() -> range:
+    """This process's share of the pool: under pytest-xdist each worker gets its own slice, so two
+    workers never pick the same instance between a port check and the bind."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    if not worker.startswith("gw") or count <= 1:
+        return POOL
+    span = len(POOL) // count
+    k = int(worker[2:]) % count
+    return range(POOL.start + k * span, POOL.start + (k + 1) * span)
+
+
 def free_instances(n: int = 1) -> list[int]:
-    """``n`` instance numbers in 10..MAX_INSTANCE whose HIL (sim and autopilot), ground, API and
-    Zenoh ports are all free, least recently handed out first."""
-    candidates = list(range(10, MAX_INSTANCE + 1))
+    """``n`` instance numbers of this worker's share of :data:`POOL` whose HIL (sim and autopilot),
+    ground, API and Zenoh ports are all free, least recently handed out first."""
+    candidates = list(_worker_instances())
     random.shuffle(candidates)
     candidates.sort(key=lambda i: _ISSUED_AT.get(i, -math.inf))
     out: list[int] = []

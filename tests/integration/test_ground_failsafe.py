@@ -18,7 +18,7 @@ from gcs_tools.commands.vehicle_cli import command_long
 from marscoax_base.wire import ground_port
 from tests.integration.harness import free_instances, processes
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.exclusive]  # wall-clock timing: runs alone (tests/conftest.py)
 ROOT = Path(__file__).resolve().parents[2]
 
 

@@ -24,6 +24,7 @@ from marscoax_base.zenoh_batch import encode_frame_batch
 from tests.integration.harness import free_instances
 from tests.integration.test_zenoh_bridge import free_port
 
+pytestmark = pytest.mark.exclusive  # wall-clock timing: runs alone (tests/conftest.py)
 REPO = Path(__file__).resolve().parents[2]
 ENV = dict(os.environ, PYTHONPATH=str(REPO), PYTHONUNBUFFERED="1")
 

@@ -30,7 +30,7 @@ from marscoax_base.wire import hil_port
 from tests.integration.fault_proxy import FaultProfile, FaultProxy
 from tests.integration.harness import free_instances, processes, wait_exit, wait_line
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.exclusive]  # wall-clock timing: runs alone (tests/conftest.py)
 
 FLIGHT_S = 20.0
 PROFILES: dict[str, FaultProfile] = {

@@ -23,7 +23,7 @@ from gcs_tools.research.cosim import CosimConfig, run_cosim
 from gcs_tools.research.wire_codec import wire_command_codec, wire_state_codec
 from tests.integration.harness import free_instances, processes, wait_exit, wait_line
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.exclusive]  # wall-clock timing: runs alone (tests/conftest.py)
 SIM_LINE = re.compile(r"stopped at t=([\d.]+)s frames=(\d+) resends=(\d+)")
 
 

@@ -26,7 +26,7 @@ from benchmarks.peer_flood import PASSPHRASE, fly
 from gcs_tools.client.connection import connect
 from tests.integration.harness import free_instances, processes
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.exclusive]  # wall-clock timing: runs alone (tests/conftest.py)
 RATE_HZ = 500.0
 DURATION_S = 20.0
 

@@ -21,6 +21,7 @@ from autopilot.io.zenoh_bridge import ZenohBridge
 from autopilot.io.zenoh_config import config_dict, to_zenoh_config
 from marscoax_base.zenoh_batch import decode_frame_batch, decode_record_batch
 
+pytestmark = pytest.mark.exclusive  # wall-clock timing: runs alone (tests/conftest.py)
 FIELDS = ("x_m", "y_m", "z_m", "ref_x_m", "ref_y_m", "ref_z_m")
 
 

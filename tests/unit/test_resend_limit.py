@@ -13,11 +13,15 @@ import socket
 import threading
 import time
 
+import pytest
+
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from sitl.sim_config import SimConfig  # noqa: E402
 from sitl.sim_process import SimProcess  # noqa: E402
+
+pytestmark = pytest.mark.exclusive  # counts resends per wall second: runs alone (tests/conftest.py)
 
 
 def test_resends_are_rate_limited_under_junk_from_the_peer_address() -> None:
