@@ -102,6 +102,38 @@ def test_fly_exits_non_zero_after_an_rtl_abort_and_summarises(tmp_path):
     assert s["planned_s"] is not None and s["mission_s"] is not None and s["mission_s"] > 0
 
 
+
+def test_fly_ctrl_c_asks_the_vehicle_to_hold_and_says_so(tmp_path):
+    """Ctrl-C (SIGINT) mid-mission: ``fly`` asks the vehicle to hold, prints the vehicle's answer,
+    exits 130 with a summary that says it was interrupted, and the vehicle really holds. On main
+    ``fly`` died with a KeyboardInterrupt traceback and left the vehicle flying its mission."""
+    import signal
+
+    (inst,) = free_instances(1)
+    with processes(tmp_path) as procs:
+        procs.start("sitl", ["-m", "sitl", "--instance", str(inst)])
+        procs.start("autopilot", ["-m", "autopilot", "--instance", str(inst), "--no-zenoh"])
+        wait_line(procs, "autopilot", "ground link on", 20.0)
+        fly = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "fly", "circle", "--json",
+                                "--instance", str(inst)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+        try:
+            wait_line(procs, "autopilot", "mode MISSION", 40.0)
+            time.sleep(1.0)
+            fly.send_signal(signal.SIGINT)
+            out, err = fly.communicate(timeout=60)
+        finally:
+            if fly.poll() is None:
+                fly.kill()
+        wait_line(procs, "autopilot", "mode HOLD", 10.0)
+        log = procs.log("autopilot")
+    assert fly.returncode == 130, err
+    assert "interrupted: asked the vehicle to hold: MAV_RESULT_ACCEPTED" in err, err
+    assert "Traceback" not in err
+    s = json.loads(out.strip().splitlines()[-1])
+    assert s["completed"] is False and s["interrupted"] is True
+    assert "mission complete" not in log
+
 SUBSCRIBER = """
 import json, sys, time, zenoh
 ep, key, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
