@@ -1,7 +1,7 @@
 """Issue 13 finding 1: a flood of valid HEARTBEATs from fresh source ports changes nothing.
 
-Lockstep H.3 (10 s of sim, the real two processes) clean and under a flood of 500 unsigned
-GCS HEARTBEATs per second, each from a new UDP source port (``benchmarks/peer_flood.py``
+Lockstep H.3 (20 s of sim, the real two processes) clean and under a flood of 1,000 unsigned
+GCS HEARTBEATs per wall second, each from a new UDP source port (``benchmarks/peer_flood.py``
 drives it and also measures the real-time case), with signing off and on. Asserted: the
 IAE is bit-identical, the peer table stayed bounded (the flood churned through the
 probationary slots), and a ground station connected before the flood — unsigned with
@@ -27,7 +27,7 @@ from gcs_tools.client.connection import connect
 from tests.integration.harness import free_instances, processes
 
 pytestmark = [pytest.mark.slow, pytest.mark.exclusive]  # wall-clock timing: runs alone (tests/conftest.py)
-RATE_HZ = 500.0
+RATE_HZ = 1000.0  # fresh ports per wall second: the lockstep flight lasts only a few wall seconds
 DURATION_S = 20.0
 
 
