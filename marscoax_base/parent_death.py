@@ -2,7 +2,8 @@
 clean-up never runs then): :func:`parent_death_guard` is a ``subprocess.Popen`` ``preexec_fn``
 that asks the kernel (Linux ``prctl(PR_SET_PDEATHSIG)``) to signal the child when the parent
 dies. Used by ``gcs_tools.commands.stack`` (demo, campaign replay) and the test harness.
-(The campaign's Dask workers have their own: distributed's parent-alive pipe.)
+A child that was not started by us (the campaign's Dask workers, spawned by distributed) calls
+:func:`die_with_parent` itself as soon as it runs.
 """
 
 from __future__ import annotations
@@ -34,3 +35,13 @@ def parent_death_guard(sig: int = signal.SIGTERM) -> Callable[[], None] | None:
             os._exit(1)
 
     return guard
+
+
+def die_with_parent(parent_pid: int, sig: int = signal.SIGKILL) -> None:
+    """In a child we did not fork ourselves: get ``sig`` when the parent dies, and exit now if
+    ``parent_pid`` is already gone (no-op off Linux)."""
+    if not sys.platform.startswith("linux"):
+        return
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+    if os.getppid() != parent_pid:
+        os._exit(1)

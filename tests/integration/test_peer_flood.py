@@ -6,7 +6,7 @@ drives it and also measures the real-time case), with signing off and on. Assert
 IAE is bit-identical, the peer table stayed bounded (the flood churned through the
 probationary slots), and a ground station connected before the flood — unsigned with
 signing off, signed with signing on — kept receiving the vehicle's telemetry all along:
-its HEARTBEAT (1 Hz on the wall clock) and ATTITUDE with no gap in sim time. In lockstep the
+its HEARTBEAT (1 Hz on the wall clock) and ATTITUDE (wall-paced too) until the flight ended. In lockstep the
 flight runs several times faster than real time, so the flight is long enough (20 sim s)
 for a few wall-clock heartbeats during the flood.
 On the old code the summary had no bounded table (every address became a peer:
@@ -39,7 +39,10 @@ class Watcher(threading.Thread):
         super().__init__(daemon=True)
         self.inst, self.key = inst, key
         self.arrivals: list[float] = []
+        self.connected_at: float | None = None
+        self.stopped_at: float | None = None
         self.attitude_t_s: list[float] = []
+        self.attitude_wall: list[float] = []
         self.connected = threading.Event()
         self.stop = threading.Event()
         self.error: BaseException | None = None
@@ -54,6 +57,7 @@ class Watcher(threading.Thread):
 
     def _watch(self) -> None:
         conn = connect(f"udpout:127.0.0.1:{18570 + self.inst}", 30.0, signing_key=self.key)
+        self.connected_at = time.monotonic()
         self.connected.set()  # the vehicle's HEARTBEAT reached us: established before the flood
         next_hb = 0.0
         try:
@@ -69,7 +73,9 @@ class Watcher(threading.Thread):
                     self.arrivals.append(time.monotonic())
                 else:
                     self.attitude_t_s.append(m.time_boot_ms / 1e3)
+                    self.attitude_wall.append(time.monotonic())
         finally:
+            self.stopped_at = time.monotonic()
             conn.close()
 
     def start_and_wait(self) -> None:
@@ -108,11 +114,16 @@ def test_lockstep_flood_of_fresh_ports_changes_nothing(tmp_path, inst, signing):
     assert peers["trusted"] == (1 if signing else 0)
     # the ground station connected before the flood never lost the vehicle's heartbeat
     assert watcher.error is None, watcher.error
-    arr = watcher.arrivals
-    assert len(arr) >= 2, "the watcher heard the vehicle"
+    # HEARTBEAT at 1 Hz wall from its connection to the end of the flight: no gap of 2.5 s (the
+    # flight may last only a few wall seconds, so the ends count as well)
+    assert watcher.connected_at is not None and watcher.stopped_at is not None
+    arr = [watcher.connected_at, *watcher.arrivals, watcher.stopped_at]
+    assert len(watcher.arrivals) >= 1, "the watcher heard the vehicle"
     gaps = [b - a for a, b in zip(arr, arr[1:], strict=False)]
     assert max(gaps) < 2.5, gaps
-    att = watcher.attitude_t_s   # sim time: the telemetry streams never stopped for it
-    assert len(att) > 20 and att[-1] > DURATION_S - 2.0, (len(att), att[-1:])
-    att_gaps = [b - a for a, b in zip(att, att[1:], strict=False)]
-    assert max(att_gaps) < 1.0, max(att_gaps)
+    # ATTITUDE (paced on the wall clock) never stopped for it, up to the end of the flight
+    att = watcher.attitude_t_s
+    assert len(att) > 5 and att[-1] > DURATION_S - 2.0, (len(att), att[-1:])
+    wall = [watcher.connected_at, *watcher.attitude_wall]
+    att_gaps = [b - a for a, b in zip(wall, wall[1:], strict=False)]
+    assert max(att_gaps) < 1.0, att_gaps

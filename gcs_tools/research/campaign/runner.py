@@ -125,9 +125,12 @@ def _make_client(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
 
     if scheduler:
         return Client(scheduler, timeout="20s"), None
+    from gcs_tools.research.campaign import worker_guard
+
     n = workers or os.cpu_count() or 1
+    os.environ[worker_guard.PARENT_ENV] = str(os.getpid())  # the workers inherit it
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=40)
+                           silence_logs=40, preload=[worker_guard.__name__])
     return Client(cluster), cluster
 
 
