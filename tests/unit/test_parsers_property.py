@@ -138,8 +138,12 @@ def mixed_datagrams(draw: st.DrawFn) -> tuple[bytes, list[bytes], int]:
 def test_every_intact_frame_behind_garbage_is_returned(case: tuple[bytes, list[bytes], int]) -> None:
     data, intact, garbage_runs = case
     msgs, raws, bad = decode_datagram(_parser(), data)
-    # intact frames come back in order (a garbage run could only hide one by containing a
-    # spurious frame that passes CRC-16 and the CRC_EXTRA of a known message: ~2^-16 per try)
+    # A garbage run can hold a spurious frame that passes CRC-16 and the CRC_EXTRA of a known
+    # message (~2^-16 per try; Hypothesis found one: a truncated PARAM_SET whose claimed length
+    # reached into the next frame, its "CRC" two bytes of that frame). MAVLink cannot tell it from
+    # a real frame, and it may overlap the intact frame behind it: such cases are set aside.
+    assume(all(r in intact for r in raws))
+    # intact frames come back in order
     it = iter(raws)
     assert all(any(r == f for r in it) for f in intact), "an intact frame was lost"
     assert len(raws) == len(intact)
