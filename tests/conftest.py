@@ -9,6 +9,10 @@ on a loaded 2-core machine a real-time flight's late periods and tilt grow, see 
 setup and teardown included); an exclusive test holds it exclusively. A turnstile lock taken
 before it keeps a waiting exclusive test from being starved by the other worker's stream of
 shared holders. Without xdist there is one process and nothing to lock.
+
+The exclusive tests are collected last (a stable sort): scattered among the others, each one
+waited for whatever long flight the other worker had just started, and the suite lost minutes
+to a worker idling behind the lock.
 """
 
 from __future__ import annotations
@@ -25,6 +29,11 @@ import pytest
 
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", "exclusive: wall-clock timing; never runs beside another test")
+
+
+def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config,
+                                  items: list[pytest.Item]) -> None:
+    items.sort(key=lambda item: item.get_closest_marker("exclusive") is not None)
 
 
 @contextmanager
