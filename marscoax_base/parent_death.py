@@ -30,11 +30,16 @@ def parent_death_guard(sig: int = signal.SIGTERM) -> Callable[[], None] | None:
     prctl = ctypes.CDLL(None, use_errno=True).prctl
 
     def guard() -> None:
-        prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
-        if os.getppid() != parent:
-            os._exit(1)
+        _signal_on_parent_death(prctl, sig, parent)
 
     return guard
+
+
+def _signal_on_parent_death(prctl: Callable[..., int], sig: int, parent_pid: int) -> None:
+    """In the child: ask for ``sig`` at the parent's death; exit now if it is already gone."""
+    prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+    if os.getppid() != parent_pid:
+        os._exit(1)
 
 
 def die_with_parent(parent_pid: int, sig: int = signal.SIGKILL) -> None:
@@ -42,6 +47,4 @@ def die_with_parent(parent_pid: int, sig: int = signal.SIGKILL) -> None:
     ``parent_pid`` is already gone (no-op off Linux)."""
     if not sys.platform.startswith("linux"):
         return
-    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
-    if os.getppid() != parent_pid:
-        os._exit(1)
+    _signal_on_parent_death(ctypes.CDLL(None, use_errno=True).prctl, sig, parent_pid)

@@ -6,6 +6,10 @@ bits the two lockstep ends exchange. Every process takes these from here, under 
 
 from __future__ import annotations
 
+from typing import Any
+
+from marscoax_base.numeric import UINT16_MAX
+
 HIL_BASE_PORT = 4560          # the sim binds UDP 127.0.0.1:4560+N (HIL link)
 AUTOPILOT_HIL_BASE_PORT = 4660  # ... and accepts only the autopilot's HIL socket, bound to 4660+N
 GROUND_BASE_PORT = 18570      # the autopilot binds UDP 127.0.0.1:18570+N (ground link)
@@ -74,3 +78,14 @@ def statustext_chunks(text: str) -> list[bytes]:
     if len(chunks[-1]) == STATUSTEXT_LEN:
         chunks.append(b"")
     return chunks[:STATUSTEXT_MAX_CHUNKS]
+
+
+def encode_statustext(mav: Any, severity: int, text: str, last_id: int) -> tuple[list[Any], int]:
+    """STATUSTEXT message(s) for ``text`` from the pymavlink codec ``mav``, and the chunk id now
+    last used: one message with id 0 when it fits, else :func:`statustext_chunks` sharing the
+    id after ``last_id`` (1..65535, wrapping), chunk_seq 0, 1, ..."""
+    chunks = statustext_chunks(text)
+    if len(chunks) == 1:
+        return [mav.statustext_encode(severity, chunks[0], 0, 0)], last_id
+    text_id = last_id % UINT16_MAX + 1
+    return [mav.statustext_encode(severity, c, text_id, i) for i, c in enumerate(chunks)], text_id

@@ -68,7 +68,7 @@ from autopilot.guidance.mission import (
 from autopilot.records import MissionItem
 from marscoax_base.geo import GeoPoint
 from marscoax_base.numeric import INT32_MAX, UINT16_MAX
-from marscoax_base.wire import statustext_chunks
+from marscoax_base.wire import encode_statustext
 
 MISSION = mavlink2.MAV_MISSION_TYPE_MISSION
 # AUTOPILOT_VERSION bits this module makes true: MISSION_ITEM_INT transfers, and the legacy
@@ -198,11 +198,8 @@ class MissionProtocol:
 
     def statustext(self, text: str, severity: int = mavlink2.MAV_SEVERITY_WARNING) -> list:
         """STATUSTEXT(s) for ``text``; long texts are chunked (MAVLink 2 id/chunk_seq)."""
-        chunks = statustext_chunks(text)
-        if len(chunks) == 1:
-            return [self.mav.statustext_encode(severity, chunks[0], 0, 0)]
-        self._text_id = self._text_id % UINT16_MAX + 1
-        return [self.mav.statustext_encode(severity, c, self._text_id, i) for i, c in enumerate(chunks)]
+        msgs, self._text_id = encode_statustext(self.mav, severity, text, self._text_id)
+        return msgs
 
     def _request(self, up: _Upload, seq: int) -> mavlink2.MAVLink_message:
         to = up.partner

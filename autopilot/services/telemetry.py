@@ -26,7 +26,7 @@ from autopilot.services.vehicle_status import FlightMode, VehicleStatus, prearm_
 from marscoax_base.frames import body_rates_flu, enu_to_ned, euler_ned_from_enu, flu_to_frd
 from marscoax_base.geo import enu_to_geo, geo_to_enu, to_e7
 from marscoax_base.numeric import UINT16_MAX, clamp_i16
-from marscoax_base.wire import statustext_chunks
+from marscoax_base.wire import encode_statustext
 
 Vec3 = tuple[float, float, float]
 
@@ -335,8 +335,5 @@ class TelemetryEncoder:
         """STATUSTEXT(s) for ``text``: one message with id 0 when it fits 50 chars, else chunks
         sharing a fresh non-zero id with chunk_seq 0, 1, ...; the last chunk always holds a
         NUL (an empty chunk is added when the text is a multiple of 50), as the spec requires."""
-        chunks = statustext_chunks(text)
-        if len(chunks) == 1:
-            return [self.mav.statustext_encode(severity, chunks[0], 0, 0)]
-        self._statustext_id = self._statustext_id % UINT16_MAX + 1
-        return [self.mav.statustext_encode(severity, c, self._statustext_id, i) for i, c in enumerate(chunks)]
+        msgs, self._statustext_id = encode_statustext(self.mav, severity, text, self._statustext_id)
+        return msgs
