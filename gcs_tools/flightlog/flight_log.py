@@ -42,7 +42,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import IO, Any
 
-from mcap.writer import CompressionType, Writer
+from mcap.writer import Writer
 
 from marscoax_base.controller_record import EULER_FIELDS, POSITION_FIELDS, REFERENCE_FIELDS
 from marscoax_base.controller_record import TOPIC as CONTROLLER_TOPIC
@@ -50,8 +50,6 @@ from marscoax_base.frames import euler_enu_from_ned, euler_zyx_from_quat, frd_to
 from marscoax_base.geo import JEZERO_HOME, GeoPoint, geo_to_enu
 from marscoax_base.json_safe import dumps as _dumps
 from marscoax_base.json_safe import finite as _finite
-from marscoax_base.json_safe import sanitized_dumps as _sanitized_dumps
-from marscoax_base.json_safe import strict_dumps as _strict_dumps
 
 _TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
 _VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
@@ -84,57 +82,93 @@ def _pose(pos: Sequence[float], euler: Sequence[float] = (0.0, 0.0, 0.0)) -> dic
     return {"position": {"x": pos[0], "y": pos[1], "z": pos[2]}, "orientation": quat_from_euler(*euler)}
 
 
+_MAV_CLASSES: dict[str, Any] = {}
+
+
+def _mavlink_class(name: str) -> Any:
+    """pymavlink's generated class of message type ``name`` (common dialect)."""
+    if not _MAV_CLASSES:
+        from pymavlink.dialects.v20 import common as mavlink2
+
+        _MAV_CLASSES.update({cls.msgname: cls for cls in mavlink2.mavlink_map.values()})
+    return _MAV_CLASSES[name]
+
+
 def mavlink_json_schema(msg: Any) -> dict[str, Any]:
-    """jsonschema of a pymavlink message type from its field table (arrays kept as arrays)."""
+    """jsonschema of a pymavlink message type (a message, its class or its name) from its field
+    table (arrays kept as arrays)."""
+    cls = _mavlink_class(msg) if isinstance(msg, str) else msg
     props: dict[str, Any] = {"t_us": {"type": "integer"}, "mavpackettype": {"type": "string"}}
-    for name, ftype in zip(msg.fieldnames, msg.fieldtypes, strict=True):
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+    for name, ftype in zip(cls.fieldnames, cls.fieldtypes, strict=True):
         base = _MAV_JSON_TYPES.get(ftype, "integer")
-        length = msg.array_lengths[msg.ordered_fieldnames.index(name)] \
-            if name in msg.ordered_fieldnames else 0
-        if base == "string" or length == 0:
+        if base == "string" or lengths.get(name, 0) == 0:
             props[name] = {"type": base}
         else:
             props[name] = {"type": "array", "items": {"type": base}}
-    return {"type": "object", "title": msg.get_type(), "properties": props}
+    return {"type": "object", "title": cls.msgname, "properties": props}
 
 
-def truth_from_hil_state(msg: Any, home: GeoPoint = JEZERO_HOME) -> dict[str, Any]:
-    """ENU/FLU truth from HIL_STATE_QUATERNION (NED/FRD on the wire, design §1)."""
-    euler = euler_enu_from_ned(euler_zyx_from_quat(*msg.attitude_quaternion))
-    pos = geo_to_enu(GeoPoint(msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0), home)
+def truth_from_hil_state(msg: dict[str, Any], home: GeoPoint = JEZERO_HOME) -> dict[str, Any]:
+    """ENU/FLU truth from a decoded HIL_STATE_QUATERNION (its ``to_dict()``; NED/FRD on the
+    wire, design §1)."""
+    t_us = int(msg["time_usec"])
+    euler = euler_enu_from_ned(euler_zyx_from_quat(*msg["attitude_quaternion"]))
+    pos = geo_to_enu(GeoPoint(msg["lat"] / 1e7, msg["lon"] / 1e7, msg["alt"] / 1000.0), home)
     return {
-        "t_us": int(msg.time_usec),
-        "timestamp": foxglove_time(int(msg.time_usec)),
+        "t_us": t_us,
+        "timestamp": foxglove_time(t_us),
         "pos_enu_m": list(pos),
-        "vel_enu_mps": list(ned_to_enu((msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0))),
+        "vel_enu_mps": list(ned_to_enu((msg["vx"] / 100.0, msg["vy"] / 100.0, msg["vz"] / 100.0))),
         "euler_rad": list(euler),
-        "body_rate_flu_radps": list(frd_to_flu((msg.rollspeed, msg.pitchspeed, msg.yawspeed))),
+        "body_rate_flu_radps": list(frd_to_flu((msg["rollspeed"], msg["pitchspeed"], msg["yawspeed"]))),
     }
+
+
+class _Chan:
+    """One topic: its channel in the file, its live channel (or None) and its count."""
+
+    __slots__ = ("topic", "file", "live", "count")
+
+    def __init__(self, topic: str, file: Any, live: Any) -> None:
+        self.topic, self.file, self.live, self.count = topic, file, live, 0
 
 
 class FlightLogWriter:
     """Write one flight's MCAP (see the module docstring for channels and crash safety).
 
+    The file is written by foxglove-sdk's MCAP writer (its Rust core: ~1.5 µs a message here
+    against ~5 µs for the pure-Python ``mcap`` writer, docs/logging.md); the ``mcap`` package
+    reads it back everywhere (log tools, tests, recovery).
+
     Parameters
     ----------
-    fileobj : binary, writable file object (a real file or ``io.BytesIO``).
+    fileobj : binary, writable, seekable file object (a real file or ``io.BytesIO``).
     metadata : written as the ``marscoax`` metadata record (str -> str).
     chunk_size : bytes of uncompressed chunk data before a chunk is closed.
     flush_period_s : upper bound on the time data stays in memory (wall clock, ``clock``).
     pose_rate_hz : decimation of /pose and /tf from the controller record.
+    live : an optional ``LiveView`` (gcs_tools.flightlog.live) that also gets the channels a
+        person watches live (everything except the raw frames and the hil link's decoded
+        frames); it must never block (it drops instead).
     """
 
     def __init__(self, fileobj: IO[bytes], metadata: dict[str, str], *, chunk_size: int = 256 * 1024,
                  flush_period_s: float = 0.5, pose_rate_hz: float = 50.0,
                  home: GeoPoint = JEZERO_HOME, clock: Callable[[], float] = time.monotonic,
-                 compression: str = "zstd") -> None:
+                 compression: str = "zstd", live: Any = None) -> None:
+        import foxglove
+        from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+
         self._file = fileobj
-        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
-        self._w = Writer(fileobj, chunk_size=chunk_size, compression=comp[compression])
-        self._w.start(profile="", library="marscoax-flight-log")
-        self._w.add_metadata("marscoax", {str(k): str(v) for k, v in metadata.items()})
-        self._schemas: dict[str, int] = {}
-        self._channels: dict[str, int] = {}
+        comp = {"zstd": MCAPCompression.Zstd, "lz4": MCAPCompression.Lz4, "none": None}
+        self._fg = foxglove
+        self._ctx = foxglove.Context()  # this file's channels only: a fresh context per file
+        # compression_threads=0: zstd on this thread, so the logger never takes the vehicle's core
+        self._w = foxglove.open_mcap(fileobj, context=self._ctx, writer_options=MCAPWriteOptions(
+            compression=comp[compression], chunk_size=chunk_size, compression_threads=0, profile=""))
+        self._w.write_metadata("marscoax", {str(k): str(v) for k, v in metadata.items()})
+        self._channels: dict[str, _Chan] = {}
         self._clock = clock
         self._flush_period_s = flush_period_s
         self._last_flush = clock()
@@ -144,83 +178,85 @@ class FlightLogWriter:
         self._trail: deque[dict[str, Any]] = deque(maxlen=120)
         self._last_trail_us = -(10**18)
         self._last_trail_sent_us = -(10**18)
-        self.counts: dict[str, int] = {}
+        self._raw_channels: dict[tuple[str, str], _Chan] = {}
         self.closed = False
-        self._nonfinite_types: set[str] = set()  # MAVLink types seen with NaN/Inf (ODOMETRY's covariances)
+        self._live = live
 
     # ---- channels ---------------------------------------------------------------------------
-    def _schema(self, name: str, schema: dict[str, Any] | None) -> int:
-        if schema is None:
-            return 0
-        sid = self._schemas.get(name)
-        if sid is None:
-            sid = self._w.register_schema(name, "jsonschema", _dumps(schema))
-            self._schemas[name] = sid
-        return sid
-
     def _channel(self, topic: str, encoding: str, schema_name: str, schema: dict[str, Any] | None,
-                 meta: dict[str, str] | None = None) -> int:
-        cid = self._channels.get(topic)
-        if cid is None:
-            cid = self._w.register_channel(topic, encoding, self._schema(schema_name, schema), meta or {})
-            self._channels[topic] = cid
-        return cid
+                 meta: dict[str, str] | None = None, live: bool = True) -> _Chan:
+        ch = self._channels.get(topic)
+        if ch is None:
+            fg_schema = None if schema is None else self._fg.Schema(
+                name=schema_name, encoding="jsonschema", data=_dumps(schema))
+            # _create_channel: the SDK's public Channel refuses a channel without a schema, and
+            # the raw frames have none (MCAP schema id 0, message encoding "mavlink2")
+            file_ch = self._ctx._create_channel(topic, message_encoding=encoding, schema=fg_schema,
+                                                metadata=meta or {})
+            live_ch = None
+            if live and self._live is not None:
+                live_ch = self._live.channel(topic, encoding, fg_schema, meta or {})
+            ch = self._channels[topic] = _Chan(topic, file_ch, live_ch)
+        return ch
 
-    def _write(self, cid: int, topic: str, t_us: int, data: bytes) -> None:
+    def _write(self, ch: _Chan, t_us: int, data: bytes) -> None:
         t_ns = max(0, int(t_us)) * 1000
         if t_ns >= 2**64:  # MCAP times are u64 ns: refuse before the writer packs it
             raise ValueError(f"t_us {t_us} beyond the MCAP time range")
-        self._w.add_message(cid, log_time=t_ns, data=data, publish_time=t_ns)
-        self.counts[topic] = self.counts.get(topic, 0) + 1
-        self.tick()
+        ch.file.log(data, t_ns)
+        ch.count += 1
+        if ch.live is not None:
+            ch.live.log(data, t_ns)
+        if self._clock() - self._last_flush >= self._flush_period_s:
+            self.flush()
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages written per channel topic."""
+        return {t: c.count for t, c in self._channels.items() if c.count}
 
     # ---- writers ----------------------------------------------------------------------------
     def write_mavlink(self, t_us: int, link: str, direction: str, raw: bytes, msg: Any = None) -> None:
-        """One frame: raw bytes, and if ``msg`` (its pymavlink decode) is given, its JSON; a
-        HIL_STATE_QUATERNION received on the hil link also becomes a /truth sample."""
-        base = f"/mavlink/{link}/{direction}"
-        cid = self._channel(f"{base}/raw", "mavlink2", "", None,
-                            {"zenoh_key": "tap/mavlink", "link": link, "direction": direction})
-        self._write(cid, f"{base}/raw", t_us, bytes(raw))
+        """One frame: raw bytes, and if ``msg`` is given, its JSON. ``msg`` is the decoded frame
+        as ``to_dict()`` gives it (``marscoax_base.mavlink_codec.FrameDecoder``) or a pymavlink
+        message. A HIL_STATE_QUATERNION received on the hil link also becomes a /truth sample."""
+        key = (link, direction)
+        raw_ch = self._raw_channels.get(key)
+        if raw_ch is None:
+            raw_ch = self._raw_channels[key] = self._channel(
+                f"/mavlink/{link}/{direction}/raw", "mavlink2", "", None,
+                {"zenoh_key": "tap/mavlink", "link": link, "direction": direction}, live=False)
+        self._write(raw_ch, t_us, raw if type(raw) is bytes else bytes(raw))
         if msg is None:
             return
-        name = msg.get_type()
-        topic = f"{base}/{name}"
-        known = self._channels.get(topic)
-        cid = known if known is not None else self._channel(
-            topic, "json", f"mavlink.{name}", mavlink_json_schema(msg),
-            {"zenoh_key": f"mavlink/{name}", "link": link, "direction": direction})
-        body = msg.to_dict()
+        body = msg if isinstance(msg, dict) else msg.to_dict()
+        name = body["mavpackettype"]
+        topic = f"/mavlink/{link}/{direction}/{name}"
+        ch = self._channels.get(topic)
+        if ch is None:
+            ch = self._channel(topic, "json", f"mavlink.{name}", mavlink_json_schema(name),
+                               {"zenoh_key": f"mavlink/{name}", "link": link, "direction": direction},
+                               live=link != "hil")  # the hil link's 250 Hz frames stay in the file
+        body = dict(body)
         body["t_us"] = int(t_us)
-        self._write(cid, topic, t_us, self._mavlink_json(name, body))
+        self._write(ch, t_us, _dumps(body))
         if name == "HIL_STATE_QUATERNION" and link == "hil" and direction == "rx":
-            truth = truth_from_hil_state(msg, self._home)
-            cid = self._channel("/truth", "json", "marscoax.truth", {"type": "object"})
-            self._write(cid, "/truth", truth["t_us"], _dumps(truth))
-
-    def _mavlink_json(self, name: str, body: dict[str, Any]) -> bytes:
-        # A type that carried NaN/Inf once (ODOMETRY: "covariance unknown" in every frame) goes
-        # straight to the null-replacing path instead of failing a strict encode each time.
-        if name in self._nonfinite_types:
-            return _sanitized_dumps(body)
-        try:
-            return _strict_dumps(body)
-        except (ValueError, TypeError):
-            self._nonfinite_types.add(name)
-            return _sanitized_dumps(body)
+            truth = truth_from_hil_state(body, self._home)
+            tch = self._channel("/truth", "json", "marscoax.truth", {"type": "object"})
+            self._write(tch, truth["t_us"], _dumps(truth))
 
     def write_record(self, topic: str, t_us: int, fields: Sequence[str], values: Sequence[float]) -> None:
         """One fixed-layout record on ``/<topic>``; the controller record also feeds /pose, /tf, paths."""
         chan = f"/{topic}"
-        cid = self._channels.get(chan)
-        if cid is None:
+        ch = self._channels.get(chan)
+        if ch is None:
             schema = {"type": "object", "properties": {
                 "t_us": {"type": "integer"}, "timestamp": _TIME, **{f: {"type": "number"} for f in fields}}}
-            cid = self._channel(chan, "json", f"marscoax.{topic}", schema,
-                                {"zenoh_key": f"tap/{topic}", "fields": ",".join(fields)})
+            ch = self._channel(chan, "json", f"marscoax.{topic}", schema,
+                               {"zenoh_key": f"tap/{topic}", "fields": ",".join(fields)})
         body: dict[str, Any] = {"t_us": int(t_us), "timestamp": foxglove_time(int(t_us))}
         body.update(zip(fields, values, strict=True))
-        self._write(cid, chan, t_us, _dumps(body))
+        self._write(ch, t_us, _dumps(body))
         if topic == CONTROLLER_TOPIC:
             self._derive_from_controller(int(t_us), body)
 
@@ -242,11 +278,11 @@ class FlightLogWriter:
         """Vehicle pose as ``foxglove.PoseInFrame`` (/pose) and ``foxglove.FrameTransform`` (/tf)."""
         pose = _pose(pos_enu_m, euler_rad)
         ts = foxglove_time(t_us)
-        cid = self._channel("/pose", "json", "foxglove.PoseInFrame", FOXGLOVE_SCHEMAS["foxglove.PoseInFrame"])
-        self._write(cid, "/pose", t_us, _dumps({"timestamp": ts, "frame_id": "world", "pose": pose}))
-        cid = self._channel("/tf", "json", "foxglove.FrameTransform",
-                            FOXGLOVE_SCHEMAS["foxglove.FrameTransform"])
-        self._write(cid, "/tf", t_us, _dumps({
+        ch = self._channel("/pose", "json", "foxglove.PoseInFrame", FOXGLOVE_SCHEMAS["foxglove.PoseInFrame"])
+        self._write(ch, t_us, _dumps({"timestamp": ts, "frame_id": "world", "pose": pose}))
+        ch = self._channel("/tf", "json", "foxglove.FrameTransform",
+                           FOXGLOVE_SCHEMAS["foxglove.FrameTransform"])
+        self._write(ch, t_us, _dumps({
             "timestamp": ts, "parent_frame_id": "world", "child_frame_id": "base_link",
             "translation": pose["position"], "rotation": pose["orientation"]}))
 
@@ -255,19 +291,19 @@ class FlightLogWriter:
         self._write_poses("/planned_path", t_us, [_pose(p) for p in points_enu_m])
 
     def _write_poses(self, chan: str, t_us: int, poses: list[dict[str, Any]]) -> None:
-        cid = self._channel(chan, "json", "foxglove.PosesInFrame", FOXGLOVE_SCHEMAS["foxglove.PosesInFrame"])
-        self._write(cid, chan, t_us, _dumps({"timestamp": foxglove_time(t_us), "frame_id": "world",
-                                             "poses": poses}))
+        ch = self._channel(chan, "json", "foxglove.PosesInFrame", FOXGLOVE_SCHEMAS["foxglove.PosesInFrame"])
+        self._write(ch, t_us, _dumps({"timestamp": foxglove_time(t_us), "frame_id": "world",
+                                      "poses": poses}))
 
     def write_telemetry(self, topic: str, t_us: int, payload: bytes) -> None:
         """A JSON telemetry sample of ``marscoax/S/<topic>``, stored byte for byte."""
         chan = f"/telemetry/{topic}"
-        cid = self._channel(chan, "json", f"marscoax.{topic}", {"type": "object"}, {"zenoh_key": topic})
-        self._write(cid, chan, t_us, bytes(payload))
+        ch = self._channel(chan, "json", f"marscoax.{topic}", {"type": "object"}, {"zenoh_key": topic})
+        self._write(ch, t_us, bytes(payload))
 
     def add_metadata(self, name: str, data: dict[str, Any]) -> None:
         """A metadata record; values are stringified (JSON for non-strings)."""
-        self._w.add_metadata(name, {str(k): v if isinstance(v, str) else json.dumps(_finite(v))
+        self._w.write_metadata(name, {str(k): v if isinstance(v, str) else json.dumps(_finite(v))
                                     for k, v in data.items()})
 
     # ---- flushing -----------------------------------------------------------------------
@@ -286,7 +322,7 @@ class FlightLogWriter:
         """Write the summary and footer (the file object stays open)."""
         if not self.closed:
             self.closed = True
-            self._w.finish()
+            self._w.close()
             self._file.flush()
 
 

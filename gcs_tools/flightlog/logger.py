@@ -22,7 +22,8 @@ Per vehicle (sysid = instance + 1) the logger
 * counts and drops a sample it cannot use (``bad_samples``: telemetry that is not a JSON
   object with a usable ``t_us``, a record or frame it cannot store), never raising out of
   ``handle``: one hostile sample cannot stop the logger;
-* decodes every frame of ``tap/mavlink`` with pymavlink's socket-free codec and republishes it
+* decodes every frame of ``tap/mavlink`` (``marscoax_base.mavlink_codec``: pymavlink's tables,
+  proven equal to its decoder) and republishes it
   as JSON on ``marscoax/<sysid>/mavlink/<MSGNAME>`` (``--republish``: only the gcs link's, the
   default, all frames, or none), payload ``{"schema": "marscoax.mavlink/1", "t_us", "link", "dir", "msg": {...}}``;
 * acknowledges on ``marscoax/<sysid>/logger/ack`` the seq of the last frame batch it wrote: a
@@ -51,6 +52,8 @@ from typing import IO, Any
 
 from autopilot.io.zenoh_config import add_zenoh_args, tool_config_from_args
 from gcs_tools.flightlog.flight_log import FlightLogWriter
+from marscoax_base.json_safe import dumps as _dumps
+from marscoax_base.mavlink_codec import DecodeError, FrameDecoder
 from marscoax_base.zenoh_batch import BatchFormatError, decode_frame_batch, decode_record_batch
 
 QUEUE_DEFAULT = 1000   # samples per vehicle (~8 s of a real-time vehicle's batches and telemetry)
@@ -98,13 +101,10 @@ class VehicleLogger:
         new autopilot process: its frame batch seq starts again) and the current file is at
         least ``min_file_s`` old on ``clock``, the current file is closed and the new flight
         goes to a new one (the rotation rule in the module docstring)."""
-        from pymavlink.dialects.v20 import common as mavlink2
-
         self.sysid = sysid
         self.prefix = f"marscoax/{sysid}/"
         self.writer = writer
-        self._mav = mavlink2.MAVLink(None, 255, 190)
-        self._mav.robust_parsing = True
+        self._decoder = FrameDecoder()
         self._republish = republish
         self._republish_links = republish_links
         self.acked_seq: int | None = None  # seq of the last frame batch written (see AckPublisher)
@@ -182,23 +182,20 @@ class VehicleLogger:
 
     def _frame(self, t_us: int, link: str, direction: str, raw: bytes) -> None:
         try:
-            msg = self._mav.decode(bytearray(raw))
-        except Exception:
-            msg = None
-        if msg is None or msg.get_type() == "BAD_DATA":
+            _, name, msg = self._decoder.decode(raw)
+        except DecodeError:
             self.bad_frames += 1
             self.writer.write_mavlink(t_us, link, direction, raw, None)
             return
         self.writer.write_mavlink(t_us, link, direction, raw, msg)
-        name = msg.get_type()
         if name == "PARAM_VALUE":
-            self._params[msg.param_id] = msg.param_value
+            self._params[msg["param_id"]] = msg["param_value"]
         elif name == "MISSION_ITEM_INT":
-            self._mission[str(msg.seq)] = json.dumps(msg.to_dict())
+            self._mission[str(msg["seq"])] = json.dumps(msg)
         if self._republish is not None and link in self._republish_links:
             body = {"schema": "marscoax.mavlink/1", "t_us": t_us, "link": link, "dir": direction,
-                    "msg": msg.to_dict()}
-            self._republish(f"{self.prefix}mavlink/{name}", json.dumps(body, default=list).encode())
+                    "msg": msg}
+            self._republish(f"{self.prefix}mavlink/{name}", _dumps(body))
 
     def _telemetry(self, topic: str, payload: bytes) -> None:
         body = json.loads(payload)

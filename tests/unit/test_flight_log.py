@@ -124,11 +124,12 @@ def test_recover_truncated_file_keeps_flushed_data(tmp_path) -> None:
     clock = FakeClock()
     path = tmp_path / "flight.mcap"
     with open(path, "wb") as f:
-        _write_flight(f, n=300, clock=clock)  # flushes every 0.5 s of fake clock = 50 samples
+        # kept referenced: an unreferenced writer closes itself (footer) when collected
+        dying = _write_flight(f, n=300, clock=clock)  # flushes every 0.5 s of fake clock = 50 samples
         f.flush()
         size = f.tell()
         # no close(): the process "dies" here, with the open chunk only in memory
-    data = path.read_bytes()
+        data = path.read_bytes()
     assert len(data) == size
     cut = path.with_name("cut.mcap")
     cut.write_bytes(data[: len(data) - 7])  # also tear the last record
@@ -145,6 +146,7 @@ def test_recover_truncated_file_keeps_flushed_data(tmp_path) -> None:
     assert ctl[-1] >= (300 - 1 - 50 - 1) * 10_000
     assert len(ctl) == len(set(ctl)) == ctl[-1] // 10_000 + 1
     assert rep.end_time_ns >= ctl[-1] * 1000
+    assert not dying.closed  # it never wrote its footer: the file above was truly torn
 
 
 def test_recover_intact_file_is_lossless(tmp_path) -> None:

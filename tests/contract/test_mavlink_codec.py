@@ -1,0 +1,148 @@
+"""marscoax_base.mavlink_codec against pymavlink, the codec of record (docs/logging.md).
+
+For every message type of the common dialect: random field values packed by pymavlink as
+MAVLink 2 (with its trailing-zero trimming), signed MAVLink 2 and MAVLink 1 frames must decode
+to exactly pymavlink's ``to_dict()``; corrupted frames must be rejected exactly when pymavlink
+rejects them.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import struct
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from marscoax_base.mavlink_codec import DecodeError, FrameDecoder, x25_crc
+
+_INT_RANGES = {"int8_t": (-128, 127), "uint8_t": (0, 255), "int16_t": (-2**15, 2**15 - 1),
+               "uint16_t": (0, 2**16 - 1), "int32_t": (-2**31, 2**31 - 1), "uint32_t": (0, 2**32 - 1),
+               "int64_t": (-2**63, 2**63 - 1), "uint64_t": (0, 2**64 - 1)}
+
+
+def _scalar(rng: random.Random, ftype: str) -> object:
+    if ftype in _INT_RANGES:
+        lo, hi = _INT_RANGES[ftype]
+        return rng.choice((0, lo, hi, rng.randint(lo, hi), rng.randint(0, min(hi, 9))))
+    if ftype == "float":
+        v = rng.choice((0.0, rng.uniform(-1e6, 1e6), float("nan"), float("inf"), rng.gauss(0, 1)))
+        return struct.unpack("<f", struct.pack("<f", v))[0]
+    if ftype == "double":
+        return rng.choice((0.0, rng.uniform(-1e12, 1e12), float("nan"), -float("inf")))
+    raise AssertionError(ftype)
+
+
+def _random_message(rng: random.Random, cls: type) -> object:
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+    values = []
+    for name, ftype in zip(cls.fieldnames, cls.fieldtypes, strict=True):
+        n = lengths[name]
+        if ftype == "char":
+            size = max(n, 1)
+            k = rng.randint(0, size)
+            values.append(bytes(rng.choice(b"abcXYZ_09 \xff") for _ in range(k)))
+        elif n:
+            zeros = rng.random() < 0.3  # trailing zeros: what MAVLink 2 trims
+            values.append([0 if zeros and i > n // 2 else _scalar(rng, ftype) for i in range(n)])
+        else:
+            values.append(0 if rng.random() < 0.2 else _scalar(rng, ftype))
+    return cls(*values)
+
+
+def _same(a: object, b: object) -> bool:
+    if isinstance(a, float) and isinstance(b, float):
+        return (math.isnan(a) and math.isnan(b)) or a == b
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return type(a) is type(b) and a == b
+
+
+def _pymavlink_dict(frame: bytes) -> dict | None:
+    mav = mavlink2.MAVLink(None, 255, 190)
+    mav.robust_parsing = True
+    try:
+        msg = mav.decode(bytearray(frame))
+    except Exception:
+        return None
+    if msg is None or msg.get_type().startswith(("UNKNOWN", "BAD_DATA")):
+        return None
+    return msg.to_dict()
+
+
+def _ours(frame: bytes) -> dict | None:
+    try:
+        return FrameDecoder().decode(frame)[2]
+    except DecodeError:
+        return None
+
+
+def _packer(signed: bool = False) -> mavlink2.MAVLink:
+    mav = mavlink2.MAVLink(None, 7, 42)
+    if signed:
+        mav.signing.secret_key = bytes(range(32))
+        mav.signing.link_id = 3
+        mav.signing.timestamp = 123456789
+        mav.signing.sign_outgoing = True
+    return mav
+
+
+def _assert_equal(frame: bytes) -> None:
+    ref = _pymavlink_dict(frame)
+    got = _ours(frame)
+    assert (ref is None) == (got is None), (frame.hex(), ref, got)
+    if ref is not None:
+        assert ref.keys() == got.keys()
+        for k in ref:
+            assert _same(ref[k], got[k]), (ref["mavpackettype"], k, ref[k], got[k])
+
+
+def test_crc_matches_pymavlink():
+    rng = random.Random(1)
+    for _ in range(200):
+        data = bytes(rng.randrange(256) for _ in range(rng.randint(0, 300)))
+        assert x25_crc(data) == mavlink2.x25crc(bytearray(data)).crc
+
+
+@pytest.mark.parametrize("variant", ["v2", "v2_signed", "v1"])
+def test_every_message_type_decodes_like_pymavlink(variant):
+    rng = random.Random(variant)
+    checked = 0
+    for msgid, cls in sorted(mavlink2.mavlink_map.items()):
+        if variant == "v1" and msgid > 255:
+            continue
+        for _ in range(4):
+            mav = _packer(signed=variant == "v2_signed")
+            frame = bytes(_random_message(rng, cls).pack(mav, force_mavlink1=variant == "v1"))
+            assert _pymavlink_dict(frame) is not None
+            _assert_equal(frame)
+            checked += 1
+    assert checked > 400
+
+
+def test_corrupted_frames_are_rejected_exactly_when_pymavlink_rejects_them():
+    rng = random.Random(7)
+    classes = list(mavlink2.mavlink_map.values())
+    rejected = 0
+    for _ in range(3000):
+        cls = rng.choice(classes)
+        frame = bytearray(_random_message(rng, cls).pack(_packer(signed=rng.random() < 0.2)))
+        how = rng.randrange(4)
+        if how == 0:
+            frame[rng.randrange(len(frame))] ^= 1 << rng.randrange(8)
+        elif how == 1:
+            del frame[rng.randrange(len(frame)):]
+        elif how == 2:
+            frame[7] = rng.randrange(256)  # another message id
+        else:
+            frame[1] = rng.randrange(256)  # another length
+        _assert_equal(bytes(frame))
+        rejected += _ours(bytes(frame)) is None
+    assert rejected > 2500  # the corruptions are real: almost all are caught by both
+
+
+def test_returns_the_message_id_and_name():
+    frame = bytes(mavlink2.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3).pack(_packer()))
+    msgid, name, d = FrameDecoder().decode(frame)
+    assert (msgid, name, d["type"], d["base_mode"]) == (0, "HEARTBEAT", 2, 0)
