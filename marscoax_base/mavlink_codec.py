@@ -151,5 +151,5 @@ class FrameDecoder:
         for i, text in texts:
             values[i] = text(values[i].rstrip(b"\x00"))
         d: dict[str, Any] = {"mavpackettype": name}
-        d.update(zip(fields, values))
+        d.update(zip(fields, values, strict=True))
         return msgid, name, d

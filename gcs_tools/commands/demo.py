@@ -49,6 +49,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--logs", type=Path, default=Path("logs"), help="directory for flight logs")
     parser.add_argument("--timeout", type=float, default=600.0, help="give up after this many wall seconds")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--foxglove", metavar="[HOST:]PORT", nargs="?", const="127.0.0.1:8765", default=None,
+                        help="watch the flight live in Foxglove: the logger serves it over WebSocket "
+                             "(default 127.0.0.1:8765; open ws://HOST:PORT in Foxglove)")
     parser.add_argument("--inprocess", action="store_true",
                         help="fly the mission in one process (the same sim and autopilot code, no UDP, "
                              "no logger): the same IAE as the lockstep two-process flight, bit for bit")
@@ -70,6 +73,15 @@ def check_args(args: argparse.Namespace) -> str | None:
         return "--paper flies the paper's reference, not a mission: give one of --paper, --mission"
     if not (math.isfinite(args.timeout) and args.timeout > 0):
         return f"--timeout {args.timeout:g}: must be a positive number of seconds"
+    if getattr(args, "foxglove", None) is not None:
+        from gcs_tools.flightlog.live import parse_endpoint
+
+        try:
+            parse_endpoint(args.foxglove)
+        except ValueError as exc:
+            return str(exc)
+    if getattr(args, "inprocess", False) and getattr(args, "foxglove", None) is not None:
+        return "--foxglove needs the logger: not with --inprocess"
     return busy_ports(args.instance)
 
 
@@ -203,8 +215,14 @@ def run(args: argparse.Namespace) -> int:
                 ap_args += ["--paper", args.paper, "--exit-when-done"]
             ap = stack.start("autopilot", "autopilot", ap_args)
             stack.wait_for_line(ap, "ground link on", 20.0)
-            lg = stack.start("logger", "gcs_tools.flightlog.logger", ["--instance", str(inst), "--out", str(args.logs),
-                                                            "--republish", "gcs"])
+            lg_args = ["--instance", str(inst), "--out", str(args.logs), "--republish", "gcs"]
+            if args.foxglove is not None:
+                lg_args += ["--foxglove", args.foxglove]
+            lg = stack.start("logger", "gcs_tools.flightlog.logger", lg_args)
+            if args.foxglove is not None:
+                live = stack.wait_for_line(lg, "live in Foxglove at", 20.0)
+                if not args.json:
+                    print(f"marscoax demo: {live.split('marscoax-logger: ', 1)[-1].strip()}", flush=True)
             log_line = stack.wait_for_line(lg, "->", 20.0)
             log_path = log_line.split("->", 1)[1].strip()
             _wait_logger(inst, 20.0)

@@ -21,6 +21,8 @@ Channels (``L`` = hil|gcs, ``D`` = rx|tx as seen by the autopilot):
   world -> base_link), from the controller record's state, decimated to ``pose_rate_hz``.
 * ``/reference_path`` (``foxglove.PosesInFrame``) - the recent reference trail (last 60 s at
   2 Hz, re-sent every 2 s); ``/planned_path`` - a planned path when one is published.
+* ``/scene`` (``foxglove.SceneUpdate``, protobuf) - the airframe in ``base_link`` and the
+  mission's waypoints, on a planned path and every 2 s.
 * Metadata records: ``marscoax`` (software version, sysid, seed, ... as given), and whatever the
   caller adds (``mission``, ``parameters``, ``status``, ``logger``).
 
@@ -179,15 +181,18 @@ class FlightLogWriter:
         self._last_trail_us = -(10**18)
         self._last_trail_sent_us = -(10**18)
         self._raw_channels: dict[tuple[str, str], _Chan] = {}
+        self._waypoints: list[tuple[float, ...]] = []
         self.closed = False
         self._live = live
 
     # ---- channels ---------------------------------------------------------------------------
-    def _channel(self, topic: str, encoding: str, schema_name: str, schema: dict[str, Any] | None,
+    def _channel(self, topic: str, encoding: str, schema_name: str, schema: dict[str, Any] | Any | None,
                  meta: dict[str, str] | None = None, live: bool = True) -> _Chan:
+        """The channel of ``topic``; ``schema``: a jsonschema dict, or a ready ``foxglove.Schema``
+        (the SDK's protobuf schemas), or None (no schema)."""
         ch = self._channels.get(topic)
         if ch is None:
-            fg_schema = None if schema is None else self._fg.Schema(
+            fg_schema = schema if schema is None or not isinstance(schema, dict) else self._fg.Schema(
                 name=schema_name, encoding="jsonschema", data=_dumps(schema))
             # _create_channel: the SDK's public Channel refuses a channel without a schema, and
             # the raw frames have none (MCAP schema id 0, message encoding "mavlink2")
@@ -273,6 +278,7 @@ class FlightLogWriter:
             if t_us - self._last_trail_sent_us >= 2_000_000:
                 self._last_trail_sent_us = t_us
                 self._write_poses("/reference_path", t_us, list(self._trail))
+                self.write_scene(t_us)  # re-sent: a viewer that joins late still sees the scene
 
     def write_pose(self, t_us: int, pos_enu_m: Sequence[float], euler_rad: Sequence[float]) -> None:
         """Vehicle pose as ``foxglove.PoseInFrame`` (/pose) and ``foxglove.FrameTransform`` (/tf)."""
@@ -287,8 +293,42 @@ class FlightLogWriter:
             "translation": pose["position"], "rotation": pose["orientation"]}))
 
     def write_planned_path(self, t_us: int, points_enu_m: Iterable[Sequence[float]]) -> None:
-        """A planned path (e.g. the mission's waypoints) as ``foxglove.PosesInFrame``."""
-        self._write_poses("/planned_path", t_us, [_pose(p) for p in points_enu_m])
+        """A planned path (e.g. the mission's waypoints) as ``foxglove.PosesInFrame``; its points
+        also become the waypoint markers of ``/scene``."""
+        points = [tuple(float(v) for v in p) for p in points_enu_m]
+        self._write_poses("/planned_path", t_us, [_pose(p) for p in points])
+        self._waypoints = points
+        self.write_scene(t_us)
+
+    def write_scene(self, t_us: int) -> None:
+        """``/scene`` (``foxglove.SceneUpdate``, protobuf): the airframe drawn in ``base_link``
+        (a 14 cm body, a mast and two 1.2 m rotor discs: Ingenuity's proportions, a drawing only) and the mission's
+        waypoints as spheres in ``world``."""
+        from foxglove import messages as fm
+
+        ts = fm.Timestamp(sec=t_us // 1_000_000, nsec=(t_us % 1_000_000) * 1000)
+
+        def pose(x: float, y: float, z: float) -> Any:
+            return fm.Pose(position=fm.Vector3(x=x, y=y, z=z), orientation=fm.Quaternion(x=0, y=0, z=0, w=1))
+
+        grey, rotor = fm.Color(r=0.75, g=0.75, b=0.7, a=1.0), fm.Color(r=0.2, g=0.2, b=0.25, a=0.6)
+        body = fm.SceneEntity(timestamp=ts, frame_id="base_link", id="airframe", frame_locked=True,
+                              cubes=[fm.CubePrimitive(pose=pose(0, 0, 0), size=fm.Vector3(x=0.14, y=0.14, z=0.14),
+                                                      color=grey)],
+                              cylinders=[fm.CylinderPrimitive(pose=pose(0, 0, dz), size=fm.Vector3(
+                                  x=1.2, y=1.2, z=0.01), bottom_scale=1.0, top_scale=1.0, color=rotor)
+                                  for dz in (0.25, 0.35)] + [fm.CylinderPrimitive(
+                                      pose=pose(0, 0, 0.17), size=fm.Vector3(x=0.02, y=0.02, z=0.3),
+                                      bottom_scale=1.0, top_scale=1.0, color=grey)])
+        entities = [body]
+        if self._waypoints:
+            wp = fm.Color(r=1.0, g=0.55, b=0.0, a=0.9)
+            entities.append(fm.SceneEntity(
+                timestamp=ts, frame_id="world", id="waypoints",
+                spheres=[fm.SpherePrimitive(pose=pose(*p), size=fm.Vector3(x=0.3, y=0.3, z=0.3), color=wp)
+                         for p in self._waypoints]))
+        ch = self._channel("/scene", "protobuf", "foxglove.SceneUpdate", fm.SceneUpdate.get_schema())
+        self._write(ch, t_us, fm.SceneUpdate(entities=entities).encode())
 
     def _write_poses(self, chan: str, t_us: int, poses: list[dict[str, Any]]) -> None:
         ch = self._channel(chan, "json", "foxglove.PosesInFrame", FOXGLOVE_SCHEMAS["foxglove.PosesInFrame"])

@@ -1,6 +1,7 @@
 """``marscoax-logger``: record vehicles' Zenoh telemetry into MCAP flight logs (design §5).
 
     marscoax-logger --instance 0 [--instance 1 ...] [--out logs/] [--republish gcs|all|none]
+                    [--foxglove [HOST:]PORT] [--rotate-s S]
                     [--zenoh-mode/--zenoh-listen/--zenoh-connect/--zenoh-config ...]
 
 Why a separate process: the autopilot's ``ZenohBridge`` only batches raw frames and float
@@ -52,6 +53,7 @@ from typing import IO, Any
 
 from autopilot.io.zenoh_config import add_zenoh_args, tool_config_from_args
 from gcs_tools.flightlog.flight_log import FlightLogWriter
+from gcs_tools.flightlog.live import DEFAULT_HOST, DEFAULT_PORT, LiveView, parse_endpoint
 from marscoax_base.json_safe import dumps as _dumps
 from marscoax_base.mavlink_codec import DecodeError, FrameDecoder
 from marscoax_base.zenoh_batch import BatchFormatError, decode_frame_batch, decode_record_batch
@@ -96,11 +98,15 @@ class VehicleLogger:
     def __init__(self, sysid: int, writer: FlightLogWriter, republish: Any = None,
                  republish_links: tuple[str, ...] = ("hil", "gcs"),
                  reopen: Callable[[], FlightLogWriter] | None = None,
-                 min_file_s: float = MIN_FILE_S_DEFAULT, clock: Callable[[], float] = time.monotonic) -> None:
+                 min_file_s: float = MIN_FILE_S_DEFAULT, clock: Callable[[], float] = time.monotonic,
+                 rotate_s: float | None = None) -> None:
         """``reopen`` (optional) gives a fresh writer: when the vehicle's publisher restarts (a
         new autopilot process: its frame batch seq starts again) and the current file is at
         least ``min_file_s`` old on ``clock``, the current file is closed and the new flight
-        goes to a new one (the rotation rule in the module docstring)."""
+        goes to a new one (the rotation rule in the module docstring). ``rotate_s`` (needs
+        ``reopen``): also start a new file once the current one is that old on ``clock``,
+        between two samples, so every message is in exactly one file; the vehicle's captured
+        state (parameters, mission, batch sequence numbers) carries over to the new file."""
         self.sysid = sysid
         self.prefix = f"marscoax/{sysid}/"
         self.writer = writer
@@ -111,6 +117,7 @@ class VehicleLogger:
         self._reopen = reopen
         self._min_file_s = min_file_s
         self._clock = clock
+        self._rotate_s = rotate_s if reopen is not None and rotate_s and rotate_s > 0 else None
         self.files = 1
         self._start_file_counts()
 
@@ -136,6 +143,8 @@ class VehicleLogger:
         head = suffix.split("/", 1)[0]
         if head in ("mavlink", "logger", "alive"):
             return  # our own republished JSON, and tokens
+        if self._rotate_s is not None and self._clock() - self._file_t0 >= self._rotate_s:
+            self._rotate(carry=True)
         self.samples += 1
         try:
             if suffix == FRAMES_KEY:
@@ -173,12 +182,17 @@ class VehicleLogger:
                 self.seq_regressions += 1
         self._next_seq[key] = (seq + 1) & 0xFFFFFFFF
 
-    def _rotate(self) -> None:
+    def _rotate(self, carry: bool = False) -> None:
+        """Close this file and continue in a fresh one; ``carry``: the same flight goes on (a
+        time rotation), so its parameters, mission and batch sequence numbers carry over."""
         assert self._reopen is not None
+        kept = (dict(self._next_seq), dict(self._params), dict(self._mission), list(self._param_events))
         self.close()
         self.writer = self._reopen()
         self.files += 1
         self._start_file_counts()
+        if carry:
+            self._next_seq, self._params, self._mission, self._param_events = kept
 
     def _frame(self, t_us: int, link: str, direction: str, raw: bytes) -> None:
         try:
@@ -271,6 +285,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--min-file-s", type=float, default=MIN_FILE_S_DEFAULT,
                    help="a restarted autopilot starts a new file only once the current one is this "
                         "old (wall s; bounds the files forged samples can open)")
+    p.add_argument("--rotate-s", type=float, default=None,
+                   help="also start a new file when the current one is this old (wall s; a fleet "
+                        "logged for days keeps bounded files; no message is dropped or repeated)")
+    p.add_argument("--foxglove", metavar="[HOST:]PORT", nargs="?", const=f"{DEFAULT_HOST}:{DEFAULT_PORT}",
+                   default=None,
+                   help="serve the live flight to Foxglove (WebSocket, foxglove.sdk.v1) on HOST:PORT "
+                        f"(default {DEFAULT_HOST}:{DEFAULT_PORT}); the k-th --instance gets PORT+k "
+                        "(PORT 0: any free port)")
     p.add_argument("--flush-period-s", type=float, default=0.5,
                    help="upper bound on data held in memory (a kill -9 loses at most this)")
     add_zenoh_args(p)
@@ -278,7 +300,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        foxglove_at = parse_endpoint(args.foxglove) if args.foxglove is not None else None
+    except ValueError as exc:
+        parser.error(str(exc))
     import zenoh
 
     os.makedirs(args.out, exist_ok=True)
@@ -300,6 +327,12 @@ def main(argv: list[str] | None = None) -> int:
     acks: dict[int, AckPublisher] = {}
     open_files: dict[int, IO[bytes]] = {}
     entities: list[Any] = []
+    lives: dict[int, LiveView] = {}
+    if foxglove_at is not None:
+        for k, inst in enumerate(dict.fromkeys(args.instance)):
+            host, port = foxglove_at
+            lv = lives[inst + 1] = LiveView(host, port + k if port else 0, f"marscoax sysid {inst + 1}")
+            print(f"marscoax-logger: sysid {inst + 1} live in Foxglove at ws://{host}:{lv.port}", flush=True)
 
     def open_writer(inst: int) -> FlightLogWriter:
         sysid = inst + 1
@@ -313,13 +346,13 @@ def main(argv: list[str] | None = None) -> int:
                                    "software_version": _software_version(),
                                    "started_utc": datetime.now(UTC).isoformat(),
                                    "zenoh_prefix": f"marscoax/{sysid}"},
-                               flush_period_s=args.flush_period_s)
+                               flush_period_s=args.flush_period_s, live=lives.get(sysid))
 
     for inst in dict.fromkeys(args.instance):
         sysid = inst + 1
         vehicles[sysid] = VehicleLogger(sysid, open_writer(inst), republish if links else None, links,
                                         reopen=lambda inst=inst: open_writer(inst),
-                                        min_file_s=args.min_file_s)
+                                        min_file_s=args.min_file_s, rotate_s=args.rotate_s)
         # A ring inside Zenoh, not a Python callback: zenoh-python hands callbacks to a thread of
         # its own, with no bound we set, and our old inbox behind it was a second queue. The ring
         # keeps memory bounded in one place; what it overwrites shows up as batch-seq gaps. (The soak's 2.4 GiB was
@@ -372,6 +405,8 @@ def main(argv: list[str] | None = None) -> int:
             v.close(query_status(session, sysid, timeout_s=0.3))
         for f in open_files.values():
             f.close()
+        for lv in lives.values():
+            lv.close()
         session.close()
         for sysid, v in vehicles.items():
             print(f"marscoax-logger: sysid {sysid} closed ({sum(v.writer.counts.values())} messages, "

@@ -82,8 +82,41 @@ def test_demo_paper_h3_equals_reproduce(tmp_path):
     assert s["log_iae_m_s"] == pytest.approx(s["iae_m_s"], rel=1e-12)
 
 
+def _demo_watched_by_a_stalled_viewer(tmp_path: Path) -> dict:
+    """The demo with ``--foxglove``, and a Foxglove client that subscribes to every channel
+    and then never reads (issue 16: a stuck viewer loses messages, not the vehicle)."""
+    import time
+
+    from tests.integration.test_foxglove_live import _stalled_client
+    from tests.integration.test_zenoh_bridge import free_port
+
+    (inst,) = free_instances(1)
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "demo", "--json", "--instance", str(inst),
+                             "--logs", str(tmp_path / "logs"), "--foxglove", f"127.0.0.1:{port}"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    stalled = None
+    try:
+        deadline = time.monotonic() + 60
+        while stalled is None and time.monotonic() < deadline and proc.poll() is None:
+            try:
+                stalled = _stalled_client(port)
+            except (ConnectionRefusedError, AssertionError):
+                time.sleep(0.2)
+        assert stalled is not None, "the demo's Foxglove server never answered"
+        stdout, stderr = proc.communicate(timeout=600)
+    finally:
+        if stalled is not None:
+            stalled.close()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stderr
+    return json.loads(stdout.strip().splitlines()[-1])
+
+
 def test_demo_twice_is_identical_to_the_last_digit(tmp_path, first_demo):
-    a, b = first_demo, _demo(tmp_path)
+    # the second run is watched live by a Foxglove client that never reads: it changes nothing
+    a, b = first_demo, _demo_watched_by_a_stalled_viewer(tmp_path)
     assert a["landed"] and b["landed"]
     for key in ("iae_m_s", "iae_x_m_s", "iae_y_m_s", "iae_z_m_s", "log_iae_m_s", "max_tilt_deg", "sim_s",
                 "touchdown_error_m", "final_pos_enu_m"):

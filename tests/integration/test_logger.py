@@ -94,12 +94,12 @@ class Flight:
         self.frames.append((t_us, link, direction, raw))
 
 
-def fly(tmp: Path, n: int, rate_hz: float, kill9_after_s: float | None = None):
+def fly(tmp: Path, n: int, rate_hz: float, kill9_after_s: float | None = None, extra: tuple[str, ...] = ()):
     import zenoh
 
     port = free_port()
     out = tmp / "logs"
-    proc = start_logger(out, port, "--flush-period-s", "0.5", "--republish", "all")
+    proc = start_logger(out, port, "--flush-period-s", "0.5", "--republish", "all", *extra)
     session = zenoh.open(to_zenoh_config(config_dict("peer", listen=[f"tcp/127.0.0.1:{port}"])))
     republished = Collector()
     try:
@@ -257,7 +257,9 @@ def test_kill9_then_recover_loses_at_most_about_one_second(tmp_path) -> None:
 
     from gcs_tools.flightlog.flight_log import recover
 
-    flight, path, proc, stderr, kill_wall, _ = fly(tmp_path, 10_000, 100.0, kill9_after_s=4.0)
+    # with the live Foxglove server running (issue 16): the kill still leaves a recoverable file
+    flight, path, proc, stderr, kill_wall, _ = fly(tmp_path, 10_000, 100.0, kill9_after_s=4.0,
+                                                   extra=("--foxglove", f"127.0.0.1:{free_port()}"))
     assert proc.returncode == -signal.SIGKILL
     fixed = tmp_path / "fixed.mcap"
     rep = recover(str(path), str(fixed))

@@ -71,8 +71,12 @@ def test_round_trip_indexed_reader_sees_exact_schemas_and_times() -> None:
             "mavlink.HEARTBEAT", "mavlink.HIL_STATE_QUATERNION", "marscoax.controller",
             "marscoax.truth"} <= schema_names
     for s in summary.schemas.values():
+        if s.name == "foxglove.SceneUpdate":  # the SDK's protobuf schema (a FileDescriptorSet)
+            assert s.encoding == "protobuf" and s.data
+            continue
         assert s.encoding == "jsonschema"
         json.loads(s.data)
+    assert "foxglove.SceneUpdate" in schema_names
     topics = {c.topic: c for c in summary.channels.values()}
     assert topics["/mavlink/gcs/tx/raw"].schema_id == 0
     counts = {topics_id: n for topics_id, n in summary.statistics.channel_message_counts.items()}

@@ -178,3 +178,45 @@ def test_parameter_values_at_arming_and_changes_go_to_the_metadata() -> None:
     assert _json.loads(meta["parameter_changes"]["2.000"]) == {"POS_C1": 0.6}
     assert _json.loads(meta["parameters_at_start"]["POS_C1"]) == 0.5
     assert _json.loads(meta["gains"]["c1"]) == 0.6
+
+
+def test_time_rotation_neither_drops_nor_repeats_a_message() -> None:
+    """Issue 16: ``--rotate-s`` bounds files for a logger serving a fleet for days. Every frame
+    and record sent lands in exactly one file, in order; parameters and batch numbering carry
+    over (no false lost batches, each file has the parameters)."""
+    from mcap.reader import make_reader
+
+    from marscoax_base.zenoh_batch import encode_record_batch
+
+    clock = _Clock()
+    bufs: list[io.BytesIO] = []
+
+    def reopen() -> FlightLogWriter:
+        bufs.append(io.BytesIO())
+        return FlightLogWriter(bufs[-1], {}, clock=clock)
+
+    v = VehicleLogger(1, reopen(), None, (), reopen=reopen, rotate_s=2.5, clock=clock)
+    pv = mavlink2.MAVLink_param_value_message(b"MIS_SPEED", 1.5, 9, 1, 0).pack(MAV)
+    v.handle("marscoax/1/tap/mavlink", encode_frame_batch(0, [(0, "gcs", "tx", pv)]))
+    sent_frames, sent_records = [0], []
+    for k in range(1, 1000):  # 10 s at 100 samples/s: a new file every 2.5 s
+        clock.t = k * 0.01
+        v.handle("marscoax/1/tap/mavlink", encode_frame_batch(k, _frames(k * 1000)))
+        sent_frames += [k * 1000, k * 1000]
+        v.handle("marscoax/1/tap/controller", encode_record_batch(k, ("a_m",), [(k * 1000, (float(k),))]))
+        sent_records.append(k * 1000)
+    v.close()
+    assert v.files == len(bufs) == 4
+    got_frames, got_records = [], []
+    for b in bufs:
+        b.seek(0)
+        r = make_reader(b)
+        meta = {m.name: dict(m.metadata) for m in r.iter_metadata()}
+        assert meta["parameters"] == {"MIS_SPEED": "1.5"}
+        assert meta["logger"]["lost_batches"] == "{}"
+        for _s, c, m in r.iter_messages(log_time_order=False):
+            if c.topic.endswith("/raw"):
+                got_frames.append(m.log_time // 1000)
+            elif c.topic == "/controller":
+                got_records.append(m.log_time // 1000)
+    assert got_frames == sent_frames and got_records == sent_records
