@@ -95,6 +95,36 @@ def logger_cost(samples: list[tuple[str, bytes]]) -> dict:
             "bad_samples": v.bad_samples, "bad_frames": v.bad_frames, "file_bytes": len(buf.getvalue())}
 
 
+_BASELINE = """
+import io, pickle, sys, time
+sys.path.insert(0, sys.argv[1])
+from gcs_tools.flightlog.flight_log import FlightLogWriter
+from gcs_tools.flightlog.logger import VehicleLogger
+samples = pickle.load(open(sys.argv[2], "rb"))
+w = FlightLogWriter(io.BytesIO(), {"sysid": "1"})
+v = VehicleLogger(1, w, None, ())
+t0 = time.process_time()
+for key, payload in samples:
+    v.handle(key, payload)
+v.close()
+cpu = time.process_time() - t0
+print(cpu, sum(w.counts.values()))
+"""
+
+
+def baseline_cost(tree: Path, samples: list[tuple[str, bytes]]) -> dict:
+    """The same in-process measurement with another checkout's logger (e.g. the previous main)."""
+    import pickle
+
+    with tempfile.NamedTemporaryFile(suffix=".pkl") as f:
+        pickle.dump(samples, f)
+        f.flush()
+        out = subprocess.run([sys.executable, "-c", _BASELINE, str(tree), f.name], capture_output=True,
+                             text=True, check=True, timeout=600, env={**os.environ, "PYTHONPATH": str(tree)})
+    cpu, messages = out.stdout.split()
+    return {"cpu_s": float(cpu), "messages": int(messages), "us_per_message": float(cpu) / int(messages) * 1e6}
+
+
 def split(samples: list[tuple[str, bytes]], n: int = 20000) -> dict:
     """µs per frame of the parts: decode, JSON of the decoded dict, one MCAP message."""
     import foxglove
@@ -135,6 +165,8 @@ def split(samples: list[tuple[str, bytes]], n: int = 20000) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--runs", type=int, default=1, help="flights of each kind (figures per run)")
+    ap.add_argument("--baseline", type=Path, default=None,
+                    help="another checkout (e.g. the previous main): its logger on the same samples")
     args = ap.parse_args()
     print(f"machine: {os.cpu_count()} cores; load average {os.getloadavg()[0]:.2f} at start")
     with tempfile.TemporaryDirectory() as tmp:
@@ -155,6 +187,11 @@ def main() -> None:
               f"({cost['frames']} frames) in {cost['cpu_s']:.2f} s CPU = {cost['us_per_message']:.2f} us "
               f"per message, {cost['us_per_frame']:.2f} us per frame; bad samples {cost['bad_samples']}, "
               f"bad frames {cost['bad_frames']}; {cost['file_bytes'] / 1e6:.1f} MB")
+        if args.baseline is not None:
+            base = baseline_cost(args.baseline, samples)
+            print(f"baseline logger ({args.baseline}) on the same samples: {base['messages']} messages in "
+                  f"{base['cpu_s']:.2f} s CPU = {base['us_per_message']:.2f} us per message; this tree "
+                  f"is {base['cpu_s'] / cost['cpu_s']:.1f}x faster")
         parts = split(samples)
         print("per frame: " + ", ".join(f"{k} {v:.2f}" for k, v in parts.items()))
 
