@@ -75,19 +75,22 @@ def _plan(cls: Any) -> tuple[Any, ...]:
     wire tuple -> values in declaration order)."""
     orders = list(cls.orders)
     lengths = list(cls.lengths)
+    reorder: Callable[[tuple[Any, ...]], list[Any]]
     if sum(lengths) == len(lengths):  # no arrays: a permutation
-        def reorder(t: tuple[Any, ...], _o: list[int] = orders) -> list[Any]:
+        def permute(t: tuple[Any, ...], _o: list[int] = orders) -> list[Any]:
             return [t[i] for i in _o]
+        reorder = permute
     else:
         starts = [sum(lengths[:k]) for k in range(len(lengths))]
         spans = [(starts[o], lengths[o]) for o in orders]
 
-        def reorder(t: tuple[Any, ...], _s: list[tuple[int, int]] = spans) -> list[Any]:
+        def gather(t: tuple[Any, ...], _s: list[tuple[int, int]] = spans) -> list[Any]:
             out = []
             for tip, n in _s:
                 v = t[tip]
                 out.append(v if n == 1 or type(v) is bytes else list(t[tip:tip + n]))
             return out
+        reorder = gather
     rules = _string_rules(cls)
     texts = tuple((i, r) for i, r in enumerate(rules) if r is not None)
     return cls.msgname, cls.unpacker, bytes((cls.crc_extra,)), tuple(cls.fieldnames), texts, reorder
