@@ -28,6 +28,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--paper", choices=("h3", "h5"), default=None,
                    help="fly the paper's reference (H.3 or H.5) armed from t = 0 instead of missions")
     p.add_argument("--exit-when-done", action="store_true", help="with --paper: exit after the reference ends")
+    p.add_argument("--paper-duration-s", type=float, default=None, metavar="S",
+                   help="with --paper: end (and stop scoring) the reference after S s instead of its 50 s, "
+                        "as a campaign row's duration_s does in the co-simulation")
     p.add_argument("--sim", type=_hostport, default=None, metavar="HOST:PORT",
                    help="simulator HIL address (default 127.0.0.1:4560+N)")
     p.add_argument("--hil-bind", type=_hostport, default=None, metavar="HOST:PORT",
@@ -62,7 +65,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.paper_duration_s is not None and (args.paper is None or not 0 < args.paper_duration_s < 1e6):
+        parser.error("--paper-duration-s needs --paper and a positive number of seconds")
     noise = args.state_noise or (0.0, 0.0, 0.0, 0.0)
     src = StateSourceConfig(pos_noise_m=noise[0], vel_noise_mps=noise[1], att_noise_rad=noise[2],
                             rate_noise_radps=noise[3], latency_steps=args.state_latency_steps, seed=args.seed)
@@ -73,6 +79,7 @@ def main(argv: list[str] | None = None) -> int:
                           ground_bind=args.ground_bind, gcs_targets=tuple(args.gcs) if args.gcs else None,
                           hil_timeout_s=args.hil_timeout_s, state_source=src, zenoh=not args.no_zenoh,
                           zenoh_args=args, summary_path=args.summary, exit_when_done=args.exit_when_done,
+                          paper_duration_s=args.paper_duration_s,
                           signing_key=args.signing_key, allow_unsigned=tuple(args.allow_unsigned or ()),
                           log_pacing=args.log_pacing == "auto", wait_logger_s=args.wait_logger_s)
     from autopilot.app import Autopilot

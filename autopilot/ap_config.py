@@ -37,6 +37,7 @@ class AutopilotConfig:
     zenoh_args: object = None            # argparse namespace for autopilot.io.zenoh_config
     summary_path: Path | None = None     # write the flight summary JSON here on exit
     exit_when_done: bool = False         # paper mode: exit after the reference ends
+    paper_duration_s: float | None = None  # paper mode: end the reference here (None: its own 50 s)
     signing_key: Path | None = None
     allow_unsigned: tuple[tuple[str, int], ...] = ()  # ground peers trusted without signatures
     log_pacing: bool = True              # lockstep: wait for the logger's acks (autopilot.io.log_pacer)

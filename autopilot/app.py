@@ -24,7 +24,7 @@ import signal
 import sys
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import IO, Any
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -164,6 +164,8 @@ class Autopilot:
             self.paper_ref = H3Reference()
         elif cfg.paper == "h5":
             self.paper_ref = CircleReference()
+        if self.paper_ref is not None and cfg.paper_duration_s is not None:
+            self.paper_ref = replace(self.paper_ref, duration_s=cfg.paper_duration_s)
         self.stats = FlightStats()
         self._layer = "navigation"     # the part of the step running now (for error reports)
         self.hil_alive = False

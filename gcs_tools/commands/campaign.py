@@ -21,7 +21,7 @@ from typing import Any
 # Axes the two-process stack can fly as flags today (everything else is in-process only).
 REPLAYABLE_NOMINAL = {"gust_sigma_scale": 1.0, "feso_scale": 1.0, "controller_scale": 1.0, "mass_scale": 1.0,
                       "inertia_scale": 1.0, "drag_scale": 1.0, "pos_noise_m": 0.0, "vel_noise_mps": 0.0,
-                      "att_noise_rad": 0.0, "duration_s": None}
+                      "att_noise_rad": 0.0}
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -150,9 +150,11 @@ def _replay(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     try:
         with Stack(inst, run_dir) as stack:
-            ap = stack.start("autopilot", "autopilot", ["--instance", str(inst), "--preset", row["preset"],
-                                                        "--paper", row["experiment"], "--exit-when-done",
-                                                        "--summary", str(summary_path)])
+            ap_args = ["--instance", str(inst), "--preset", row["preset"], "--paper", row["experiment"],
+                       "--exit-when-done", "--summary", str(summary_path)]
+            if row.get("duration_s") is not None:
+                ap_args += ["--paper-duration-s", repr(float(row["duration_s"]))]
+            ap = stack.start("autopilot", "autopilot", ap_args)
             stack.wait_for_line(ap, "ground link on", 20.0)
             lg = stack.start("logger", "gcs_tools.flightlog.logger", ["--instance", str(inst), "--out", str(args.logs)])
             log_path = stack.wait_for_line(lg, "->", 20.0).split("->", 1)[1].strip()

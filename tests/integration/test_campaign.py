@@ -111,8 +111,9 @@ def test_sigkill_mid_run_then_resume_equals_an_uninterrupted_run(tmp_path: Path)
 
 def test_replay_of_a_row_is_bit_identical(tmp_path: Path) -> None:
     spec = tmp_path / "replay.toml"
+    # 12 s of H.3 (through the first jump at 4 pi): duration_s replays as --paper-duration-s
     spec.write_text('name = "replay"\nexperiment = "h3"\ngust = "stochastic"\npreset = "tuned"\n'
-                    '[axes.seed]\nvalues = [7]\n')
+                    'duration_s = 12.0\n[axes.seed]\nvalues = [7]\n')
     _campaign("run", str(spec), "--out", str(tmp_path / "c"), "--workers", "1")
     (inst,) = free_instances(1)
     res = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "campaign", "replay", str(tmp_path / "c"), "0",
