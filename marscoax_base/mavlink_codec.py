@@ -156,3 +156,103 @@ class FrameDecoder:
         d: dict[str, Any] = {"mavpackettype": name}
         d.update(zip(fields, values, strict=True))
         return msgid, name, d
+
+
+_V2_HEADER = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+
+
+def _pack_plan(cls: Any) -> tuple[tuple[str, int], ...]:
+    """(attribute, array length or 0) in wire order: what the generated ``pack`` passes to the
+    unpacker. A char array converted in ``__init__`` is packed from its ``_<name>_raw`` bytes."""
+    rules = dict(zip(cls.fieldnames, _string_rules(cls), strict=True))
+    plan = []
+    for name, n in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True):
+        is_char = cls.fieldtypes[cls.fieldnames.index(name)] == "char"
+        attr = f"_{name}_raw" if rules[name] is _ascii_split else name
+        plan.append((attr, 0 if is_char else n))
+    return tuple(plan)
+
+
+class FastMAVLink(_mavlink2.MAVLink):
+    """pymavlink's ``MAVLink`` codec with the two hot-path operations done from its tables:
+    ``decode`` of unsigned frames (a real pymavlink message object, equal in every attribute
+    to what ``MAVLink.decode`` builds) and :meth:`pack` of unsigned MAVLink 2 frames (the same
+    bytes as ``msg.pack(mav)``, and the same ``_msgbuf``/``_header``/``_crc`` on the message).
+    Signed frames, a configured signing key and MAVLink 1 output go through pymavlink itself.
+    ``tests/contract/test_mavlink_codec.py`` proves both byte for byte over every message type."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._decode_plans: dict[int, Any] = {}
+        self._pack_plans: dict[int, Any] = {}
+
+    def decode(self, msgbuf: bytearray) -> Any:
+        n = len(msgbuf)
+        if self.signing.secret_key is not None or n < 12 or msgbuf[0] != MAGIC_V2 or msgbuf[2] & _IFLAG_SIGNED:
+            return super().decode(msgbuf)
+        plen = msgbuf[1]
+        msgid = msgbuf[7] | (msgbuf[8] << 8) | (msgbuf[9] << 16)
+        cls = _mavlink2.mavlink_map.get(msgid)
+        if cls is None or plen != n - 12:
+            return super().decode(msgbuf)  # pymavlink's own error or unknown message, as before
+        plan = self._decode_plans.get(msgid)
+        if plan is None:
+            plan = self._decode_plans[msgid] = (cls, cls.unpacker, bytes((cls.crc_extra,)),
+                                                _plan(cls)[5], any(t == "char" for t in cls.fieldtypes))
+        cls, unpacker, crc_extra, reorder, has_char = plan
+        frame = bytes(msgbuf)
+        end = 10 + plen
+        crc = frame[end] | (frame[end + 1] << 8)
+        if crc != x25_crc(frame[1:end] + crc_extra):
+            return super().decode(msgbuf)  # raises pymavlink's CRC error
+        size = unpacker.size
+        payload = frame[10:end]
+        if plen < size:
+            payload += bytes(size - plen)
+        values = reorder(unpacker.unpack(payload[:size]))
+        if has_char:
+            values = [v.rstrip(b"\x00") if type(v) is bytes else v for v in values]
+        m = cls(*values)
+        m._signed = False
+        m._msgbuf = msgbuf
+        m._payload = msgbuf[6:end]
+        m._crc = crc
+        m._header = _mavlink2.MAVLink_header(msgid, msgbuf[2], msgbuf[3], plen, msgbuf[4], msgbuf[5], msgbuf[6])
+        return m
+
+    def pack(self, msg: Any) -> bytes:
+        """``msg.pack(self)``, the same bytes and message state, faster for unsigned MAVLink 2."""
+        if self.signing.sign_outgoing or _mavlink2.WIRE_PROTOCOL_VERSION != "2.0":
+            return bytes(msg.pack(self))
+        msgid = type(msg).id  # not msg.id: some messages have a field named "id"
+        plan = self._pack_plans.get(msgid)
+        if plan is None:
+            plan = self._pack_plans[msgid] = (_pack_plan(type(msg)), msg.unpacker, bytes((msg.crc_extra,)))
+        fields, unpacker, crc_extra = plan
+        values: list[Any] = []
+        for attr, count in fields:
+            v = getattr(msg, attr)
+            if count:
+                part = v[:count]
+                if len(part) != count:  # the generated pack indexes v[0..count-1]
+                    raise IndexError(f"{msg.msgname}.{attr}: {len(part)} of {count} values")
+                values.extend(part)
+            else:
+                values.append(v)
+        payload = unpacker.pack(*values)
+        plen = len(payload)
+        while plen > 1 and payload[plen - 1] == 0:
+            plen -= 1
+        payload = payload[:plen]
+        header = _V2_HEADER.pack(MAGIC_V2, plen, 0, 0, self.seq, self.srcSystem, self.srcComponent,
+                                 msgid & 0xFFFF, msgid >> 16)
+        body = header + payload
+        crc = x25_crc(body[1:] + crc_extra)
+        frame = body + _CRC.pack(crc)
+        msg._payload = payload
+        msg._header = _mavlink2.MAVLink_header(msgid, incompat_flags=0, compat_flags=0, mlen=plen, seq=self.seq,
+                                               srcSystem=self.srcSystem, srcComponent=self.srcComponent)
+        msg._msgbuf = bytearray(frame)
+        msg._crc = crc
+        return frame

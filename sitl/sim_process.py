@@ -29,6 +29,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from marscoax_base.airframe import AirframeParams
 from marscoax_base.geo import JEZERO_HOME
+from marscoax_base.mavlink_codec import FastMAVLink
 from marscoax_base.mavlink_frames import decode_datagram
 from marscoax_base.udp_poll import PollingReceiver
 from marscoax_base.wire import (
@@ -93,8 +94,9 @@ class SimProcess:
         ap_host, ap_port = cfg.autopilot_addr
         self.autopilot_addr = (socket.gethostbyname(ap_host), ap_port)
         self.sock.connect(self.autopilot_addr)  # from now on the kernel delivers only its datagrams
-        self.tx = mavlink2.MAVLink(None, srcSystem=cfg.sysid, srcComponent=SIM_COMPONENT_ID)
-        self.rx = mavlink2.MAVLink(None, srcSystem=cfg.sysid, srcComponent=SIM_COMPONENT_ID)
+        # pymavlink's codec with table-driven pack/decode on the hot path (docs/logging.md §6)
+        self.tx = FastMAVLink(None, srcSystem=cfg.sysid, srcComponent=SIM_COMPONENT_ID)
+        self.rx = FastMAVLink(None, srcSystem=cfg.sysid, srcComponent=SIM_COMPONENT_ID)
         params = AirframeParams()
         state = hover_state(cfg.initial_pos_enu_m, cfg.initial_psi_rad)
         self.world = World(state=state, params=params, gust=make_gust(cfg))
@@ -125,7 +127,7 @@ class SimProcess:
         print(f"[sitl {self.cfg.instance}] {text}", file=self.log, flush=True)
         if self.peer is not None:
             msg = self.tx.statustext_encode(mavlink2.MAV_SEVERITY_WARNING, text[:50].encode())
-            self._send(msg.pack(self.tx))
+            self._send(self.tx.pack(msg))
 
     def _send(self, data: bytes) -> None:
         if self.peer is None:
@@ -138,18 +140,19 @@ class SimProcess:
     def build_frame(self) -> bytes:
         """The datagram for the current time: slower messages first, ODOMETRY (the step trigger) last."""
         w = self.world
+        tx = self.tx
         t_us = w.t_us
         parts = []
         if self._step % self._sensor_every == 0:
             acc = w.accel_enu_mps2(self.u if self.armed else ZERO_U)
-            parts.append(self.tx.hil_sensor_encode(
-                **hil_sensor_fields(w.state, acc, t_us, self.sensor_params, self.rng)).pack(self.tx))
-            parts.append(self.tx.hil_state_quaternion_encode(
-                **hil_state_quaternion_fields(w.state, acc, t_us, JEZERO_HOME)).pack(self.tx))
+            parts.append(tx.pack(tx.hil_sensor_encode(
+                **hil_sensor_fields(w.state, acc, t_us, self.sensor_params, self.rng))))
+            parts.append(tx.pack(tx.hil_state_quaternion_encode(
+                **hil_state_quaternion_fields(w.state, acc, t_us, JEZERO_HOME))))
         if self._step % self._gps_every == 0:
-            parts.append(self.tx.hil_gps_encode(
-                **hil_gps_fields(w.state, t_us, JEZERO_HOME, self.sensor_params, self.rng)).pack(self.tx))
-        parts.append(self.tx.odometry_encode(**odometry_fields(w.state, t_us)).pack(self.tx))
+            parts.append(tx.pack(tx.hil_gps_encode(
+                **hil_gps_fields(w.state, t_us, JEZERO_HOME, self.sensor_params, self.rng))))
+        parts.append(tx.pack(tx.odometry_encode(**odometry_fields(w.state, t_us))))
         return b"".join(parts)
 
     # ------------------------------------------------------------------ input
@@ -217,7 +220,7 @@ class SimProcess:
             mode = SIM_LOCKSTEP_BIT if self.cfg.lockstep else 0
             hb = self.tx.heartbeat_encode(mavlink2.MAV_TYPE_GENERIC, mavlink2.MAV_AUTOPILOT_INVALID,
                                           0, mode, mavlink2.MAV_STATE_ACTIVE)
-            self._send(hb.pack(self.tx))
+            self._send(self.tx.pack(hb))
 
     def wait_for_autopilot(self) -> None:
         print(f"[sitl {self.cfg.instance}] listening on UDP {self.cfg.bind_host}:{self.cfg.hil_port} "

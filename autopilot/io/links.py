@@ -17,6 +17,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from marscoax_base.mavlink_codec import FastMAVLink
 from marscoax_base.mavlink_frames import decode_datagram
 from marscoax_base.udp_poll import PollingReceiver
 
@@ -73,8 +74,11 @@ class UdpMavlink:
         self.sock.setblocking(False)
         self._rx = PollingReceiver(self.sock)
         # A signing codec (autopilot.mavlink.signing) both signs what we send and checks what we get.
-        self.mav = codec if codec is not None else mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
-        self.parser = codec if codec is not None else mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        # Unsigned links use pymavlink's codec with table-driven pack/decode (marscoax_base.mavlink_codec,
+        # proven byte-identical to pymavlink); a signing codec stays pure pymavlink.
+        self.mav = codec if codec is not None else FastMAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.parser = codec if codec is not None else FastMAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self._pack = self.mav.pack if isinstance(self.mav, FastMAVLink) else None
         self.before_decode = before_decode
         self.stats = LinkStats()
         self.tap = tap
@@ -85,7 +89,7 @@ class UdpMavlink:
         return (host, port)
 
     def pack(self, msg: Any) -> bytes:
-        return msg.pack(self.mav)
+        return self._pack(msg) if self._pack is not None else msg.pack(self.mav)
 
     def send_raw(self, data: bytes, addr: Addr) -> None:
         try:
@@ -136,7 +140,7 @@ class HilLink(UdpMavlink):
             self.stats.tx_errors += 1  # sim not (yet) listening: ICMP port unreachable
 
     def send(self, msg: Any) -> bytes:
-        raw = msg.pack(self.mav)
+        raw = self.pack(msg)
         self.resend(raw)
         return raw
 
@@ -294,7 +298,7 @@ class GroundLink(UdpMavlink):
         return self._dest[1]
 
     def send(self, msg: Any, to: Addr | None = None) -> bytes:
-        raw = msg.pack(self.mav)
+        raw = self.pack(msg)
         for addr in ((to,) if to is not None else self.destinations()):
             self.send_raw(raw, addr)
         self.stats.tx_messages += 1

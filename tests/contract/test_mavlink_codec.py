@@ -8,6 +8,7 @@ rejects them.
 
 from __future__ import annotations
 
+import json
 import math
 import random
 import struct
@@ -146,3 +147,69 @@ def test_returns_the_message_id_and_name():
     frame = bytes(mavlink2.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3).pack(_packer()))
     msgid, name, d = FrameDecoder().decode(frame)
     assert (msgid, name, d["type"], d["base_mode"]) == (0, "HEARTBEAT", 2, 0)
+
+
+# ---- FastMAVLink: the hot-path codec of the HIL link --------------------------------------------
+def _state(msg) -> tuple:
+    h = msg.get_header()
+    return (msg.to_dict(), bytes(msg.get_msgbuf()), bytes(msg._payload), msg._crc, msg._signed,
+            (h.msgId, h.incompat_flags, h.compat_flags, h.mlen, h.seq, h.srcSystem, h.srcComponent))
+
+
+def _same_state(a: tuple, b: tuple) -> bool:
+    da, db = a[0], b[0]
+    return da.keys() == db.keys() and all(_same(da[k], db[k]) for k in da) and a[1:] == b[1:]
+
+
+@pytest.mark.parametrize("variant", ["v2", "v2_signed", "v1"])
+def test_fast_decode_builds_the_message_pymavlink_builds(variant):
+    from marscoax_base.mavlink_codec import FastMAVLink
+
+    rng = random.Random("fast-" + variant)
+    for msgid, cls in sorted(mavlink2.mavlink_map.items()):
+        if variant == "v1" and msgid > 255:
+            continue
+        for _ in range(3):
+            frame = bytearray(_random_message(rng, cls).pack(_packer(signed=variant == "v2_signed"),
+                                                             force_mavlink1=variant == "v1"))
+            ref = mavlink2.MAVLink(None, 255, 190).decode(bytearray(frame))
+            got = FastMAVLink(None, 255, 190).decode(bytearray(frame))
+            assert type(got) is type(ref) and _same_state(_state(got), _state(ref)), cls.msgname
+
+
+def test_fast_decode_raises_where_pymavlink_raises():
+    from marscoax_base.mavlink_codec import FastMAVLink
+
+    rng = random.Random(11)
+    classes = list(mavlink2.mavlink_map.values())
+    for _ in range(2000):
+        frame = bytearray(_random_message(rng, rng.choice(classes)).pack(_packer()))
+        frame[rng.randrange(len(frame))] ^= 1 << rng.randrange(8)
+        outcomes = []
+        for codec in (mavlink2.MAVLink(None, 255, 190), FastMAVLink(None, 255, 190)):
+            try:
+                m = codec.decode(bytearray(frame))
+                outcomes.append(("ok", m.get_type(), json.dumps(m.to_dict(), default=repr, sort_keys=True)))
+            except Exception as exc:
+                outcomes.append(("raise", type(exc).__name__))
+        assert outcomes[0] == outcomes[1], (frame.hex(), outcomes)
+
+
+def test_fast_pack_is_pymavlinks_bytes_and_message_state():
+    from marscoax_base.mavlink_codec import FastMAVLink
+
+    rng = random.Random(5)
+    for msgid, cls in sorted(mavlink2.mavlink_map.items()):
+        for k in range(3):
+            values_msg = _random_message(rng, cls)
+            ref_mav, fast_mav = mavlink2.MAVLink(None, 9, 77), FastMAVLink(None, 9, 77)
+            ref_mav.seq = fast_mav.seq = (msgid + k) % 256
+            ref = bytes(values_msg.pack(ref_mav))
+            ref_state = _state(values_msg)
+            got = fast_mav.pack(values_msg)
+            assert got == ref, cls.msgname
+            assert _same_state(_state(values_msg), ref_state), cls.msgname
+    signed = FastMAVLink(None, 9, 77)
+    signed.signing.secret_key, signed.signing.sign_outgoing = bytes(32), True
+    hb = mavlink2.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3)
+    assert len(signed.pack(hb)) == 12 + 9 + 13  # signing goes through pymavlink
