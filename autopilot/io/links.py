@@ -15,8 +15,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from pymavlink.dialects.v20 import common as mavlink2
-
 from marscoax_base.mavlink_codec import FastMAVLink
 from marscoax_base.mavlink_frames import decode_datagram
 from marscoax_base.udp_poll import PollingReceiver
