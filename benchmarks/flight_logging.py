@@ -76,53 +76,40 @@ def samples_from_log(path: Path, frames_per_batch: int = 8) -> list[tuple[str, b
     return [(key, payload) for _, key, payload in out]
 
 
-def logger_cost(samples: list[tuple[str, bytes]]) -> dict:
-    from gcs_tools.flightlog.flight_log import FlightLogWriter
-    from gcs_tools.flightlog.logger import VehicleLogger
-
-    buf = io.BytesIO()
-    writer = FlightLogWriter(buf, {"sysid": "1"})
-    v = VehicleLogger(1, writer, None, ())
-    t0 = time.process_time()
-    for key, payload in samples:
-        v.handle(key, payload)
-    v.close()
-    cpu = time.process_time() - t0
-    messages = sum(writer.counts.values())
-    frames = sum(n for t, n in writer.counts.items() if t.endswith("/raw"))
-    return {"cpu_s": cpu, "messages": messages, "frames": frames, "samples": len(samples),
-            "us_per_message": cpu / messages * 1e6, "us_per_frame": cpu / max(frames, 1) * 1e6,
-            "bad_samples": v.bad_samples, "bad_frames": v.bad_frames, "file_bytes": len(buf.getvalue())}
-
-
-_BASELINE = """
-import io, pickle, sys, time
+_MEASURE = """
+import io, json, pickle, sys, time
 sys.path.insert(0, sys.argv[1])
 from gcs_tools.flightlog.flight_log import FlightLogWriter
 from gcs_tools.flightlog.logger import VehicleLogger
 samples = pickle.load(open(sys.argv[2], "rb"))
-w = FlightLogWriter(io.BytesIO(), {"sysid": "1"})
+buf = io.BytesIO()
+w = FlightLogWriter(buf, {"sysid": "1"})
 v = VehicleLogger(1, w, None, ())
 t0 = time.process_time()
 for key, payload in samples:
     v.handle(key, payload)
 v.close()
 cpu = time.process_time() - t0
-print(cpu, sum(w.counts.values()))
+print(json.dumps({"cpu_s": cpu, "messages": sum(w.counts.values()), "samples": len(samples),
+                  "frames": sum(n for t, n in w.counts.items() if t.endswith("/raw")),
+                  "bad_samples": v.bad_samples, "bad_frames": v.bad_frames, "file_bytes": len(buf.getvalue())}))
 """
 
 
-def baseline_cost(tree: Path, samples: list[tuple[str, bytes]]) -> dict:
-    """The same in-process measurement with another checkout's logger (e.g. the previous main)."""
+def logger_cost(tree: Path, samples: list[tuple[str, bytes]]) -> dict:
+    """The logger of checkout ``tree`` (this one, or e.g. the previous main) on ``samples``, in a
+    fresh process: CPU per logged message and per frame."""
     import pickle
 
     with tempfile.NamedTemporaryFile(suffix=".pkl") as f:
         pickle.dump(samples, f)
         f.flush()
-        out = subprocess.run([sys.executable, "-c", _BASELINE, str(tree), f.name], capture_output=True,
+        out = subprocess.run([sys.executable, "-c", _MEASURE, str(tree), f.name], capture_output=True,
                              text=True, check=True, timeout=600, env={**os.environ, "PYTHONPATH": str(tree)})
-    cpu, messages = out.stdout.split()
-    return {"cpu_s": float(cpu), "messages": int(messages), "us_per_message": float(cpu) / int(messages) * 1e6}
+    cost = json.loads(out.stdout)
+    cost["us_per_message"] = cost["cpu_s"] / cost["messages"] * 1e6
+    cost["us_per_frame"] = cost["cpu_s"] / max(cost["frames"], 1) * 1e6
+    return cost
 
 
 def split(samples: list[tuple[str, bytes]], n: int = 20000) -> dict:
@@ -182,13 +169,13 @@ def main() -> None:
         if not log.exists():
             log = Path(logged["log"])
         samples = samples_from_log(log)
-        cost = logger_cost(samples)
+        cost = logger_cost(ROOT, samples)
         print(f"logger in process on that flight's {cost['samples']} samples: {cost['messages']} messages "
               f"({cost['frames']} frames) in {cost['cpu_s']:.2f} s CPU = {cost['us_per_message']:.2f} us "
               f"per message, {cost['us_per_frame']:.2f} us per frame; bad samples {cost['bad_samples']}, "
               f"bad frames {cost['bad_frames']}; {cost['file_bytes'] / 1e6:.1f} MB")
         if args.baseline is not None:
-            base = baseline_cost(args.baseline, samples)
+            base = logger_cost(args.baseline, samples)
             print(f"baseline logger ({args.baseline}) on the same samples: {base['messages']} messages in "
                   f"{base['cpu_s']:.2f} s CPU = {base['us_per_message']:.2f} us per message; this tree "
                   f"is {base['cpu_s'] / cost['cpu_s']:.1f}x faster")
