@@ -7,14 +7,7 @@ import sys
 from pathlib import Path
 
 from autopilot.ap_config import AutopilotConfig, StateSourceConfig
-from marscoax_base.wire import parse_hostport
-
-
-def _hostport(text: str) -> tuple[str, int]:
-    try:
-        return parse_hostport(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from exc
+from marscoax_base.wire import hostport_arg as _hostport
 
 
 def build_parser() -> argparse.ArgumentParser:

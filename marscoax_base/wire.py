@@ -63,6 +63,16 @@ def parse_hostport(text: str) -> tuple[str, int]:
         raise ValueError(f"expected HOST:PORT, got {text!r}") from exc
 
 
+def hostport_arg(text: str) -> tuple[str, int]:
+    """:func:`parse_hostport` as an argparse ``type`` (its error becomes argparse's usage error)."""
+    import argparse
+
+    try:
+        return parse_hostport(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from exc
+
+
 STATUSTEXT_LEN = 50           # STATUSTEXT.text bytes per message (MAVLink common)
 STATUSTEXT_MAX_CHUNKS = 256   # chunk_seq is a uint8
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from marscoax_base.wire import parse_hostport
+from marscoax_base.wire import hostport_arg as _hostport
 from sitl.sim_config import SimConfig
 
 
@@ -15,13 +15,6 @@ def _triple(text: str) -> tuple[float, float, float]:
     except ValueError as exc:
         raise argparse.ArgumentTypeError(f"expected X,Y,Z in metres, got {text!r}") from exc
     return (x, y, z)
-
-
-def _hostport(text: str) -> tuple[str, int]:
-    try:
-        return parse_hostport(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from exc
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -62,17 +62,23 @@ class AltitudeLaw:
     gamma_z: float = 0.5
 
 
+def _second_order_law(c1: float, c2: float, k_s: float, gamma: float, e1: float, e2: float,
+                      cancel: float, r_ddot: float) -> float:
+    """The common form of (E4) and (F1) for a second-order channel with error e1 = r - y and
+    sliding variable e2 = c1 e1 + r' - y': (1 - c1^2) e1 + (c1 + c2) e2 + k_s [e2]^gamma - cancel
+    + r'' (``cancel``: the estimated disturbance, or the model term, the law removes)."""
+    return (1.0 - c1 * c1) * e1 + (c1 + c2) * e2 + k_s * sig(e2, gamma) - cancel + r_ddot
+
+
 def altitude_tau(law: AltitudeLaw, ref: tuple[float, float, float], z: float, vz: float,
                  wz_hat: float) -> tuple[float, float, float]:
     """(E4): tau_z = (1 - c^2) e1 + (c + k_z) e2 + k_sz [e2]^gamma - wz_hat + z_r''.
 
     e1 = z_r - z, e2 = c e1 + z_r' - vz = s_z. Returns (tau_z, e1, s_z).
     """
-    c = law.c_z1
     e1 = ref[0] - z
-    e2 = c * e1 + ref[1] - vz
-    tau = (1.0 - c * c) * e1 + (c + law.k_z) * e2 + law.k_sz * sig(e2, law.gamma_z) - wz_hat + ref[2]
-    return tau, e1, e2
+    e2 = law.c_z1 * e1 + ref[1] - vz
+    return _second_order_law(law.c_z1, law.k_z, law.k_sz, law.gamma_z, e1, e2, wz_hat, ref[2]), e1, e2
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,9 +98,7 @@ def yaw_u4(law: YawLaw, ref: tuple[float, float, float], psi: float, psi_d: floa
     e1 = psi_r - psi (wrapped to [-pi, pi), marscoax_base.frames), e2 = c1 e1 + psi_r' - psi'. ``k_psi_model`` is
     the model's yaw damping of (A1) (with its sign), not a gain. Returns (u4, e1, s_psi).
     """
-    c1 = law.c_psi1
     e1 = wrap_pi(ref[0] - psi)
-    e2 = c1 * e1 + ref[1] - psi_d
-    u4 = ((1.0 - c1 * c1) * e1 + (c1 + law.c_psi2) * e2 + law.k_s_psi * sig(e2, law.gamma_psi)
-          - k_psi_model * psi_d + ref[2])
+    e2 = law.c_psi1 * e1 + ref[1] - psi_d
+    u4 = _second_order_law(law.c_psi1, law.c_psi2, law.k_s_psi, law.gamma_psi, e1, e2, k_psi_model * psi_d, ref[2])
     return u4, e1, e2
