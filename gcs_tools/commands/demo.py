@@ -95,6 +95,10 @@ def busy_ports(instance: int) -> str | None:
               (socket.SOCK_STREAM, wire.zenoh_port(instance), "Zenoh")]
     for kind, port, what in checks:
         s = socket.socket(socket.AF_INET, kind)
+        if kind == socket.SOCK_STREAM:
+            # as Zenoh's listener binds (SO_REUSEADDR): the last flight's connections in TIME_WAIT do
+            # not make the port busy, only a listening stack does (a second demo at once failed)
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind(("127.0.0.1", port))
         except OSError:

@@ -89,10 +89,35 @@ def _demo_args(**kw) -> argparse.Namespace:
     ({"speed": 2.0}, "needs --realtime"),
     ({"speed": -1.0, "realtime": True}, "positive"),
     ({"paper": "h3", "mission": "circle"}, "one of --paper, --mission"),
+    ({"foxglove": "localhost:port"}, "[HOST:]PORT"),
+    ({"foxglove": "99999"}, "out of range"),
+    ({"foxglove": "8765", "inprocess": True}, "not with --inprocess"),
 ])
 def test_demo_checks_its_arguments(kw, words):
     problem = demo.check_args(_demo_args(**kw))
     assert problem is not None and words in problem
+
+
+def test_a_listening_stack_makes_an_instance_busy_but_a_finished_flight_does_not():
+    """Two demos in a row on one instance: the first flight's Zenoh connections linger in
+    TIME_WAIT, and the check refused the second ("its Zenoh port TCP ... is in use")."""
+    import socket
+
+    from marscoax_base import wire
+
+    inst = 93
+    port = wire.zenoh_port(inst)
+    server = socket.socket()
+    server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    server.bind(("127.0.0.1", port))
+    server.listen()
+    assert "Zenoh port TCP" in (demo.busy_ports(inst) or "")
+    client = socket.create_connection(("127.0.0.1", port))
+    conn, _ = server.accept()
+    conn.close()  # the server side closes first: its end of the connection goes to TIME_WAIT
+    client.close()
+    server.close()
+    assert demo.busy_ports(inst) is None
 
 
 def test_demo_with_a_bad_argument_starts_nothing(tmp_path):
