@@ -4,8 +4,14 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 
+from sitl.imu import ImuParams
+from sitl.nav_sensors import NavSensorConfig
+from sitl.rangefinder import RangefinderParams
 from sitl.sim_config import SimConfig
+from sitl.terrain import TerrainParams
+from sitl.vio import VioParams
 
 
 def _triple(text: str) -> tuple[float, float, float]:
@@ -14,6 +20,14 @@ def _triple(text: str) -> tuple[float, float, float]:
     except ValueError as exc:
         raise argparse.ArgumentTypeError(f"expected X,Y,Z in metres, got {text!r}") from exc
     return (x, y, z)
+
+
+def _window(text: str) -> tuple[float, float]:
+    try:
+        t0, dur = (float(v) for v in text.split(","))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected START_S,DURATION_S, got {text!r}") from exc
+    return (t0, dur)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -41,7 +55,38 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--autopilot-timeout-s", type=float, default=2.0, help="report a silent autopilot after this")
     p.add_argument("--hold-last-command-s", type=float, default=0.5,
                    help="real-time mode: hold the last command this long (sim s), then cut thrust")
+    nav = p.add_argument_group("navigation sensors (sitl.nav_sensors; seeded by --seed)")
+    nav.add_argument("--ideal-nav-sensors", action="store_true",
+                     help="IMU, laser and VIO without errors (diagnostics; faults below still apply)")
+    nav.add_argument("--ripple-amplitude-m", type=float, default=0.02, help="sand ripple amplitude (0: flat)")
+    nav.add_argument("--ripple-wavelength-m", type=float, default=1.5, help="sand ripple wavelength")
+    nav.add_argument("--range-dropout-prob", type=float, default=0.0, help="laser: lost samples, probability")
+    nav.add_argument("--range-outage", type=_window, action="append", default=[], metavar="START_S,DUR_S",
+                     help="laser: no message in this window (repeatable)")
+    nav.add_argument("--vio-latency-s", type=float, default=0.040, help="camera frame latency")
+    nav.add_argument("--vio-drop-prob", type=float, default=0.0, help="camera: lost frames, probability")
+    nav.add_argument("--vio-timestamp-fault", type=float, default=None, metavar="T_S",
+                     help="flight 6: at T_S one frame is lost and every later stamp is one frame off")
+    nav.add_argument("--vio-desync", type=float, default=None, metavar="T_S",
+                     help="flight 53: from T_S the camera's stamps are 0.5 s off the IMU clock")
+    nav.add_argument("--vio-featureless", type=_window, action="append", default=[], metavar="START_S,DUR_S",
+                     help="featureless terrain: no visual fix in this window (repeatable)")
     return p
+
+
+def nav_config(args: argparse.Namespace) -> NavSensorConfig:
+    imu = ImuParams.ideal() if args.ideal_nav_sensors else ImuParams()
+    rf = RangefinderParams(dropout_prob=args.range_dropout_prob, outages_s=tuple(args.range_outage),
+                           **({"noise_m": 0.0} if args.ideal_nav_sensors else {}))
+    vio = VioParams(latency_s=args.vio_latency_s, drop_prob=args.vio_drop_prob,
+                    timestamp_fault_s=args.vio_timestamp_fault, desync_s_at=args.vio_desync,
+                    featureless_s=tuple(args.vio_featureless))
+    if args.ideal_nav_sensors:
+        vio = replace(vio, pixel_noise_px=0.0, pos_noise_floor_m=0.0, vel_noise_floor_mps=0.0,
+                      heading_noise_rad=0.0, pos_drift_m_sqrts=0.0, heading_drift_rad_sqrts=0.0,
+                      rebase_jump_per_m=0.0)
+    terrain = TerrainParams(ripple_amplitude_m=args.ripple_amplitude_m, ripple_wavelength_m=args.ripple_wavelength_m)
+    return NavSensorConfig(imu, rf, vio, terrain)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -51,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
                     speed=args.speed, duration_s=args.duration_s, initial_pos_enu_m=args.initial_pos,
                     gust=args.gust, seed=args.seed, sensor_noise=args.sensor_noise,
                     autopilot_timeout_s=args.autopilot_timeout_s, hold_last_command_s=args.hold_last_command_s,
-                    bind_port=args.hil_port)
+                    bind_port=args.hil_port, nav=nav_config(args))
     try:
         cfg.validate()
     except ValueError as exc:

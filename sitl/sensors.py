@@ -20,9 +20,13 @@ import numpy as np
 
 from marscoax_base.geo import GeoPoint, enu_to_geo, to_e7
 from sitl.hil_encode import body_rates_flu, clamp_i32
+from sitl.imu import Imu
 
 # HIL_SENSOR fields_updated bits: acc(0-2), gyro(3-5), mag(6-8), abs_p(9), diff_p(10), p_alt(11), temp(12)
 FIELDS_ALL = 0x1FFF
+# The barometer is meaningless for flight at Mars' ~6 hPa (a metre of height is ~0.6 Pa): its
+# fields stay in the message (values as the model gives them) but their bits are cleared.
+FIELDS_NO_BARO = FIELDS_ALL & ~0x0E00
 
 
 @dataclass(frozen=True, slots=True)
@@ -55,19 +59,32 @@ def _to_body(r: tuple[tuple[float, ...], ...], v: tuple[float, float, float]) ->
             r[0][2] * v[0] + r[1][2] * v[1] + r[2][2] * v[2])
 
 
+def true_imu_frd(state: list[float], accel_enu_mps2: tuple[float, float, float],
+                 g_mps2: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """Ideal specific force (m/s^2) and body rates (rad/s), both FRD, of the plant state."""
+    r = _rot_enu_from_flu(state[6], state[7], state[8])
+    fx, fy, fz = _to_body(r, (accel_enu_mps2[0], accel_enu_mps2[1], accel_enu_mps2[2] + g_mps2))
+    p, q, rr = body_rates_flu(state[6], state[7], state[9], state[10], state[11])
+    return (fx, -fy, -fz), (p, -q, -rr)
+
+
 def hil_sensor_fields(state: list[float], accel_enu_mps2: tuple[float, float, float], time_usec: int,
-                      params: SensorParams, rng: np.random.Generator | None) -> dict[str, object]:
-    """HIL_SENSOR (107): specific force and rates in FRD, baro, mag."""
-    phi, theta, psi = state[6], state[7], state[8]
-    r = _rot_enu_from_flu(phi, theta, psi)
-    f_enu = (accel_enu_mps2[0], accel_enu_mps2[1], accel_enu_mps2[2] + params.g_mps2)
-    fx, fy, fz = _to_body(r, f_enu)
-    p, q, rr = body_rates_flu(phi, theta, state[9], state[10], state[11])
+                      params: SensorParams, rng: np.random.Generator | None,
+                      imu: Imu | None = None, dt_s: float = 0.0) -> dict[str, object]:
+    """HIL_SENSOR (107): specific force and rates in FRD, baro (bits cleared: unused), mag.
+
+    With ``imu`` the accelerometer and gyro readings come from its error model (sitl.imu),
+    advanced by ``dt_s``; otherwise ideal, plus the optional white noise of ``params``.
+    """
+    r = _rot_enu_from_flu(state[6], state[7], state[8])
+    f_frd, w_frd = true_imu_frd(state, accel_enu_mps2, params.g_mps2)
     mn, me, md = params.mag_field_ned_gauss
     mx, my, mz = _to_body(r, (me, mn, -md))  # NED -> ENU world vector, then FLU body
     pressure = params.surface_pressure_hpa * math.exp(-state[2] / params.scale_height_m)
-    acc = [fx, -fy, -fz]
-    gyro = [p, -q, -rr]
+    if imu is not None:
+        f_frd, w_frd = imu.sample(f_frd, w_frd, dt_s)
+    acc = list(f_frd)
+    gyro = list(w_frd)
     if rng is not None:
         acc = [a + params.accel_noise_mps2 * float(rng.standard_normal()) for a in acc]
         gyro = [g + params.gyro_noise_radps * float(rng.standard_normal()) for g in gyro]
@@ -79,7 +96,7 @@ def hil_sensor_fields(state: list[float], accel_enu_mps2: tuple[float, float, fl
         "xmag": mx, "ymag": -my, "zmag": -mz,
         "abs_pressure": pressure, "diff_pressure": 0.0,
         "pressure_alt": state[2], "temperature": params.temperature_degc,
-        "fields_updated": FIELDS_ALL, "id": 0,
+        "fields_updated": FIELDS_NO_BARO, "id": 0,
     }
 
 

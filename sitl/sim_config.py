@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+from sitl.nav_sensors import NavSensorConfig
 
 HIL_BASE_PORT = 4560
 SIM_COMPONENT_ID = 200  # the simulator is its own component of the vehicle's system (design §1)
@@ -13,7 +15,7 @@ class SimConfig:
     instance: int = 0
     plant_rate_hz: int = 1000
     hil_rate_hz: int = 250          # one ODOMETRY/actuator exchange per control period
-    sensor_rate_hz: int = 50        # HIL_SENSOR and HIL_STATE_QUATERNION
+    sensor_rate_hz: int = 50        # HIL_STATE_QUATERNION (HIL_SENSOR: every step, sitl.nav_sensors)
     gps_rate_hz: int = 10
     lockstep: bool = True
     speed: float = 1.0              # real-time mode: sim seconds per wall second
@@ -28,6 +30,7 @@ class SimConfig:
     autopilot_timeout_s: float = 2.0   # wall seconds without actuator messages -> "autopilot silent"
     hold_last_command_s: float = 0.5   # real-time mode: sim seconds to hold the last command, then zero thrust
     resend_s: float = 0.1              # lockstep: resend the current frame after this wall time
+    nav: NavSensorConfig = field(default_factory=NavSensorConfig)  # IMU, laser, VIO, terrain (seeded by seed)
 
     @property
     def hil_port(self) -> int:

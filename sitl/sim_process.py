@@ -1,7 +1,9 @@
 """The SITL process loop: the World (pure) wired to one UDP MAVLink HIL link.
 
-Lockstep (default): the sim sends the frame for time t (ODOMETRY truth every step,
-HIL_SENSOR / HIL_STATE_QUATERNION / HIL_GPS at their rates, bundled in one datagram)
+Lockstep (default): the sim sends the frame for time t (the navigation sensors of
+sitl.nav_sensors: HIL_SENSOR every step, DISTANCE_SENSOR and VIO ODOMETRY at their rates; truth
+for scoring and logs: HIL_STATE_QUATERNION / HIL_GPS at their rates and the full-precision
+ODOMETRY (MAV_ESTIMATOR_TYPE_MOCAP) every step, last; all bundled in one datagram)
 and advances only when the HIL_ACTUATOR_CONTROLS echoing that ``time_usec`` arrives.
 Sim time comes from the step counter, never from the wall clock; the wall clock only
 paces real-time mode and drives link-recovery timeouts (resend, silent autopilot).
@@ -29,8 +31,9 @@ from marscoax_base.mavlink_frames import decode_datagram
 from marscoax_base.udp_poll import PollingReceiver
 from sitl.gusts import NoGust, SinusoidalGust, StochasticMarsGust
 from sitl.hil_encode import SIM_HEARTBEAT_LOCKSTEP, hil_state_quaternion_fields, odometry_fields
+from sitl.nav_sensors import NavSensors
 from sitl.plant import hover_state
-from sitl.sensors import SensorParams, hil_gps_fields, hil_sensor_fields
+from sitl.sensors import SensorParams, hil_gps_fields
 from sitl.sim_config import SIM_COMPONENT_ID, SimConfig
 from sitl.simulator import World
 
@@ -90,6 +93,7 @@ class SimProcess:
             gps_noise_m=0.05 if cfg.sensor_noise else 0.0,
             g_mps2=params.g_mps2)
         self.rng = np.random.default_rng(cfg.seed) if cfg.sensor_noise else None
+        self.nav = NavSensors(cfg.nav.seeded(cfg.seed), self.sensor_params)
         self.peer: tuple[str, int] | None = None
         self.u = ZERO_U
         self.armed = False
@@ -122,11 +126,9 @@ class SimProcess:
         """The datagram for the current time: slower messages first, ODOMETRY (the step trigger) last."""
         w = self.world
         t_us = w.t_us
-        parts = []
+        acc = w.accel_enu_mps2(self.u if self.armed else ZERO_U)
+        parts = [m.pack(self.tx) for m in self.nav.messages(self.tx, w.state, acc, t_us, self.rng)]
         if self._step % self._sensor_every == 0:
-            acc = w.accel_enu_mps2(self.u if self.armed else ZERO_U)
-            parts.append(self.tx.hil_sensor_encode(
-                **hil_sensor_fields(w.state, acc, t_us, self.sensor_params, self.rng)).pack(self.tx))
             parts.append(self.tx.hil_state_quaternion_encode(
                 **hil_state_quaternion_fields(w.state, acc, t_us, JEZERO_HOME)).pack(self.tx))
         if self._step % self._gps_every == 0:

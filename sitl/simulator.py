@@ -31,6 +31,16 @@ def advance(state: list[float], u: tuple[float, ...], first_substep: int, n_subs
     return state
 
 
+def coordinate_accel_enu_mps2(state: list[float], u: tuple[float, float, float, float], t_s: float,
+                              params: AirframeParams, gust: Gust,
+                              ground: GroundParams | None = None) -> tuple[float, float, float]:
+    """Coordinate acceleration of the body (A1) at ``t_s`` under ``u``; zero while resting on ``ground``."""
+    if ground is not None and state[2] <= ground.ground_z_m and state[5] <= 0.0:
+        return (0.0, 0.0, 0.0)
+    d = derivative(state, u, gust.accel_enu_mps2(t_s), params)
+    return (d[3], d[4], d[5])
+
+
 @dataclass(slots=True)
 class World:
     """Mutable world state of one simulated vehicle (the SITL process owns one)."""
@@ -63,7 +73,4 @@ class World:
 
     def accel_enu_mps2(self, u: tuple[float, float, float, float]) -> tuple[float, float, float]:
         """Coordinate acceleration of the body now (zero while resting on the ground)."""
-        if self.on_ground and self.state[5] <= 0.0:
-            return (0.0, 0.0, 0.0)
-        d = derivative(self.state, u, self.gust.accel_enu_mps2(self.t_us / 1e6), self.params)
-        return (d[3], d[4], d[5])
+        return coordinate_accel_enu_mps2(self.state, u, self.t_us / 1e6, self.params, self.gust, self.ground)

@@ -14,6 +14,12 @@ float32 wire codecs injected gives bit-identical numbers):
         s = sitl.simulator.advance(s, u, k * n, n, plant_rate_hz, airframe, gust)
         # = n RK4 substeps, substep j from t = (k * n + j) / plant_rate_hz, u held
 
+With ``nav_sensors`` set the controller flies on the estimate instead (design §10): before the
+controller, ``est = NavWire.step(s(t_k), accel(s(t_k), u_{k-1}), t_k)`` (the SITL's sensor suite
+through MAVLink packing into the autopilot's estimator, u_{-1} = 0, the IMU reading the
+acceleration under the command held over the last period, as the SITL frame does); the
+controller is reset with est at k = 0 and updated with est; the IAE still scores the truth vs.
+
 The plant step is the SITL's own function, so both share one discretisation by construction.
 The per-step loop is pure Python floats; arrays are built once at the end. ``make_controller``
 flies any controller with the reset/update interface (the PID baseline) through the same loop;
@@ -30,11 +36,14 @@ from typing import Any, Protocol
 import numpy as np
 
 from autopilot.control.controller import ControllerConfig, ControllerRecord, FlatnessController
+from autopilot.estimation.navigation import NavConfig
 from autopilot.records import Reference, TrackingError, Vec3, VehicleState
 from marscoax_base.airframe import AirframeParams
+from sitl.ground import GroundParams
 from sitl.gusts import SinusoidalGust
+from sitl.nav_sensors import NavSensorConfig
 from sitl.plant import Gust, hover_state
-from sitl.simulator import advance
+from sitl.simulator import advance, coordinate_accel_enu_mps2
 
 
 class ReferenceLike(Protocol):
@@ -73,6 +82,9 @@ class CosimConfig:
     command_codec: Callable[[tuple[float, ...]], tuple[float, ...]] = exact_command_codec
     keep_records: bool = True
     make_controller: Callable[[ControllerConfig], Any] | None = None
+    nav_sensors: NavSensorConfig | None = None   # None: fly on the (codec'd) truth, the paper's assumption
+    nav: NavConfig = field(default_factory=NavConfig)
+    seed: int = 0
 
 
 @dataclass
@@ -101,6 +113,9 @@ class CosimResult:
     fault_count: int
     saturated_steps: int
     final_state: list[float]
+    est_pos_enu_m: np.ndarray | None = None
+    est_vel_enu_mps: np.ndarray | None = None
+    est_euler_rad: np.ndarray | None = None
 
     def summary(self) -> dict[str, Any]:
         """The scalar numbers, JSON-ready."""
@@ -132,7 +147,16 @@ def run_cosim(config: CosimConfig, reference: ReferenceLike) -> CosimResult:
     enc = config.state_codec
     dec = config.command_codec
     ctrl = (config.make_controller or FlatnessController)(config.controller)
-    ctrl.reset(enc(s, 0.0))
+    nav = None
+    if config.nav_sensors is not None:
+        from gcs_tools.research.wire_codec import NavWire
+
+        nav = NavWire(config.nav_sensors, config.seed, config.nav, air.g_mps2)
+    else:
+        ctrl.reset(enc(s, 0.0))
+    ground = GroundParams()
+    u_prev: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    ests: list[VehicleState] = []
     tracking = TrackingError()
     flatness = isinstance(ctrl, FlatnessController)
     keep = config.keep_records and flatness
@@ -149,7 +173,17 @@ def run_cosim(config: CosimConfig, reference: ReferenceLike) -> CosimResult:
         t = k / cr
         vs = enc(s, t)
         ref = reference.sample(t)
-        u = dec(ctrl.update(vs, ref, dt_c))
+        flown = vs
+        if nav is not None:
+            t_us = k * 1_000_000 // cr
+            acc = coordinate_accel_enu_mps2(s, u_prev, t_us / 1e6, air, gust, ground)  # type: ignore[arg-type]
+            est = nav.step(s, acc, t_us)
+            flown = est if est is not None else vs
+            if k == 0:
+                ctrl.reset(flown)
+            ests.append(flown)
+        u = dec(ctrl.update(flown, ref, dt_c))
+        u_prev = u
         tracking.add(ref, vs.pos_enu_m, dt_c)
         if flatness:
             rec: ControllerRecord = ctrl.record
@@ -192,4 +226,7 @@ def run_cosim(config: CosimConfig, reference: ReferenceLike) -> CosimResult:
         max_abs_theta_deg=float(np.degrees(np.max(np.abs(euler[:, 1])))) if len(euler) else 0.0,
         u1_min_mps2=float(u_arr[:, 0].min()) if len(u_arr) else math.nan,
         u1_max_mps2=float(u_arr[:, 0].max()) if len(u_arr) else math.nan,
-        fault_count=getattr(ctrl, "fault_count", 0), saturated_steps=sat, final_state=list(s))
+        fault_count=getattr(ctrl, "fault_count", 0), saturated_steps=sat, final_state=list(s),
+        est_pos_enu_m=np.asarray([e.pos_enu_m for e in ests]) if nav is not None else None,
+        est_vel_enu_mps=np.asarray([e.vel_enu_mps for e in ests]) if nav is not None else None,
+        est_euler_rad=np.asarray([e.euler_rad for e in ests]) if nav is not None else None)

@@ -9,12 +9,19 @@ in-process flight see exactly the numbers the two-process flight sees: the same 
 
 from __future__ import annotations
 
+import os
 import struct
 from types import SimpleNamespace
 
-from autopilot.mavlink.hil_decode import state_from_odometry
-from autopilot.records import VehicleState
-from sitl.hil_encode import odometry_fields
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+from autopilot.estimation.navigation import NavConfig, NavigationSource  # noqa: E402
+from autopilot.mavlink.hil_decode import state_from_odometry  # noqa: E402
+from autopilot.records import VehicleState  # noqa: E402
+from sitl.hil_encode import odometry_fields  # noqa: E402
+from sitl.nav_sensors import NavSensorConfig, NavSensors  # noqa: E402
+from sitl.sensors import SensorParams  # noqa: E402
 
 _F32 = struct.Struct("<f")
 _F32x4 = struct.Struct("<4f")
@@ -42,3 +49,24 @@ def wire_state_codec(state: list[float], t_s: float) -> VehicleState:
 def wire_command_codec(u: tuple[float, ...]) -> tuple[float, float, float, float]:
     """u1..u4 as HIL_ACTUATOR_CONTROLS.controls[0..3] carry them (float32)."""
     return (f32(u[0]), f32(u[1]), f32(u[2]), f32(u[3]))
+
+
+class NavWire:
+    """The simulator's navigation sensors, through real MAVLink packing, into the autopilot's estimator.
+
+    The same suite (sitl.nav_sensors) the SITL process sends from, the same seed, each message
+    packed and parsed by pymavlink as it travels between the processes, then handed to
+    autopilot.estimation.navigation in arrival order: the co-simulation's estimate equals the
+    two-process flight's bit for bit.
+    """
+
+    def __init__(self, sensors: NavSensorConfig, seed: int, nav: NavConfig, g_mps2: float) -> None:
+        self.sensors = NavSensors(sensors.seeded(seed), SensorParams(g_mps2=g_mps2))
+        self.tx = mavlink2.MAVLink(None, srcSystem=1, srcComponent=200)
+        self.rx = mavlink2.MAVLink(None, srcSystem=1, srcComponent=200)
+        self.source = NavigationSource(nav)
+
+    def step(self, state: list[float], accel_enu_mps2: tuple[float, float, float], t_us: int) -> VehicleState | None:
+        for m in self.sensors.messages(self.tx, state, accel_enu_mps2, t_us):
+            self.source.on_message(self.rx.decode(bytearray(m.pack(self.tx))))
+        return self.source.estimate(t_us / 1e6)

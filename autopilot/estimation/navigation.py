@@ -1,0 +1,276 @@
+"""The estimated state source: HIL_SENSOR, DISTANCE_SENSOR and VIO ODOMETRY -> EKF -> VehicleState.
+
+Pure (no I/O): the app hands it the decoded messages in arrival order and asks for the state at
+each control step (design §10). It never sees the simulator's truth. MAVLink is NED/FRD; the
+filter (autopilot.estimation.ekf) is ENU/FLU, converted here (design §1). Alongside the state it
+keeps what the ground side reports as PX4 does: health of IMU, rangefinder and vision,
+innovation test ratios, accuracies, counters of rejected measurements and a converged flag
+for the preflight check.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from autopilot.estimation.ekf import IBA, IP, ITH, IV, Ekf, EkfParams, wrap_pi
+from autopilot.mavlink.hil_decode import euler_rates_from_body, euler_zyx_from_quat
+from autopilot.records import VehicleState
+
+MAV_ESTIMATOR_TYPE_VIO = 3
+_TILT_INIT_SAMPLES = 50  # accelerometer samples averaged for the initial roll/pitch
+
+
+@dataclass(frozen=True, slots=True)
+class NavConfig:
+    ekf: EkfParams = field(default_factory=EkfParams)
+    vision_timeout_s: float = 0.3       # no accepted visual fix for this long = vision lost
+    range_timeout_s: float = 0.3
+    imu_timeout_s: float = 0.05
+    converge_tilt_sd_rad: float = math.radians(2.0)
+    converge_pos_sd_m: float = 0.2
+    converge_min_s: float = 1.0         # aligned for at least this long before arming
+    ground_height_m: float = 0.3        # laser below its minimum and estimate below this: on the ground
+    divergence_s: float = 1.0           # all visual position innovations rejected this long = diverged
+
+
+@dataclass(slots=True)
+class NavCounters:
+    imu: int = 0
+    range: int = 0
+    range_invalid: int = 0
+    range_rejected: int = 0
+    vision: int = 0
+    vision_no_fix: int = 0
+    vision_stamp_rejected: int = 0
+    vision_rejected: int = 0
+    vision_resets: int = 0
+
+
+class NavigationSource:
+    """EKF fed by the HIL sensor messages (same role as state_source.StateSource: the controller's state)."""
+
+    def __init__(self, cfg: NavConfig) -> None:
+        self.cfg = cfg
+        self.reset()
+
+    def reset(self) -> None:
+        self.ekf = Ekf(self.cfg.ekf)
+        self.counters = NavCounters()
+        self._accel_sum = [0.0, 0.0, 0.0]
+        self._accel_n = 0
+        self._last_f: tuple[float, float, float] | None = None
+        self._t_us = 0
+        self._init_us: int | None = None
+        self._last_imu_us: int | None = None
+        self._last_range_us: int | None = None
+        self._last_vision_us: int | None = None
+        self._last_vision_rx_us: int | None = None
+        self._reject_since_us: int | None = None
+        self._vio_reset: int | None = None
+        self._vio_offset = (0.0, 0.0, 0.0)   # VIO frame minus our frame (x, y, yaw), re-anchored at resets
+        self.range_m: float | None = None
+        self.ratios = {"pos": 0.0, "vel": 0.0, "yaw": 0.0, "hgt": 0.0}
+        self.innovations = {"pos_x": 0.0, "pos_y": 0.0, "vel_x": 0.0, "vel_y": 0.0, "yaw": 0.0, "hgt": 0.0}
+
+    # ------------------------------------------------------------- inputs
+    def on_message(self, msg: Any) -> None:
+        mid = msg.get_type()
+        if mid == "HIL_SENSOR":
+            self.on_imu(msg)
+        elif mid == "DISTANCE_SENSOR":
+            self.on_range(msg)
+        elif mid == "ODOMETRY" and msg.estimator_type == MAV_ESTIMATOR_TYPE_VIO:
+            self.on_vision(msg)
+
+    def on_imu(self, msg: Any) -> None:
+        f = (float(msg.xacc), -float(msg.yacc), -float(msg.zacc))   # FRD -> FLU
+        w = (float(msg.xgyro), -float(msg.ygyro), -float(msg.zgyro))
+        if not all(math.isfinite(v) for v in f + w):
+            return
+        t_us = int(msg.time_usec)
+        self.counters.imu += 1
+        self._last_imu_us = self._t_us = t_us
+        if self.ekf.initialised:
+            self.ekf.predict(t_us, f, w)
+            return
+        self.ekf.last_gyro_flu = w
+        if self._accel_n >= _TILT_INIT_SAMPLES:  # moving average of the latest samples
+            self._accel_sum = [s * (1.0 - 1.0 / self._accel_n) for s in self._accel_sum]
+            self._accel_n -= 1
+        self._accel_sum = [s + v for s, v in zip(self._accel_sum, f, strict=True)]
+        self._accel_n += 1
+
+    def on_range(self, msg: Any) -> None:
+        self.counters.range += 1
+        d_cm, lo, hi = int(msg.current_distance), int(msg.min_distance), int(msg.max_distance)
+        ekf = self.ekf
+        if not lo <= d_cm <= hi:
+            self.counters.range_invalid += 1
+            self.range_m = None
+            # below the minimum close to the ground: the vehicle stands on it (height 0)
+            if ekf.initialised and d_cm < lo and ekf.pos[2] < self.cfg.ground_height_m:
+                self._fuse_height(0.0)
+                self._last_range_us = self._t_us
+            return
+        self.range_m = d_cm / 100.0
+        self._last_range_us = self._t_us
+        if ekf.initialised:
+            self._fuse_height(self.range_m * ekf.R[2][2])  # flat-ground assumption (MAVeN's)
+
+    def _fuse_height(self, height_m: float) -> None:
+        ekf = self.ekf
+        y = height_m - ekf.pos[2]
+        self.innovations["hgt"] = y
+        r = ekf.update(IP + 2, y, self.cfg.ekf.range_noise_m ** 2)
+        self.ratios["hgt"] = r
+        if r > 1.0:
+            self.counters.range_rejected += 1
+
+    def on_vision(self, msg: Any) -> None:
+        c = self.counters
+        c.vision += 1
+        self._last_vision_rx_us = self._t_us
+        x_e, y_n = float(msg.y), float(msg.x)
+        vx_e, vy_n = float(msg.vy), float(msg.vx)
+        if int(msg.quality) == 0 or not all(math.isfinite(v) for v in (x_e, y_n, vx_e, vy_n)):
+            c.vision_no_fix += 1
+            return
+        roll, pitch, yaw_ned = euler_zyx_from_quat(*msg.q)
+        psi = wrap_pi(0.5 * math.pi - yaw_ned)
+        pc, vc = msg.pose_covariance, msg.velocity_covariance
+        pe = self.cfg.ekf
+        pos_var = max(float(pc[0]), float(pc[6]), pe.vision_pos_noise_floor_m ** 2)
+        vel_var = max(float(vc[0]), float(vc[6]), pe.vision_vel_noise_floor_mps ** 2)
+        yaw_var = max(float(pc[20]), pe.vision_yaw_noise_floor_rad ** 2)
+        ekf = self.ekf
+        stamp = int(msg.time_usec)
+        reset = int(msg.reset_counter)
+        if not ekf.initialised:
+            self._initialise(x_e, y_n, vx_e, vy_n, psi)
+            self._vio_reset = reset
+            self._last_vision_us = self._t_us
+            return
+        past = ekf.at(stamp)
+        if past is None:
+            c.vision_stamp_rejected += 1   # from the future or older than the filter remembers
+            self._note_rejection()
+            return
+        ox, oy, opsi = self._vio_offset
+        ins = self.innovations
+        ix, iy, ipsi = x_e - ox - past[0], y_n - oy - past[1], wrap_pi(psi - opsi - past[6])
+        if reset != self._vio_reset:
+            # a new base image: the odometry frame may have jumped. A jump inside the gate is fused
+            # as an ordinary measurement; a larger one re-anchors the frame on our estimate then
+            self._vio_reset = reset
+            c.vision_resets += 1
+            gate2 = pe.gate_sigma ** 2
+            P = ekf.P
+            if max(ix * ix / (P[IP, IP] + pos_var), iy * iy / (P[IP + 1, IP + 1] + pos_var)) > gate2:
+                self._vio_offset = (x_e - past[0], y_n - past[1], opsi)
+                ix = iy = 0.0
+            if ipsi * ipsi / (P[ITH + 2, ITH + 2] + yaw_var) > gate2:
+                self._vio_offset = (self._vio_offset[0], self._vio_offset[1], wrap_pi(psi - past[6]))
+                ipsi = 0.0
+        ins["pos_x"], ins["pos_y"], ins["yaw"] = ix, iy, ipsi
+        ins["vel_x"], ins["vel_y"] = vx_e - past[3], vy_n - past[4]
+        rp = max(ekf.update(IP, ix, pos_var), ekf.update(IP + 1, iy, pos_var))
+        rv = max(ekf.update(IV, ins["vel_x"], vel_var), ekf.update(IV + 1, ins["vel_y"], vel_var))
+        ry = ekf.update(ITH + 2, ipsi, yaw_var)
+        self.ratios.update(pos=rp, vel=rv, yaw=ry)
+        if rp > 1.0:
+            c.vision_rejected += 1
+            self._note_rejection()
+        else:
+            self._reject_since_us = None
+            self._last_vision_us = self._t_us
+
+    def _note_rejection(self) -> None:
+        if self._reject_since_us is None:
+            self._reject_since_us = self._t_us
+
+    def _initialise(self, x: float, y: float, vx: float, vy: float, psi: float) -> None:
+        if self._accel_n == 0:
+            return
+        n = self._accel_n
+        f = (self._accel_sum[0] / n, self._accel_sum[1] / n, self._accel_sum[2] / n)
+        g = self.cfg.ekf.g_mps2
+        # at rest the specific force is gravity's reaction along the body's up axis; if it is not
+        # (a start in the air before the first command), start level (design §3.8's initial state)
+        at_rest = abs(math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) - g) < 0.2 * g
+        phi, theta = Ekf.tilt_from_accel(f) if at_rest else (0.0, 0.0)
+        c = math.cos(phi) * math.cos(theta)
+        z = self.range_m * c if self.range_m is not None else 0.0
+        self.ekf.initialise(self._t_us, (x, y, z), (vx, vy, 0.0), (phi, theta, psi))
+        self._init_us = self._t_us
+
+    # ------------------------------------------------------------ outputs
+    def estimate(self, t_s: float) -> VehicleState | None:
+        """The controller's state now (None until the filter is aligned)."""
+        ekf = self.ekf
+        if not ekf.initialised:
+            return None
+        phi, theta, psi = ekf.euler()
+        p, q, r = ekf.body_rates_flu()
+        pos, vel = ekf.pos, ekf.vel
+        return VehicleState(t_s, (pos[0], pos[1], pos[2]), (vel[0], vel[1], vel[2]), (phi, theta, psi),
+                            euler_rates_from_body(phi, theta, p, q, r))
+
+    def _fresh(self, last_us: int | None, timeout_s: float) -> bool:
+        return last_us is not None and self._t_us - last_us <= timeout_s * 1e6
+
+    @property
+    def imu_ok(self) -> bool:
+        return self._fresh(self._last_imu_us, self.cfg.imu_timeout_s) or self._last_imu_us == self._t_us
+
+    @property
+    def range_ok(self) -> bool:
+        return self._fresh(self._last_range_us, self.cfg.range_timeout_s)
+
+    @property
+    def vision_ok(self) -> bool:
+        return self._fresh(self._last_vision_us, self.cfg.vision_timeout_s)
+
+    @property
+    def vision_lost_s(self) -> float:
+        """Seconds since the last accepted visual fix (inf before the first)."""
+        return math.inf if self._last_vision_us is None else (self._t_us - self._last_vision_us) / 1e6
+
+    @property
+    def diverged(self) -> bool:
+        s = self._reject_since_us
+        return (s is not None and self.vision_ok is False and self._last_vision_rx_us is not None
+                and self._t_us - self._last_vision_rx_us < 1e6 * self.cfg.vision_timeout_s
+                and self._t_us - s >= self.cfg.divergence_s * 1e6)
+
+    def not_converged(self) -> str | None:
+        """Why the estimate may not be trusted for take-off (None: converged)."""
+        ekf = self.ekf
+        c = self.cfg
+        if not ekf.initialised:
+            return "estimator not aligned (no visual fix yet)"
+        sd = ekf.sd()
+        if not self.vision_ok:
+            return "no visual fix (featureless terrain?)"
+        if not self.range_ok:
+            return "no rangefinder"
+        if max(sd[ITH], sd[ITH + 1]) > c.converge_tilt_sd_rad or max(sd[IP], sd[IP + 1]) > c.converge_pos_sd_m:
+            return "estimate not converged"
+        if self._init_us is not None and self._t_us - self._init_us < c.converge_min_s * 1e6:
+            return "estimator aligning"
+        return None
+
+    def covariance_diag(self) -> list[float]:
+        return [float(v) for v in self.ekf.P.diagonal()]
+
+    def accuracies(self) -> tuple[float, float]:
+        """(horizontal, vertical) position 1-sigma, m (ESTIMATOR_STATUS pos_horiz_accuracy/vert)."""
+        sd = self.ekf.sd()
+        return (float(math.hypot(sd[IP], sd[IP + 1])), float(sd[IP + 2]))
+
+    def biases(self) -> tuple[list[float], list[float]]:
+        return list(self.ekf.ba), list(self.ekf.bg)
+
+
+__all__ = ["IBA", "NavConfig", "NavCounters", "NavigationSource"]
