@@ -37,6 +37,10 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar=("POS_M", "VEL_MPS", "ATT_RAD", "RATE_RADPS"),
                    help="seeded white noise on the truth state source")
     p.add_argument("--state-latency-steps", type=int, default=0, help="delay the state by N control steps")
+    p.add_argument("--state-source", choices=("truth", "estimate"), default=None,
+                   help="the controller's state: 'estimate' (the EKF on IMU, laser rangefinder and visual "
+                        "odometry; default for missions) or 'truth' (the simulator's full state, the paper's "
+                        "assumption; default with --paper)")
     p.add_argument("--seed", type=int, default=0, help="seed for state-source noise")
     p.add_argument("--no-zenoh", action="store_true", help="do not open a Zenoh session")
     p.add_argument("--summary", type=Path, default=None, help="write the flight summary JSON here on exit")
@@ -59,7 +63,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     noise = args.state_noise or (0.0, 0.0, 0.0, 0.0)
-    src = StateSourceConfig(pos_noise_m=noise[0], vel_noise_mps=noise[1], att_noise_rad=noise[2],
+    src = StateSourceConfig(kind=args.state_source, pos_noise_m=noise[0], vel_noise_mps=noise[1],
+                            att_noise_rad=noise[2],
                             rate_noise_radps=noise[3], latency_steps=args.state_latency_steps, seed=args.seed)
     sim_host, sim_port = args.sim if args.sim else ("127.0.0.1", None)
     cfg = AutopilotConfig(instance=args.instance, preset=args.preset, paper=args.paper,

@@ -5,6 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from autopilot.estimation.navigation import NavConfig
+
+STATE_SOURCES = ("truth", "estimate")
+
 HIL_BASE_PORT = 4560
 GROUND_BASE_PORT = 18570
 API_BASE_PORT = 14540
@@ -14,8 +18,12 @@ AUTOPILOT_COMPONENT_ID = 1
 
 @dataclass(frozen=True, slots=True)
 class StateSourceConfig:
-    """Where the controller's state comes from: the sim's truth (the paper's full-state
-    assumption, default), optionally with seeded white noise and a latency in control steps."""
+    """Where the controller's state comes from (design §10): ``kind`` 'estimate' = the EKF on the
+    simulated IMU, laser and visual odometry (autopilot.estimation.navigation); 'truth' = the
+    sim's truth (the paper's full-state assumption), optionally with seeded white noise and a
+    latency in control steps; None = 'truth' for the paper's references (--paper), else 'estimate'."""
+
+    kind: str | None = None
 
     pos_noise_m: float = 0.0
     vel_noise_mps: float = 0.0
@@ -23,6 +31,13 @@ class StateSourceConfig:
     rate_noise_radps: float = 0.0
     latency_steps: int = 0
     seed: int = 0
+
+    def resolved(self, paper: str | None) -> str:
+        if self.kind is not None:
+            if self.kind not in STATE_SOURCES:
+                raise ValueError(f"state source must be one of {STATE_SOURCES}, got {self.kind!r}")
+            return self.kind
+        return "truth" if paper else "estimate"
 
 
 @dataclass(frozen=True, slots=True)
@@ -36,6 +51,7 @@ class AutopilotConfig:
     sim_port: int | None = None          # default 4560 + instance
     hil_timeout_s: float = 1.0           # wall seconds without HIL data -> failsafe state
     state_source: StateSourceConfig = field(default_factory=StateSourceConfig)
+    nav: NavConfig = field(default_factory=NavConfig)
     zenoh: bool = True
     zenoh_args: object = None            # argparse namespace for autopilot.io.zenoh_config
     summary_path: Path | None = None     # write the flight summary JSON here on exit

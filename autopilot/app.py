@@ -1,6 +1,7 @@
 """The autopilot process: the one wiring file.
 
-Owns the loop and connects the pure parts: HIL link -> state source -> reference (navigator
+Owns the loop and connects the pure parts: HIL link -> state source (the EKF on the simulated
+IMU, laser and visual odometry, or the sim's truth: design §10) -> reference (navigator
 or the paper's trajectory) -> FlatnessController -> HIL_ACTUATOR_CONTROLS; the ground link
 -> ground-station services (autopilot.ground); the Zenoh bridge (telemetry, raw tap for the
 MCAP logger). Time is the simulator's ``time_usec`` (lockstep: nobody reads the wall clock
@@ -25,6 +26,8 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 from autopilot import __version__  # noqa: E402
 from autopilot.ap_config import AUTOPILOT_COMPONENT_ID, AutopilotConfig  # noqa: E402
 from autopilot.control.controller import ControllerConfig, FlatnessController  # noqa: E402
+from autopilot.estimation.est_error import EstimationError  # noqa: E402
+from autopilot.estimation.navigation import MAV_ESTIMATOR_TYPE_VIO, NavigationSource  # noqa: E402
 from autopilot.estimation.state_source import StateSource  # noqa: E402
 from autopilot.guidance.reference import CircleReference, H3Reference  # noqa: E402
 from autopilot.io.links import GroundLink, HilLink  # noqa: E402
@@ -49,6 +52,18 @@ HIL_SPIN_S = 0.0005      # poll the HIL socket this long before sleeping (lockst
 STATE_REF_FIELDS = ("x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",
                     "phi_rad", "theta_rad", "psi_rad",
                     "ref_x_m", "ref_y_m", "ref_z_m", "ref_psi_rad", "iae_dt_s")
+# Layout of the 'estimator' record (MCAP /estimator, design §10): truth (scoring only) beside
+# the estimate, the EKF's covariance diagonal (error state: dp, dv, dtheta, db_a, db_g),
+# innovations and test ratios, the laser range and the aiding flags.
+_AXES = ("x", "y", "z")
+ESTIMATOR_FIELDS = (tuple(f"truth_{n}" for n in ("x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",
+                                                  "phi_rad", "theta_rad", "psi_rad"))
+                    + tuple(f"est_{n}" for n in ("x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",
+                                                 "phi_rad", "theta_rad", "psi_rad"))
+                    + tuple(f"var_{g}_{a}" for g in ("pos", "vel", "att", "accel_bias", "gyro_bias") for a in _AXES)
+                    + ("innov_pos_x_m", "innov_pos_y_m", "innov_vel_x_mps", "innov_vel_y_mps", "innov_yaw_rad",
+                       "innov_hgt_m", "ratio_pos", "ratio_vel", "ratio_yaw", "ratio_hgt", "range_m",
+                       "vision_ok", "range_ok"))
 
 
 @dataclass(slots=True)
@@ -68,7 +83,8 @@ class FlightStats:
     stale_frames: int = 0          # HIL frames older than the last step (reordered, replayed)
     bad_frames: int = 0            # HIL truth with non-finite fields
     hil_losses: int = 0
-    tracking: TrackingError = field(default_factory=TrackingError)
+    tracking: TrackingError = field(default_factory=TrackingError)   # of the truth, whatever was flown
+    estimation: EstimationError = field(default_factory=EstimationError)
     wall_start_s: float = 0.0
     first_t_us: int | None = None
     last_t_us: int = 0
@@ -118,6 +134,9 @@ class Autopilot:
         self.sup = Supervisor(self.sysid, AUTOPILOT_COMPONENT_ID, base, cfg.preset,
                               on_controller_config=self.controller.set_config, say=self._log_line)
         self.source = StateSource(cfg.state_source)
+        self.state_kind = cfg.state_source.resolved(cfg.paper)
+        self.nav = NavigationSource(cfg.nav)
+        self.truth: VehicleState | None = None   # scoring and logs only (design §10)
         self.t_us = 0
         self.last_step_t_us = -1
         self.last_actuator_raw: bytes | None = None
@@ -141,6 +160,7 @@ class Autopilot:
             from autopilot.control.controller import ControllerRecord
 
             self.bridge.declare_record("controller", STATE_REF_FIELDS + ControllerRecord.FIELDS)
+            self.bridge.declare_record("estimator", ESTIMATOR_FIELDS)
 
     # ------------------------------------------------------------------ status
     @property
@@ -173,6 +193,7 @@ class Autopilot:
         wall_s = time.monotonic() - st.wall_start_s if st.wall_start_s else 0.0
         return {
             "sysid": self.sysid, "version": __version__, "preset": self.cfg.preset, "paper": self.cfg.paper,
+            "state_source": self.state_kind, **st.estimation.summary(), "nav": self.nav_dict(),
             "iae_m_s": tr.iae_m_s, "iae_x_m_s": tr.iae_x_m_s, "iae_y_m_s": tr.iae_y_m_s,
             "iae_z_m_s": tr.iae_z_m_s, "flight_steps": st.flight_steps, "control_steps": st.control_steps,
             "max_tilt_deg": math.degrees(st.max_tilt_rad),
@@ -198,9 +219,15 @@ class Autopilot:
     def on_hil(self, msg: Any) -> None:
         mid = msg.get_msgId()
         if mid == mavlink2.MAVLINK_MSG_ID_ODOMETRY:
-            self.control_step(msg)
+            if msg.estimator_type == MAV_ESTIMATOR_TYPE_VIO:
+                self.nav.on_message(msg)
+            else:
+                self.control_step(msg)   # the truth (MOCAP) closes every step
         elif mid == mavlink2.MAVLINK_MSG_ID_HIL_SENSOR:
             self.sup.on_hil_sensor(time.monotonic(), gps=False)
+            self.nav.on_message(msg)
+        elif mid == mavlink2.MAVLINK_MSG_ID_DISTANCE_SENSOR:
+            self.nav.on_message(msg)
         elif mid == mavlink2.MAVLINK_MSG_ID_HIL_GPS:
             self.sup.on_hil_sensor(time.monotonic(), gps=True)
         elif mid == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
@@ -229,8 +256,14 @@ class Autopilot:
             st.first_t_us = t_us
             st.wall_start_s = time.monotonic()
         st.last_t_us = t_us
-        truth = state_from_odometry(msg)
-        state = self.source.observe(truth)
+        truth = state_from_odometry(msg)   # scoring and logs; flown only with --state-source truth
+        self.truth = truth
+        est = self.nav.estimate(truth.t_s)
+        if self.state_kind == "estimate":
+            self.sup.status.nav_problem = self.nav.not_converged()
+            state = est if est is not None else _resting(truth.t_s)
+        else:
+            state = self.source.observe(truth)
         self.state = state
         st.control_steps += 1
         u = (0.0, 0.0, 0.0, 0.0)
@@ -250,7 +283,7 @@ class Autopilot:
                 # the first step of a flight integrates the observers over one nominal period
                 dt_s = self.period_s if self.period_s is not None else DEFAULT_PERIOD_S
             u = self.controller.update(state, ref, dt_s)
-            self.account(state, ref, u, dt_s)
+            self.account(state, ref, u, dt_s, truth, est)
         self.last_u = u
         self.last_step_t_us = t_us
         mode = ARMED if self.armed else 0
@@ -277,14 +310,17 @@ class Autopilot:
             return self.paper_ref.sample(self.paper_ref.duration_s)
         return self.paper_ref.sample(t_s)
 
-    def account(self, state: VehicleState, ref: Reference, u: tuple[float, ...], dt_s: float) -> None:
+    def account(self, state: VehicleState, ref: Reference, u: tuple[float, ...], dt_s: float,
+                truth: VehicleState, est: VehicleState | None) -> None:
         st = self.stats
         rec = self.controller.record
         scored = self.paper_ref is None or not self.paper_done
         if scored:
-            st.tracking.add(ref, state.pos_enu_m, dt_s)
+            st.tracking.add(ref, truth.pos_enu_m, dt_s)
             st.flight_steps += 1
-            phi, theta, _ = state.euler_rad
+            if est is not None:
+                st.estimation.add(est, truth)
+            phi, theta, _ = truth.euler_rad
             tilt = math.acos(max(-1.0, min(1.0, math.cos(phi) * math.cos(theta))))
             if tilt > st.max_tilt_rad:
                 st.max_tilt_rad = tilt
@@ -303,12 +339,34 @@ class Autopilot:
                                state.pos_enu_m + state.vel_enu_mps + state.euler_rad
                                + (ref.x_m[0], ref.y_m[0], ref.z_m[0], ref.psi_rad[0], dt_s if scored else 0.0)
                                + rec.as_tuple())
+            self.bridge.record("estimator", self.t_us, self.estimator_record(truth, est))
+
+    def estimator_record(self, truth: VehicleState, est: VehicleState | None) -> tuple[float, ...]:
+        """ESTIMATOR_FIELDS: the truth beside the estimate, its covariance diagonal, innovations."""
+        nav = self.nav
+        e = est if est is not None else _NAN_STATE
+        ins = nav.innovations
+        ratios = nav.ratios
+        p = nav.covariance_diag() if nav.ekf.initialised else [math.nan] * 15
+        return (truth.pos_enu_m + truth.vel_enu_mps + truth.euler_rad + e.pos_enu_m + e.vel_enu_mps + e.euler_rad
+                + tuple(p) + (ins["pos_x"], ins["pos_y"], ins["vel_x"], ins["vel_y"], ins["yaw"], ins["hgt"],
+                              ratios["pos"], ratios["vel"], ratios["yaw"], ratios["hgt"],
+                              nav.range_m if nav.range_m is not None else math.nan,
+                              float(nav.vision_ok), float(nav.range_ok)))
+
+    def nav_dict(self) -> dict[str, Any]:
+        n = self.nav
+        h, v = n.accuracies() if n.ekf.initialised else (None, None)
+        return {"aligned": n.ekf.initialised, "not_converged": n.not_converged(), "vision_ok": n.vision_ok,
+                "range_ok": n.range_ok, "pos_horiz_accuracy_m": h, "pos_vert_accuracy_m": v,
+                "counters": {k: getattr(n.counters, k) for k in n.counters.__slots__}}
 
     def on_sim_restart(self, t_us: int) -> None:
         self.stats.sim_restarts += 1
         self.sup.disarm(f"simulator restarted (t {self.last_step_t_us}us -> {t_us}us): disarmed")
         self.flying = False
         self.source.reset()
+        self.nav.reset()
         self.last_actuator_raw = None
 
     # ------------------------------------------------------------ main loop
@@ -420,6 +478,14 @@ class Autopilot:
             self.stop = True
         signal.signal(signal.SIGTERM, _stop)
         signal.signal(signal.SIGINT, _stop)
+
+
+def _resting(t_s: float) -> VehicleState:
+    """What the services see before the estimator is aligned: at the origin, at rest (no arming then)."""
+    return VehicleState(t_s, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+_NAN_STATE = VehicleState(math.nan, (math.nan,) * 3, (math.nan,) * 3, (math.nan,) * 3, (math.nan,) * 3)  # type: ignore[arg-type]
 
 
 def _finite_odometry(msg: Any) -> bool:

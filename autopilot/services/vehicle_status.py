@@ -196,6 +196,7 @@ class VehicleStatus:
     mission_state: int | None = None
     throttle_pct: float = 0.0
     hil_enabled: bool = False
+    nav_problem: str | None = None   # why the estimate is not ready to fly on (None: ready, or truth flown)
 
     @property
     def on_ground(self) -> bool:
@@ -256,4 +257,6 @@ def prearm_failure(status: VehicleStatus) -> tuple[int, str] | None:
         return (mavlink.MAV_RESULT_FAILED, f"{bad} not healthy")
     if status.home is None:
         return (mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "no home position yet")
+    if status.nav_problem is not None:
+        return (mavlink.MAV_RESULT_TEMPORARILY_REJECTED, status.nav_problem)
     return None
