@@ -12,10 +12,13 @@ Kalman filter of an INS, as MAVeN and PX4's EKF2 are:
     updates (scalar, sequential): y = z - h(x),  S = H P H^T + r,  test ratio = y^2 / (gate^2 S)
         (rejected when > 1), K = P H^T / S, inject dx = K y, P <- P - K H P.
 
-Measurements: laser height (flat ground: h = range cos(phi) cos(theta), H = e_pz), visual
+Measurements: laser range over flat ground (range = p_z / R22, R22 = cos(phi) cos(theta), with its
+tilt terms in H), visual
 position x, y (H = e_px, e_py) and velocity x, y (H = e_vx, e_vy) against the state at the
 frame's capture time (kept for ``history_s``: the correction found there is applied now, the
-usual delayed-measurement approximation), visual heading (H = e_dtheta_z, exact at zero tilt).
+usual delayed-measurement approximation), visual heading (H from the ZYX kinematics, exact at
+any tilt below 90 deg). IMU samples are integrated with the trapezoid rule (the mean of the
+previous and the current sample over the period).
 The covariance is fixed-size 15 x 15 numpy; the nominal state is plain floats.
 """
 
@@ -114,10 +117,13 @@ class Ekf:
         self.R = rot(self.q)
         self.history: deque[tuple[int, tuple[float, ...]]] = deque()
         self.last_gyro_flu: Vec3 = (0.0, 0.0, 0.0)
+        self._last_f: Vec3 = (0.0, 0.0, 0.0)
 
     # ---------------------------------------------------------------- init
-    def initialise(self, t_us: int, pos: Vec3, vel: Vec3, euler: Vec3) -> None:
+    def initialise(self, t_us: int, pos: Vec3, vel: Vec3, euler: Vec3, f_flu: Vec3) -> None:
+        """Start at this state; ``f_flu`` = the latest accelerometer sample (the first trapezoid end)."""
         pp = self.p
+        self._last_f = f_flu
         self.t_us = t_us
         self.pos, self.vel = list(pos), list(vel)
         self.q = quat_from_euler(*euler)
@@ -141,11 +147,14 @@ class Ekf:
     def predict(self, t_us: int, f_flu: Vec3, w_flu: Vec3) -> None:
         dt = (t_us - self.t_us) / 1e6
         self.t_us = t_us
+        f0, w0 = self._last_f, self.last_gyro_flu
         self.last_gyro_flu = w_flu
+        self._last_f = f_flu
         if dt <= 0.0:
             return
         ba, bg, R = self.ba, self.bg, self.R
-        fx, fy, fz = f_flu[0] - ba[0], f_flu[1] - ba[1], f_flu[2] - ba[2]
+        fx, fy, fz = (0.5 * (f0[0] + f_flu[0]) - ba[0], 0.5 * (f0[1] + f_flu[1]) - ba[1],
+                      0.5 * (f0[2] + f_flu[2]) - ba[2])
         r0, r1, r2 = R
         ax = r0[0] * fx + r0[1] * fy + r0[2] * fz
         ay = r1[0] * fx + r1[1] * fy + r1[2] * fz
@@ -158,7 +167,8 @@ class Ekf:
         v[0] += ax * dt
         v[1] += ay * dt
         v[2] += (az - self.p.g_mps2) * dt
-        q = quat_mul(self.q, quat_exp((w_flu[0] - bg[0]) * dt, (w_flu[1] - bg[1]) * dt, (w_flu[2] - bg[2]) * dt))
+        q = quat_mul(self.q, quat_exp((0.5 * (w0[0] + w_flu[0]) - bg[0]) * dt, (0.5 * (w0[1] + w_flu[1]) - bg[1]) * dt,
+                                      (0.5 * (w0[2] + w_flu[2]) - bg[2]) * dt))
         n = 1.0 / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
         self.q = (q[0] * n, q[1] * n, q[2] * n, q[3] * n)
         # covariance: only three 3x3 blocks of F change from step to step
@@ -216,6 +226,40 @@ class Ekf:
         self.P = P - np.outer(k, P[index, :])
         self._inject(dx)
         return ratio
+
+    def update_row(self, h: np.ndarray, innovation: float, var: float) -> float:
+        """Scalar update with a general measurement row ``h`` (15,); returns the test ratio."""
+        ph = self.P @ h
+        s = float(h @ ph) + var
+        ratio = innovation * innovation / (self.p.gate_sigma ** 2 * s)
+        if ratio > 1.0 or not math.isfinite(ratio):
+            return ratio
+        k = ph / s
+        self.P = self.P - np.outer(k, ph)
+        self._inject(k * innovation)
+        return ratio
+
+    def yaw_row(self) -> np.ndarray:
+        """d psi / d dtheta (world-frame error): psi_dot = [0, sin phi / cos theta, cos phi / cos theta] R^T w."""
+        phi, theta, _ = self.euler()
+        ct = max(math.cos(theta), 1e-3)
+        a1, a2 = math.sin(phi) / ct, math.cos(phi) / ct
+        R = self.R
+        h = np.zeros(15)
+        h[ITH:ITH + 3] = (a1 * R[0][1] + a2 * R[0][2], a1 * R[1][1] + a2 * R[1][2], a1 * R[2][1] + a2 * R[2][2])
+        return h
+
+    def range_row(self) -> tuple[np.ndarray, float]:
+        """Laser range over flat ground, range = p_z / R22, and its row (p_z and the tilt)."""
+        R = self.R
+        c = max(R[2][2], 0.05)
+        pz = self.pos[2]
+        b = (R[0][2], R[1][2])   # body z axis in the world; d R22 / d dtheta = (b_y, -b_x, 0)
+        h = np.zeros(15)
+        h[IP + 2] = 1.0 / c
+        k = -pz / (c * c)
+        h[ITH], h[ITH + 1] = k * b[1], -k * b[0]
+        return h, pz / c
 
     def _inject(self, dx: np.ndarray) -> None:
         d = dx.tolist()

@@ -31,6 +31,7 @@ class NavConfig:
     converge_tilt_sd_rad: float = math.radians(2.0)
     converge_pos_sd_m: float = 0.2
     converge_min_s: float = 1.0         # aligned for at least this long before arming
+    range_max_tilt_rad: float = math.radians(30.0)  # the laser is not fused beyond this tilt (EKF2: range_cos_max_tilt)
     ground_height_m: float = 0.3        # laser below its minimum and estimate below this: on the ground
     divergence_s: float = 1.0           # all visual position innovations rejected this long = diverged
 
@@ -53,6 +54,7 @@ class NavigationSource:
 
     def __init__(self, cfg: NavConfig) -> None:
         self.cfg = cfg
+        self._cos_max_tilt = math.cos(cfg.range_max_tilt_rad)
         self.reset()
 
     def reset(self) -> None:
@@ -92,6 +94,7 @@ class NavigationSource:
         t_us = int(msg.time_usec)
         self.counters.imu += 1
         self._last_imu_us = self._t_us = t_us
+        self._last_f = f
         if self.ekf.initialised:
             self.ekf.predict(t_us, f, w)
             return
@@ -116,8 +119,14 @@ class NavigationSource:
             return
         self.range_m = d_cm / 100.0
         self._last_range_us = self._t_us
-        if ekf.initialised:
-            self._fuse_height(self.range_m * ekf.R[2][2])  # flat-ground assumption (MAVeN's)
+        if ekf.initialised and ekf.R[2][2] >= self._cos_max_tilt:
+            h, predicted = ekf.range_row()    # flat-ground assumption (MAVeN's)
+            y = self.range_m - predicted
+            self.innovations["hgt"] = y * ekf.R[2][2]
+            r = ekf.update_row(h, y, self.cfg.ekf.range_noise_m ** 2)
+            self.ratios["hgt"] = r
+            if r > 1.0:
+                self.counters.range_rejected += 1
 
     def _fuse_height(self, height_m: float) -> None:
         ekf = self.ekf
@@ -177,7 +186,7 @@ class NavigationSource:
         ins["vel_x"], ins["vel_y"] = vx_e - past[3], vy_n - past[4]
         rp = max(ekf.update(IP, ix, pos_var), ekf.update(IP + 1, iy, pos_var))
         rv = max(ekf.update(IV, ins["vel_x"], vel_var), ekf.update(IV + 1, ins["vel_y"], vel_var))
-        ry = ekf.update(ITH + 2, ipsi, yaw_var)
+        ry = ekf.update_row(ekf.yaw_row(), ipsi, yaw_var)
         self.ratios.update(pos=rp, vel=rv, yaw=ry)
         if rp > 1.0:
             c.vision_rejected += 1
@@ -202,7 +211,7 @@ class NavigationSource:
         phi, theta = Ekf.tilt_from_accel(f) if at_rest else (0.0, 0.0)
         c = math.cos(phi) * math.cos(theta)
         z = self.range_m * c if self.range_m is not None else 0.0
-        self.ekf.initialise(self._t_us, (x, y, z), (vx, vy, 0.0), (phi, theta, psi))
+        self.ekf.initialise(self._t_us, (x, y, z), (vx, vy, 0.0), (phi, theta, psi), self._last_f or f)
         self._init_us = self._t_us
 
     # ------------------------------------------------------------ outputs
