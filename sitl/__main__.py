@@ -74,6 +74,10 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+IDEAL_VIO = VioParams(pixel_noise_px=0.0, pos_noise_floor_m=0.0, vel_noise_floor_mps=0.0, heading_noise_rad=0.0,
+                      pos_drift_m_sqrts=0.0, heading_drift_rad_sqrts=0.0, rebase_jump_per_m=0.0)
+
+
 def nav_config(args: argparse.Namespace) -> NavSensorConfig:
     imu = ImuParams.ideal() if args.ideal_nav_sensors else ImuParams()
     rf = RangefinderParams(dropout_prob=args.range_dropout_prob, outages_s=tuple(args.range_outage),
@@ -82,9 +86,9 @@ def nav_config(args: argparse.Namespace) -> NavSensorConfig:
                     timestamp_fault_s=args.vio_timestamp_fault, desync_s_at=args.vio_desync,
                     featureless_s=tuple(args.vio_featureless))
     if args.ideal_nav_sensors:
-        vio = replace(vio, pixel_noise_px=0.0, pos_noise_floor_m=0.0, vel_noise_floor_mps=0.0,
-                      heading_noise_rad=0.0, pos_drift_m_sqrts=0.0, heading_drift_rad_sqrts=0.0,
-                      rebase_jump_per_m=0.0)
+        vio = replace(IDEAL_VIO, latency_s=vio.latency_s, drop_prob=vio.drop_prob,
+                      timestamp_fault_s=vio.timestamp_fault_s, desync_s_at=vio.desync_s_at,
+                      featureless_s=vio.featureless_s)
     terrain = TerrainParams(ripple_amplitude_m=args.ripple_amplitude_m, ripple_wavelength_m=args.ripple_wavelength_m)
     return NavSensorConfig(imu, rf, vio, terrain)
 

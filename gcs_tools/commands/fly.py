@@ -96,8 +96,18 @@ class Progress:
             self.out.flush()
 
 
-def _command(conn: Any, command: int, params: tuple[float, ...], what: str) -> None:
+ARM_WAIT_S = 60.0        # keep asking while the vehicle says "temporarily rejected" (estimator aligning)
+MAV_RESULT_TEMPORARILY_REJECTED = 1
+
+
+def _command(conn: Any, command: int, params: tuple[float, ...], what: str, wait_s: float = 0.0) -> None:
+    """Send a command; with ``wait_s`` retry a TEMPORARILY_REJECTED one (once a second) that long,
+    as a pilot waits for the pre-arm checks (sensors booting, the estimate converging)."""
+    deadline = time.monotonic() + wait_s
     reply = command_long(conn, command, params)
+    while reply.result == MAV_RESULT_TEMPORARILY_REJECTED and time.monotonic() < deadline:
+        time.sleep(1.0)
+        reply = command_long(conn, command, params)
     if not reply.accepted:
         why = "; ".join(reply.texts) or "no reason given"
         raise GcsError(f"{what} refused: {reply.name} ({why})")
@@ -111,7 +121,7 @@ def fly_mission(conn: Any, items: list[MissionItem], *, out: IO[str] = sys.stder
     t0 = time.monotonic()
     if upload:
         MissionClient(conn).upload(items)
-    _command(conn, MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arm")
+    _command(conn, MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arm", wait_s=ARM_WAIT_S)
     _command(conn, MAV_CMD_MISSION_START, (0.0, 0.0), "mission start")
     total = len(flight_items(items))
     bar = Progress(total, out, progress)

@@ -15,7 +15,11 @@ import pytest
 from autopilot.guidance.reference import H3Reference
 from gcs_tools.research.cosim import CosimConfig, run_cosim
 from gcs_tools.research.wire_codec import wire_command_codec, wire_state_codec
+from sitl.__main__ import IDEAL_VIO
+from sitl.imu import ImuParams
 from sitl.nav_sensors import NavSensorConfig
+from sitl.rangefinder import RangefinderParams
+from sitl.terrain import TerrainParams
 from tests.integration.harness import free_instances, processes, wait_exit
 
 pytestmark = pytest.mark.slow
@@ -56,25 +60,34 @@ def test_mavlink_h3_equals_cosim_and_is_deterministic():
 
 
 def test_mavlink_h3_on_the_estimate_equals_cosim():
-    """Flying on the EKF (simulated IMU, laser, visual odometry; seed 3) the two-process lockstep
-    flight equals the in-process co-simulation bit for bit: same sensor suite and seed, the same
-    MAVLink packing, the same estimator (gcs_tools.research.wire_codec.NavWire)."""
+    """Flying on the EKF (simulated IMU, laser, visual odometry through the wire; seed 3) the
+    two-process lockstep flight equals the in-process co-simulation bit for bit: same sensor
+    suite and seed, the same MAVLink packing, the same estimator (wire_codec.NavWire).
+
+    The sensors are error-free and the ground flat (--ideal-nav-sensors, no ripples): with the
+    default error models the paper's controller does not survive H.3's 50-60 deg tilt phase on
+    the estimate (README "Navigation"), and a vehicle that hits the ground differs from the
+    co-simulation, which has no ground. The estimator, its messages and their timing are the same."""
     (inst,) = free_instances(1)
     with processes() as procs:
         procs.start("sitl-est", ["-m", "sitl", "--instance", str(inst), "--initial-pos", "3,0,1",
-                                 "--gust", "paper", "--seed", "3"])
+                                 "--gust", "paper", "--seed", "3", "--ideal-nav-sensors",
+                                 "--ripple-amplitude-m", "0"])
         summary = procs.workdir / "summary-est.json"
         ap = procs.start("autopilot-est", ["-m", "autopilot", "--instance", str(inst), "--paper", "h3",
                                            "--state-source", "estimate", "--exit-when-done", "--no-zenoh",
                                            "--summary", str(summary)])
         assert wait_exit(ap, 180) == 0
         flight = json.loads(summary.read_text())
+    sensors = NavSensorConfig(ImuParams.ideal(), RangefinderParams(noise_m=0.0), IDEAL_VIO,
+                              TerrainParams(ripple_amplitude_m=0.0))
     cos = run_cosim(CosimConfig(state_codec=wire_state_codec, command_codec=wire_command_codec,
-                                nav_sensors=NavSensorConfig(), seed=3, keep_records=False), H3Reference())
+                                nav_sensors=sensors, seed=3, keep_records=False), H3Reference())
     assert flight["state_source"] == "estimate"
     assert flight["flight_steps"] == 12500
     assert flight["iae_m_s"] == cos.iae_m_s
     assert flight["iae_y_m_s"] == cos.iae_y_m_s
     assert flight["nav"]["counters"]["vision"] > 1400   # ~30 Hz over 50 s: the camera was fused
     err = np.linalg.norm(cos.est_pos_enu_m - cos.pos_enu_m, axis=1)
-    assert flight["est_pos_rms_m"] == pytest.approx(float(np.sqrt(np.mean(err ** 2))), rel=1e-9)
+    # the autopilot scores against the float32 truth message, the arrays hold the float64 plant state
+    assert flight["est_pos_rms_m"] == pytest.approx(float(np.sqrt(np.mean(err ** 2))), rel=1e-5)
