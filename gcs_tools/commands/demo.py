@@ -49,6 +49,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--logs", type=Path, default=Path("logs"), help="directory for flight logs")
     parser.add_argument("--timeout", type=float, default=600.0, help="give up after this many wall seconds")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--state-source", choices=("truth", "estimate"), default=None,
+                        help="the autopilot's state: the EKF estimate (default for missions) or the sim's "
+                             "truth (default with --paper, so it equals `reproduce`)")
 
 
 def _wait_logger(instance: int, timeout_s: float) -> None:
@@ -116,6 +119,8 @@ def run(args: argparse.Namespace) -> int:
             ap_args = ["--instance", str(inst), "--preset", args.preset, "--summary", str(summary_path)]
             if args.paper:
                 ap_args += ["--paper", args.paper, "--exit-when-done"]
+            if args.state_source:
+                ap_args += ["--state-source", args.state_source]
             ap = stack.start("autopilot", "autopilot", ap_args)
             stack.wait_for_line(ap, "ground link on", 20.0)
             lg = stack.start("logger", "gcs_tools.flightlog.logger", ["--instance", str(inst), "--out", str(args.logs),
@@ -167,6 +172,8 @@ def run(args: argparse.Namespace) -> int:
         "iae_z_m_s": ap_summary.get("iae_z_m_s"),
         "log_iae_m_s": log_summary.get("iae_m_s"),
         "max_tilt_deg": ap_summary.get("max_tilt_deg"),
+        "state_source": ap_summary.get("state_source"),
+        "est_pos_rms_m": ap_summary.get("est_pos_rms_m"), "est_att_rms_deg": ap_summary.get("est_att_rms_deg"),
         "sim_s": ap_summary.get("sim_s"), "flight_s": ap_summary.get("flight_steps", 0) / 250.0,
         "wall_s": time.monotonic() - started, "loop_wall_s": ap_summary.get("wall_s"),
         "rtf": ap_summary.get("rtf"),
@@ -193,6 +200,8 @@ def _print_table(s: dict[str, Any]) -> None:
           f"y {_fmt(s['iae_y_m_s'], '.3f')}, z {_fmt(s['iae_z_m_s'], '.3f')}); from the log "
           f"{_fmt(s['log_iae_m_s'], '.4f')}")
     print(f"  max tilt        {_fmt(s['max_tilt_deg'], '.1f')} deg")
+    print(f"  state source    {s['state_source']}; estimate vs truth RMS: position "
+          f"{_fmt(s['est_pos_rms_m'], '.3f')} m, attitude {_fmt(s['est_att_rms_deg'], '.2f')} deg")
     if s["touchdown_error_m"] is not None:
         print(f"  touchdown       {s['touchdown_error_m']:.3f} m from the planned point")
     print(f"  sim time        {_fmt(s['sim_s'], '.1f')} s   wall {s['wall_s']:.1f} s   "

@@ -82,11 +82,12 @@ def _open_reader(f: Any) -> Any:
     return reader
 
 
-def controller_series(path: str) -> dict[str, list[float]]:
-    """Columns of the ``/controller`` records: ``t_us`` and every declared field."""
+def controller_series(path: str, topic: str = "/controller") -> dict[str, list[float]]:
+    """Columns of the ``/controller`` (or another fixed-layout record topic, e.g. ``/estimator``)
+    records: ``t_us`` and every declared field."""
     cols: dict[str, list[float]] = {}
     with open(path, "rb") as f:
-        msgs = _open_reader(f).iter_messages(topics=["/controller"], log_time_order=True)
+        msgs = _open_reader(f).iter_messages(topics=[topic], log_time_order=True)
         for _s, channel, message in msgs:
             body = json.loads(message.data)
             declared = channel.metadata.get("fields")
@@ -115,6 +116,34 @@ def iae_from_series(cols: dict[str, list[float]]) -> dict[str, float]:
     return out
 
 
+def navigation_from_log(path: str, cols: dict[str, list[float]]) -> dict[str, Any]:
+    """From ``/estimator`` (design §10): ``state_source`` and the estimate's RMS errors vs the truth
+    over the scored steps. With an estimate flown, ``cols``' state columns are replaced by the
+    logged truth (in place), so the IAE and tilt below score the vehicle as the autopilot does."""
+    est = controller_series(path, "/estimator")
+    n = len(est.get("t_us", []))
+    if n == 0 or n != len(cols.get("t_us", [])):
+        return {"state_source": "truth" if n == 0 else None, "est_pos_rms_m": None, "est_att_rms_deg": None}
+    flown_estimate = all(a == b for a, b in zip(cols["x_m"], est["est_x_m"], strict=True))
+    scored = cols.get("iae_dt_s") or [1.0] * n
+    sq_p = sq_a = 0.0
+    k = 0
+    for i in range(n):
+        if not scored[i] > 0.0:
+            continue
+        k += 1
+        sq_p += sum((est[f"est_{a}_m"][i] - est[f"truth_{a}_m"][i]) ** 2 for a in "xyz")
+        for name in ("phi", "theta", "psi"):
+            d = est[f"est_{name}_rad"][i] - est[f"truth_{name}_rad"][i]
+            sq_a += math.degrees((d + math.pi) % (2.0 * math.pi) - math.pi) ** 2
+    if flown_estimate:
+        for name in ("x_m", "y_m", "z_m", "phi_rad", "theta_rad"):
+            cols[name] = est[f"truth_{name}"]
+    return {"state_source": "estimate" if flown_estimate else "truth",
+            "est_pos_rms_m": math.sqrt(sq_p / k) if k else None,
+            "est_att_rms_deg": math.sqrt(sq_a / k) if k else None}
+
+
 def summarize(path: str) -> dict[str, Any]:
     """Everything ``log summary`` prints, as one dict."""
     with open(path, "rb") as f:
@@ -133,6 +162,7 @@ def summarize(path: str) -> dict[str, Any]:
                           "text": body.get("text", "")})
         meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
     cols = controller_series(path)
+    nav = navigation_from_log(path, cols)
     iae = iae_from_series(cols)
     max_tilt = 0.0
     for phi, theta in zip(cols.get("phi_rad", []), cols.get("theta_rad", []), strict=True):
@@ -149,6 +179,7 @@ def summarize(path: str) -> dict[str, Any]:
         "controller_samples": len(cols.get("t_us", [])),
         **iae,
         "max_tilt_deg": max_tilt,
+        **nav,
         "statustexts": texts,
         "failsafes": [t for t in texts if "failsafe" in str(t["text"]).lower()],
         "lost_batches": json.loads(logger.get("lost_batches", "{}")),
@@ -172,6 +203,9 @@ def _run_summary(args: argparse.Namespace) -> int:
     print(f"IAE        {s['iae_m_s']:.4f} m*s  (x {s['iae_x_m_s']:.4f}, y {s['iae_y_m_s']:.4f}, "
           f"z {s['iae_z_m_s']:.4f}) from {s['controller_samples']} controller samples")
     print(f"max tilt   {s['max_tilt_deg']:.2f} deg")
+    if s["est_pos_rms_m"] is not None:
+        print(f"state      {s['state_source']}; estimate vs truth: position RMS {s['est_pos_rms_m']:.4f} m, "
+              f"attitude RMS {s['est_att_rms_deg']:.3f} deg")
     print(f"failsafes  {len(s['failsafes'])}")
     for t in s["statustexts"]:
         print(f"  {t['t_s']:9.3f} s  [{t['severity']}] {t['text']}")
