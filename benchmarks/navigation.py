@@ -16,27 +16,24 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import time
 
 import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
-
-from autopilot.control.controller import ControllerConfig, FlatnessController  # noqa: E402
-from autopilot.estimation.navigation import NavConfig, NavigationSource  # noqa: E402
-from autopilot.guidance.reference import CircleReference, H3Reference  # noqa: E402
-from gcs_tools.research.cosim import CosimConfig, run_cosim  # noqa: E402
-from gcs_tools.research.wire_codec import wire_command_codec, wire_state_codec  # noqa: E402
-from marscoax_base.airframe import AirframeParams  # noqa: E402
-from sitl.__main__ import IDEAL_VIO  # noqa: E402
-from sitl.imu import ImuParams  # noqa: E402
-from sitl.nav_sensors import NavSensorConfig, NavSensors  # noqa: E402
-from sitl.rangefinder import RangefinderParams  # noqa: E402
-from sitl.sensors import SensorParams  # noqa: E402
-from sitl.simulator import coordinate_accel_enu_mps2  # noqa: E402
-from sitl.terrain import TerrainParams  # noqa: E402
+from autopilot.control.controller import ControllerConfig, FlatnessController
+from autopilot.estimation.navigation import NavConfig, NavigationSource
+from autopilot.guidance.reference import CircleReference, H3Reference
+from gcs_tools.research.cosim import CosimConfig, run_cosim
+from gcs_tools.research.wire_codec import wire_command_codec, wire_state_codec
+from marscoax_base.airframe import AirframeParams
+from sitl.__main__ import IDEAL_VIO
+from sitl.imu import ImuParams
+from sitl.nav_sensors import NavSensorConfig, NavSensors
+from sitl.rangefinder import RangefinderParams
+from sitl.sensors import SensorParams
+from sitl.simulator import coordinate_accel_enu_mps2
+from sitl.terrain import TerrainParams
 
 REFS = {"h3": H3Reference, "h5": CircleReference}
 

@@ -9,19 +9,17 @@ in-process flight see exactly the numbers the two-process flight sees: the same 
 
 from __future__ import annotations
 
-import os
 import struct
 from types import SimpleNamespace
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink2
 
-from autopilot.estimation.navigation import NavConfig, NavigationSource  # noqa: E402
-from autopilot.mavlink.hil_decode import state_from_odometry  # noqa: E402
-from autopilot.records import VehicleState  # noqa: E402
-from sitl.hil_encode import odometry_fields  # noqa: E402
-from sitl.nav_sensors import NavSensorConfig, NavSensors  # noqa: E402
-from sitl.sensors import SensorParams  # noqa: E402
+from autopilot.estimation.navigation import NavConfig, NavigationSource
+from autopilot.mavlink.hil_decode import state_from_odometry
+from autopilot.records import VehicleState
+from sitl.hil_encode import odometry_fields
+from sitl.nav_sensors import NavSensorConfig, NavSensors
+from sitl.sensors import SensorParams
 
 _F32 = struct.Struct("<f")
 _F32x4 = struct.Struct("<4f")
