@@ -16,7 +16,7 @@ class StateSourceConfig:
     """Where the controller's state comes from (design §10): ``kind`` 'estimate' = the EKF on the
     simulated IMU, laser and visual odometry (autopilot.estimation.navigation); 'truth' = the
     sim's truth (the paper's full-state assumption), optionally with seeded white noise and a
-    latency in control steps; None = 'truth' for the paper's references (--paper), else 'estimate'."""
+    latency in control steps; None = 'truth' (see ``resolved``)."""
 
     kind: str | None = None
 
@@ -28,11 +28,13 @@ class StateSourceConfig:
     seed: int = 0
 
     def resolved(self, paper: str | None) -> str:
+        """The source flown. Default 'truth' for missions too: on the estimate the paper's controller
+        loses the demo mission and H.3/H.5 (README "Navigation"), so the switch waits for that fix."""
         if self.kind is not None:
             if self.kind not in STATE_SOURCES:
                 raise ValueError(f"state source must be one of {STATE_SOURCES}, got {self.kind!r}")
             return self.kind
-        return "truth" if paper else "estimate"
+        return "truth"
 
 
 @dataclass(frozen=True, slots=True)

@@ -50,8 +50,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=float, default=600.0, help="give up after this many wall seconds")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--state-source", choices=("truth", "estimate"), default=None,
-                        help="the autopilot's state: the EKF estimate (default for missions) or the sim's "
-                             "truth (default with --paper, so it equals `reproduce`)")
+                        help="the autopilot's state: the EKF estimate or the sim's truth (default; "
+                             "with --paper it equals `reproduce`)")
 
 
 def _wait_logger(instance: int, timeout_s: float) -> None:
