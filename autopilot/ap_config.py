@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from autopilot.estimation.navigation import NavConfig
-from marscoax_base.wire import GCS_PORT, api_port, ground_port, hil_port, sysid_of
+from marscoax_base.wire import GCS_PORT, api_port, autopilot_hil_port, ground_port, hil_port, sysid_of
 
 STATE_SOURCES = ("truth", "estimate")
 
@@ -46,7 +46,8 @@ class AutopilotConfig:
     gcs_targets: tuple[tuple[str, int], ...] | None = None
     sim_host: str = "127.0.0.1"
     sim_port: int | None = None          # default 4560 + instance
-    hil_timeout_s: float = 1.0           # wall seconds without HIL data -> failsafe state
+    hil_bind: tuple[str, int] | None = None  # our HIL socket; default 127.0.0.1:4660+N, the sim's --autopilot
+    hil_timeout_s: float = 1.0           # start value of FS_HIL_TIMEOUT (wall s without HIL data -> failsafe)
     state_source: StateSourceConfig = field(default_factory=StateSourceConfig)
     nav: NavConfig = field(default_factory=NavConfig)
     zenoh: bool = True
@@ -65,6 +66,10 @@ class AutopilotConfig:
     @property
     def sim_addr(self) -> tuple[str, int]:
         return (self.sim_host, self.sim_port if self.sim_port is not None else hil_port(self.instance))
+
+    @property
+    def hil_bind_addr(self) -> tuple[str, int]:
+        return self.hil_bind or ("127.0.0.1", autopilot_hil_port(self.instance))
 
     @property
     def ground_addr(self) -> tuple[str, int]:

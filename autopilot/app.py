@@ -6,16 +6,25 @@ or the paper's trajectory) -> FlatnessController -> HIL_ACTUATOR_CONTROLS; the g
 -> ground-station services (autopilot.ground); the Zenoh bridge (telemetry, raw tap for the
 MCAP logger). Time is the simulator's ``time_usec`` (lockstep: nobody reads the wall clock
 for the flight); the wall clock only drives link timeouts and ground-station pacing.
+
+Reproducible missions (design §5.2): while the vehicle waits on the ground for its ground station
+(disarmed, or armed with nothing to fly), every answer to the simulator carries
+``ACTUATOR_HOLD_FLAG``: a lockstep sim keeps that frame, so sim time stands still until the
+ground station's arm + start has been taken, and the mission starts at the same sim time and from
+the same state whenever the commands arrive on the wall clock. The ground link, HEARTBEATs and
+the mission protocol keep running on the wall clock meanwhile.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
+import secrets
 import signal
-import socket
 import sys
 import time
+import traceback
 from dataclasses import dataclass, field
 from typing import IO, Any
 
@@ -27,6 +36,7 @@ from autopilot.control.controller import ControllerConfig, FlatnessController
 from autopilot.estimation.est_error import EstimationError
 from autopilot.estimation.navigation import MAV_ESTIMATOR_TYPE_VIO, NavigationSource
 from autopilot.estimation.state_source import StateSource
+from autopilot.guidance.navigator import NavMode
 from autopilot.guidance.reference import CircleReference, H3Reference
 from autopilot.io.links import GroundLink, HilLink
 from autopilot.io.log_pacer import LogPacer
@@ -36,18 +46,21 @@ from autopilot.records import Reference, TrackingError, VehicleState
 from autopilot.services.supervisor import Supervisor
 from marscoax_base.controller_record import CONTROLLER_FIELDS, ControllerRecord, controller_values
 from marscoax_base.controller_record import TOPIC as CONTROLLER_TOPIC
+from marscoax_base.frames import tilt_rad
 from marscoax_base.wire import (
     ACTUATOR_ARMED_FLAG,
+    ACTUATOR_HOLD_FLAG,
     ACTUATOR_LOCKSTEP_FLAG,
     AUTOPILOT_COMPONENT_ID,
     SIM_COMPONENT_ID,
 )
 
 SIM_RESTART_BACKSTEP_US = 1_000_000  # time going back further than this (or to 0) = a new sim run
+GROUND_BUDGET = 64       # ground datagrams read per service (HIL polled between them), and at most
+GROUND_BUDGET_S = 0.0005  # this much wall time: a flood on the ground port cannot starve the HIL link
 ZERO16 = [0.0] * 16
 GROUND_PERIOD_S = 0.005  # service the ground link at least this often (wall)
 ZENOH_PERIOD_S = 0.05    # live JSON telemetry on Zenoh (wall)
-DEFAULT_PERIOD_S = 0.004  # the sim's default control period (250 Hz), until two frames tell it
 HIL_SPIN_S = 0.0005      # poll the HIL socket this long before sleeping (lockstep answers come fast)
 # Layout of the 'estimator' record (MCAP /estimator, design §10): truth (scoring only) beside
 # the estimate, the EKF's covariance diagonal (error state: dp, dv, dtheta, db_a, db_g),
@@ -76,7 +89,7 @@ class FlightStats:
 
     control_steps: int = 0
     flight_steps: int = 0
-    max_tilt_rad: float = 0.0      # angle of the thrust axis from vertical, acos(cos phi cos theta)
+    max_tilt_rad: float = 0.0      # marscoax_base.frames.tilt_rad: body z axis from world up
     max_abs_phi_rad: float = 0.0
     max_abs_theta_rad: float = 0.0
     u1_min: float = math.inf
@@ -87,6 +100,8 @@ class FlightStats:
     stale_frames: int = 0          # HIL frames older than the last step (reordered, replayed)
     bad_frames: int = 0            # HIL truth with non-finite fields
     hil_losses: int = 0
+    step_errors: int = 0           # exceptions caught at the step boundary (navigation, control)
+    service_errors: int = 0        # exceptions caught in the ground services
     tracking: TrackingError = field(default_factory=TrackingError)   # of the truth, whatever was flown
     estimation: EstimationError = field(default_factory=EstimationError)
     wall_start_s: float = 0.0
@@ -128,7 +143,11 @@ class Autopilot:
             self.signing = GroundSigning(cfg.signing_key, self.sysid, AUTOPILOT_COMPONENT_ID,
                                          frozenset(cfg.allow_unsigned))
             codec, before = self.signing.mav, self.signing.set_sender
-        self.hil = HilLink(cfg.sim_addr, self.sysid, AUTOPILOT_COMPONENT_ID, tap_hil)
+        self.hil = HilLink(cfg.sim_addr, self.sysid, AUTOPILOT_COMPONENT_ID, tap_hil, bind=cfg.hil_bind_addr)
+        # announced in our HIL HEARTBEAT's custom_mode: the sim reports a change (a restart)
+        self.session_id = secrets.randbits(32)
+        self.holding = False           # our answer to the current frame asked the sim to hold it
+        self.held_frames = 0
         self.ground = GroundLink(cfg.ground_addr, list(cfg.targets), self.sysid, AUTOPILOT_COMPONENT_ID, tap_gcs,
                                  codec=codec, before_decode=before)
         self._reported_rejects = 0
@@ -136,7 +155,8 @@ class Autopilot:
         base = ControllerConfig.preset(cfg.preset)
         self.controller = FlatnessController(base)
         self.sup = Supervisor(self.sysid, AUTOPILOT_COMPONENT_ID, base, cfg.preset,
-                              on_controller_config=self.controller.set_config, say=self._log_line)
+                              on_controller_config=self.controller.set_config, say=self._log_line,
+                              param_values={"FS_HIL_TIMEOUT": cfg.hil_timeout_s})
         self.source = StateSource(cfg.state_source)
         self.state_kind = cfg.state_source.resolved(cfg.paper)
         self.nav = NavigationSource(cfg.nav)
@@ -150,6 +170,9 @@ class Autopilot:
         self.period_s: float | None = None
         self._next_zenoh = 0.0
         self._path_version = -1
+        self._published_params: dict[str, float] | None = None
+        self._published_armed = False
+        self._params_for_logger = False
         self.paper_ref: Any = None
         self.paper_done = False
         if cfg.paper == "h3":
@@ -157,6 +180,7 @@ class Autopilot:
         elif cfg.paper == "h5":
             self.paper_ref = CircleReference()
         self.stats = FlightStats()
+        self._layer = "navigation"     # the part of the step running now (for error reports)
         self.hil_alive = False
         self._last_sim_hb = 0.0
         self._next_ground = 0.0
@@ -207,6 +231,8 @@ class Autopilot:
             "controller_faults": st.faults, "saturated_steps": st.saturated_steps,
             "sim_s": sim_s, "wall_s": wall_s, "rtf": sim_s / wall_s if wall_s > 0 else None,
             "sim_restarts": st.sim_restarts, "hil_losses": st.hil_losses,
+            "step_errors": st.step_errors, "service_errors": st.service_errors,
+            "ground_peers": self.ground.peers.counts(),
             "hil_stale_frames": st.stale_frames, "hil_bad_frames": st.bad_frames,
             "armed": self.armed, "paper_done": self.paper_done,
             "final_pos_enu_m": list(self.state.pos_enu_m) if self.state is not None else None,
@@ -214,7 +240,7 @@ class Autopilot:
             "hil_link": _link_dict(self.hil), "ground_link": _link_dict(self.ground),
             "zenoh": self.bridge.stats() if self.bridge is not None else None,
             "log_pacing": self.pacer.stats() if self.pacer is not None else None,
-            "sim_lockstep": self.sim_lockstep,
+            "sim_lockstep": self.sim_lockstep, "held_frames": self.held_frames,
             "signing": self.signing.counters() if self.signing is not None else None,
         }
 
@@ -236,10 +262,29 @@ class Autopilot:
         elif mid == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
             self.sim_lockstep = sim_is_lockstep(msg)
 
+    def on_hil_datagram(self, msgs: list[Any], addr: tuple[str, int]) -> None:
+        """The messages of one HIL datagram from ``addr``."""
+        hil = self.hil
+        # only our simulator may drive the HIL link: its address, our system, its component
+        from_sim = addr == hil.sim_addr
+        for msg in msgs:
+            if from_sim and msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == SIM_COMPONENT_ID:
+                hil.stats.note_seq(msg)
+                self.on_hil(msg)
+            else:
+                hil.stats.rx_foreign += 1
+
     def control_step(self, msg: Any) -> None:
         t_us = int(msg.time_usec)
         if t_us == self.last_step_t_us and self.last_actuator_raw is not None:
-            self.hil.resend(self.last_actuator_raw)  # the sim resent its frame: answer the same
+            if self.holding:
+                # the held frame's keep-alive: sim time stands still, so its data stays current
+                now = time.monotonic()
+                self.sup.on_hil_sensor(now, gps=False)
+                self.sup.on_hil_sensor(now, gps=True)
+                self.answer_held()
+            else:
+                self.hil.resend(self.last_actuator_raw)  # the sim resent its frame: answer the same
             return
         if not _finite_odometry(msg):
             self.stats.bad_frames += 1  # never let a non-finite state near the controller
@@ -253,6 +298,7 @@ class Autopilot:
         dt_s = (t_us - self.last_step_t_us) / 1e6 if self.last_step_t_us >= 0 else 0.0
         if self.last_step_t_us >= 0 and self.period_s is None:
             self.period_s = dt_s  # the sim's control period, learned from its first two frames
+            self.sup.note_control_period(dt_s)
         self.t_us = t_us
         st = self.stats
         if st.first_t_us is None:
@@ -269,7 +315,27 @@ class Autopilot:
             state = self.source.observe(truth)
         self.state = state
         st.control_steps += 1
-        u = (0.0, 0.0, 0.0, 0.0)
+        try:
+            u = self.step_command(state, t_us, dt_s, truth, est)
+        except Exception as exc:  # the step boundary (design §8): the loop never dies
+            u = self.step_fault(state, exc)
+        self.last_u = u
+        self.last_step_t_us = t_us
+        self.holding = self.waiting_on_ground()
+        if self.holding:
+            self.held_frames += 1
+        self._answer(t_us, u)
+        if self.pacer is not None and self.sim_lockstep and self.logger_alive():
+            # after the answer went out: the sim integrates its step while we wait for the logger
+            if self.pacer.pace(self.bridge.last_frame_seq):
+                self.say(f"logger {self.pacer.stall_s:g}s behind without progress: no longer waiting "
+                         "for it, the log may lose data", mavlink2.MAV_SEVERITY_WARNING)
+
+    def step_command(self, state: VehicleState, t_us: int, dt_s: float, truth: VehicleState,
+                     est: VehicleState | None) -> tuple[float, ...]:
+        """Navigation (supervisor or the paper's reference), then control: this step's command."""
+        u: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+        self._layer = "navigation"
         if self.paper_ref is not None:
             ref: Reference | None = None
             if self.armed or t_us == 0:
@@ -284,20 +350,52 @@ class Autopilot:
             if not self.flying:
                 self.start_flight(state)
                 # the first step of a flight integrates the observers over one nominal period
-                dt_s = self.period_s if self.period_s is not None else DEFAULT_PERIOD_S
+                dt_s = self.period_s if self.period_s is not None else self.sup.config.control_period_s
+            self._layer = "control"
             u = self.controller.update(state, ref, dt_s)
+            self._layer = "accounting"
             self.account(state, ref, u, dt_s, truth, est)
-        self.last_u = u
-        self.last_step_t_us = t_us
+        return u
+
+    def step_fault(self, state: VehicleState, exc: Exception) -> tuple[float, ...]:
+        """An exception escaped this step: count and report it (CRITICAL STATUSTEXT, process
+        log with the traceback of the first few), fail safe (the supervisor holds, then lands)
+        and answer with the controller's safe command in the air, zero thrust on the ground."""
+        self.stats.step_errors += 1
+        self._report_exception(self._layer, exc, self.stats.step_errors)
+        self._fail_safe(self._layer, exc, self.stats.step_errors)
+        self.flying = False  # the next good step restarts the controller from the measurement
+        if not self.armed:
+            return (0.0, 0.0, 0.0, 0.0)
+        return self.controller.safe_command(state)
+
+    def _report_exception(self, where: str, exc: BaseException, count: int) -> None:
+        if count <= 3 or count % 1000 == 0:
+            tb = "".join(traceback.format_exception(exc)).rstrip().replace("\n", "\n    ")
+            self._log_line(f"CRITICAL internal error #{count} in {where}: {tb}")
+
+    def _answer(self, t_us: int, u: tuple[float, ...]) -> None:
         mode = ACTUATOR_ARMED_FLAG if self.armed else 0
         controls = [u[0], u[1], u[2], u[3]] + ZERO16[4:]
-        act = self.hil.mav.hil_actuator_controls_encode(t_us, controls, mode, ACTUATOR_LOCKSTEP_FLAG)
+        flags = ACTUATOR_LOCKSTEP_FLAG | (ACTUATOR_HOLD_FLAG if self.holding else 0)
+        act = self.hil.mav.hil_actuator_controls_encode(t_us, controls, mode, flags)
         self.last_actuator_raw = self.hil.send(act)
-        if self.pacer is not None and self.sim_lockstep and self.logger_alive():
-            # after the answer went out: the sim integrates its step while we wait for the logger
-            if self.pacer.pace(self.bridge.last_frame_seq):
-                self.say(f"logger {self.pacer.stall_s:g}s behind without progress: no longer waiting "
-                         "for it, the log may lose data", mavlink2.MAV_SEVERITY_WARNING)
+
+    def waiting_on_ground(self) -> bool:
+        """The vehicle waits on the ground for its ground station: disarmed, or armed with nothing
+        to fly (design §5.2). Never in --paper mode (armed from t = 0) nor in the air."""
+        if self.paper_ref is not None or self.flying or self.state is None:
+            return False
+        st = self.sup.status
+        return (st.landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND
+                and (not st.armed or self.sup.navigator.mode == NavMode.IDLE))
+
+    def answer_held(self) -> None:
+        """Answer the held frame again: hold on, or (armed and started) release it with the idle
+        command, so the sim steps and the next frame flies. The released state only depends on
+        the held frame and the ground commands taken, never on when they came."""
+        self.holding = self.waiting_on_ground()
+        self._answer(self.last_step_t_us, (0.0, 0.0, 0.0, 0.0))
 
     def start_flight(self, state: VehicleState) -> None:
         self.controller.reset(state)
@@ -324,7 +422,7 @@ class Autopilot:
             if est is not None:
                 st.estimation.add(est, truth)
             phi, theta, _ = truth.euler_rad
-            tilt = math.acos(max(-1.0, min(1.0, math.cos(phi) * math.cos(theta))))
+            tilt = tilt_rad(phi, theta)
             if tilt > st.max_tilt_rad:
                 st.max_tilt_rad = tilt
             if abs(phi) > st.max_abs_phi_rad:
@@ -373,16 +471,31 @@ class Autopilot:
     def service_ground(self, now: float) -> None:
         sup = self.sup
         ground = self.ground
-        while True:
+        hil = self.hil
+        budget_end = time.monotonic() + GROUND_BUDGET_S
+        for _ in range(GROUND_BUDGET):
+            # the HIL link first: a lockstep answer must not wait behind a flood on the ground port
+            while (h := hil.recv(0.0)) is not None:
+                self.on_hil_datagram(h[0], h[2])
+            if time.monotonic() > budget_end:
+                break  # a flood: the rest waits in the socket (or the kernel drops it), we sleep
             r = ground.recv(0.0)
             if r is None:
                 break
             msgs, _raws, addr = r
+            # Signing on: only a signed (or --allow-unsigned) sender is trusted; an unsigned
+            # stranger's read-only frames still get answers, and telemetry from a bounded,
+            # evictable share of the peer table (design §8).
+            trusted = self.signing is None or addr in self.signing.trusted_peers \
+                or any(m.get_signed() for m in msgs)
             if msgs:
-                ground.heard(addr)  # only a peer that sent a valid frame gets our telemetry
+                ground.heard(addr, trusted and self.signing is not None, now)
             for msg in msgs:
                 ground.stats.note_seq(msg)
-                sup.handle_ground(msg, now, addr)
+                try:
+                    sup.handle_ground(msg, now, addr, trusted)
+                except Exception as exc:  # a service's bug: this message is dropped, the loop lives
+                    self.service_fault(exc)
         gs = ground.stats
         sup.on_link_counters(gs.rx_messages, gs.rx_seq_gaps, gs.rx_rejected)
         if self.signing is not None:
@@ -393,7 +506,10 @@ class Autopilot:
                 self.say(f"signing: rejected {rejected - self._reported_rejects} unsigned/bad msgs",
                          mavlink2.MAV_SEVERITY_WARNING)
                 self._reported_rejects = rejected
-        sup.tick(now, self.hil_alive)
+        try:
+            sup.tick(now, self.hil_alive)
+        except Exception as exc:
+            self.service_fault(exc)
         for msg, dest in sup.drain():
             ground.send(msg, dest)  # type: ignore[arg-type]
         if self.bridge is not None and now >= self._next_zenoh:
@@ -402,17 +518,32 @@ class Autopilot:
         if now - self._last_sim_hb >= (1.0 if self.hil_alive else 0.5):
             self._last_sim_hb = now
             hb = self.hil.mav.heartbeat_encode(mavlink2.MAV_TYPE_COAXIAL, mavlink2.MAV_AUTOPILOT_GENERIC,
-                                               mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0, 0,
+                                               mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0,
+                                               self.session_id,
                                                mavlink2.MAV_STATE_ACTIVE)
             self.hil.send(hb)
-        alive = self.hil.stats.last_rx_wall_s >= 0 and now - self.hil.stats.last_rx_wall_s < self.cfg.hil_timeout_s
+        alive = self.sup.hil_link_alive(now, self.hil.stats.last_rx_wall_s)
         if alive != self.hil_alive:
             self.hil_alive = alive
             if alive:
                 self.say("simulator link up")
             else:
                 self.stats.hil_losses += 1
-                self.say(f"simulator silent >{self.cfg.hil_timeout_s:g}s: failsafe", mavlink2.MAV_SEVERITY_CRITICAL)
+                self.say(f"simulator silent >{self.sup.config.hil_timeout_s:g}s: failsafe",
+                         mavlink2.MAV_SEVERITY_CRITICAL)
+
+    def service_fault(self, exc: Exception) -> None:
+        """An exception escaped a ground service (commander, missions, parameters, streams)."""
+        self.stats.service_errors += 1
+        self._report_exception("service", exc, self.stats.service_errors)
+        self._fail_safe("service", exc, self.stats.service_errors)
+
+    def _fail_safe(self, where: str, exc: Exception, count: int) -> None:
+        self.paper_ref = None  # a paper flight is over: the supervisor's failsafe flies from here
+        try:
+            self.sup.internal_fault(where, exc)
+        except Exception as again:  # never let the failsafe itself end the loop
+            self._report_exception("failsafe", again, count)
 
     def publish_telemetry(self) -> None:
         """Low-rate JSON telemetry for live tools (marscoax monitor, Foxglove over Zenoh)."""
@@ -425,6 +556,27 @@ class Autopilot:
         if self.sup.mission_version != self._path_version:
             self._path_version = self.sup.mission_version
             b.publish("path", self.t_us, {"poses_enu_m": [list(p) for p in self.sup.mission_path_enu()]})
+        self._publish_params(b, st.armed)
+
+    def _publish_params(self, b: Any, armed: bool) -> None:
+        """``params``: every parameter value and the controller's gains as used, at boot, when a
+        logger appears (Zenoh keeps no history: it missed the boot sample), at each arming and
+        whenever a value changed (the logger keeps them in the log's metadata)."""
+        store = self.sup.registry
+        values = {n: store.get(n) for n in store.names()}
+        prev = self._published_params
+        arming = armed and not self._published_armed
+        self._published_armed = armed
+        logger = bool(self.logger_alive())
+        new_logger = logger and not self._params_for_logger
+        self._params_for_logger = logger
+        if prev is not None and values == prev and not arming and not new_logger:
+            return
+        changed = {n: v for n, v in values.items() if prev is None or prev.get(n) != v}
+        event = ("arming" if arming else "boot" if prev is None else "change" if changed else "snapshot")
+        self._published_params = values
+        b.publish("params", self.t_us, {"event": event, "changed": changed, "values": values,
+                                        "gains": dataclasses.asdict(self.controller.config)})
 
     def run(self) -> int:
         sim_host, sim_port = self.cfg.sim_addr
@@ -432,7 +584,6 @@ class Autopilot:
         print(f"[autopilot {self.cfg.instance}] sysid {self.sysid}; HIL -> {sim_host}:{sim_port} from UDP port "
               f"{self.hil.local_addr[1]}; ground link on {g_host}:{g_port}", file=self.log, flush=True)
         hil = self.hil
-        sim_addr = (socket.gethostbyname(sim_host), sim_port)
         if self.bridge is not None and self.cfg.wait_logger_s > 0:
             if self.bridge.wait_for_token("logger", self.cfg.wait_logger_s):
                 self._log_line("logger linked")
@@ -442,20 +593,13 @@ class Autopilot:
             while not self.stop:
                 r = hil.recv(GROUND_PERIOD_S, HIL_SPIN_S if self.hil_alive else 0.0)
                 if r is not None:
-                    msgs, _raws, addr = r
-                    # only our simulator may drive the HIL link: its address, our system, its component
-                    from_sim = addr == sim_addr
-                    for msg in msgs:
-                        if (from_sim and msg.get_srcSystem() == self.sysid
-                                and msg.get_srcComponent() == SIM_COMPONENT_ID):
-                            hil.stats.note_seq(msg)
-                            self.on_hil(msg)
-                        else:
-                            hil.stats.rx_foreign += 1
+                    self.on_hil_datagram(r[0], r[2])
                 now = time.monotonic()
                 if now >= self._next_ground:
                     self._next_ground = now + GROUND_PERIOD_S
                     self.service_ground(now)
+                    if self.holding and not self.waiting_on_ground():
+                        self.answer_held()  # released by a ground command: no need to wait for a resend
                 if self.paper_done and self.cfg.exit_when_done:
                     break
         finally:

@@ -18,11 +18,16 @@ from dataclasses import dataclass, replace
 from autopilot.control import feso as fe
 from autopilot.control.backstepping import AltitudeLaw, YawLaw, altitude_tau, position_gains, position_v, yaw_u4
 from autopilot.control.flatness import a_xy_accel, a_xy_rate, attitude_from_flat, invert_accel
+from autopilot.param_registry import INT32, REAL32, Binding, ParamSpec, field_value
 from autopilot.records import Reference, VehicleState
 from marscoax_base.airframe import AirframeParams
 from marscoax_base.controller_record import ControllerRecord
 
 TAU_DERIVS = ("lumped", "numeric", "extension")
+#: The controller's own floor under u1_min_mps2 (design §3.9): the thrust T divides the
+#: horizontal law (a'' = v / T) and the attitude inversion, so U1_MIN = 0 (an allowed
+#: parameter) is *clamped* here to this positive floor rather than refused.
+U1_FLOOR_MPS2 = 0.01
 CHAIN_SOURCES = ("feso", "truth")
 _HALF_PI = 0.5 * math.pi
 
@@ -133,6 +138,87 @@ TUNED_OMEGA_RADPS = 10.0
 TUNED_FRAC_RATIO = 0.01  # l_i2 / l_i1 of the 'tuned' preset
 PRESETS = ("paper", "paper_h1", "tuned")
 
+# ---------------------------------------------------------------- parameters (docs/parameters.md)
+# Declared beside the config they drive; defaults are the 'paper' preset's (the app overrides
+# them with the preset it starts with). A change takes effect at the next control step
+# (FlatnessController.set_config keeps observer and filter states).
+_PAPER = ControllerConfig()
+_NEXT_STEP = "next control step"
+
+
+def _c(name: str, path: str, lo: float, hi: float, unit: str, desc: str) -> ParamSpec:
+    return ParamSpec(name, float(field_value(_PAPER, path)), lo, hi, unit, desc, REAL32, path, effect=_NEXT_STEP)
+
+
+def _enum(name: str, path: str, choices: tuple[str, ...], desc: str) -> ParamSpec:
+    return ParamSpec(name, float(choices.index(field_value(_PAPER, path))), 0, len(choices) - 1, "enum", desc,
+                     INT32, path, choices, effect=_NEXT_STEP)
+
+
+def _feso(prefix: str, axis: str, ref: str, gains: list[tuple[str, str, str, str]]) -> tuple[ParamSpec, ...]:
+    """One observer's linear gains, then its fractional gains: ``gains`` = (linear name, symbol,
+    fractional name, symbol) per state, fields ``{prefix}_l_lin[i]`` / ``{prefix}_l_frac[i]``."""
+    lin = [_c(n, f"{prefix}_l_lin[{i}]", 0.0, 1e6, "-", f"{axis} FESO linear gain {g} ({ref})")
+           for i, (n, g, _, _) in enumerate(gains)]
+    frac = [_c(n, f"{prefix}_l_frac[{i}]", 0.0, 1e4, "-", f"{axis} FESO fractional gain {g} ({ref})")
+            for i, (_, _, n, g) in enumerate(gains)]
+    return (*lin, *frac)
+
+
+def _preset_values(index: int) -> dict[str, float]:
+    return BINDING.values(ControllerConfig.preset(PRESETS[index]), PARAMS)
+
+
+PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("CTRL_PRESET", 0, 0, len(PRESETS) - 1, "enum",
+              "Controller preset; setting it loads all controller-mapped parameters from that preset "
+              "(" + ", ".join(f"{i} {p}" for i, p in enumerate(PRESETS)) + ")", INT32, None, PRESETS,
+              effect=_NEXT_STEP, loads=_preset_values),
+    _enum("OBS_KIND", "observer_kind", fe.KINDS, "Observer kind: 0 feso (paper), 1 leso, 2 neso (design §3.6)"),
+    ParamSpec("OBS_SUBSTEPS", 1, 1, 20, "-", "Euler substeps per control step of the observers",
+              INT32, "observer_substeps", effect=_NEXT_STEP),
+    _c("OBS_NESO_DELTA", "neso_delta_m", 1e-6, 10.0, "m", "Linear zone half-width of the neso baseline"),
+    *_feso("pos", "Position", "2.6, H2", [(f"POS_L{i + 1}1", f"l_{i + 1}1", f"POS_L{i + 1}2", f"l_{i + 1}2")
+                                            for i in range(5)]),
+    _c("POS_ALPHA", "pos_alpha", 0.01, 0.99, "-", "Position FESO exponent alpha (H2)"),
+    *(_c(name, path, 0.0, 100.0, unit, desc) for name, path, unit, desc in (
+        ("POS_C1", "c1", "1/s", "Position backstepping gain c_1 (2.5, H2)"),
+        ("POS_C2", "c2", "1/s", "Position backstepping gain c_2 (2.5, H2)"),
+        ("POS_C3", "c3", "1/s", "Position backstepping gain c_3 (2.5, H2)"),
+        ("POS_K5", "k5", "1/s", "Position sliding-surface gain k_5 (2.5, H2)"),
+        ("POS_KS", "k_s", "-", "Position switching gain k_s (2.5, H2)"),
+    )),
+    _c("POS_GAMMA", "gamma", 0.01, 0.99, "-", "Position switching exponent gamma (2.5, H2)"),
+    *_feso("alt", "Altitude", "E2, H3", [(f"ALT_LZ{2 * i + 1}", f"l_z{2 * i + 1}", f"ALT_LZ{2 * i + 2}",
+                                           f"l_z{2 * i + 2}") for i in range(3)]),
+    _c("ALT_ALPHA", "alt_alpha", 0.01, 0.99, "-", "Altitude FESO exponent alpha_z (E2, H3)"),
+    *(_c(name, path, 0.0, 100.0, unit, desc) for name, path, unit, desc in (
+        ("ALT_C1", "c_z1", "1/s", "Altitude backstepping gain c_z1 (E4, H3)"),
+        ("ALT_KZ", "k_z_gain", "1/s", "Altitude gain k_z of E4 (a controller gain, not drag; H3)"),
+        ("ALT_KSZ", "k_sz", "-", "Altitude switching gain k_sz (E4, H3)"),
+    )),
+    _c("ALT_GAMMA", "gamma_z", 0.01, 0.99, "-", "Altitude switching exponent gamma_z (E4, H3)"),
+    *(_c(name, path, 0.0, 100.0, unit, desc) for name, path, unit, desc in (
+        ("YAW_C1", "c_psi1", "1/s", "Yaw backstepping gain c_psi1 (F1, H4)"),
+        ("YAW_C2", "c_psi2", "1/s", "Yaw backstepping gain c_psi2 (F1, H4)"),
+        ("YAW_KS", "k_s_psi", "-", "Yaw switching gain k_s_psi (F1, H4)"),
+    )),
+    _c("YAW_GAMMA", "gamma_psi", 0.01, 0.99, "-", "Yaw switching exponent gamma_psi (F1, H4)"),
+    _enum("TAU_OPT", "tau_derivs", TAU_DERIVS,
+          "tau_z derivative handling: 0 lumped, 1 numeric, 2 extension (design §3.3)"),
+    _c("TAU_WF", "tau_filter_omega_radps", 1.0, 1000.0, "rad/s", "tau_z filter natural frequency omega_f (2.4)"),
+    _c("TAU_ZETA", "tau_filter_zeta", 0.1, 2.0, "-", "tau_z filter damping zeta (2.4)"),
+    _enum("CHAIN_SRC", "chain_source", CHAIN_SOURCES,
+          "Source of p2..p4: 0 feso, 1 truth (measured + model; design §3.4)"),
+    _c("MAX_TILT_DEG", "max_tilt_deg", 1.0, 89.0, "deg", "Tilt limit applied to the attitude command"),
+    ParamSpec("U1_MIN", _PAPER.u1_min_mps2, 0.0, 100.0, "m/s^2", "Minimum thrust per unit mass u1", REAL32,
+              "u1_min_mps2", at_most="U1_MAX", effect=_NEXT_STEP),
+    _c("U1_MAX", "u1_max_mps2", 0.1, 100.0, "m/s^2", "Maximum thrust per unit mass u1"),
+    _c("U23_MAX", "u2u3_max_radps2", 0.1, 1e4, "rad/s^2", "Roll/pitch input limit |u2|, |u3|"),
+    _c("U4_MAX", "u4_max_radps2", 0.1, 1e4, "rad/s^2", "Yaw input limit |u4|"),
+)
+BINDING = Binding.of(ControllerConfig, PARAMS)
+
 
 # fault_code values (bit flags)
 FAULT_NONFINITE_STATE = 1
@@ -140,6 +226,7 @@ FAULT_TILT_90 = 2
 FAULT_NONFINITE_REF = 4
 FAULT_THRUST_NONPOSITIVE = 8
 FAULT_SINGULAR = 16
+FAULT_EXCEPTION = 32  # the app caught an exception in the step (safe_command)
 
 
 def _second_order_zoh(omega: float, zeta: float, dt_s: float) -> tuple[float, ...]:
@@ -202,6 +289,8 @@ class FlatnessController:
         self._yaw = YawLaw(c.c_psi1, c.c_psi2, c.k_s_psi, c.gamma_psi)
         self._k = replace(c.airframe, drag_sign=c.model_drag_sign).effective_damping()
         self._tilt_max = math.radians(c.max_tilt_deg)
+        self._u1_lo = max(c.u1_min_mps2, U1_FLOOR_MPS2)  # T > 0: every division by it is defined
+        self._u1_hi = max(c.u1_max_mps2, self._u1_lo)
         self._zoh.clear()
 
     def reset(self, state: VehicleState) -> None:
@@ -228,7 +317,7 @@ class FlatnessController:
         vals = (phi, theta, p, q, r)
         if all(math.isfinite(v) for v in vals):
             ct = math.cos(theta) * math.cos(phi)
-            u1 = c.u1_min_mps2 if ct <= 0.1 else _clip(c.airframe.g_mps2 / ct, c.u1_min_mps2, c.u1_max_mps2)[0]
+            u1 = self._u1_lo if ct <= 0.1 else _clip(c.airframe.g_mps2 / ct, self._u1_lo, self._u1_hi)[0]
             lim = c.u2u3_max_radps2
             u2 = _clip(-25.0 * phi - (10.0 + self._k[3]) * p, -lim, lim)[0]
             u3 = _clip(-25.0 * theta - (10.0 + self._k[4]) * q, -lim, lim)[0]
@@ -244,6 +333,14 @@ class FlatnessController:
         self.record = rec
         self._prev_cmd = cmd
         return cmd
+
+    def safe_command(self, state: VehicleState) -> tuple[float, float, float, float]:
+        """The documented safe command (``_safe``) for a step the app could not compute
+        (an exception in navigation, control or a service; design §8): never raises."""
+        try:
+            return self._safe(state, FAULT_EXCEPTION)
+        except Exception:  # the state itself is unusable: hover thrust, no torques
+            return (self._cfg.airframe.g_mps2, 0.0, 0.0, 0.0)
 
     def _filter_matrix(self, dt_s: float) -> tuple[float, ...]:
         m = self._zoh.get(dt_s)
@@ -289,7 +386,7 @@ class FlatnessController:
         cph, cth = math.cos(phi), math.cos(theta)
         ct = cph * cth
         thrust = tau + g
-        t_lo, t_hi = c.u1_min_mps2 * ct, c.u1_max_mps2 * ct
+        t_lo, t_hi = self._u1_lo * ct, self._u1_hi * ct
         thrust, sat_u1 = _clip(thrust, t_lo, t_hi)
         if tau + g <= 0.0:
             code |= FAULT_THRUST_NONPOSITIVE

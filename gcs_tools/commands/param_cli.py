@@ -15,10 +15,29 @@ import sys
 import time
 from typing import Any
 
-from gcs_tools.client.connection import GcsError, add_connection_args, connect, url_from_args
+from gcs_tools.client.connection import GcsError, add_connection_args, connect_from_args, no_answer
 
 REAL32 = 9
 INT_TYPES = {1: ("<B", 1), 2: ("<b", 1), 3: ("<H", 2), 4: ("<h", 2), 5: ("<I", 4), 6: ("<i", 4)}
+INT_RANGES = {1: (0, 2**8 - 1), 2: (-(2**7), 2**7 - 1), 3: (0, 2**16 - 1), 4: (-(2**15), 2**15 - 1),
+              5: (0, 2**32 - 1), 6: (-(2**31), 2**31 - 1)}
+FLT_MAX = 3.4028234663852886e38
+
+
+def value_problem(value: float, ptype: int | None = None) -> str | None:
+    """Why ``value`` cannot travel as a parameter of MAV_PARAM_TYPE ``ptype`` (None: as a float
+    of any type), checked before anything is sent; None when it can."""
+    if not math.isfinite(value):
+        return f"{value} is not a finite number"
+    if abs(value) > FLT_MAX:
+        return f"{value:g} is outside the float32 range of PARAM_SET (|v| <= {FLT_MAX:.7g})"
+    if ptype in INT_TYPES:
+        lo, hi = INT_RANGES[ptype]
+        if value != int(value):
+            return f"an integer parameter; {value:g} is not an integer"
+        if not lo <= value <= hi:
+            return f"an integer parameter of range {lo}..{hi}; {value:g} is outside it"
+    return None
 
 
 def decode_value(raw: float, ptype: int) -> float | int:
@@ -68,16 +87,16 @@ def read_param(conn: Any, name: str, timeout_s: float = 1.0, retries: int = 3) -
             raise GcsError(f"parameter {name}: {reason}")
         if msg is not None:
             return msg
-    raise GcsError(f"no PARAM_VALUE for {name} from system {conn.target_system}"
-                   + (f" ({'; '.join(texts)})" if texts else ""))
+    raise no_answer(conn, f"no PARAM_VALUE for {name} from system {conn.target_system}")
 
 
 def set_param(conn: Any, name: str, value: float, timeout_s: float = 1.0, retries: int = 3) -> float | int:
     """Set ``name`` to ``value``; returns the value the vehicle now holds (GcsError if refused)."""
     current = read_param(conn, name, timeout_s, retries)
     ptype = int(current.param_type)
-    if ptype in INT_TYPES and value != int(value):
-        raise GcsError(f"parameter {name} is an integer; {value:g} is not")
+    problem = value_problem(value, ptype)
+    if problem is not None:
+        raise GcsError(f"parameter {name}: {problem}; nothing sent")
     texts: list[str] = []
     for _ in range(retries):
         conn.mav.param_set_send(conn.target_system, conn.target_component, name.encode(),
@@ -94,7 +113,7 @@ def set_param(conn: Any, name: str, value: float, timeout_s: float = 1.0, retrie
             return got
         raise GcsError(f"{name} = {value:g} refused (still {_fmt(got)})"
                        + (f": {'; '.join(texts)}" if texts else ""))
-    raise GcsError(f"no PARAM_VALUE echo for {name} from system {conn.target_system}")
+    raise no_answer(conn, f"no PARAM_VALUE echo for {name} from system {conn.target_system}")
 
 
 def list_params(conn: Any, idle_s: float = 1.0, retries: int = 3) -> dict[str, float | int]:
@@ -112,7 +131,7 @@ def list_params(conn: Any, idle_s: float = 1.0, retries: int = 3) -> dict[str, f
         if len(values) >= count:
             break
     if count is None:
-        raise GcsError(f"no PARAM_VALUE from system {conn.target_system}")
+        raise no_answer(conn, f"no PARAM_VALUE from system {conn.target_system}")
     for index in range(count):
         for _ in range(retries):
             if index in values:
@@ -124,28 +143,28 @@ def list_params(conn: Any, idle_s: float = 1.0, retries: int = 3) -> dict[str, f
                                                 decode_value(msg.param_value, int(msg.param_type)))
     missing = [i for i in range(count) if i not in values]
     if missing:
-        raise GcsError(f"parameters {missing} of {count} never arrived")
+        raise no_answer(conn, f"parameters {missing} of {count} never arrived")
     return dict(values[i] for i in range(count))
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="param_action", metavar="ACTION", required=True)
-    g = sub.add_parser("get", help="print one parameter")
-    g.add_argument("name", metavar="NAME")
-    s = sub.add_parser("set", help="set one parameter")
-    s.add_argument("name", metavar="NAME")
-    s.add_argument("value", metavar="VALUE", type=float)
-    sub.add_parser("list", help="print all parameters")
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+    g = sub.add_parser("get", help="print one parameter", formatter_class=fmt)
+    g.add_argument("name", metavar="NAME", help="parameter name (docs/parameters.md), case-insensitive")
+    s = sub.add_parser("set", help="set one parameter", formatter_class=fmt)
+    s.add_argument("name", metavar="NAME", help="parameter name (docs/parameters.md), case-insensitive")
+    s.add_argument("value", metavar="VALUE", type=float, help="new value (integers for integer parameters)")
+    sub.add_parser("list", help="print all parameters", formatter_class=fmt)
     for p in (g, s, sub.choices["list"]):
         add_connection_args(p)
 
 
 def run(args: argparse.Namespace) -> int:
-    url = url_from_args(args)
     try:
-        if args.param_action == "set" and not math.isfinite(args.value):
-            raise GcsError(f"{args.value} is not a finite number")
-        conn = connect(url, args.timeout)
+        if args.param_action == "set" and (problem := value_problem(args.value)) is not None:
+            raise GcsError(f"{args.name.upper()}: {problem}; nothing sent")
+        conn = connect_from_args(args)
         try:
             if args.param_action == "get":
                 msg = read_param(conn, args.name.upper())

@@ -10,11 +10,12 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
-from marscoax_base.wire import MAX_INSTANCE, api_port, ground_port, hil_port, zenoh_port
+from marscoax_base.parent_death import parent_death_guard
+from marscoax_base.wire import MAX_INSTANCE, api_port, autopilot_hil_port, ground_port, hil_port, zenoh_port
 
 PY = sys.executable
 
@@ -31,12 +32,14 @@ def _port_free(port: int, kind: socket.SocketKind) -> bool:
 
 
 def free_instances(n: int = 1) -> list[int]:
-    """``n`` instance numbers in 10..MAX_INSTANCE whose HIL, ground, API and Zenoh ports are all free."""
+    """``n`` instance numbers in 10..MAX_INSTANCE whose HIL (sim and autopilot), ground, API and
+    Zenoh ports are all free."""
     candidates = list(range(10, MAX_INSTANCE + 1))
     random.shuffle(candidates)
     out: list[int] = []
     for i in candidates:
-        if (all(_port_free(p, socket.SOCK_DGRAM) for p in (hil_port(i), ground_port(i), api_port(i)))
+        udp = (hil_port(i), autopilot_hil_port(i), ground_port(i), api_port(i))
+        if (all(_port_free(p, socket.SOCK_DGRAM) for p in udp)
                 and _port_free(zenoh_port(i), socket.SOCK_STREAM)):
             out.append(i)
             if len(out) == n:
@@ -45,7 +48,8 @@ def free_instances(n: int = 1) -> list[int]:
 
 
 class Procs:
-    """Started processes with their logs in files; ``dump()`` prints them all."""
+    """Started processes with their logs in files; ``dump()`` prints them all. Each child gets
+    SIGTERM when the test process dies, even by SIGKILL (``parent_death_guard``)."""
 
     def __init__(self, workdir: Path) -> None:
         self.workdir = workdir
@@ -56,7 +60,7 @@ class Procs:
         fh = open(log, "wb")  # noqa: SIM115 - closed with the process
         full_env = dict(os.environ, PYTHONUNBUFFERED="1", **(env or {}))
         p = subprocess.Popen([PY, *args], stdout=fh, stderr=subprocess.STDOUT, env=full_env,
-                             cwd=self.workdir, start_new_session=True)
+                             cwd=self.workdir, start_new_session=True, preexec_fn=parent_death_guard())
         fh.close()
         self.procs.append((name, p, log))
         return p
@@ -119,6 +123,16 @@ def wait_line(procs: Procs, name: str, text: str, timeout_s: float) -> float:
             return time.monotonic() - t0
         time.sleep(0.01)
     raise AssertionError(f"{name}: {text!r} not logged within {timeout_s}s")
+
+
+def wait_until(cond: Callable[[], object], timeout_s: float, what: str) -> None:
+    """Poll ``cond`` until it is true (AssertionError naming ``what`` after ``timeout_s``)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if cond():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
 
 
 def wait_exit(p: subprocess.Popen[bytes], timeout_s: float) -> int:
