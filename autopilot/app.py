@@ -229,6 +229,7 @@ class Autopilot:
             "u1_min_mps2": st.u1_min if st.flight_steps else None,
             "u1_max_mps2": st.u1_max if st.flight_steps else None,
             "controller_faults": st.faults, "saturated_steps": st.saturated_steps,
+            "envelope_steps": self.controller.envelope_steps,
             "sim_s": sim_s, "wall_s": wall_s, "rtf": sim_s / wall_s if wall_s > 0 else None,
             "sim_restarts": st.sim_restarts, "hil_losses": st.hil_losses,
             "step_errors": st.step_errors, "service_errors": st.service_errors,
@@ -435,6 +436,8 @@ class Autopilot:
                 st.u1_max = u[0]
         if rec.fault:
             st.faults += 1
+        if rec.sat_u1 or rec.sat_u2 or rec.sat_u3 or rec.sat_u4 or rec.sat_tilt:
+            st.saturated_steps += 1
         if self.bridge is not None:
             self.bridge.record(CONTROLLER_TOPIC, self.t_us, controller_sample(state, ref, dt_s if scored else 0.0, rec))
             self.bridge.record("estimator", self.t_us, self.estimator_record(truth, est))

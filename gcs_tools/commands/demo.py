@@ -43,7 +43,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help=f"mission file or bundled mission name (default {DEMO_MISSION})")
     parser.add_argument("--instance", type=int, default=0,
                         help=f"vehicle instance N in 0..{MAX_INSTANCE} (sysid N+1; ports 4560+N, 14540+N, ...)")
-    parser.add_argument("--preset", default="paper", help="controller preset (paper, paper_h1, tuned)")
+    parser.add_argument("--preset", default=None,
+                        help="controller preset (paper, paper_h1, tuned, mission; default: mission, "
+                             "with --paper: paper)")
     parser.add_argument("--logs", type=Path, default=Path("logs"), help="directory for flight logs")
     parser.add_argument("--timeout", type=float, default=600.0, help="give up after this many wall seconds")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -61,7 +63,7 @@ def check_args(args: argparse.Namespace) -> str | None:
 
     if not 0 <= args.instance <= MAX_INSTANCE:
         return f"--instance {args.instance}: must be in 0..{MAX_INSTANCE}"
-    if args.preset not in PRESETS:
+    if args.preset is not None and args.preset not in PRESETS:
         return f"--preset {args.preset!r}: must be one of {', '.join(PRESETS)}"
     if args.speed is not None and not args.realtime:
         return "--speed needs --realtime (a lockstep flight runs as fast as the machine allows)"
@@ -198,7 +200,8 @@ def run(args: argparse.Namespace) -> int:
             home, items = load_mission_file(resolve_mission(args.mission or DEMO_MISSION))
         args.logs.mkdir(parents=True, exist_ok=True)
         with Stack(inst, run_dir) as stack:
-            ap_args = ["--instance", str(inst), "--preset", args.preset, "--summary", str(summary_path)]
+            preset = args.preset or ("paper" if args.paper else "mission")
+            ap_args = ["--instance", str(inst), "--preset", preset, "--summary", str(summary_path)]
             if args.paper:
                 ap_args += ["--paper", args.paper, "--exit-when-done"]
             if args.state_source:
@@ -266,6 +269,8 @@ def run(args: argparse.Namespace) -> int:
         "log_iae_m_s": log_summary.get("iae_m_s"),
         "max_tilt_deg": ap_summary.get("max_tilt_deg"),  # the vehicle's, at the control rate
         "touchdowns": ap_summary.get("touchdowns"),
+        "preset": ap_summary.get("preset"), "saturated_steps": ap_summary.get("saturated_steps"),
+        "envelope_steps": ap_summary.get("envelope_steps"),
         "state_source": ap_summary.get("state_source"),
         "est_pos_rms_m": ap_summary.get("est_pos_rms_m"), "est_att_rms_deg": ap_summary.get("est_att_rms_deg"),
         "sim_s": ap_summary.get("sim_s"), "flight_s": ap_summary.get("flight_steps", 0) / 250.0,
