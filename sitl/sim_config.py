@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from marscoax_base.wire import MAX_INSTANCE, autopilot_hil_port, hil_port, sysid_of
+from sitl.nav_sensors import NavSensorConfig
 
 
 @dataclass(frozen=True, slots=True)
@@ -12,7 +13,7 @@ class SimConfig:
     instance: int = 0
     plant_rate_hz: int = 1000
     hil_rate_hz: int = 250          # one ODOMETRY/actuator exchange per control period
-    sensor_rate_hz: int = 50        # HIL_SENSOR and HIL_STATE_QUATERNION
+    sensor_rate_hz: int = 50        # HIL_STATE_QUATERNION (HIL_SENSOR: every step, sitl.nav_sensors)
     gps_rate_hz: int = 10
     lockstep: bool = True
     speed: float = 1.0              # real-time mode: sim seconds per wall second
@@ -29,6 +30,7 @@ class SimConfig:
     resend_s: float = 0.1              # lockstep: resend the current frame at most this often (wall)
     autopilot_host: str = "127.0.0.1"  # the one address the sim accepts HIL from (design §5.1) ...
     autopilot_port: int | None = None  # ... default port 4660 + instance (the autopilot binds it)
+    nav: NavSensorConfig = field(default_factory=NavSensorConfig)  # IMU, laser, VIO, terrain (seeded by seed)
 
     @property
     def hil_port(self) -> int:

@@ -49,6 +49,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--logs", type=Path, default=Path("logs"), help="directory for flight logs")
     parser.add_argument("--timeout", type=float, default=600.0, help="give up after this many wall seconds")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--state-source", choices=("truth", "estimate"), default=None,
+                        help="the autopilot's state: the EKF estimate or the sim's truth (default; "
+                             "with --paper it equals `reproduce`)")
     parser.add_argument("--inprocess", action="store_true",
                         help="fly the mission in one process (the same sim and autopilot code, no UDP, "
                              "no logger): the same IAE as the lockstep two-process flight, bit for bit")
@@ -201,6 +204,8 @@ def run(args: argparse.Namespace) -> int:
             ap_args = ["--instance", str(inst), "--preset", preset, "--summary", str(summary_path)]
             if args.paper:
                 ap_args += ["--paper", args.paper, "--exit-when-done"]
+            if args.state_source:
+                ap_args += ["--state-source", args.state_source]
             ap = stack.start("autopilot", "autopilot", ap_args)
             stack.wait_for_line(ap, "ground link on", 20.0)
             lg = stack.start("logger", "gcs_tools.flightlog.logger", ["--instance", str(inst), "--out", str(args.logs),
@@ -266,6 +271,8 @@ def run(args: argparse.Namespace) -> int:
         "touchdowns": ap_summary.get("touchdowns"),
         "preset": ap_summary.get("preset"), "saturated_steps": ap_summary.get("saturated_steps"),
         "envelope_steps": ap_summary.get("envelope_steps"),
+        "state_source": ap_summary.get("state_source"),
+        "est_pos_rms_m": ap_summary.get("est_pos_rms_m"), "est_att_rms_deg": ap_summary.get("est_att_rms_deg"),
         "sim_s": ap_summary.get("sim_s"), "flight_s": ap_summary.get("flight_steps", 0) / 250.0,
         "wall_s": time.monotonic() - started, "loop_wall_s": ap_summary.get("wall_s"),
         "rtf": ap_summary.get("rtf"),
@@ -295,6 +302,10 @@ def _run_inprocess(args: argparse.Namespace) -> int:
     if args.paper or args.realtime:
         print("marscoax demo: --inprocess flies missions in lockstep (for --paper use marscoax reproduce)",
               file=sys.stderr)
+        return 2
+    if args.state_source == "estimate":
+        print("marscoax demo: --inprocess flies the sim's truth; for --state-source estimate fly the two "
+              "processes (without --inprocess)", file=sys.stderr)
         return 2
     started = time.monotonic()
     try:
