@@ -46,6 +46,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the controller's state: 'estimate' (the EKF on IMU, laser rangefinder and visual "
                         "odometry) or 'truth' (the simulator's full state, the paper's assumption; the "
                         "default: flying on the estimate the paper's controller still loses the vehicle)")
+    p.add_argument("--nav-monitor", action="store_true",
+                   help="with --state-source truth: run the estimator anyway and report how far it is from "
+                        "the truth (est_* figures, /estimator in the log); off by default, it costs about "
+                        "as much as the controller per step")
     p.add_argument("--seed", type=int, default=0, help="seed for state-source noise")
     p.add_argument("--no-zenoh", action="store_true", help="do not open a Zenoh session")
     p.add_argument("--summary", type=Path, default=None, help="write the flight summary JSON here on exit")
@@ -79,7 +83,8 @@ def main(argv: list[str] | None = None) -> int:
                           hil_timeout_s=args.hil_timeout_s, state_source=src, zenoh=not args.no_zenoh,
                           zenoh_args=args, summary_path=args.summary, exit_when_done=args.exit_when_done,
                           signing_key=args.signing_key, allow_unsigned=tuple(args.allow_unsigned or ()),
-                          log_pacing=args.log_pacing == "auto", wait_logger_s=args.wait_logger_s)
+                          log_pacing=args.log_pacing == "auto", wait_logger_s=args.wait_logger_s,
+                          nav_monitor=args.nav_monitor)
     from autopilot.app import Autopilot
     from autopilot.io.links import LinkError
 

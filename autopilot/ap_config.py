@@ -50,6 +50,7 @@ class AutopilotConfig:
     hil_timeout_s: float = 1.0           # start value of FS_HIL_TIMEOUT (wall s without HIL data -> failsafe)
     state_source: StateSourceConfig = field(default_factory=StateSourceConfig)
     nav: NavConfig = field(default_factory=NavConfig)
+    nav_monitor: bool = False            # run the estimator beside a truth-fed flight (est_* figures)
     zenoh: bool = True
     zenoh_args: object = None            # argparse namespace for autopilot.io.zenoh_config
     summary_path: Path | None = None     # write the flight summary JSON here on exit

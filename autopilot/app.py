@@ -164,6 +164,9 @@ class Autopilot:
         self.source = StateSource(cfg.state_source)
         self.state_kind = cfg.state_source.resolved(cfg.paper)
         self.nav = NavigationSource(cfg.nav)
+        # The estimator runs when it is flown, or beside the truth on request (--nav-monitor): it
+        # costs about as much per step as the controller, so truth-fed flights skip it.
+        self.nav_on = self.state_kind == "estimate" or cfg.nav_monitor
         self.truth: VehicleState | None = None   # scoring and logs only (design §10)
         self.t_us = 0
         self.last_step_t_us = -1
@@ -254,14 +257,17 @@ class Autopilot:
         mid = msg.get_msgId()
         if mid == mavlink2.MAVLINK_MSG_ID_ODOMETRY:
             if msg.estimator_type == MAV_ESTIMATOR_TYPE_VIO:
-                self.nav.on_message(msg)
+                if self.nav_on:
+                    self.nav.on_message(msg)
             else:
                 self.control_step(msg)   # the truth (MOCAP) closes every step
         elif mid == mavlink2.MAVLINK_MSG_ID_HIL_SENSOR:
             self.sup.on_hil_sensor(time.monotonic(), gps=False)
-            self.nav.on_message(msg)
+            if self.nav_on:
+                self.nav.on_message(msg)
         elif mid == mavlink2.MAVLINK_MSG_ID_DISTANCE_SENSOR:
-            self.nav.on_message(msg)
+            if self.nav_on:
+                self.nav.on_message(msg)
         elif mid == mavlink2.MAVLINK_MSG_ID_HIL_GPS:
             self.sup.on_hil_sensor(time.monotonic(), gps=True)
         elif mid == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
@@ -445,7 +451,8 @@ class Autopilot:
             st.saturated_steps += 1
         if self.bridge is not None:
             self.bridge.record(CONTROLLER_TOPIC, self.t_us, controller_sample(state, ref, dt_s if scored else 0.0, rec))
-            self.bridge.record("estimator", self.t_us, self.estimator_record(truth, est))
+            if self.nav_on:
+                self.bridge.record("estimator", self.t_us, self.estimator_record(truth, est))
 
     def estimator_record(self, truth: VehicleState, est: VehicleState | None) -> tuple[float, ...]:
         """ESTIMATOR_FIELDS: the truth beside the estimate, its covariance diagonal, innovations."""
