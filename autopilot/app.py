@@ -51,6 +51,7 @@ from marscoax_base.wire import (
     ACTUATOR_ARMED_FLAG,
     ACTUATOR_HOLD_FLAG,
     ACTUATOR_LOCKSTEP_FLAG,
+    ACTUATOR_NAV_FLAG,
     AUTOPILOT_COMPONENT_ID,
     SIM_COMPONENT_ID,
 )
@@ -388,7 +389,8 @@ class Autopilot:
     def _answer(self, t_us: int, u: tuple[float, ...]) -> None:
         mode = ACTUATOR_ARMED_FLAG if self.armed else 0
         controls = [u[0], u[1], u[2], u[3]] + ZERO16[4:]
-        flags = ACTUATOR_LOCKSTEP_FLAG | (ACTUATOR_HOLD_FLAG if self.holding else 0)
+        flags = (ACTUATOR_LOCKSTEP_FLAG | (ACTUATOR_HOLD_FLAG if self.holding else 0)
+                 | (ACTUATOR_NAV_FLAG if self.nav_on else 0))
         act = self.hil.mav.hil_actuator_controls_encode(t_us, controls, mode, flags)
         self.last_actuator_raw = self.hil.send(act)
 

@@ -26,6 +26,8 @@ SIM_LOCKSTEP_BIT = 1          # the sim's HEARTBEAT.custom_mode bit 0: the sim r
 ACTUATOR_LOCKSTEP_FLAG = 1    # HIL_ACTUATOR_CONTROLS.flags bit 0: lockstep (as PX4 sets it)
 ACTUATOR_HOLD_FLAG = 2        # HIL_ACTUATOR_CONTROLS.flags bit 1: the vehicle waits on the ground for
 #                               its ground station; a lockstep sim keeps this frame (sim time stands still)
+ACTUATOR_NAV_FLAG = 4         # HIL_ACTUATOR_CONTROLS.flags bit 2: the autopilot's estimator runs (it flies
+#                               on it or monitors it): the sim sends the navigation sensors (design §10)
 ACTUATOR_ARMED_FLAG = 128     # HIL_ACTUATOR_CONTROLS.mode: MAV_MODE_FLAG_SAFETY_ARMED
 
 

@@ -1,8 +1,9 @@
 """The SITL process loop: the World (pure) wired to one UDP MAVLink HIL link.
 
 Lockstep (default): the sim sends the frame for time t (the navigation sensors of
-sitl.nav_sensors: HIL_SENSOR every step, DISTANCE_SENSOR and VIO ODOMETRY at their rates; truth
-for scoring and logs: HIL_STATE_QUATERNION / HIL_GPS at their rates and the full-precision
+sitl.nav_sensors while the autopilot's estimator runs: HIL_SENSOR every step, DISTANCE_SENSOR and
+VIO ODOMETRY at their rates; otherwise an ideal HIL_SENSOR at ``sensor_rate_hz``; truth for
+scoring and logs: HIL_STATE_QUATERNION / HIL_GPS at their rates and the full-precision
 ODOMETRY (MAV_ESTIMATOR_TYPE_MOCAP) every step, last; all bundled in one datagram)
 and advances only when the HIL_ACTUATOR_CONTROLS echoing that ``time_usec`` arrives.
 Sim time comes from the step counter, never from the wall clock; the wall clock only
@@ -14,6 +15,11 @@ drops every other sender's datagrams; a change of the autopilot's session id (it
 ``custom_mode``: a restarted autopilot) is reported. Hold (design §5.2): in lockstep, an answer
 flagged ``ACTUATOR_HOLD_FLAG`` (the vehicle waits on the ground for its ground station) keeps the
 current frame: sim time stands still, the frame is resent every ``resend_s`` as a keep-alive.
+Navigation sensors (design §10): each answer says with ``ACTUATOR_NAV_FLAG`` whether the autopilot
+reads them (its estimator runs); the frames after a clear flag carry none of them and draw none of
+their noise, so a truth-fed flight costs what it did before they existed. Until the first answer the
+sim sends them (an estimator must see the first frame); the flag is the autopilot's configuration,
+so the frames stay the same run to run.
 """
 
 from __future__ import annotations
@@ -36,6 +42,7 @@ from marscoax_base.udp_poll import PollingReceiver
 from marscoax_base.wire import (
     ACTUATOR_ARMED_FLAG,
     ACTUATOR_HOLD_FLAG,
+    ACTUATOR_NAV_FLAG,
     AUTOPILOT_COMPONENT_ID,
     SIM_COMPONENT_ID,
     SIM_LOCKSTEP_BIT,
@@ -44,7 +51,7 @@ from sitl.gusts import NoGust, SinusoidalGust, StochasticMarsGust
 from sitl.hil_encode import hil_state_quaternion_fields, odometry_fields
 from sitl.nav_sensors import NavSensors
 from sitl.plant import hover_state
-from sitl.sensors import SensorParams, hil_gps_fields
+from sitl.sensors import SensorParams, hil_gps_fields, hil_sensor_fields
 from sitl.sim_config import SimConfig
 from sitl.simulator import World
 
@@ -113,6 +120,7 @@ class SimProcess:
         self.u = ZERO_U
         self.armed = False
         self.last_actuator_t_us = -1
+        self.nav_wanted = True          # the last answer's ACTUATOR_NAV_FLAG (sent until told otherwise)
         self.held = False               # the answer to the current frame asked to hold it
         self.session: int | None = None  # the autopilot's session id (its HIL HEARTBEAT custom_mode)
         self._answer_wall = 0.0
@@ -143,9 +151,17 @@ class SimProcess:
         """The datagram for the current time: slower messages first, ODOMETRY (the step trigger) last."""
         w = self.world
         t_us = w.t_us
-        acc = w.accel_enu_mps2(self.u if self.armed else ZERO_U)
-        parts = [m.pack(self.tx) for m in self.nav.messages(self.tx, w.state, acc, t_us, self.rng)]
-        if self._step % self._sensor_every == 0:
+        slow = self._step % self._sensor_every == 0
+        acc = (w.accel_enu_mps2(self.u if self.armed else ZERO_U) if self.nav_wanted or slow
+               else (0.0, 0.0, 0.0))  # (then unused)
+        if self.nav_wanted:
+            parts = [m.pack(self.tx) for m in self.nav.messages(self.tx, w.state, acc, t_us, self.rng)]
+        elif slow:  # nobody reads the IMU model: the ideal HIL_SENSOR keeps the sensor link alive
+            parts = [self.tx.hil_sensor_encode(
+                **hil_sensor_fields(w.state, acc, t_us, self.sensor_params, self.rng)).pack(self.tx)]
+        else:
+            parts = []
+        if slow:
             parts.append(self.tx.hil_state_quaternion_encode(
                 **hil_state_quaternion_fields(w.state, acc, t_us, JEZERO_HOME)).pack(self.tx))
         if self._step % self._gps_every == 0:
@@ -202,6 +218,7 @@ class SimProcess:
         self.armed = bool(msg.mode & ACTUATOR_ARMED_FLAG)
         self.last_actuator_t_us = msg.time_usec
         self.held = self.cfg.lockstep and bool(msg.flags & ACTUATOR_HOLD_FLAG)
+        self.nav_wanted = bool(msg.flags & ACTUATOR_NAV_FLAG)
         self._answer_wall = time.monotonic()
 
     def _on_session(self, session: int) -> None:
