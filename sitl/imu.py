@@ -51,14 +51,14 @@ class Imu:
 
     def sample(self, specific_force_frd: Vec3, rate_frd: Vec3, dt_s: float) -> tuple[Vec3, Vec3]:
         p = self.p
-        n = self._rng.standard_normal(12)
+        n = self._rng.standard_normal(12).tolist()
         sa, sg = p.accel_bias_rw_mps2_sqrts * math.sqrt(dt_s), p.gyro_bias_rw_radps_sqrts * math.sqrt(dt_s)
         ab, gb = self.accel_bias_frd, self.gyro_bias_frd
         acc = [0.0, 0.0, 0.0]
         gyr = [0.0, 0.0, 0.0]
         for i in range(3):
-            ab[i] += sa * float(n[6 + i])
-            gb[i] += sg * float(n[9 + i])
-            acc[i] = self._accel_scale[i] * specific_force_frd[i] + ab[i] + p.accel_noise_mps2 * float(n[i])
-            gyr[i] = self._gyro_scale[i] * rate_frd[i] + gb[i] + p.gyro_noise_radps * float(n[3 + i])
+            ab[i] += sa * n[6 + i]
+            gb[i] += sg * n[9 + i]
+            acc[i] = self._accel_scale[i] * specific_force_frd[i] + ab[i] + p.accel_noise_mps2 * n[i]
+            gyr[i] = self._gyro_scale[i] * rate_frd[i] + gb[i] + p.gyro_noise_radps * n[3 + i]
         return (acc[0], acc[1], acc[2]), (gyr[0], gyr[1], gyr[2])

@@ -19,7 +19,8 @@ frame's capture time (kept for ``history_s``: the correction found there is appl
 usual delayed-measurement approximation), visual heading (H from the ZYX kinematics, exact at
 any tilt below 90 deg). IMU samples are integrated with the trapezoid rule (the mean of the
 previous and the current sample over the period).
-The covariance is fixed-size 15 x 15 numpy; the nominal state is plain floats.
+The covariance is fixed-size 15 x 15 numpy (propagated through the non-zero block of A dt only);
+the nominal state is plain floats.
 """
 
 from __future__ import annotations
@@ -33,6 +34,13 @@ import numpy as np
 Vec3 = tuple[float, float, float]
 
 IP, IV, ITH, IBA, IBG = 0, 3, 6, 9, 12
+
+# flat indices into the 9 x 12 block Gs = (F - I)[0:9, 3:15] that predict() fills, in its order:
+# dp/dv (dt I), dv/dtheta (-[a]x dt), dv/db_a (-R dt), dtheta/db_g (-R dt)
+_G_IDX = np.array([r * 12 + c for r, c in
+                   [(i, i) for i in range(3)] + [(3 + i, 3 + j) for i in range(3) for j in range(3)]
+                   + [(3 + i, 6 + j) for i in range(3) for j in range(3)]
+                   + [(6 + i, 9 + j) for i in range(3) for j in range(3)]])
 
 
 @dataclass(frozen=True, slots=True)
@@ -111,8 +119,8 @@ class Ekf:
         self.ba = [0.0, 0.0, 0.0]
         self.bg = [0.0, 0.0, 0.0]
         self.P = np.zeros((15, 15))
-        self._F = np.eye(15)
-        self._qdiag = np.zeros(15)
+        self._Gs = np.zeros((9, 12))       # rows 0:9, columns 3:15 of F - I (see predict)
+        self._Q = np.zeros((15, 15))
         self._qdt = -1.0
         self.R = rot(self.q)
         self.history: deque[tuple[int, tuple[float, ...]]] = deque()
@@ -171,25 +179,28 @@ class Ekf:
                                       (0.5 * (w0[2] + w_flu[2]) - bg[2]) * dt))
         n = 1.0 / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
         self.q = (q[0] * n, q[1] * n, q[2] * n, q[3] * n)
-        # covariance: only three 3x3 blocks of F change from step to step
-        F = self._F
-        F[0, 3] = F[1, 4] = F[2, 5] = dt
-        F[3:6, 6:9] = ((0.0, az * dt, -ay * dt), (-az * dt, 0.0, ax * dt), (ay * dt, -ax * dt, 0.0))
-        mr = ((-r0[0] * dt, -r0[1] * dt, -r0[2] * dt), (-r1[0] * dt, -r1[1] * dt, -r1[2] * dt),
-              (-r2[0] * dt, -r2[1] * dt, -r2[2] * dt))
-        F[3:6, 9:12] = mr
-        F[6:9, 12:15] = mr
+        # covariance, P <- F P F^T + Q with F = I + G: G is non-zero only in rows 0:9, columns 3:15
+        # (the A dt of the docstring), so F P F^T = X + (X G^T) with X = P + G P, both products
+        # with the 9 x 12 block Gs (two small matrix products instead of two 15 x 15 ones)
+        mr = (-r0[0] * dt, -r0[1] * dt, -r0[2] * dt, -r1[0] * dt, -r1[1] * dt, -r1[2] * dt,
+              -r2[0] * dt, -r2[1] * dt, -r2[2] * dt)
+        Gs = self._Gs
+        Gs.flat[_G_IDX] = (dt, dt, dt, 0.0, az * dt, -ay * dt, -az * dt, 0.0, ax * dt, ay * dt, -ax * dt, 0.0) + mr + mr
         if dt != self._qdt:
             self._qdt = dt
             pp = self.p
-            qd = self._qdiag
+            qd = np.zeros(15)
             qd[3:6] = (pp.accel_noise_mps2 * dt) ** 2
             qd[6:9] = (pp.gyro_noise_radps * dt) ** 2
             qd[9:12] = pp.accel_bias_rw ** 2 * dt
             qd[12:15] = pp.gyro_bias_rw ** 2 * dt
-        P = F @ self.P @ F.T
-        P.flat[::16] += self._qdiag
-        self.P = P
+            self._Q = np.diag(qd)
+        P = self.P
+        X = P.copy()
+        X[:9] += Gs @ P[3:]
+        X[:, :9] += X[:, 3:] @ Gs.T
+        X += self._Q
+        self.P = X
         self.R = rot(self.q)
         self._remember()
 
