@@ -254,20 +254,22 @@ class Autopilot:
         }
 
     # -------------------------------------------------------------- HIL link
-    def on_hil(self, msg: Any) -> None:
+    def on_hil(self, msg: Any, resent: bool = False) -> None:
+        """One HIL message; ``resent``: its frame was taken already (the estimator skips its samples)."""
         mid = msg.get_msgId()
+        nav = self.nav_on and not resent
         if mid == mavlink2.MAVLINK_MSG_ID_ODOMETRY:
             if msg.estimator_type == MAV_ESTIMATOR_TYPE_VIO:
-                if self.nav_on:
+                if nav:
                     self.nav.on_message(msg)
             else:
                 self.control_step(msg)   # the truth (MOCAP) closes every step
         elif mid == mavlink2.MAVLINK_MSG_ID_HIL_SENSOR:
             self.sup.on_hil_sensor(time.monotonic(), gps=False)
-            if self.nav_on:
+            if nav:
                 self.nav.on_message(msg)
         elif mid == mavlink2.MAVLINK_MSG_ID_DISTANCE_SENSOR:
-            if self.nav_on:
+            if nav:
                 self.nav.on_message(msg)
         elif mid == mavlink2.MAVLINK_MSG_ID_HIL_GPS:
             self.sup.on_hil_sensor(time.monotonic(), gps=True)
@@ -279,10 +281,17 @@ class Autopilot:
         hil = self.hil
         # only our simulator may drive the HIL link: its address, our system, its component
         from_sim = addr == hil.sim_addr
+        # A frame the sim sent again (answer lost, or the keep-alive of a held frame) carries sensor
+        # samples the estimator took already: fusing them once per wall-clock resend would make the
+        # estimate depend on the wall clock (design §5.2: lockstep flights are reproducible)
+        last = msgs[-1] if msgs else None
+        resent = (last is not None and self.last_actuator_raw is not None
+                  and last.get_msgId() == mavlink2.MAVLINK_MSG_ID_ODOMETRY
+                  and last.estimator_type != MAV_ESTIMATOR_TYPE_VIO and int(last.time_usec) == self.last_step_t_us)
         for msg in msgs:
             if from_sim and msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == SIM_COMPONENT_ID:
                 hil.stats.note_seq(msg)
-                self.on_hil(msg)
+                self.on_hil(msg, resent)
             else:
                 hil.stats.rx_foreign += 1
 
@@ -320,6 +329,7 @@ class Autopilot:
         truth = state_from_odometry(msg)   # scoring and logs; flown only with --state-source truth
         self.truth = truth
         est = self.nav.estimate(truth.t_s)
+        self.nav.in_air = self.flying   # (the land detector's role for the estimator: from the next frame)
         if self.state_kind == "estimate":
             self.sup.status.nav_problem = self.nav.not_converged()
             state = est if est is not None else _resting(truth.t_s)
@@ -399,6 +409,10 @@ class Autopilot:
         to fly (design §5.2). Never in --paper mode (armed from t = 0) nor in the air, nor while
         a touchdown's LND_DISARM_S (sim time) runs: holding then would keep the vehicle armed forever."""
         if self.paper_ref is not None or self.flying or self.state is None or self.sup.landed_disarm_pending:
+            return False
+        if self.state_kind == "estimate" and self.sup.status.nav_problem is not None:
+            # the estimator aligns and converges in sim time: the vehicle sits on the ground while
+            # it does, and holds its frame for the ground station only once it may arm (design §10)
             return False
         st = self.sup.status
         return (st.landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND

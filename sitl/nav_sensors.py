@@ -1,7 +1,8 @@
 """The navigation sensor suite of one vehicle: IMU, laser rangefinder and visual odometry, pure.
 
 One call per control step turns the truth (plant state and acceleration) into the MAVLink
-messages the estimator reads, in the order the simulator sends them: HIL_SENSOR (every step),
+messages the estimator reads (the IMU's truth: the mean specific force and rates over the interval
+since the previous call, sitl.sensors.interval_imu_frd), in the order the simulator sends them: HIL_SENSOR (every step),
 DISTANCE_SENSOR (at the rangefinder's rate), ODOMETRY with MAV_ESTIMATOR_TYPE_VIO (the frames
 the camera model delivers now). The SITL process and the in-process co-simulation
 (gcs_tools.research) both call this, so both see the same numbers for the same seed. Each
@@ -17,7 +18,7 @@ from typing import Any
 from sitl.hil_encode import ned_euler_from_enu, quat_from_euler_zyx
 from sitl.imu import Imu, ImuParams
 from sitl.rangefinder import MAV_DISTANCE_SENSOR_LASER, MAV_SENSOR_ROTATION_PITCH_270, Rangefinder, RangefinderParams
-from sitl.sensors import SensorParams, hil_sensor_fields
+from sitl.sensors import SensorParams, hil_sensor_fields, interval_imu_frd
 from sitl.terrain import Terrain, TerrainParams
 from sitl.vio import MAV_ESTIMATOR_TYPE_VIO, MAV_FRAME_LOCAL_NED, Vio, VioFrame, VioParams
 
@@ -46,14 +47,18 @@ class NavSensors:
         self.rangefinder = Rangefinder(cfg.rangefinder, self.terrain)
         self.vio = Vio(cfg.vio)
         self._last_imu_us: int | None = None
+        self._last_state: list[float] | None = None
 
     def messages(self, mav: Any, state: list[float], accel_enu_mps2: tuple[float, float, float],
                  t_us: int, rng: Any = None) -> list[Any]:
         """The encoded (not packed) MAVLink messages of this control step, in sending order."""
         dt_s = 0.0 if self._last_imu_us is None else (t_us - self._last_imu_us) / 1e6
         self._last_imu_us = t_us
+        prev, self._last_state = self._last_state, list(state)
+        # the interval means since the last sample (an integrating IMU); the first sample: instantaneous
+        true = interval_imu_frd(prev, state, dt_s, self.sensor_params.g_mps2) if prev is not None and dt_s > 0 else None
         out = [mav.hil_sensor_encode(**hil_sensor_fields(state, accel_enu_mps2, t_us, self.sensor_params,
-                                                         rng, self.imu, dt_s))]
+                                                         rng, self.imu, dt_s, true))]
         rf = self.cfg.rangefinder
         if t_us * rf.rate_hz % 1_000_000 == 0:
             r = self.rangefinder.measure(t_us / 1e6, (state[0], state[1], state[2]), _down_enu(state))

@@ -69,16 +69,58 @@ def true_imu_frd(state: list[float], accel_enu_mps2: tuple[float, float, float],
     return (fx, -fy, -fz), (p, -q, -rr)
 
 
+def interval_imu_frd(prev: list[float], state: list[float], dt_s: float,
+                     g_mps2: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """Mean specific force and body rates (FRD) over the sample interval from ``prev`` to ``state``.
+
+    What an integrating IMU reports (delta velocity and delta angle over its sample period, as
+    PX4's EKF2 consumes them): rates = rotation vector of R_prev^T R / dt (body frame), specific
+    force = the mean of R_prev^T and R^T applied to (v - v_prev) / dt + g e_z. Unlike the
+    instantaneous values this keeps every impulse of the interval, e.g. the ground contact that
+    stops and levels the body within one plant step (sitl/ground.py): the estimator sees it.
+    """
+    qa = _quat_flu(prev[6], prev[7], prev[8])
+    qb = _quat_flu(state[6], state[7], state[8])
+    aw, ax, ay, az = qa[0], -qa[1], -qa[2], -qa[3]   # conj(qa) (x) qb: the body-frame rotation
+    bw, bx, by, bz = qb
+    w = aw * bw - ax * bx - ay * by - az * bz
+    x = aw * bx + ax * bw + ay * bz - az * by
+    y = aw * by - ax * bz + ay * bw + az * bx
+    z = aw * bz + ax * by - ay * bx + az * bw
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    n = math.sqrt(x * x + y * y + z * z)
+    k = (2.0 * math.atan2(n, w) / n if n > 1e-12 else 2.0) / dt_s
+    p, q, rr = x * k, y * k, z * k
+    a = ((state[3] - prev[3]) / dt_s, (state[4] - prev[4]) / dt_s, (state[5] - prev[5]) / dt_s + g_mps2)
+    fa = _to_body(_rot_enu_from_flu(prev[6], prev[7], prev[8]), a)
+    fb = _to_body(_rot_enu_from_flu(state[6], state[7], state[8]), a)
+    fx, fy, fz = 0.5 * (fa[0] + fb[0]), 0.5 * (fa[1] + fb[1]), 0.5 * (fa[2] + fb[2])
+    return (fx, -fy, -fz), (p, -q, -rr)
+
+
+def _quat_flu(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
+    """q (w, x, y, z) of R = Rz(psi) Ry(theta) Rx(phi) (A1, FLU -> ENU)."""
+    cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
+    cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
+    cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+
+
 def hil_sensor_fields(state: list[float], accel_enu_mps2: tuple[float, float, float], time_usec: int,
                       params: SensorParams, rng: np.random.Generator | None,
-                      imu: Imu | None = None, dt_s: float = 0.0) -> dict[str, object]:
+                      imu: Imu | None = None, dt_s: float = 0.0,
+                      true_frd: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None,
+                      ) -> dict[str, object]:
     """HIL_SENSOR (107): specific force and rates in FRD, baro (bits cleared: unused), mag.
 
     With ``imu`` the accelerometer and gyro readings come from its error model (sitl.imu),
-    advanced by ``dt_s``; otherwise ideal, plus the optional white noise of ``params``.
+    advanced by ``dt_s``, applied to ``true_frd`` (specific force, rates) when given, else to the
+    instantaneous values of ``state``; otherwise ideal, plus the optional white noise of ``params``.
     """
     r = _rot_enu_from_flu(state[6], state[7], state[8])
-    f_frd, w_frd = true_imu_frd(state, accel_enu_mps2, params.g_mps2)
+    f_frd, w_frd = true_frd if true_frd is not None else true_imu_frd(state, accel_enu_mps2, params.g_mps2)
     mn, me, md = params.mag_field_ned_gauss
     mx, my, mz = _to_body(r, (me, mn, -md))  # NED -> ENU world vector, then FLU body
     pressure = params.surface_pressure_hpa * math.exp(-state[2] / params.scale_height_m)

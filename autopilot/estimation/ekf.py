@@ -6,8 +6,8 @@ bias b_a and gyro bias b_g (FLU). Error state (15): dp, dv, dtheta (world-frame 
 R_true = exp([dtheta]x) R), db_a, db_g. The design is the classic indirect (error-state)
 Kalman filter of an INS, as MAVeN and PX4's EKF2 are:
 
-    propagation (every IMU sample, dt):  a = R (f - b_a) - g e_z,  p += v dt + a dt^2 / 2,
-        v += a dt,  q <- q (x) exp((w - b_g) dt);  P <- F P F^T + Q with F = I + A dt,
+    propagation (every IMU sample, dt; f, w the interval means):  q <- q (x) exp((w - b_g) dt),
+        a = (R_start + R_end) / 2 (f - b_a) - g e_z,  p += v dt + a dt^2 / 2,  v += a dt;  P <- F P F^T + Q with F = I + A dt,
         A[dp, dv] = I,  A[dv, dtheta] = -[R (f - b_a)]x,  A[dv, db_a] = -R,  A[dtheta, db_g] = -R;
     updates (scalar, sequential): y = z - h(x),  S = H P H^T + r,  test ratio = y^2 / (gate^2 S)
         (rejected when > 1), K = P H^T / S, inject dx = K y, P <- P - K H P.
@@ -17,8 +17,8 @@ tilt terms in H), visual
 position x, y (H = e_px, e_py) and velocity x, y (H = e_vx, e_vy) against the state at the
 frame's capture time (kept for ``history_s``: the correction found there is applied now, the
 usual delayed-measurement approximation), visual heading (H from the ZYX kinematics, exact at
-any tilt below 90 deg). IMU samples are integrated with the trapezoid rule (the mean of the
-previous and the current sample over the period).
+any tilt below 90 deg). Each IMU sample is the mean over the period ending at its stamp (what an
+integrating IMU reports) and is integrated over that period.
 The covariance is fixed-size 15 x 15 numpy (propagated through the non-zero block of A dt only);
 the nominal state is plain floats.
 """
@@ -155,18 +155,24 @@ class Ekf:
     def predict(self, t_us: int, f_flu: Vec3, w_flu: Vec3) -> None:
         dt = (t_us - self.t_us) / 1e6
         self.t_us = t_us
-        f0, w0 = self._last_f, self.last_gyro_flu
         self.last_gyro_flu = w_flu
         self._last_f = f_flu
         if dt <= 0.0:
             return
         ba, bg, R = self.ba, self.bg, self.R
-        fx, fy, fz = (0.5 * (f0[0] + f_flu[0]) - ba[0], 0.5 * (f0[1] + f_flu[1]) - ba[1],
-                      0.5 * (f0[2] + f_flu[2]) - ba[2])
+        # each sample is the mean over the interval ending at its stamp (delta velocity / delta
+        # angle, sitl.sensors.interval_imu_frd): attitude first, then the specific force rotated
+        # with the mean of the interval's start and end attitudes
+        q = quat_mul(self.q, quat_exp((w_flu[0] - bg[0]) * dt, (w_flu[1] - bg[1]) * dt, (w_flu[2] - bg[2]) * dt))
+        n = 1.0 / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        self.q = (q[0] * n, q[1] * n, q[2] * n, q[3] * n)
+        Rn = rot(self.q)
+        fx, fy, fz = f_flu[0] - ba[0], f_flu[1] - ba[1], f_flu[2] - ba[2]
         r0, r1, r2 = R
-        ax = r0[0] * fx + r0[1] * fy + r0[2] * fz
-        ay = r1[0] * fx + r1[1] * fy + r1[2] * fz
-        az = r2[0] * fx + r2[1] * fy + r2[2] * fz
+        s0, s1, s2 = Rn
+        ax = 0.5 * ((r0[0] + s0[0]) * fx + (r0[1] + s0[1]) * fy + (r0[2] + s0[2]) * fz)
+        ay = 0.5 * ((r1[0] + s1[0]) * fx + (r1[1] + s1[1]) * fy + (r1[2] + s1[2]) * fz)
+        az = 0.5 * ((r2[0] + s2[0]) * fx + (r2[1] + s2[1]) * fy + (r2[2] + s2[2]) * fz)
         p, v = self.pos, self.vel
         h = 0.5 * dt * dt
         p[0] += v[0] * dt + ax * h
@@ -175,10 +181,6 @@ class Ekf:
         v[0] += ax * dt
         v[1] += ay * dt
         v[2] += (az - self.p.g_mps2) * dt
-        q = quat_mul(self.q, quat_exp((0.5 * (w0[0] + w_flu[0]) - bg[0]) * dt, (0.5 * (w0[1] + w_flu[1]) - bg[1]) * dt,
-                                      (0.5 * (w0[2] + w_flu[2]) - bg[2]) * dt))
-        n = 1.0 / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        self.q = (q[0] * n, q[1] * n, q[2] * n, q[3] * n)
         # covariance, P <- F P F^T + Q with F = I + G: G is non-zero only in rows 0:9, columns 3:15
         # (the A dt of the docstring), so F P F^T = X + (X G^T) with X = P + G P, both products
         # with the 9 x 12 block Gs (two small matrix products instead of two 15 x 15 ones)
@@ -201,7 +203,7 @@ class Ekf:
         X[:, :9] += X[:, 3:] @ Gs.T
         X += self._Q
         self.P = X
-        self.R = rot(self.q)
+        self.R = Rn
         self._remember()
 
     def _remember(self) -> None:

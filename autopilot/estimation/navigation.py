@@ -73,6 +73,7 @@ class NavigationSource:
         self._vio_reset: int | None = None
         self._vio_offset = (0.0, 0.0, 0.0)   # VIO frame minus our frame (x, y, yaw), re-anchored at resets
         self.range_m: float | None = None
+        self.in_air = False   # set by the vehicle's side each step: the controller flies (take-off on)
         self.ratios = {"pos": 0.0, "vel": 0.0, "yaw": 0.0, "hgt": 0.0}
         self.innovations = {"pos_x": 0.0, "pos_y": 0.0, "vel_x": 0.0, "vel_y": 0.0, "yaw": 0.0, "hgt": 0.0}
 
@@ -112,8 +113,11 @@ class NavigationSource:
         if not lo <= d_cm <= hi:
             self.counters.range_invalid += 1
             self.range_m = None
-            # below the minimum close to the ground: the vehicle stands on it (height 0)
-            if ekf.initialised and d_cm < lo and ekf.pos[2] < self.cfg.ground_height_m:
+            # below the minimum close to the ground, and not flying: the vehicle stands on it
+            # (height 0). In the air (a take-off's first centimetres, a landing's last) a reading
+            # below the minimum says only "lower than min": fusing 0 there would pull the height,
+            # and through its correlation the vertical velocity, down while the vehicle climbs
+            if ekf.initialised and d_cm < lo and not self.in_air and ekf.pos[2] < self.cfg.ground_height_m:
                 self._fuse_height(0.0)
                 self._last_range_us = self._t_us
             return

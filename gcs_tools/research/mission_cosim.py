@@ -28,7 +28,7 @@ from typing import Any
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-from autopilot.ap_config import AutopilotConfig  # noqa: E402
+from autopilot.ap_config import AutopilotConfig, StateSourceConfig  # noqa: E402
 from autopilot.app import Autopilot  # noqa: E402
 from autopilot.records import MissionItem  # noqa: E402
 from gcs_tools.client.mission_client import MissionClient  # noqa: E402
@@ -91,9 +91,11 @@ class MissionCosimResult:
 
 
 def fly_mission_inprocess(items: list[MissionItem], *, instance: int = 0, preset: str = "mission",
-                          gust: str = "paper", seed: int = 0, max_sim_s: float = 1200.0) -> MissionCosimResult:
+                          gust: str = "paper", seed: int = 0, max_sim_s: float = 1200.0,
+                          state_source: str | None = None) -> MissionCosimResult:
     """Fly ``items`` as ``marscoax demo`` does (sim defaults: start at rest at home, ``gust``), in process."""
     ap = Autopilot(AutopilotConfig(instance=instance, preset=preset, zenoh=False, sim_port=9,
+                                   state_source=StateSourceConfig(kind=state_source),
                                    hil_bind=("127.0.0.1", 0), ground_bind=("127.0.0.1", 0), gcs_targets=()),
                    log=io.StringIO())
     sim = SimProcess(SimConfig(instance=instance, gust=gust, seed=seed, bind_port=0,
