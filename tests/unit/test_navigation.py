@@ -80,3 +80,45 @@ def test_estimator_aligns_on_the_ground_and_rejects_stale_vision_stamps():
     before = nav.counters.vision_stamp_rejected
     nav.on_message(vio)
     assert nav.counters.vision_stamp_rejected == before + 1
+
+
+def test_imu_truth_is_the_interval_mean_and_keeps_the_ground_contact_impulse():
+    """sitl.sensors.interval_imu_frd: for smooth motion the mean of the interval's ends; when the
+    ground levels a tilted body within one step the gyro reports that rotation (angle / dt)."""
+    from marscoax_base.airframe import AirframeParams
+    from sitl.gusts import SinusoidalGust
+    from sitl.sensors import interval_imu_frd, true_imu_frd
+    from sitl.simulator import World
+
+    w = World(state=hover_state((0.0, 0.0, 1.0)), params=AirframeParams(), gust=SinusoidalGust())
+    u = (3.9, 0.3, -0.2, 0.1)
+    for _ in range(20):
+        prev, a0 = list(w.state), w.accel_enu_mps2(u)
+        w.step(u, 4000, 1000)
+        f0, r0 = true_imu_frd(prev, a0, 3.71)
+        f1, r1 = true_imu_frd(w.state, w.accel_enu_mps2(u), 3.71)
+        f, r = interval_imu_frd(prev, w.state, 0.004, 3.71)
+        assert all(abs(m - 0.5 * (x + y)) < 1e-4 for m, x, y in zip(f + r, f0 + r0, f1 + r1, strict=True))
+    tilted = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, math.radians(20.0), 0.0, 0.3, 0.0, 0.0, 0.0]
+    level = tilted[:6] + [0.0, 0.0, 0.3, 0.0, 0.0, 0.0]
+    _f, (p, q, r) = interval_imu_frd(tilted, level, 0.004, 3.71)
+    assert abs(p * 0.004 + math.radians(20.0)) < 1e-9 and abs(q) < 1e-9 and abs(r) < 1e-9
+
+
+def test_laser_below_minimum_pins_the_height_only_on_the_ground():
+    """A reading below the laser's minimum means "on the ground" only when not flying: in a
+    take-off's first centimetres it must not pull the height (and vertical velocity) to 0."""
+    state = hover_state((0.0, 0.0, 0.0))
+    stream = _stream(4, 400, state)
+    for in_air in (False, True):
+        nav = NavigationSource(NavConfig())
+        for msgs in stream[:300]:
+            for m in msgs:
+                nav.on_message(m)
+        nav.in_air = in_air
+        nav.ekf.pos[2] = 0.05     # 5 cm up (e.g. just lifted off)
+        for msgs in stream[300:]:
+            for m in msgs:
+                nav.on_message(m)
+        z = nav.ekf.pos[2]
+        assert (abs(z) < 0.01) if not in_air else (z > 0.03), (in_air, z)
