@@ -44,6 +44,7 @@ from autopilot.mavlink.hil_decode import sim_is_lockstep, state_from_odometry
 from autopilot.mavlink.signing import GroundSigning
 from autopilot.records import Reference, TrackingError, VehicleState
 from autopilot.services.supervisor import Supervisor
+from autopilot.services.vehicle_status import NavStatus
 from marscoax_base.controller_record import CONTROLLER_FIELDS, ControllerRecord, controller_values
 from marscoax_base.controller_record import TOPIC as CONTROLLER_TOPIC
 from marscoax_base.frames import tilt_rad
@@ -66,6 +67,7 @@ GROUND_BUDGET_LOCKSTEP_S = 0.0025
 ZERO16 = [0.0] * 16
 GROUND_PERIOD_S = 0.005  # service the ground link at least this often (wall)
 ZENOH_PERIOD_S = 0.05    # live JSON telemetry on Zenoh (wall)
+NAV_REPORT_EVERY = 25    # control steps between refreshes of the estimator's ground report (10 Hz at 250 Hz)
 HIL_SPIN_S = 0.0005      # poll the HIL socket this long before sleeping (lockstep answers come fast)
 # Layout of the 'estimator' record (MCAP /estimator, design §10): truth (scoring only) beside
 # the estimate, the EKF's covariance diagonal (error state: dp, dv, dtheta, db_a, db_g),
@@ -330,6 +332,8 @@ class Autopilot:
         self.truth = truth
         est = self.nav.estimate(truth.t_s)
         self.nav.in_air = self.flying   # (the land detector's role for the estimator: from the next frame)
+        if self.nav_on and self.stats.control_steps % NAV_REPORT_EVERY == 0:
+            self.sup.status.nav = self.nav_status(t_us)
         if self.state_kind == "estimate":
             self.sup.status.nav_problem = self.nav.not_converged()
             state = est if est is not None else _resting(truth.t_s)
@@ -364,6 +368,9 @@ class Autopilot:
                 self.sup.paper_step(state)
                 ref = self.reference(state)
         else:
+            if self.state_kind == "estimate":
+                nav = self.nav
+                self.sup.nav_failsafe(nav.vision_lost_s, nav.range_lost_s, nav.diverged)
             phase = self.sup.step(state, self.last_u[0])
             ref = phase.reference if phase.flying else None
         if ref is None:
@@ -482,6 +489,16 @@ class Autopilot:
                               ratios["pos"], ratios["vel"], ratios["yaw"], ratios["hgt"],
                               nav.range_m if nav.range_m is not None else math.nan,
                               float(nav.vision_ok), float(nav.range_ok)))
+
+    def nav_status(self, t_us: int) -> NavStatus:
+        """The estimator's report for the ground side (ESTIMATOR_STATUS, DISTANCE_SENSOR, SYS_STATUS)."""
+        n = self.nav
+        r = n.ratios
+        h, v = n.accuracies() if n.ekf.initialised else (0.0, 0.0)
+        lo, hi = n.range_limits_cm
+        return NavStatus(t_us, n.flags(), r["vel"], r["pos"], r["hgt"], r["hgt"], h, v,
+                         int(round(n.range_m * 100)) if n.range_m is not None else None, lo, hi,
+                         n.imu_ok, n.range_ok, n.vision_ok)
 
     def nav_dict(self) -> dict[str, Any]:
         n = self.nav

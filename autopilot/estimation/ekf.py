@@ -7,7 +7,8 @@ R_true = exp([dtheta]x) R), db_a, db_g. The design is the classic indirect (erro
 Kalman filter of an INS, as MAVeN and PX4's EKF2 are:
 
     propagation (every IMU sample, dt; f, w the interval means):  q <- q (x) exp((w - b_g) dt),
-        a = (R_start + R_end) / 2 (f - b_a) - g e_z,  p += v dt + a dt^2 / 2,  v += a dt;  P <- F P F^T + Q with F = I + A dt,
+        a = (R_start + R_end) / 2 (f - b_a) - g e_z,  p += v dt + a dt^2 / 2,  v += a dt;
+        P <- F P F^T + Q with F = I + A dt,
         A[dp, dv] = I,  A[dv, dtheta] = -[R (f - b_a)]x,  A[dv, db_a] = -R,  A[dtheta, db_g] = -R;
     updates (scalar, sequential): y = z - h(x),  S = H P H^T + r,  test ratio = y^2 / (gate^2 S)
         (rejected when > 1), K = P H^T / S, inject dx = K y, P <- P - K H P.

@@ -67,12 +67,14 @@ class NavigationSource:
         self._init_us: int | None = None
         self._last_imu_us: int | None = None
         self._last_range_us: int | None = None
+        self._last_range_rx_us: int | None = None
         self._last_vision_us: int | None = None
         self._last_vision_rx_us: int | None = None
         self._reject_since_us: int | None = None
         self._vio_reset: int | None = None
         self._vio_offset = (0.0, 0.0, 0.0)   # VIO frame minus our frame (x, y, yaw), re-anchored at resets
         self.range_m: float | None = None
+        self.range_limits_cm = (10, 4000)   # the laser's (min, max) as its messages state them
         self.in_air = False   # set by the vehicle's side each step: the controller flies (take-off on)
         self.ratios = {"pos": 0.0, "vel": 0.0, "yaw": 0.0, "hgt": 0.0}
         self.innovations = {"pos_x": 0.0, "pos_y": 0.0, "vel_x": 0.0, "vel_y": 0.0, "yaw": 0.0, "hgt": 0.0}
@@ -109,7 +111,10 @@ class NavigationSource:
     def on_range(self, msg: Any) -> None:
         self.counters.range += 1
         d_cm, lo, hi = int(msg.current_distance), int(msg.min_distance), int(msg.max_distance)
+        self.range_limits_cm = (lo, hi)
         ekf = self.ekf
+        if d_cm <= hi:
+            self._last_range_rx_us = self._t_us   # the laser answers (in range, or closer than its minimum)
         if not lo <= d_cm <= hi:
             self.counters.range_invalid += 1
             self.range_m = None
@@ -251,6 +256,13 @@ class NavigationSource:
         return math.inf if self._last_vision_us is None else (self._t_us - self._last_vision_us) / 1e6
 
     @property
+    def range_lost_s(self) -> float:
+        """Seconds since the laser last answered (a reading below its minimum counts: it works, the
+        ground is near); inf before the first."""
+        r = self._last_range_rx_us
+        return math.inf if r is None else (self._t_us - r) / 1e6
+
+    @property
     def diverged(self) -> bool:
         s = self._reject_since_us
         return (s is not None and self.vision_ok is False and self._last_vision_rx_us is not None
@@ -273,6 +285,19 @@ class NavigationSource:
         if self._init_us is not None and self._t_us - self._init_us < c.converge_min_s * 1e6:
             return "estimator aligning"
         return None
+
+    def flags(self) -> int:
+        """ESTIMATOR_STATUS_FLAGS of the solution now (MAVLink common.xml meanings)."""
+        if not self.ekf.initialised:
+            return 0
+        f = 1 | 4                                   # ESTIMATOR_ATTITUDE | ESTIMATOR_VELOCITY_VERT (IMU)
+        if self.vision_ok:
+            f |= 2 | 8 | 256                        # VELOCITY_HORIZ | POS_HORIZ_REL | PRED_POS_HORIZ_REL
+        else:
+            f |= 128                                # CONST_POS_MODE: dead-reckoning horizontally
+        if self.range_ok:
+            f |= 64                                 # POS_VERT_AGL
+        return f
 
     def covariance_diag(self) -> list[float]:
         return [float(v) for v in self.ekf.P.diagonal()]

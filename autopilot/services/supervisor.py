@@ -63,6 +63,7 @@ _SENSOR_FRESH_S = 1.0
 CAPABILITIES = telemetry.CAPABILITIES | cmd.CAPABILITIES | params.CAPABILITIES | mission_protocol.CAPABILITIES
 _FS_ACTIONS = {1: "hold", 2: "rtl", 3: "land"}
 FAULT_HOLD_S = 2.0        # sim s the vehicle holds after an internal error before it lands (design §8)
+_VISION_LOST_WARN_S = 0.3  # no visual fix this long in flight: say the vehicle dead-reckons
 FAULT_TEXT_PERIOD_S = 1.0  # at most one CRITICAL STATUSTEXT per this many sim s while errors repeat
 
 
@@ -75,6 +76,8 @@ class SupervisorConfig:
     hil_timeout_s: float = 1.0       # simulator silent this long -> failsafe
     gcs_timeout_s: float = 0.0       # no GCS heartbeat this long -> gcs_action (0: off)
     gcs_action: int = 2              # 0 none, 1 hold, 2 rtl, 3 land
+    nav_noaid_s: float = 5.0         # flying on the estimate: no visual fix this long -> land (EKF2_NOAID_TOUT)
+    nav_range_lost_s: float = 1.0    # flying on the estimate: no laser reading this long -> land
 
     @property
     def control_period_s(self) -> float:
@@ -100,6 +103,11 @@ FAILSAFE_PARAMS: tuple[ParamSpec, ...] = (
               "No GCS heartbeat for this long -> FS_GCS_ACTION (0 = off)", field="gcs_timeout_s"),
     ParamSpec("FS_GCS_ACTION", _SUP.gcs_action, 0, 3, "enum", "Ground-link loss action: 0 none, 1 hold, 2 rtl, 3 land",
               INT32, "gcs_action"),
+    ParamSpec("FS_NAV_NOAID_S", _SUP.nav_noaid_s, 0.5, 60.0, "s",
+              "Flying on the estimate: dead-reckon without a visual fix at most this long, then land "
+              "vertically (PX4 EKF2_NOAID_TOUT)", field="nav_noaid_s"),
+    ParamSpec("FS_NAV_RNG_S", _SUP.nav_range_lost_s, 0.1, 60.0, "s",
+              "Flying on the estimate: no laser reading for this long -> land", field="nav_range_lost_s"),
 )
 BINDING = Binding.of(SupervisorConfig, LOOP_PARAMS + FAILSAFE_PARAMS)
 
@@ -193,6 +201,7 @@ class Supervisor:
         self.internal_errors = 0
         self.ignored_unsigned_heartbeats = 0
         self._fault_land_at_s: float | None = None   # internal-error failsafe: land at this sim time
+        self._nav_dead_reckoning = False              # vision lost in flight (warned)
         self._fault_text_at_s = -math.inf
 
     # ---------------------------------------------------------------- helpers
@@ -408,7 +417,41 @@ class Supervisor:
         self._sync_mode()
         self._fault_land_at_s = t + FAULT_HOLD_S
 
+    def nav_failsafe(self, vision_lost_s: float, range_lost_s: float, diverged: bool) -> None:
+        """Flying on the estimate (design §10), every control step: vision lost -> dead-reckon
+        (WARNING) for at most FS_NAV_NOAID_S, then land vertically where the estimate is; no laser
+        reading for FS_NAV_RNG_S -> land; the estimator diverged (its visual position test ratios
+        above 1 for NavConfig.divergence_s, like ArduPilot's FS_EKF_THRESH) -> land. CRITICAL
+        STATUSTEXT when the failsafe acts; once per flight."""
+        st = self.status
+        nav = self.navigator
+        if not st.armed or nav.mode in (NavMode.IDLE, NavMode.LAND) or st.on_ground:
+            self._nav_dead_reckoning = False
+            return
+        cfg = self.config
+        if vision_lost_s > _VISION_LOST_WARN_S and not self._nav_dead_reckoning:
+            self._nav_dead_reckoning = True
+            self.text(f"vision lost: dead-reckoning on IMU and laser, landing in {cfg.nav_noaid_s:g}s "
+                      "without a fix", mavlink2.MAV_SEVERITY_WARNING)
+        elif vision_lost_s <= _VISION_LOST_WARN_S:
+            self._nav_dead_reckoning = False
+        if diverged:
+            reason = "estimator diverged"
+        elif vision_lost_s > cfg.nav_noaid_s:
+            reason = f"no visual fix for {vision_lost_s:.1f}s"
+        elif range_lost_s > cfg.nav_range_lost_s:
+            reason = f"rangefinder lost for {range_lost_s:.1f}s"
+        else:
+            return
+        st.failsafe = f"navigation: {reason}"
+        nav.land(st.t_s, st.state.pos_enu_m)
+        nav.pop_events()
+        self._sync_mode()
+        self.text(f"failsafe: {reason}, landing vertically", mavlink2.MAV_SEVERITY_CRITICAL)
+
     def disarm(self, why: str = "disarmed") -> None:
+        if self.status.failsafe is not None and self.status.failsafe.startswith("navigation: "):
+            self.status.failsafe = None  # on the ground: the preflight check decides about the next flight
         if self.status.failsafe is not None and self.status.failsafe.startswith("internal error"):
             self.status.failsafe = None  # on the ground again: the operator may re-arm
         self._fault_land_at_s = None

@@ -41,6 +41,9 @@ DEFAULT_INTERVALS_S: dict[int, float] = {
     mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.1,
     mavlink.MAVLINK_MSG_ID_VFR_HUD: 0.25,
     mavlink.MAVLINK_MSG_ID_HOME_POSITION: 2.0,
+    # built only while the estimator runs (VehicleStatus.nav; design §10), as PX4 streams them
+    mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 1.0,
+    mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR: 0.2,
 }
 STREAMABLE_MESSAGES: frozenset[int] = frozenset(DEFAULT_INTERVALS_S)
 REQUESTABLE_MESSAGES: frozenset[int] = STREAMABLE_MESSAGES | {mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
@@ -216,6 +219,8 @@ class TelemetryEncoder:
             mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self.global_position_int,
             mavlink.MAVLINK_MSG_ID_VFR_HUD: self.vfr_hud,
             mavlink.MAVLINK_MSG_ID_HOME_POSITION: self.home_position,
+            mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS: self.estimator_status,
+            mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR: self.distance_sensor,
         }.get(msg_id)
         if builder is not None:
             return builder(status)
@@ -250,6 +255,12 @@ class TelemetryEncoder:
         # No geofence (not present, not enabled), hence never breached: MAVProxy's fence module
         # reads the health bit alone and said "fence breach" on our first SYS_STATUS.
         health = mavlink.MAV_SYS_STATUS_GEOFENCE
+        nav = s.nav
+        if nav is not None:   # the estimator runs: its IMU, laser and vision (SYS_STATUS bits)
+            sensors[mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO] = s.sensors.gyro and nav.imu_ok
+            sensors[mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL] = s.sensors.accel and nav.imu_ok
+            sensors[mavlink.MAV_SYS_STATUS_SENSOR_LASER_POSITION] = nav.laser_ok
+            sensors[mavlink.MAV_SYS_STATUS_SENSOR_VISION_POSITION] = nav.vision_ok
         for bit, ok in sensors.items():
             present |= bit
             enabled |= bit
@@ -264,6 +275,24 @@ class TelemetryEncoder:
         errors = min(UINT16_MAX, s.link.rx_errors)
         return self.mav.sys_status_encode(present, enabled, health, 0, UINT16_MAX, -1, -1,
                                           s.link.drop_rate_cpercent, errors, 0, 0, 0, 0)
+
+    def estimator_status(self, s: VehicleStatus) -> Any | None:
+        """ESTIMATOR_STATUS (230) from the estimator's report; None when it does not run."""
+        n = s.nav
+        if n is None:
+            return None
+        return self.mav.estimator_status_encode(n.time_usec, n.flags, n.vel_ratio, n.pos_horiz_ratio,
+                                                n.pos_vert_ratio, 0.0, n.hagl_ratio, 0.0,
+                                                n.pos_horiz_accuracy_m, n.pos_vert_accuracy_m)
+
+    def distance_sensor(self, s: VehicleStatus) -> Any | None:
+        """DISTANCE_SENSOR (132): the downward laser's last valid reading, relayed (None without one)."""
+        n = s.nav
+        if n is None or n.range_cm is None:
+            return None
+        return self.mav.distance_sensor_encode(self._time_boot_ms(s), n.range_min_cm, n.range_max_cm, n.range_cm,
+                                               mavlink.MAV_DISTANCE_SENSOR_LASER, 0,
+                                               mavlink.MAV_SENSOR_ROTATION_PITCH_270, 255)
 
     def extended_sys_state(self, s: VehicleStatus) -> Any:
         return self.mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, s.landed_state)

@@ -160,6 +160,29 @@ class LinkCounters:
         return min(10000, int(round(10000.0 * self.rx_dropped / total)))
 
 
+@dataclass(slots=True)
+class NavStatus:
+    """What the ground side reports of the estimator (design §10), as PX4 does: ESTIMATOR_STATUS
+    (flags, innovation test ratios: > 1 = rejected, 1-sigma accuracies), the laser's last reading
+    (DISTANCE_SENSOR relayed, cm; None = no valid reading) and the health of IMU, laser and vision
+    behind SYS_STATUS. None in VehicleStatus when the estimator does not run (truth flown)."""
+
+    time_usec: int = 0
+    flags: int = 0
+    vel_ratio: float = 0.0
+    pos_horiz_ratio: float = 0.0
+    pos_vert_ratio: float = 0.0
+    hagl_ratio: float = 0.0
+    pos_horiz_accuracy_m: float = 0.0
+    pos_vert_accuracy_m: float = 0.0
+    range_cm: int | None = None
+    range_min_cm: int = 10
+    range_max_cm: int = 4000
+    imu_ok: bool = False
+    laser_ok: bool = False
+    vision_ok: bool = False
+
+
 def _zero_state() -> VehicleState:
     z = (0.0, 0.0, 0.0)
     return VehicleState(0.0, z, z, z, z)
@@ -197,6 +220,7 @@ class VehicleStatus:
     throttle_pct: float = 0.0
     hil_enabled: bool = False
     nav_problem: str | None = None   # why the estimate is not ready to fly on (None: ready, or truth flown)
+    nav: NavStatus | None = None     # the estimator's report (None: it does not run)
 
     @property
     def on_ground(self) -> bool:

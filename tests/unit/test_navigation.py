@@ -122,3 +122,48 @@ def test_laser_below_minimum_pins_the_height_only_on_the_ground():
                 nav.on_message(m)
         z = nav.ekf.pos[2]
         assert (abs(z) < 0.01) if not in_air else (z > 0.03), (in_air, z)
+
+
+def test_ground_side_reports_the_estimator_as_px4_does():
+    """ESTIMATOR_STATUS and the relayed DISTANCE_SENSOR exist only while the estimator runs; the
+    SYS_STATUS laser and vision bits are present then, and unhealthy when those sensors fail."""
+    from autopilot.services.telemetry import TelemetryEncoder
+    from autopilot.services.vehicle_status import NavStatus, SensorHealth, VehicleStatus
+
+    enc = TelemetryEncoder(mavlink2.MAVLink(None, srcSystem=1, srcComponent=1))
+    laser, vision = mavlink2.MAV_SYS_STATUS_SENSOR_LASER_POSITION, mavlink2.MAV_SYS_STATUS_SENSOR_VISION_POSITION
+    truth_fed = VehicleStatus(sensors=SensorHealth.all_healthy())
+    assert enc.encode(mavlink2.MAVLINK_MSG_ID_ESTIMATOR_STATUS, truth_fed) is None
+    assert enc.encode(mavlink2.MAVLINK_MSG_ID_DISTANCE_SENSOR, truth_fed) is None
+    assert enc.sys_status(truth_fed).onboard_control_sensors_present & (laser | vision) == 0
+    nav = NavStatus(time_usec=5_000_000, flags=1 | 2 | 4 | 8 | 64, pos_horiz_ratio=0.3, hagl_ratio=0.1,
+                    pos_horiz_accuracy_m=0.02, pos_vert_accuracy_m=0.01, range_cm=123,
+                    imu_ok=True, laser_ok=True, vision_ok=True)
+    flying = VehicleStatus(sensors=SensorHealth.all_healthy(), nav=nav)
+    es = enc.encode(mavlink2.MAVLINK_MSG_ID_ESTIMATOR_STATUS, flying)
+    assert es.flags == 1 | 2 | 4 | 8 | 64 and es.pos_horiz_ratio == 0.3
+    assert abs(es.pos_horiz_accuracy - 0.02) < 1e-7
+    ds = enc.encode(mavlink2.MAVLINK_MSG_ID_DISTANCE_SENSOR, flying)
+    assert ds.current_distance == 123 and ds.orientation == mavlink2.MAV_SENSOR_ROTATION_PITCH_270
+    ok = enc.sys_status(flying)
+    assert ok.onboard_control_sensors_health & (laser | vision) == laser | vision
+    nav.laser_ok = nav.vision_ok = False   # laser and camera lost
+    bad = enc.sys_status(flying)
+    assert bad.onboard_control_sensors_present & (laser | vision) == laser | vision
+    assert bad.onboard_control_sensors_health & (laser | vision) == 0
+
+
+def test_estimator_flags_say_dead_reckoning_without_vision():
+    state = hover_state((0.0, 0.0, 0.0))
+    nav = NavigationSource(NavConfig())
+    stream = _stream(5, 400, state)
+    for msgs in stream:
+        for m in msgs:
+            nav.on_message(m)
+    assert nav.flags() & (1 | 2 | 8) == 1 | 2 | 8 and not nav.flags() & 128
+    for msgs in stream[:150]:   # IMU only for 0.6 s (stamps advanced): vision lost
+        for m in msgs:
+            if m.get_type() == "HIL_SENSOR":
+                m.time_usec += 1_600_000
+                nav.on_message(m)
+    assert not nav.vision_ok and nav.flags() & 128 and not nav.flags() & 8

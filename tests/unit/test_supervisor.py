@@ -340,3 +340,45 @@ def test_ground_link_loss_holds_then_returns_and_regains():
     v2.run(4.0)
     v2.run(2.2, gcs_heartbeat=False)
     assert v2.sup.status.mode is FlightMode.LAND
+
+
+def _airborne_at_2m() -> Vehicle:
+    v = Vehicle().ready()
+    v.command(R.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert v.command(R.MAV_CMD_NAV_TAKEOFF, *[0.0] * 6, 2.0)[0] == R.MAV_RESULT_ACCEPTED
+    v.run(8.0)
+    assert v.pos[2] == pytest.approx(2.0, abs=1e-6)
+    return v
+
+
+def test_vision_lost_dead_reckons_for_fs_nav_noaid_s_then_lands_vertically():
+    v = _airborne_at_2m()
+    v.param_set("FS_NAV_NOAID_S", 2.0)
+    lost_since = v.t
+    x0 = v.pos[:2]
+    while v.t - lost_since < 1.9:
+        v.sup.nav_failsafe(v.t - lost_since, 0.0, False)
+        v.run(DT)
+    assert v.sup.status.mode is not FlightMode.LAND     # dead-reckoning: still on its mission leg
+    assert any(t.startswith("vision lost: dead-reckoning") for t in v.said)
+    while v.t - lost_since < 2.1:
+        v.sup.nav_failsafe(v.t - lost_since, 0.0, False)
+        v.run(DT)
+    assert v.sup.status.mode is FlightMode.LAND
+    assert v.sup.status.failsafe.startswith("navigation: no visual fix")
+    assert any("failsafe: no visual fix" in t for t in v.said)
+    while v.sup.touchdowns == 0:
+        v.run(0.1)
+    assert math.hypot(v.pos[0] - x0[0], v.pos[1] - x0[1]) < 1e-6   # straight down
+
+
+def test_rangefinder_loss_and_divergence_land():
+    for args, text in (((0.0, 1.5, False), "rangefinder lost"), ((0.0, 0.0, True), "estimator diverged")):
+        v = _airborne_at_2m()
+        v.sup.nav_failsafe(*args)
+        v.run(DT)
+        assert v.sup.status.mode is FlightMode.LAND and any(text in t for t in v.said)
+    quiet = _airborne_at_2m()
+    quiet.sup.nav_failsafe(0.1, 0.5, False)   # short gaps: nothing happens
+    quiet.run(DT)
+    assert quiet.sup.status.mode is not FlightMode.LAND and quiet.sup.status.failsafe is None
