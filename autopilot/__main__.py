@@ -38,6 +38,14 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar=("POS_M", "VEL_MPS", "ATT_RAD", "RATE_RADPS"),
                    help="seeded white noise on the truth state source")
     p.add_argument("--state-latency-steps", type=int, default=0, help="delay the state by N control steps")
+    p.add_argument("--state-source", choices=("truth", "estimate"), default=None,
+                   help="the controller's state: 'estimate' (the EKF on IMU, laser rangefinder and visual "
+                        "odometry) or 'truth' (the simulator's full state, the paper's assumption; the "
+                        "default: flying on the estimate the paper's controller still loses the vehicle)")
+    p.add_argument("--nav-monitor", action="store_true",
+                   help="with --state-source truth: run the estimator anyway and report how far it is from "
+                        "the truth (est_* figures, /estimator in the log); off by default, it costs about "
+                        "as much as the controller per step")
     p.add_argument("--seed", type=int, default=0, help="seed for state-source noise")
     p.add_argument("--no-zenoh", action="store_true", help="do not open a Zenoh session")
     p.add_argument("--summary", type=Path, default=None, help="write the flight summary JSON here on exit")
@@ -63,7 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.paper_duration_s is not None and (args.paper is None or not 0 < args.paper_duration_s < 1e6):
         parser.error("--paper-duration-s needs --paper and a positive number of seconds")
     noise = args.state_noise or (0.0, 0.0, 0.0, 0.0)
-    src = StateSourceConfig(pos_noise_m=noise[0], vel_noise_mps=noise[1], att_noise_rad=noise[2],
+    src = StateSourceConfig(kind=args.state_source, pos_noise_m=noise[0], vel_noise_mps=noise[1],
+                            att_noise_rad=noise[2],
                             rate_noise_radps=noise[3], latency_steps=args.state_latency_steps, seed=args.seed)
     sim_host, sim_port = args.sim if args.sim else ("127.0.0.1", None)
     preset = args.preset or ("paper" if args.paper else "mission")
@@ -74,7 +83,8 @@ def main(argv: list[str] | None = None) -> int:
                           zenoh_args=args, summary_path=args.summary, exit_when_done=args.exit_when_done,
                           paper_duration_s=args.paper_duration_s,
                           signing_key=args.signing_key, allow_unsigned=tuple(args.allow_unsigned or ()),
-                          log_pacing=args.log_pacing == "auto", wait_logger_s=args.wait_logger_s)
+                          log_pacing=args.log_pacing == "auto", wait_logger_s=args.wait_logger_s,
+                          nav_monitor=args.nav_monitor)
     from autopilot.app import Autopilot
     from autopilot.io.links import LinkError
 

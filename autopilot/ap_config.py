@@ -5,13 +5,20 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from autopilot.estimation.navigation import NavConfig
 from marscoax_base.wire import GCS_PORT, api_port, autopilot_hil_port, ground_port, hil_port, sysid_of
+
+STATE_SOURCES = ("truth", "estimate")
 
 
 @dataclass(frozen=True, slots=True)
 class StateSourceConfig:
-    """Where the controller's state comes from: the sim's truth (the paper's full-state
-    assumption, default), optionally with seeded white noise and a latency in control steps."""
+    """Where the controller's state comes from (design §10): ``kind`` 'estimate' = the EKF on the
+    simulated IMU, laser and visual odometry (autopilot.estimation.navigation); 'truth' = the
+    sim's truth (the paper's full-state assumption), optionally with seeded white noise and a
+    latency in control steps; None = 'truth' (see ``resolved``)."""
+
+    kind: str | None = None
 
     pos_noise_m: float = 0.0
     vel_noise_mps: float = 0.0
@@ -19,6 +26,15 @@ class StateSourceConfig:
     rate_noise_radps: float = 0.0
     latency_steps: int = 0
     seed: int = 0
+
+    def resolved(self, paper: str | None) -> str:
+        """The source flown. Default 'truth' for missions too: on the estimate the paper's controller
+        loses the demo mission and H.3/H.5 (README "Navigation"), so the switch waits for that fix."""
+        if self.kind is not None:
+            if self.kind not in STATE_SOURCES:
+                raise ValueError(f"state source must be one of {STATE_SOURCES}, got {self.kind!r}")
+            return self.kind
+        return "truth"
 
 
 @dataclass(frozen=True, slots=True)
@@ -33,6 +49,8 @@ class AutopilotConfig:
     hil_bind: tuple[str, int] | None = None  # our HIL socket; default 127.0.0.1:4660+N, the sim's --autopilot
     hil_timeout_s: float = 1.0           # start value of FS_HIL_TIMEOUT (wall s without HIL data -> failsafe)
     state_source: StateSourceConfig = field(default_factory=StateSourceConfig)
+    nav: NavConfig = field(default_factory=NavConfig)
+    nav_monitor: bool = False            # run the estimator beside a truth-fed flight (est_* figures)
     zenoh: bool = True
     zenoh_args: object = None            # argparse namespace for autopilot.io.zenoh_config
     summary_path: Path | None = None     # write the flight summary JSON here on exit

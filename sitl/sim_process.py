@@ -1,7 +1,10 @@
 """The SITL process loop: the World (pure) wired to one UDP MAVLink HIL link.
 
-Lockstep (default): the sim sends the frame for time t (ODOMETRY truth every step,
-HIL_SENSOR / HIL_STATE_QUATERNION / HIL_GPS at their rates, bundled in one datagram)
+Lockstep (default): the sim sends the frame for time t (the navigation sensors of
+sitl.nav_sensors while the autopilot's estimator runs: HIL_SENSOR every step, DISTANCE_SENSOR and
+VIO ODOMETRY at their rates; otherwise an ideal HIL_SENSOR at ``sensor_rate_hz``; truth for
+scoring and logs: HIL_STATE_QUATERNION / HIL_GPS at their rates and the full-precision
+ODOMETRY (MAV_ESTIMATOR_TYPE_MOCAP) every step, last; all bundled in one datagram)
 and advances only when the HIL_ACTUATOR_CONTROLS echoing that ``time_usec`` arrives.
 Sim time comes from the step counter, never from the wall clock; the wall clock only
 paces real-time mode and drives link-recovery timeouts (resend, silent autopilot).
@@ -12,6 +15,11 @@ drops every other sender's datagrams; a change of the autopilot's session id (it
 ``custom_mode``: a restarted autopilot) is reported. Hold (design §5.2): in lockstep, an answer
 flagged ``ACTUATOR_HOLD_FLAG`` (the vehicle waits on the ground for its ground station) keeps the
 current frame: sim time stands still, the frame is resent every ``resend_s`` as a keep-alive.
+Navigation sensors (design §10): each answer says with ``ACTUATOR_NAV_FLAG`` whether the autopilot
+reads them (its estimator runs); the frames after a clear flag carry none of them and draw none of
+their noise, so a truth-fed flight costs what it did before they existed. Until the first answer the
+sim sends them (an estimator must see the first frame); the flag is the autopilot's configuration,
+so the frames stay the same run to run.
 """
 
 from __future__ import annotations
@@ -35,12 +43,14 @@ from marscoax_base.udp_poll import PollingReceiver
 from marscoax_base.wire import (
     ACTUATOR_ARMED_FLAG,
     ACTUATOR_HOLD_FLAG,
+    ACTUATOR_NAV_FLAG,
     AUTOPILOT_COMPONENT_ID,
     SIM_COMPONENT_ID,
     SIM_LOCKSTEP_BIT,
 )
 from sitl.gusts import NoGust, SinusoidalGust, StochasticMarsGust
 from sitl.hil_encode import hil_state_quaternion_fields, odometry_fields
+from sitl.nav_sensors import NavSensors
 from sitl.plant import hover_state
 from sitl.sensors import SensorParams, hil_gps_fields, hil_sensor_fields
 from sitl.sim_config import SimConfig
@@ -107,10 +117,12 @@ class SimProcess:
             gps_noise_m=0.05 if cfg.sensor_noise else 0.0,
             g_mps2=params.g_mps2)
         self.rng = np.random.default_rng(cfg.seed) if cfg.sensor_noise else None
+        self.nav = NavSensors(cfg.nav.seeded(cfg.seed), self.sensor_params)
         self.peer: tuple[str, int] | None = None
         self.u = ZERO_U
         self.armed = False
         self.last_actuator_t_us = -1
+        self.nav_wanted = True          # the last answer's ACTUATOR_NAV_FLAG (sent until told otherwise)
         self.held = False               # the answer to the current frame asked to hold it
         self.session: int | None = None  # the autopilot's session id (its HIL HEARTBEAT custom_mode)
         self._answer_wall = 0.0
@@ -142,11 +154,17 @@ class SimProcess:
         w = self.world
         tx = self.tx
         t_us = w.t_us
-        parts = []
-        if self._step % self._sensor_every == 0:
-            acc = w.accel_enu_mps2(self.u if self.armed else ZERO_U)
-            parts.append(tx.pack(tx.hil_sensor_encode(
-                **hil_sensor_fields(w.state, acc, t_us, self.sensor_params, self.rng))))
+        slow = self._step % self._sensor_every == 0
+        acc = (w.accel_enu_mps2(self.u if self.armed else ZERO_U) if self.nav_wanted or slow
+               else (0.0, 0.0, 0.0))  # (then unused)
+        if self.nav_wanted:
+            parts = [tx.pack(m) for m in self.nav.messages(tx, w.state, acc, t_us, self.rng)]
+        elif slow:  # nobody reads the IMU model: the ideal HIL_SENSOR keeps the sensor link alive
+            parts = [tx.pack(tx.hil_sensor_encode(
+                **hil_sensor_fields(w.state, acc, t_us, self.sensor_params, self.rng)))]
+        else:
+            parts = []
+        if slow:
             parts.append(tx.pack(tx.hil_state_quaternion_encode(
                 **hil_state_quaternion_fields(w.state, acc, t_us, JEZERO_HOME))))
         if self._step % self._gps_every == 0:
@@ -203,6 +221,7 @@ class SimProcess:
         self.armed = bool(msg.mode & ACTUATOR_ARMED_FLAG)
         self.last_actuator_t_us = msg.time_usec
         self.held = self.cfg.lockstep and bool(msg.flags & ACTUATOR_HOLD_FLAG)
+        self.nav_wanted = bool(msg.flags & ACTUATOR_NAV_FLAG)
         self._answer_wall = time.monotonic()
 
     def _on_session(self, session: int) -> None:

@@ -52,6 +52,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--foxglove", metavar="[HOST:]PORT", nargs="?", const="127.0.0.1:8765", default=None,
                         help="watch the flight live in Foxglove: the logger serves it over WebSocket "
                              "(default 127.0.0.1:8765; open ws://HOST:PORT in Foxglove)")
+    parser.add_argument("--state-source", choices=("truth", "estimate"), default=None,
+                        help="the autopilot's state: the EKF estimate or the sim's truth (default; "
+                             "with --paper it equals `reproduce`)")
     parser.add_argument("--inprocess", action="store_true",
                         help="fly the mission in one process (the same sim and autopilot code, no UDP, "
                              "no logger): the same IAE as the lockstep two-process flight, bit for bit")
@@ -217,6 +220,8 @@ def run(args: argparse.Namespace) -> int:
             ap_args = ["--instance", str(inst), "--preset", preset, "--summary", str(summary_path)]
             if args.paper:
                 ap_args += ["--paper", args.paper, "--exit-when-done"]
+            if args.state_source:
+                ap_args += ["--state-source", args.state_source]
             ap = stack.start("autopilot", "autopilot", ap_args)
             stack.wait_for_line(ap, "ground link on", 20.0)
             lg_args = ["--instance", str(inst), "--out", str(args.logs), "--republish", "gcs"]
@@ -288,6 +293,8 @@ def run(args: argparse.Namespace) -> int:
         "touchdowns": ap_summary.get("touchdowns"),
         "preset": ap_summary.get("preset"), "saturated_steps": ap_summary.get("saturated_steps"),
         "envelope_steps": ap_summary.get("envelope_steps"),
+        "state_source": ap_summary.get("state_source"),
+        "est_pos_rms_m": ap_summary.get("est_pos_rms_m"), "est_att_rms_deg": ap_summary.get("est_att_rms_deg"),
         "sim_s": ap_summary.get("sim_s"), "flight_s": ap_summary.get("flight_steps", 0) / 250.0,
         "wall_s": time.monotonic() - started, "loop_wall_s": ap_summary.get("wall_s"),
         "rtf": ap_summary.get("rtf"),
@@ -317,6 +324,10 @@ def _run_inprocess(args: argparse.Namespace) -> int:
     if args.paper or args.realtime:
         print("marscoax demo: --inprocess flies missions in lockstep (for --paper use marscoax reproduce)",
               file=sys.stderr)
+        return 2
+    if args.state_source == "estimate":
+        print("marscoax demo: --inprocess flies the sim's truth; for --state-source estimate fly the two "
+              "processes (without --inprocess)", file=sys.stderr)
         return 2
     started = time.monotonic()
     try:

@@ -83,9 +83,14 @@ MAV_RESULT_TEMPORARILY_REJECTED = 1
 NOT_READY_WAIT_S = 15.0
 
 
-def _command(conn: Any, command: int, params: tuple[float, ...], what: str) -> None:
-    """Send ``command``; a TEMPORARILY_REJECTED (e.g. sensors not yet healthy) is retried for a while."""
-    give_up = time.monotonic() + NOT_READY_WAIT_S
+ARM_WAIT_S = 60.0        # arming waits longer: the estimator may still be aligning (design §10)
+
+
+def _command(conn: Any, command: int, params: tuple[float, ...], what: str,
+             wait_s: float = NOT_READY_WAIT_S) -> None:
+    """Send ``command``; a TEMPORARILY_REJECTED (e.g. sensors not yet healthy, the estimate not yet
+    converged) is retried for ``wait_s``, as a pilot waits for the pre-arm checks."""
+    give_up = time.monotonic() + wait_s
     reply = command_long(conn, command, params)
     while reply.result == MAV_RESULT_TEMPORARILY_REJECTED and time.monotonic() < give_up:
         time.sleep(0.5)
@@ -131,7 +136,7 @@ def fly_mission(conn: Any, items: list[MissionItem], *, home: GeoPoint | None = 
     result.planned_s = planned_duration_s(items, home) if home is not None else None
     if upload:
         MissionClient(conn).upload(items)
-    _command(conn, MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arm")
+    _command(conn, MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arm", wait_s=ARM_WAIT_S)
     _command(conn, MAV_CMD_MISSION_START, (0.0, 0.0), "mission start")
     bar = Progress(out, progress)
     armed_seen = airborne_seen = False
@@ -234,6 +239,9 @@ def print_summary(title: str, s: dict[str, Any], out: IO[str] = sys.stdout) -> N
         log_iae = f"; from the log {_fmt(s['log_iae_m_s'], '.4f')}" if s.get("log_iae_m_s") is not None else ""
         w(f"  IAE             {s['iae_m_s']:.4f} m*s{axes}{log_iae}\n")
     w(f"  max tilt        {_fmt(s.get('max_tilt_deg'), '.1f')} deg (body z axis from vertical)\n")
+    if s.get("state_source"):
+        w(f"  state source    {s['state_source']}; estimate vs truth RMS: position "
+          f"{_fmt(s.get('est_pos_rms_m'), '.3f')} m, attitude {_fmt(s.get('est_att_rms_deg'), '.2f')} deg\n")
     if s.get("touchdown_error_m") is not None:
         w(f"  touchdown       {s['touchdown_error_m']:.3f} m from the planned point\n")
     fs = s.get("failsafes") or []
