@@ -26,18 +26,28 @@ command with the same parameters, within ``duplicate_window_s`` of the first one
 with the first ack again and no action (so a lost ack does not arm or start twice). The
 memory of recent commands is bounded: at most RECENT_MAX entries, none older than the window.
 
-DO_SET_MODE mapping (p1 must have MAV_MODE_FLAG_CUSTOM_MODE_ENABLED; arming bits ignored)
-----------------------------------------------------------------------------------------
-PX4 numbering (p2 = main mode, p3 = sub mode), what MAVSDK sends for a generic autopilot:
-  (4, 4) AUTO.MISSION -> StartMission (resume);  (4, 3) AUTO.LOITER -> SetMode(HOLD);
-  (4, 5) AUTO.RTL -> ReturnToLaunch;  (4, 6) AUTO.LAND -> Land;  (4, 2) AUTO.TAKEOFF -> Takeoff
-  at the default altitude.
-ArduCopter numbering (p2 = mode, p3 = 0), what MAVProxy sends (`mode AUTO` = 3):
-  3 AUTO -> StartMission;  4 GUIDED, 5 LOITER, 16 POSHOLD, 17 BRAKE -> SetMode(HOLD);
-  6 RTL, 21 SMART_RTL -> ReturnToLaunch;  9 LAND -> Land.
-p2 = 4 with p3 in 1..9 is read as PX4, anything else with p3 = 0 as ArduCopter; so PX4's
-POSCTL (3, 0) is read as ArduCopter AUTO — no MAVSDK call used with this stack sends POSCTL.
-Every other mode is DENIED. QGC cannot set modes of a generic autopilot at all (design §9).
+DO_SET_MODE / SET_MODE mapping (p1 must have MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+------------------------------------------------------------------------------
+Two numberings arrive here, and some numbers mean different modes in each (6 is PX4 OFFBOARD
+and ArduCopter RTL), so the numbering is decided first (design §5.5, README "Guided flight"):
+
+* **PX4** (p2 = main mode, p3 = sub mode), what MAVSDK and QGC send: p2 = 4 with p3 >= 1, any
+  p3 != 0, or a p1 with more than the custom-mode bit (MAVSDK and QGC send the vehicle's
+  SAFETY_ARMED bit along: 129 when armed). Flown: AUTO.TAKEOFF (4, 2), AUTO.LOITER (4, 3) = hold,
+  AUTO.MISSION (4, 4), AUTO.RTL (4, 5), AUTO.LAND (4, 6), OFFBOARD (6, 0).
+* **ArduCopter** (p2 = mode, p3 = 0, p1 = 1 exactly), what MAVProxy and pymavlink's
+  ``set_mode()`` send for a generic autopilot: 3 AUTO -> mission; 4 GUIDED, 5 LOITER,
+  16 POSHOLD, 17 BRAKE -> hold (the hold accepts go-to targets, MAV_CMD_DO_REPOSITION);
+  6 RTL, 21 SMART_RTL -> RTL; 9 LAND -> land.
+
+A disarmed MAVSDK sends p1 = 1 too, so (1, 6, 0) reads as ArduCopter RTL; no mode can be
+flown disarmed, so the refusal says which reading it used. Every other mode (PX4 MANUAL,
+ALTCTL, POSCTL, ACRO, STABILIZED, AUTO.READY, FOLLOW_TARGET..., ArduCopter STABILIZE,
+ALT_HOLD, CIRCLE, ...) is DENIED with a STATUSTEXT naming it: there is no stick input and no
+such controller. An accepted mode is the mode HEARTBEAT reports next (tests/contract/
+test_mode_honesty.py). The SET_MODE message is decoded the same way (custom_mode carries PX4's
+main << 16 | sub << 24, or an ArduCopter number) and answered with a COMMAND_ACK for
+MAV_CMD_DO_SET_MODE, as PX4 does.
 """
 
 from __future__ import annotations
@@ -59,9 +69,11 @@ from autopilot.services.vehicle_status import (
     PX4_AUTO_RTL,
     PX4_AUTO_TAKEOFF,
     PX4_MAIN_MODE_AUTO,
+    PX4_MAIN_MODE_OFFBOARD,
     FlightMode,
     VehicleStatus,
     prearm_failure,
+    px4_split_custom_mode,
 )
 
 ARM_FORCE_MAGIC = 21196  # COMPONENT_ARM_DISARM p2: skip pre-arm / in-air checks (common.xml)
@@ -220,27 +232,59 @@ def result_name(result: int) -> str:
     return entry.name if entry is not None else f"MAV_RESULT_{result}"
 
 
-# DO_SET_MODE targets: a factory of the equivalent command path, keyed by numbering.
+# DO_SET_MODE targets (module docstring): (numbering, main, sub) -> (what to fly, its name).
+_PX4_MAIN_NAMES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD",
+                   7: "STABILIZED", 8: "RATTITUDE"}
+_PX4_AUTO_NAMES = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND", 7: "RTGS",
+                   8: "FOLLOW_TARGET", 9: "PRECLAND", 10: "VTOL_TAKEOFF"}
 _PX4_AUTO_SUBMODES = {PX4_AUTO_MISSION: "mission", PX4_AUTO_LOITER: "hold", PX4_AUTO_RTL: "rtl",
                       PX4_AUTO_LAND: "land", PX4_AUTO_TAKEOFF: "takeoff"}
+_ARDUCOPTER_NAMES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL",
+                     7: "CIRCLE", 9: "LAND", 11: "DRIFT", 13: "SPORT", 14: "FLIP", 15: "AUTOTUNE", 16: "POSHOLD",
+                     17: "BRAKE", 18: "THROW", 19: "AVOID_ADSB", 20: "GUIDED_NOGPS", 21: "SMART_RTL",
+                     22: "FLOWHOLD", 23: "FOLLOW", 24: "ZIGZAG", 25: "SYSTEMID", 26: "AUTOROTATE", 27: "AUTO_RTL"}
 _ARDUCOPTER_MODES = {3: "mission", 4: "hold", 5: "hold", 16: "hold", 17: "hold",
                      6: "rtl", 21: "rtl", 9: "land"}
 
 
-def decode_set_mode(p1: float, p2: float, p3: float) -> str | None:
-    """DO_SET_MODE params -> one of 'mission', 'hold', 'rtl', 'land', 'takeoff' (None = no
-    equivalent here). See the module docstring for the table."""
-    if not (_finite(p1) and _finite(p2)):
-        return None
-    if not int(p1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-        return None
+@dataclass(frozen=True, slots=True)
+class ModeRequest:
+    """A decoded mode request: ``target`` is what the vehicle flies for it ('mission', 'hold',
+    'rtl', 'land', 'takeoff', 'offboard'; None = nothing it can fly), ``name`` the mode as the
+    sender's numbering calls it ('PX4 OFFBOARD', 'ArduCopter RTL', ...)."""
+
+    target: str | None
+    name: str
+
+
+def decode_set_mode(p1: float, p2: float, p3: float) -> ModeRequest:
+    """DO_SET_MODE params (base mode, custom mode, custom sub mode) -> :class:`ModeRequest`
+    (module docstring: the numbering is chosen first, then the mode)."""
+    if not (_finite(p1) and _finite(p2)) or p1 != int(p1) or p2 != int(p2):
+        return ModeRequest(None, f"{p1:g}/{p2:g}/{p3:g} (not integral)")
+    base = int(p1)
+    if not base & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        return ModeRequest(None, f"base mode {base} (no custom mode: this stack has only custom modes)")
     main = int(p2)
     sub = int(p3) if _finite(p3) else 0
-    if main == PX4_MAIN_MODE_AUTO and 1 <= sub <= 9:
-        return _PX4_AUTO_SUBMODES.get(sub)
-    if sub == 0:
-        return _ARDUCOPTER_MODES.get(main)
-    return None
+    px4 = (main == PX4_MAIN_MODE_AUTO and sub >= 1) or sub != 0 or base != mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    if px4:
+        if main == PX4_MAIN_MODE_AUTO:
+            name = f"PX4 AUTO.{_PX4_AUTO_NAMES.get(sub, sub)}"
+            return ModeRequest(_PX4_AUTO_SUBMODES.get(sub), name)
+        name = f"PX4 {_PX4_MAIN_NAMES.get(main, main)}" + (f".{sub}" if sub else "")
+        return ModeRequest("offboard" if (main, sub) == (PX4_MAIN_MODE_OFFBOARD, 0) else None, name)
+    name = f"ArduCopter {_ARDUCOPTER_NAMES.get(main, main)}"
+    return ModeRequest(_ARDUCOPTER_MODES.get(main), name)
+
+
+def set_mode_params(base_mode: int, custom_mode: int) -> tuple[float, float, float]:
+    """A SET_MODE message as DO_SET_MODE params: PX4's encoding (main << 16 | sub << 24) when
+    the upper bytes are used, else an ArduCopter number in custom_mode."""
+    main, sub = px4_split_custom_mode(custom_mode)
+    if main or sub:
+        return (float(base_mode), float(main), float(sub))
+    return (float(base_mode), float(custom_mode), 0.0)
 
 
 class Commander:
@@ -305,12 +349,29 @@ class Commander:
                     and _same_params(prev[0], params):
                 return CommandOutcome(prev[2].result, [prev[2]], None, msg.command, duplicate=True)
 
+        outcome = self._decide(int(msg.command), params, status, msg, src)
+        if kind == "COMMAND_LONG":
+            self._remember(key, (params, now_s, outcome.ack), now_s)
+        return outcome
+
+    def handle_set_mode(self, msg: Any, status: VehicleStatus, now_s: float) -> CommandOutcome:
+        """The SET_MODE message (deprecated, still what many pymavlink scripts send): decoded as
+        DO_SET_MODE (:func:`set_mode_params`) and answered with a COMMAND_ACK for
+        MAV_CMD_DO_SET_MODE, as PX4 does, plus a STATUSTEXT when refused."""
+        if msg.get_type() != "SET_MODE" or msg.target_system not in (0, self.mav.srcSystem):
+            return CommandOutcome(None)
+        params = (*set_mode_params(msg.base_mode, msg.custom_mode), 0.0, 0.0, 0.0, 0.0)
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        return self._decide(R.MAV_CMD_DO_SET_MODE, params, status, msg, src)
+
+    def _decide(self, command: int, params: tuple[float, ...], status: VehicleStatus, msg: Any,
+                src: tuple[int, int]) -> CommandOutcome:
         messages: list[Any] = []
         action: Action | None = None
-        handler = self._handlers.get(int(msg.command))
+        handler = self._handlers.get(command)
         if handler is None:
             result = R.MAV_RESULT_UNSUPPORTED
-            messages += self.encoder.statustext(f"Command {msg.command} unsupported",
+            messages += self.encoder.statustext(f"Command {command} unsupported",
                                                 R.MAV_SEVERITY_NOTICE)
         else:
             try:
@@ -323,11 +384,9 @@ class Commander:
                 why = prearm_failure(status)
                 if why is not None:
                     messages += self.encoder.statustext(f"Arming forced: {why[1]}", R.MAV_SEVERITY_WARNING)
-        ack = self.mav.command_ack_encode(int(msg.command), result, 0, 0, src[0], src[1])
+        ack = self.mav.command_ack_encode(command, result, 0, 0, src[0], src[1])
         messages.append(ack)
-        if kind == "COMMAND_LONG":
-            self._remember(key, (params, now_s, ack), now_s)
-        return CommandOutcome(result, messages, action, int(msg.command))
+        return CommandOutcome(result, messages, action, command)
 
     def _remember(self, key: tuple[int, int, int], entry: tuple[tuple[float, ...], float, Any],
                   now_s: float) -> None:
@@ -433,18 +492,26 @@ class Commander:
         return self._start(s, first, last)
 
     def _set_mode(self, p: tuple[float, ...], s: VehicleStatus, msg: Any) -> Action:
-        target = decode_set_mode(p[0], p[1], p[2])
-        if target is None:
-            raise _Refusal(R.MAV_RESULT_DENIED, f"Mode refused: {p[1]:g}/{p[2]:g} not supported")
-        if target == "mission":
-            return self._start(s, None, None)
-        if target == "hold":
-            return self._hold(s)
-        if target == "rtl":
-            return self._rtl(s)
-        if target == "land":
-            return self._land(s)
-        return self._takeoff_to(self.config.default_takeoff_alt_m, s)
+        req = decode_set_mode(p[0], p[1], p[2])
+        if req.target is None:
+            raise _Refusal(R.MAV_RESULT_DENIED, f"Mode refused: {req.name} not supported here")
+        try:
+            if req.target == "mission":
+                return self._start(s, None, None)
+            if req.target == "hold":
+                return self._hold(s)
+            if req.target == "rtl":
+                return self._rtl(s)
+            if req.target == "land":
+                return self._land(s)
+            if req.target == "offboard":
+                return self._offboard(s)
+            return self._takeoff_to(self.config.default_takeoff_alt_m, s)
+        except _Refusal as refusal:  # say which mode it was read as (module docstring)
+            raise _Refusal(refusal.result, f"{req.name}: {refusal.text}") from None
+
+    def _offboard(self, s: VehicleStatus) -> Action:
+        raise _Refusal(R.MAV_RESULT_DENIED, "Offboard refused: not supported yet")
 
     def _set_mission_current(self, p: tuple[float, ...], s: VehicleStatus, msg: Any) -> Action:
         if s.mission_total <= 0:

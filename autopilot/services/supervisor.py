@@ -478,8 +478,9 @@ class Supervisor:
                     self.status.failsafe = None
                     self.text(f"ground link regained; staying in {self.status.mode.name}")
             return
-        if mtype in ("COMMAND_LONG", "COMMAND_INT"):
-            outcome = self.commander.handle(msg, self.status, now_s)
+        if mtype in ("COMMAND_LONG", "COMMAND_INT", "SET_MODE"):
+            outcome = (self.commander.handle_set_mode(msg, self.status, now_s) if mtype == "SET_MODE"
+                       else self.commander.handle(msg, self.status, now_s))
             if outcome.result is None:
                 return
             for m in outcome.messages:

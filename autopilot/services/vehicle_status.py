@@ -44,6 +44,7 @@ from marscoax_base.geo import JEZERO_HOME, GeoPoint
 # PX4 main modes (px4_custom_mode.h) that appear on our wire or in DO_SET_MODE decoding.
 PX4_MAIN_MODE_POSCTL = 3
 PX4_MAIN_MODE_AUTO = 4
+PX4_MAIN_MODE_OFFBOARD = 6
 # PX4 AUTO sub modes.
 PX4_AUTO_READY = 1
 PX4_AUTO_TAKEOFF = 2

@@ -252,6 +252,8 @@ CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     ((CUSTOM, 4, 0), flying(), SetMode(FlightMode.HOLD)),           # MAVProxy `mode GUIDED`
     ((CUSTOM, 4, 5), flying(), ReturnToLaunch()),
     ((CUSTOM, 6, 0), flying(), ReturnToLaunch()),                   # MAVProxy `mode RTL`
+    ((CUSTOM, 21, 0), flying(), ReturnToLaunch()),                  # MAVProxy `mode SMART_RTL`
+    ((CUSTOM | mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 4, 5), flying(), ReturnToLaunch()),  # MAVSDK armed
     ((CUSTOM, 4, 6), flying(), Land()),
     ((CUSTOM, 9, 0), flying(), Land()),                             # MAVProxy `mode LAND`
     ((CUSTOM | mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 4, 4), ready(armed=True), StartMission(None, None)),
@@ -263,8 +265,17 @@ def test_do_set_mode_mappings(cmdr, wire, params, status, expected):
     assert out.action == expected
 
 
+ARMED = CUSTOM | mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+
+
 @pytest.mark.parametrize("params", [(CUSTOM, 0, 0), (CUSTOM, 1, 0), (CUSTOM, 4, 8), (0, 4, 4),
-                                    (mavlink.MAV_MODE_AUTO_ARMED, 0, 0)])
+                                    (mavlink.MAV_MODE_AUTO_ARMED, 0, 0),
+                                    (ARMED, 3, 0),   # PX4 POSCTL (MAVSDK ManualControl): not ArduCopter AUTO
+                                    (ARMED, 5, 0),   # PX4 ACRO: not ArduCopter LOITER
+                                    (ARMED, 1, 0), (ARMED, 2, 0), (ARMED, 7, 0), (ARMED, 4, 1), (ARMED, 4, 0),
+                                    (ARMED, 3, 1),   # PX4 POSCTL.ORBIT
+                                    (CUSTOM, 7, 0),  # ArduCopter CIRCLE
+                                    (CUSTOM, 2.5, 0), (CUSTOM, NAN, 0)])
 def test_do_set_mode_unmapped_denied(cmdr, wire, params):
     out, texts = run(cmdr, wire, long_cmd(wire, SET_MODE, *params), flying())
     assert out.result == mavlink.MAV_RESULT_DENIED
