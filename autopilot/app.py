@@ -40,6 +40,7 @@ from autopilot.io.log_pacer import LogPacer
 from autopilot.mavlink.hil_decode import sim_is_lockstep, state_from_odometry
 from autopilot.mavlink.signing import GroundSigning
 from autopilot.records import Reference, TrackingError, VehicleState
+from autopilot.services.offboard import SETPOINT_FIELDS, SETPOINT_TOPIC, setpoint_values
 from autopilot.services.supervisor import Supervisor
 from marscoax_base.controller_record import CONTROLLER_FIELDS, ControllerRecord, controller_values
 from marscoax_base.controller_record import TOPIC as CONTROLLER_TOPIC
@@ -172,6 +173,7 @@ class Autopilot:
         if self.bridge is not None:
 
             self.bridge.declare_record(CONTROLLER_TOPIC, CONTROLLER_FIELDS)
+            self.bridge.declare_record(SETPOINT_TOPIC, SETPOINT_FIELDS)
 
     # ------------------------------------------------------------------ status
     @property
@@ -408,6 +410,11 @@ class Autopilot:
             st.saturated_steps += 1
         if self.bridge is not None:
             self.bridge.record(CONTROLLER_TOPIC, self.t_us, controller_sample(state, ref, dt_s if scored else 0.0, rec))
+            shaper = self.sup.navigator.shaper
+            if shaper is not None:  # offboard: raw and shaped setpoints (docs/guided.md §3)
+                latest = self.sup.offboard.latest
+                raw = latest if latest is not None and latest.setpoint is shaper.target else None
+                self.bridge.record(SETPOINT_TOPIC, self.t_us, setpoint_values(raw, shaper.target, ref))
 
     def on_sim_restart(self, t_us: int) -> None:
         self.stats.sim_restarts += 1

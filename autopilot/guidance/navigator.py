@@ -41,6 +41,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 
 from autopilot.guidance.mission import MIN_LOITER_RADIUS_M, Cmd, flight_items, item_position_enu
+from autopilot.guidance.setpoint_shaper import Setpoint, SetpointShaper, ShaperLimits
 from autopilot.guidance.trajectory import (
     AxisLimits,
     BrakeSegment,
@@ -65,6 +66,7 @@ class NavMode(StrEnum):
     HOLD = "hold"
     LAND = "land"
     RTL = "rtl"
+    OFFBOARD = "offboard"
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,6 +94,7 @@ class NavigatorConfig:
     touchdown_altitude_m: float = 0.1
     touchdown_speed_mps: float = 0.1
     touchdown_time_s: float = 0.5
+    max_tilt_deg: float = 65.0           # the envelope's MAX_TILT_DEG: offboard shaping (docs/guided.md §2)
 
 
 _DEFAULT = NavigatorConfig()
@@ -110,7 +113,8 @@ PARAMS: tuple[ParamSpec, ...] = (
               field="rtl_altitude_m", at_most="MIS_MAX_ALT",
               effect="at the next return to launch (one under way keeps its altitude)"),
 )
-BINDING = Binding.of(NavigatorConfig, PARAMS, also=(("MIS_MAX_SPEED", "max_horizontal_speed_mps"),))
+BINDING = Binding.of(NavigatorConfig, PARAMS, also=(("MIS_MAX_SPEED", "max_horizontal_speed_mps"),
+                                                    ("MAX_TILT_DEG", "max_tilt_deg")))
 
 
 @dataclass(frozen=True, slots=True)
@@ -159,6 +163,24 @@ _MOVING, _ACCEPT, _HOLDING = 0, 1, 2
 _SPEED_FIELDS = {"cruise": "cruise_speed_mps", "climb": "takeoff_speed_mps", "descend": "land_speed_mps"}
 
 
+class OffboardSegment:
+    """The offboard reference as a navigator segment (docs/guided.md §2): the shaper's state,
+    never finished; leaving offboard brakes from it like from any other segment."""
+
+    __slots__ = ("shaper",)
+    duration_s = math.inf
+
+    def __init__(self, shaper: SetpointShaper) -> None:
+        self.shaper = shaper
+
+    @property
+    def end_pos(self) -> Vec3:
+        return self.shaper.pos_enu_m
+
+    def sample(self, t_s: float) -> tuple:
+        return self.shaper.sample()
+
+
 class _Leg:
     """One segment plus its completion rule (module docstring); ``seq`` = item it completes."""
 
@@ -203,6 +225,8 @@ class Navigator:
         self._events: list[NavEvent] = []
         self._touch_since: float | None = None
         self._heading = Heading(AxisLimits(config.max_yaw_rate_radps, config.max_yaw_accel_radps2, 1.0))
+        self._shaper: SetpointShaper | None = None   # set while in OFFBOARD
+        self._shaper_t_s = 0.0
 
     # ----------------------------------------------------------------- public API
     @property
@@ -246,6 +270,8 @@ class Navigator:
         if config.max_horizontal_speed_mps != old.max_horizontal_speed_mps:
             kinds.add("cruise")
         radius = config.acceptance_radius_m != old.acceptance_radius_m
+        if self._shaper is not None:
+            self._shaper.set_limits(self.shaper_limits())
         for i, leg in enumerate((self._leg, *self._legs)):
             if leg is None:
                 continue
@@ -261,6 +287,46 @@ class Navigator:
                 new = seg.retimed(t_s - leg.t0_s, lim)
                 if new is not None:
                     leg.segment, leg.t0_s = new, t_s
+
+    def shaper_limits(self) -> ShaperLimits:
+        """The offboard shaper's limits from this config (docs/guided.md §2)."""
+        c = self.config
+        return ShaperLimits.of(self._cruise_mps, c.max_horizontal_speed_mps, c.max_horizontal_accel_mps2,
+                               c.max_vertical_speed_mps, c.max_vertical_accel_mps2, c.max_yaw_rate_radps,
+                               c.max_yaw_accel_radps2, c.max_tilt_deg)
+
+    def offboard(self, t_s: float, pos_enu_m: Vec3, setpoint: Setpoint | None = None) -> None:
+        """Fly shaped setpoints (docs/guided.md): the shaper starts from the reference state
+        being flown (continuous), holding it until ``setpoint`` or :meth:`set_setpoint`."""
+        if self._mode == NavMode.OFFBOARD and self._shaper is not None:
+            if setpoint is not None:
+                self._shaper.set_target(setpoint)
+            return
+        leg = self._leg
+        if leg is None or (self._mode == NavMode.IDLE and t_s - leg.t0_s >= leg.segment.duration_s):
+            x5, y5, z5 = ((pos_enu_m[0], 0.0, 0.0, 0.0, 0.0), (pos_enu_m[1], 0.0, 0.0, 0.0, 0.0),
+                          (pos_enu_m[2], 0.0, 0.0, 0.0, 0.0))
+        else:
+            x5, y5, z5 = leg.segment.sample(t_s - leg.t0_s)
+        psi = self._heading.sample(t_s)
+        shaper = SetpointShaper(self.shaper_limits(), x5, y5, z5[:3], psi[:3])
+        if setpoint is not None:
+            shaper.set_target(setpoint)
+        self._shaper = shaper
+        self._shaper_t_s = t_s
+        self._begin(NavMode.OFFBOARD, [_Leg(OffboardSegment(shaper))], t_s)
+
+    def set_setpoint(self, setpoint: Setpoint) -> bool:
+        """A new offboard setpoint (False, ignored, outside OFFBOARD)."""
+        if self._mode != NavMode.OFFBOARD or self._shaper is None:
+            return False
+        self._shaper.set_target(setpoint)
+        return True
+
+    @property
+    def shaper(self) -> SetpointShaper | None:
+        """The offboard shaper while in OFFBOARD (its target is the raw setpoint)."""
+        return self._shaper if self._mode == NavMode.OFFBOARD else None
 
     def start_mission(self, items: Sequence[MissionItem], t_s: float, pos_enu_m: Vec3,
                       start_seq: int = 0) -> None:
@@ -309,11 +375,15 @@ class Navigator:
         if self._leg is None:
             self._leg = _Leg(HoldSegment(pos_enu_m))
             self._leg.t0_s = t_s
-        if self._mode != NavMode.IDLE:
+        shaper = self._shaper if self._mode == NavMode.OFFBOARD else None
+        if shaper is not None:
+            shaper.step(t_s - self._shaper_t_s)
+            self._shaper_t_s = t_s
+        elif self._mode != NavMode.IDLE:
             self._advance(t_s, pos_enu_m, vel_enu_mps)
         leg = self._leg
         x, y, z = leg.segment.sample(t_s - leg.t0_s)
-        psi = self._heading.sample(t_s)
+        psi = shaper.yaw_state() if shaper is not None else self._heading.sample(t_s)
         return Reference(t_s, x, y, (z[0], z[1], z[2]), (psi[0], psi[1], psi[2]))
 
     # ------------------------------------------------------------ plan execution
@@ -404,6 +474,9 @@ class Navigator:
         """Brake leg from the current reference state, or rest at ``pos`` when idle with
         the reference at rest (on the ground the measured position is the truth)."""
         leg = self._leg
+        if self._shaper is not None:  # leaving offboard: the heading continues from the shaper's yaw
+            self._heading.take_over(self._shaper.yaw_state(), t)
+            self._shaper = None
         if leg is None or (self._mode == NavMode.IDLE and t - leg.t0_s >= leg.segment.duration_s):
             seg: Segment = HoldSegment(pos, 0.0)
         else:

@@ -525,9 +525,16 @@ class Heading:
             pieces.pop(0)
         return (self._rest, 0.0, 0.0, 0.0, 0.0)
 
-    def turn_to(self, psi_rad: float, t_s: float) -> None:
-        """Start turning at ``t_s`` from the current (possibly turning) state to ``psi_rad``."""
-        cur = self.sample(t_s)
+    def take_over(self, state: Sequence[float], t_s: float) -> None:
+        """Continue from an outside yaw reference (value, rate, acceleration, ...) at ``t_s``:
+        brake it to rest smoothly and hold there (leaving offboard, docs/guided.md §2)."""
+        cur = tuple(float(v) for v in state) + (0.0,) * (5 - len(state))
+        self.turn_to(None, t_s, cur[:5])  # type: ignore[arg-type]
+
+    def turn_to(self, psi_rad: float | None, t_s: float, from_state: State5 | None = None) -> None:
+        """Start turning at ``t_s`` from the current (possibly turning) state, or from
+        ``from_state``, to ``psi_rad`` (None: stay where the brake ends)."""
+        cur = self.sample(t_s) if from_state is None else from_state
         lim = self._limits
         pieces: list[tuple[float, Poly1D]] = []
         start, t = cur[0], t_s
@@ -542,7 +549,7 @@ class Heading:
             (brake,), t_b = _fit_duration(lambda d: (_brake_poly(cur, d),), t_b, ratio)
             pieces.append((t, brake))
             start, t = brake.eval(t_b)[0], t + t_b
-        delta = wrap_pi(psi_rad - start)
+        delta = 0.0 if psi_rad is None else wrap_pi(psi_rad - start)
         if abs(delta) > 1e-9:
             dur = rest_to_rest_duration(delta, lim)
             pieces.append((t, to_rest_poly((start, 0.0, 0.0, 0.0), start + delta, dur)))

@@ -511,7 +511,12 @@ class Commander:
             raise _Refusal(refusal.result, f"{req.name}: {refusal.text}") from None
 
     def _offboard(self, s: VehicleStatus) -> Action:
-        raise _Refusal(R.MAV_RESULT_DENIED, "Offboard refused: not supported yet")
+        """PX4's rule (docs/guided.md §3): only while setpoints stream at >= 2 Hz."""
+        self._check_flyable(s, "Offboard")
+        if not s.offboard_streaming:
+            raise _Refusal(R.MAV_RESULT_DENIED, "Offboard refused: no setpoint stream (send "
+                                                "SET_POSITION_TARGET_* at >= 2 Hz first)")
+        return SetMode(FlightMode.OFFBOARD)
 
     def _set_mission_current(self, p: tuple[float, ...], s: VehicleStatus, msg: Any) -> Action:
         if s.mission_total <= 0:

@@ -45,7 +45,7 @@ from autopilot.guidance.navigator import (
 from autopilot.param_registry import INT32, Binding, ParamRegistry, ParamSpec
 from autopilot.records import MissionItem, Reference, Vec3, VehicleState
 from autopilot.services import commander as cmd
-from autopilot.services import mission_protocol, params, telemetry
+from autopilot.services import mission_protocol, offboard, params, telemetry
 from autopilot.services.mission_protocol import MissionProtocol
 from autopilot.services.params import ParamProtocol
 from autopilot.services.telemetry import StreamScheduler, TelemetryConfig, TelemetryEncoder
@@ -105,9 +105,12 @@ BINDING = Binding.of(SupervisorConfig, LOOP_PARAMS + FAILSAFE_PARAMS)
 
 # The vehicle's parameters in PARAM_VALUE index order, and every config they drive.
 VEHICLE_PARAMS: tuple[ParamSpec, ...] = (*ctl.PARAMS, *LOOP_PARAMS, *telemetry.PARAMS, *cmd.PARAMS,
-                                         *mission_items.PARAMS, *nav_params.PARAMS, *FAILSAFE_PARAMS)
+                                         *mission_items.PARAMS, *nav_params.PARAMS, *FAILSAFE_PARAMS,
+                                         *offboard.PARAMS)
 BINDINGS: tuple[Binding, ...] = (ctl.BINDING, BINDING, telemetry.BINDING, cmd.BINDING, mission_items.BINDING,
-                                 nav_params.BINDING)
+                                 nav_params.BINDING, offboard.BINDING)
+_SETPOINT_MSGS = frozenset({"SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"})
+SETPOINT_TEXT_PERIOD_S = 2.0  # at most one STATUSTEXT per this many wall s about refused setpoints
 
 
 def vehicle_registry(controller: ControllerConfig | None = None, preset: str = "paper",
@@ -155,6 +158,11 @@ class Supervisor:
                                        clear_refusal=self._clear_refusal)
         self.scheduler = StreamScheduler(telemetry.BINDING.apply(TelemetryConfig(), reg).intervals_s())
         self.navigator = self._new_navigator()
+        self.offboard_config: offboard.OffboardConfig = offboard.BINDING.apply(offboard.OffboardConfig(), reg)
+        self.offboard = offboard.OffboardStream()
+        self._offb_loss_stage = 0
+        self._offb_loss_since_s = 0.0
+        self._setpoint_text_at_s = -math.inf
 
         def controller_changed(_: frozenset[str]) -> None:
             self.controller_config = ctl.BINDING.apply(base_controller, reg)
@@ -176,9 +184,13 @@ class Supervisor:
         def own_changed(_: frozenset[str]) -> None:
             self.config = BINDING.apply(self.config, reg)
 
+        def offboard_changed(_: frozenset[str]) -> None:
+            self.offboard_config = offboard.BINDING.apply(self.offboard_config, reg)
+
         for binding, callback in ((ctl.BINDING, controller_changed), (cmd.BINDING, commander_changed),
                                   (mission_items.BINDING, limits_changed), (telemetry.BINDING, streams_changed),
-                                  (nav_params.BINDING, navigator_changed), (BINDING, own_changed)):
+                                  (nav_params.BINDING, navigator_changed), (BINDING, own_changed),
+                                  (offboard.BINDING, offboard_changed)):
             reg.subscribe(binding.names, callback)
         self.outbox: list[Out] = []
         self.mission_version = 0
@@ -433,6 +445,10 @@ class Supervisor:
             nav.land(t, pos)
         elif isinstance(action, cmd.ReturnToLaunch):
             nav.rtl(t, pos)
+        elif isinstance(action, cmd.SetMode) and action.mode is FlightMode.OFFBOARD:
+            latest = self.offboard.latest
+            nav.offboard(t, pos, latest.setpoint if latest is not None else None)
+            self._offb_loss_stage = 0
         elif isinstance(action, cmd.SetMode):
             nav.hold(t, pos)
         elif isinstance(action, cmd.StartMission):
@@ -478,7 +494,11 @@ class Supervisor:
                     self.status.failsafe = None
                     self.text(f"ground link regained; staying in {self.status.mode.name}")
             return
+        if mtype in _SETPOINT_MSGS:
+            self._setpoint(msg, now_s)
+            return
         if mtype in ("COMMAND_LONG", "COMMAND_INT", "SET_MODE"):
+            self.status.offboard_streaming = self.offboard.streaming(now_s)
             outcome = (self.commander.handle_set_mode(msg, self.status, now_s) if mtype == "SET_MODE"
                        else self.commander.handle(msg, self.status, now_s))
             if outcome.result is None:
@@ -497,6 +517,57 @@ class Supervisor:
         elif mtype == "REQUEST_DATA_STREAM":
             if msg.target_system in (0, self.sysid):
                 self.scheduler.request_data_stream(msg.req_stream_id, msg.req_message_rate, bool(msg.start_stop))
+
+    def _setpoint(self, msg: Any, now_s: float) -> None:
+        """One SET_POSITION_TARGET_* (docs/guided.md §3): decoded to ENU, remembered for the
+        stream-rate rule, and flown at once in OFFBOARD. A refused one is counted and explained
+        (one STATUSTEXT per SETPOINT_TEXT_PERIOD_S while they keep coming)."""
+        if msg.target_system not in (0, self.sysid):
+            return
+        st = self.status
+        nav = self.navigator
+        shaper = nav.shaper
+        hold = shaper.target.pos_enu_m if shaper is not None and shaper.target.pos_enu_m is not None \
+            else st.state.pos_enu_m
+        raw = offboard.decode_setpoint(msg, st.state.pos_enu_m, st.state.euler_rad[2], hold, self._home)
+        if isinstance(raw, str):
+            self.offboard.rejected += 1
+            if now_s - self._setpoint_text_at_s >= SETPOINT_TEXT_PERIOD_S:
+                self._setpoint_text_at_s = now_s
+                self.text(f"setpoint refused: {raw}", mavlink2.MAV_SEVERITY_WARNING)
+            return
+        self.offboard.note(raw, now_s)
+        nav.set_setpoint(raw.setpoint)
+
+    def _offboard_failsafe(self, now_s: float) -> None:
+        """Setpoints silent for OFFB_LOSS_T in OFFBOARD: hold (CRITICAL STATUSTEXT); still silent
+        as long again and still in that hold: OFFB_LOSS_ACT (docs/guided.md §3)."""
+        st = self.status
+        cfg = self.offboard_config
+        silent = self.offboard.silent_s(now_s)
+        if self.navigator.mode == NavMode.OFFBOARD and st.armed:
+            if silent > cfg.loss_timeout_s:
+                self._offb_loss_stage = 1
+                self._offb_loss_since_s = now_s
+                self.navigator.hold(st.t_s, st.state.pos_enu_m)
+                self._sync_mode()
+                self.text(f"failsafe: offboard setpoints lost {silent:.2f}s, holding", mavlink2.MAV_SEVERITY_CRITICAL)
+            return
+        if self._offb_loss_stage != 1:
+            return
+        if self.navigator.mode != NavMode.HOLD or not st.armed:
+            self._offb_loss_stage = 0  # the operator took over
+            return
+        if now_s - self._offb_loss_since_s > cfg.loss_timeout_s and cfg.loss_action in (2, 3):
+            self._offb_loss_stage = 2
+            t, pos = st.t_s, st.state.pos_enu_m
+            if cfg.loss_action == 2:
+                self.navigator.rtl(t, pos)
+            else:
+                self.navigator.land(t, pos)
+            self._sync_mode()
+            self.text(f"failsafe: offboard still lost, {'RTL' if cfg.loss_action == 2 else 'LAND'}",
+                      mavlink2.MAV_SEVERITY_CRITICAL)
 
     # ----------------------------------------------------------------- ticks
     def tick(self, now_s: float, hil_alive: bool) -> None:
@@ -530,6 +601,7 @@ class Supervisor:
             if m is not None:
                 self.outbox.append((m, None))
         self._ground_failsafe(now_s)
+        self._offboard_failsafe(now_s)
 
     def _ground_failsafe(self, now_s: float) -> None:
         timeout = self.config.gcs_timeout_s

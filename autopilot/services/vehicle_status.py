@@ -20,6 +20,7 @@ HOLD         AUTO.LOITER             4     3    0x03040000 = 50593792        Hol
 MISSION      AUTO.MISSION            4     4    0x04040000 = 67371008        Mission
 RTL          AUTO.RTL                4     5    0x05040000 = 84148224        ReturnToLaunch
 LAND         AUTO.LAND               4     6    0x06040000 = 100925440       Land
+OFFBOARD     OFFBOARD                6     0    0x00060000 = 393216          Offboard
 ===========  ======================  ====  ===  ===========================  ==================
 
 ``base_mode`` is honest about what runs: CUSTOM_MODE_ENABLED always; SAFETY_ARMED when armed;
@@ -77,14 +78,17 @@ class FlightMode(enum.Enum):
     HOLD = "hold"
     LAND = "land"
     RTL = "rtl"
+    OFFBOARD = "offboard"
 
     @property
     def px4_sub_mode(self) -> int:
-        return _PX4_SUB[self]
+        return _PX4_SUB.get(self, 0)
 
     @property
     def custom_mode(self) -> int:
-        """HEARTBEAT.custom_mode (PX4 AUTO.<sub>)."""
+        """HEARTBEAT.custom_mode (PX4 AUTO.<sub>, or OFFBOARD)."""
+        if self is FlightMode.OFFBOARD:
+            return px4_custom_mode(PX4_MAIN_MODE_OFFBOARD, 0)
         return px4_custom_mode(PX4_MAIN_MODE_AUTO, _PX4_SUB[self])
 
     def base_mode_flags(self) -> int:
@@ -98,6 +102,8 @@ class FlightMode(enum.Enum):
     def from_custom_mode(custom_mode: int) -> FlightMode | None:
         """Decode a HEARTBEAT custom_mode of ours (None if it is not one of our modes)."""
         main, sub = px4_split_custom_mode(custom_mode)
+        if (main, sub) == (PX4_MAIN_MODE_OFFBOARD, 0):
+            return FlightMode.OFFBOARD
         if main != PX4_MAIN_MODE_AUTO:
             return None
         for mode, s in _PX4_SUB.items():
@@ -197,6 +203,7 @@ class VehicleStatus:
     mission_problem: str | None = None  # why the stored mission fails today's limits (None: fine)
     throttle_pct: float = 0.0
     hil_enabled: bool = False
+    offboard_streaming: bool = False    # setpoints arriving at >= 2 Hz now (services/offboard.py)
 
     @property
     def on_ground(self) -> bool:

@@ -32,6 +32,8 @@ IN_AIR_CASES = [
     ("MAVSDK MissionRaw.start_mission", ARMED, 4, 4, M),
     ("MAVSDK set_flight_mode(Land)", ARMED, 4, 6, LAND),
     ("MAVSDK takeoff mode in the air", ARMED, 4, 2, None),
+    ("MAVSDK Offboard.start without a setpoint stream", ARMED, 6, 0, None),
+    ("QGC Offboard without a setpoint stream", QGC, 6, 0, None),
     ("MAVSDK ManualControl.start_position_control (POSCTL)", ARMED, 3, 0, None),
     ("MAVSDK ManualControl.start_altitude_control (ALTCTL)", ARMED, 2, 0, None),
     ("PX4 MANUAL", ARMED, 1, 0, None),
@@ -147,6 +149,16 @@ def test_set_mode_message_is_answered_and_honest(base, custom, expected):
     assert ack.command == SET_MODE
     _check(v, f"SET_MODE {base}/{custom}", ack.result, [m.text for m in out if m.get_type() == "STATUSTEXT"],
            before, expected)
+
+
+def test_offboard_with_a_stream_is_reported_and_flown():
+    v = _vehicle("in air")
+    for _ in range(5):  # 20 Hz, as MAVSDK streams
+        v.send(v.gcs.set_position_target_local_ned_encode(0, 1, 1, R.MAV_FRAME_LOCAL_NED, 2552, 1.0, 0.0, -0.5,
+                                                          0, 0, 0, 0, 0, 0, 0, 0))
+        v.run(0.05)
+    result, texts = v.command(SET_MODE, ARMED, 6, 0)
+    _check(v, "MAVSDK Offboard.start", result, texts, H, FlightMode.OFFBOARD)
 
 
 def test_refusal_names_the_mode_as_read():

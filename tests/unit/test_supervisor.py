@@ -196,7 +196,8 @@ def _live_config(v: Vehicle, config: str):
     sup = v.sup
     return {"ControllerConfig": lambda: v.configs[-1], "SupervisorConfig": lambda: sup.config,
             "CommanderConfig": lambda: sup.commander.config, "MissionLimits": lambda: sup.mission.limits,
-            "NavigatorConfig": lambda: sup.navigator.config, "TelemetryConfig": None}[config]
+            "NavigatorConfig": lambda: sup.navigator.config, "TelemetryConfig": None,
+            "OffboardConfig": lambda: sup.offboard_config}[config]
 
 
 @pytest.mark.parametrize("spec", [s for s in VEHICLE_PARAMS if not s.read_only and s.loads is None],
