@@ -365,6 +365,18 @@ class Navigator:
         brake, start = self._stop(t_s, pos_enu_m)
         self._begin(NavMode.RTL, [brake, *self._rtl_legs(start, None)], t_s)
 
+    def goto(self, target_enu_m: Vec3, t_s: float, pos_enu_m: Vec3, speed_mps: float | None = None,
+             yaw_rad: float | None = None) -> None:
+        """Go-to (DO_REPOSITION, docs/guided.md §4): stop, fly straight to ``target_enu_m`` at
+        ``speed_mps`` (None: the cruise speed; at most the horizontal maximum), turn to
+        ``yaw_rad`` on the way, then hold there. The mode is HOLD throughout (PX4 reports a
+        reposition as AUTO.LOITER); a mission being flown is paused at its current item."""
+        brake, start = self._stop(t_s, pos_enu_m)
+        c = self.config
+        h = self._cruise_mps if speed_mps is None else min(speed_mps, c.max_horizontal_speed_mps)
+        seg = LineSegment(start, target_enu_m, self._limits(h, self._vspeed_mps))
+        self._begin(NavMode.HOLD, [brake, _Leg(seg, None, yaw_rad=yaw_rad)], t_s)
+
     def hold(self, t_s: float, pos_enu_m: Vec3) -> None:
         """Stop smoothly and hold where the reference came to rest."""
         brake, _ = self._stop(t_s, pos_enu_m)

@@ -75,6 +75,7 @@ from autopilot.services.vehicle_status import (
     prearm_failure,
     px4_split_custom_mode,
 )
+from marscoax_base.geo import GeoPoint, geo_to_enu
 
 ARM_FORCE_MAGIC = 21196  # COMPONENT_ARM_DISARM p2: skip pre-arm / in-air checks (common.xml)
 RECENT_MAX = 64  # COMMAND_LONGs remembered for retransmission detection (senders x commands)
@@ -164,9 +165,19 @@ class SetMode:
     mode: FlightMode
 
 
+@dataclass(frozen=True, slots=True)
+class Reposition:
+    """Fly to ``target_enu_m`` and hold there (PX4's DO_REPOSITION: the hold mode, a running
+    mission paused); ``speed_mps`` None = the cruise speed, ``yaw_rad`` (ENU ψ) None = keep."""
+
+    target_enu_m: tuple[float, float, float]
+    speed_mps: float | None = None
+    yaw_rad: float | None = None
+
+
 Action = (Arm | Disarm | Takeoff | Land | ReturnToLaunch | StartMission | SetMissionCurrent
           | ChangeSpeed | RequestMessage | SetMessageInterval | GetMessageInterval
-          | GetHomePosition | SetMode)
+          | GetHomePosition | SetMode | Reposition)
 
 
 @dataclass(frozen=True, slots=True)
@@ -176,6 +187,7 @@ class CommanderConfig:
     default_takeoff_alt_m: float = 2.0
     max_alt_m: float = 50.0
     max_speed_mps: float = 5.0
+    max_distance_m: float = 500.0
     duplicate_window_s: float = 3.0
 
 
@@ -186,7 +198,8 @@ PARAMS: tuple[ParamSpec, ...] = (
               "Takeoff altitude when a command gives none", field="default_takeoff_alt_m", at_most="MIS_MAX_ALT",
               effect="next takeoff command"),
 )
-BINDING = Binding.of(CommanderConfig, PARAMS, also=(("MIS_MAX_ALT", "max_alt_m"), ("MIS_MAX_SPEED", "max_speed_mps")))
+BINDING = Binding.of(CommanderConfig, PARAMS, also=(("MIS_MAX_ALT", "max_alt_m"), ("MIS_MAX_SPEED", "max_speed_mps"),
+                                                    ("MIS_MAX_DIST", "max_distance_m")))
 # What this module implements, for AUTOPILOT_VERSION.capabilities (the supervisor ORs every
 # service's bits, so each claim sits beside the code that makes it true).
 CAPABILITIES = mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
@@ -325,6 +338,9 @@ class Commander:
             R.MAV_CMD_SET_MESSAGE_INTERVAL: self._set_message_interval,
             R.MAV_CMD_GET_MESSAGE_INTERVAL: self._get_message_interval,
             R.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._capabilities,
+            R.MAV_CMD_DO_REPOSITION: self._reposition,
+            R.MAV_CMD_NAV_LOITER_UNLIM: self._loiter_unlim,
+            R.MAV_CMD_DO_PAUSE_CONTINUE: self._pause_continue,
         }
 
     # ------------------------------------------------------------------ entry point
@@ -514,9 +530,92 @@ class Commander:
         """PX4's rule (docs/guided.md §3): only while setpoints stream at >= 2 Hz."""
         self._check_flyable(s, "Offboard")
         if not s.offboard_streaming:
-            raise _Refusal(R.MAV_RESULT_DENIED, "Offboard refused: no setpoint stream (send "
-                                                "SET_POSITION_TARGET_* at >= 2 Hz first)")
+            raise _Refusal(R.MAV_RESULT_DENIED, "Offboard refused: no setpoint stream >= 2 Hz")
         return SetMode(FlightMode.OFFBOARD)
+
+    # ------------------------------------------------------- go-to and hold (docs/guided.md §4)
+    def _target_enu(self, lat_deg: float, lon_deg: float, alt: float, frame: int | None, s: VehicleStatus,
+                    what: str) -> tuple[float, float, float]:
+        """A global target -> ENU (design §1). ``frame`` None = COMMAND_LONG (AMSL, as PX4 reads
+        it); NaN lat/lon or alt = where the vehicle is."""
+        here = s.state.pos_enu_m
+        if frame is not None and frame not in (R.MAV_FRAME_GLOBAL, R.MAV_FRAME_GLOBAL_INT,
+                                               R.MAV_FRAME_GLOBAL_RELATIVE_ALT, R.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+            raise _Refusal(R.MAV_RESULT_DENIED, f"{what} refused: frame {frame} unsupported")
+        if _finite(lat_deg) and _finite(lon_deg):
+            if not (-90.0 <= lat_deg <= 90.0 and -180.0 <= lon_deg <= 180.0):
+                raise _Refusal(R.MAV_RESULT_DENIED, f"{what} refused: lat/lon out of range")
+            e, n, _u = geo_to_enu(GeoPoint(lat_deg, lon_deg, 0.0), s.origin)
+        else:
+            e, n = here[0], here[1]
+        if _finite(alt):
+            relative = frame in (R.MAV_FRAME_GLOBAL_RELATIVE_ALT, R.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+            up = alt if relative else alt - (s.home.alt_m if s.home is not None else s.origin.alt_m)
+        else:
+            up = here[2]
+        if math.hypot(e, n) > self.config.max_distance_m:
+            raise _Refusal(R.MAV_RESULT_DENIED, f"{what} refused: {math.hypot(e, n):.0f} m from home "
+                                                f"exceeds {self.config.max_distance_m:g} m")
+        if not 0.0 < up <= self.config.max_alt_m:
+            raise _Refusal(R.MAV_RESULT_DENIED,
+                           f"{what} refused: alt {up:.1f} m not in (0, {self.config.max_alt_m:g}]")
+        return (e, n, up)
+
+    def _global_params(self, p: tuple[float, ...], msg: Any) -> tuple[float, float, float, int | None]:
+        """(lat deg, lon deg, alt, frame): COMMAND_INT x/y in degE7 (0 and INT32_MAX = not
+        given), COMMAND_LONG p5/p6 in degrees (NaN = not given)."""
+        if msg.get_type() == "COMMAND_INT":
+            x, y = int(msg.x), int(msg.y)
+            given = not ((x == 0 and y == 0) or x == 0x7FFFFFFF or y == 0x7FFFFFFF)
+            return ((x * 1e-7, y * 1e-7, float(msg.z), int(msg.frame)) if given
+                    else (math.nan, math.nan, float(msg.z), int(msg.frame)))
+        return (p[4], p[5], p[6], None)
+
+    def _reposition(self, p: tuple[float, ...], s: VehicleStatus, msg: Any) -> Action:
+        """MAV_CMD_DO_REPOSITION (p1 ground speed, -1/NaN = default; p2 flags; p4 yaw rad, NaN =
+        keep; lat, lon, alt): fly there and hold, pausing a mission (PX4's behaviour)."""
+        if not s.armed or s.on_ground:
+            raise _Refusal(R.MAV_RESULT_FAILED, "Reposition refused: not flying")
+        if s.failsafe is not None:
+            raise _Refusal(R.MAV_RESULT_FAILED, f"Reposition refused: failsafe {s.failsafe}")
+        lat, lon, alt, frame = self._global_params(p, msg)
+        target = self._target_enu(lat, lon, alt, frame, s, "Reposition")
+        speed: float | None = None
+        if _finite(p[0]) and p[0] > 0.0:
+            if p[0] > self.config.max_speed_mps:
+                raise _Refusal(R.MAV_RESULT_DENIED,
+                               f"Reposition refused: {p[0]:g} m/s exceeds {self.config.max_speed_mps:g}")
+            speed = float(p[0])
+        yaw = math.pi / 2.0 - p[3] if _finite(p[3]) else None  # NED heading -> ENU psi (design §1)
+        return Reposition(target, speed, yaw)
+
+    def _loiter_unlim(self, p: tuple[float, ...], s: VehicleStatus, msg: Any) -> Action:
+        """MAV_CMD_NAV_LOITER_UNLIM: hold here (MAVProxy's `loiter` sends all zeros), or go to the
+        given lat/lon (alt 0 or NaN = keep the altitude) and hold there."""
+        lat, lon, alt, frame = self._global_params(p, msg)
+        if msg.get_type() == "COMMAND_LONG" and _finite(lat) and _finite(lon) and lat == 0.0 and lon == 0.0:
+            lat = lon = math.nan
+        if not (_finite(lat) and _finite(lon)):
+            return self._hold(s)
+        if not s.armed or s.on_ground:
+            raise _Refusal(R.MAV_RESULT_FAILED, "Loiter refused: not flying")
+        return Reposition(self._target_enu(lat, lon, alt if _finite(alt) and alt != 0.0 else math.nan, frame, s,
+                                           "Loiter"))
+
+    def _pause_continue(self, p: tuple[float, ...], s: VehicleStatus, msg: Any) -> Action:
+        """MAV_CMD_DO_PAUSE_CONTINUE: p1 0 = hold, 1 = continue the paused mission from its
+        current item."""
+        if not _finite(p[0]) or int(p[0]) not in (0, 1):
+            raise _Refusal(R.MAV_RESULT_DENIED, "Pause/continue refused: param1 must be 0 or 1")
+        if int(p[0]) == 0:
+            return self._hold(s)
+        if s.mode is FlightMode.MISSION:
+            raise _Refusal(R.MAV_RESULT_FAILED, "Continue refused: mission already running")
+        if s.effective_mission_state() == mavlink.MISSION_STATE_COMPLETE or s.mission_total <= 0:
+            raise _Refusal(R.MAV_RESULT_FAILED, "Continue refused: no paused mission")
+        if s.on_ground:
+            raise _Refusal(R.MAV_RESULT_FAILED, "Continue refused: not flying")
+        return self._start(s, None, None)
 
     def _set_mission_current(self, p: tuple[float, ...], s: VehicleStatus, msg: Any) -> Action:
         if s.mission_total <= 0:

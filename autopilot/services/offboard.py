@@ -175,11 +175,11 @@ class OffboardStream:
         self.accepted += 1
 
     def streaming(self, now_s: float) -> bool:
-        """At least MIN_RATE_HZ now: the last two setpoints within 1/MIN_RATE_HZ of each other
-        and the last within 1/MIN_RATE_HZ of now."""
-        period = 1.0 / MIN_RATE_HZ
-        return (self.last_s is not None and self.prev_s is not None
-                and now_s - self.last_s <= period and self.last_s - self.prev_s <= period)
+        """At least MIN_RATE_HZ now, judged as PX4 does by the age of the newest setpoint: it
+        is at most 1/MIN_RATE_HZ old. (MAVSDK's Offboard.start() follows its first
+        set_position_ned at once, then streams at 20 Hz: requiring two setpoints before
+        the switch would refuse the documented MAVSDK sequence.)"""
+        return self.last_s is not None and now_s - self.last_s <= 1.0 / MIN_RATE_HZ
 
     def silent_s(self, now_s: float) -> float:
         return math.inf if self.last_s is None else now_s - self.last_s

@@ -451,6 +451,10 @@ class Supervisor:
             self._offb_loss_stage = 0
         elif isinstance(action, cmd.SetMode):
             nav.hold(t, pos)
+        elif isinstance(action, cmd.Reposition):
+            nav.goto(action.target_enu_m, t, pos, action.speed_mps, action.yaw_rad)
+            self.text(f"going to E{action.target_enu_m[0]:.1f} N{action.target_enu_m[1]:.1f} "
+                      f"U{action.target_enu_m[2]:.1f}, then holding")
         elif isinstance(action, cmd.StartMission):
             items = self.mission.items
             first = action.first if action.first is not None else self.mission.current_seq
@@ -505,6 +509,9 @@ class Supervisor:
                 return
             for m in outcome.messages:
                 self.outbox.append((m, sender))
+                if m.get_type() == "STATUSTEXT" and not outcome.duplicate:  # refusals in the process log too
+                    self._say(m.text if isinstance(m.text, str) else bytes(m.text).decode(errors="replace"),
+                              m.severity)
             if outcome.action is not None and not outcome.duplicate:
                 self._execute(outcome.action, sender)
         elif mtype in _MISSION_MSGS:

@@ -121,8 +121,9 @@ def test_offboard_needs_a_stream_then_flies_a_square_and_reports_offboard():
     res, texts = v.command(R.MAV_CMD_DO_SET_MODE, *OFFBOARD)
     assert res == R.MAV_RESULT_DENIED and "stream" in texts[0]
     v.send(GCS.set_position_target_local_ned_encode(0, 1, 1, LOCAL, POS, 0, 0, -2, 0, 0, 0, 0, 0, 0, 0, 0))
+    v.run(0.52)
     res, _ = v.command(R.MAV_CMD_DO_SET_MODE, *OFFBOARD)
-    assert res == R.MAV_RESULT_DENIED  # one setpoint is not a stream
+    assert res == R.MAV_RESULT_DENIED  # the newest setpoint is older than 1/(2 Hz): no stream
     _stream(v, 0.3, (0, 0, -2))
     start = v.pos
     assert v.command(R.MAV_CMD_DO_SET_MODE, *OFFBOARD)[0] == R.MAV_RESULT_ACCEPTED
