@@ -130,7 +130,8 @@ _UPLOAD = "next mission upload (and commands at once)"
 PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("MIS_MAX_ALT", 50.0, 1.0, 1000.0, "m", "Highest altitude above home a mission/command may ask",
               field="max_alt_m", effect=_UPLOAD),
-    ParamSpec("MIS_MAX_DIST", 500.0, 1.0, 10000.0, "m", "Farthest horizontal distance from home of an item or a go-to target",
+    ParamSpec("MIS_MAX_DIST", 500.0, 1.0, 10000.0, "m",
+              "Farthest horizontal distance from home of an item or a go-to target",
               field="max_distance_m", effect="next mission upload (go-to commands at once)"),
     ParamSpec("MIS_MAX_SPEED", 5.0, 0.1, 50.0, "m/s", "Highest horizontal speed a mission/command may ask",
               field="max_speed_mps", effect="at once (navigator, commands); next mission upload"),

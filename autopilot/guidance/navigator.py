@@ -49,6 +49,7 @@ from autopilot.guidance.trajectory import (
     HoldSegment,
     LineSegment,
     MotionLimits,
+    Sample,
     Segment,
     SpiralSegment,
 )
@@ -177,8 +178,11 @@ class OffboardSegment:
     def end_pos(self) -> Vec3:
         return self.shaper.pos_enu_m
 
-    def sample(self, t_s: float) -> tuple:
-        return self.shaper.sample()
+    def sample(self, t_s: float) -> Sample:
+        return self.shaper.sample()  # type: ignore[return-value]
+
+
+NavSegment = Segment | OffboardSegment
 
 
 class _Leg:
@@ -187,7 +191,7 @@ class _Leg:
     __slots__ = ("segment", "accept_radius_m", "hold_s", "land", "seq", "yaw_rad", "t0_s", "phase",
                  "until_s", "speed", "default_radius")
 
-    def __init__(self, segment: Segment, accept_radius_m: float | None = None, hold_s: float = 0.0,
+    def __init__(self, segment: NavSegment, accept_radius_m: float | None = None, hold_s: float = 0.0,
                  land: bool = False, seq: int | None = None, yaw_rad: float | None = None,
                  speed: str | None = None, default_radius: bool = False) -> None:
         self.segment = segment

@@ -121,7 +121,8 @@ def decode_setpoint(msg: Any, here_enu_m: Vec3, psi_rad: float, hold_enu_m: Vec3
         p_wire = (float(msg.lat_int), float(msg.lon_int), float(msg.alt))
     v_wire = (float(msg.vx), float(msg.vy), float(msg.vz))
     a_wire = (float(msg.afx), float(msg.afy), float(msg.afz))
-    for used, v, what in ((use_pos, p_wire, "position"), (use_vel, v_wire, "velocity"), (use_acc, a_wire, "acceleration")):
+    for used, v, what in ((use_pos, p_wire, "position"), (use_vel, v_wire, "velocity"),
+                          (use_acc, a_wire, "acceleration")):
         if used and not _finite3(v):
             return f"non-finite {what}"
 

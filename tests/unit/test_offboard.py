@@ -12,7 +12,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.services.offboard import decode_setpoint
 from autopilot.services.vehicle_status import FlightMode
-from marscoax_base.geo import JEZERO_HOME, GeoPoint, enu_to_geo, to_e7
+from marscoax_base.geo import JEZERO_HOME, enu_to_geo, to_e7
 from tests.unit.test_supervisor import Vehicle
 
 R = mavlink
@@ -40,7 +40,8 @@ def test_mavsdk_masks_in_local_ned():
     assert sp.pos_enu_m == (1.0, 3.0, 2.0) and sp.vel_enu_mps is None and sp.acc_enu_mps2 is None
     assert sp.yaw_rad == pytest.approx(0.0, abs=1e-6)  # NED heading 90° = east = ψ 0
     sp = _decode(_local(LOCAL, VEL, v=(1.0, 0.0, -0.5), yaw=0.0)).setpoint
-    assert sp.pos_enu_m is None and sp.vel_enu_mps == pytest.approx((0.0, 1.0, 0.5)) and sp.yaw_rad == pytest.approx(math.pi / 2, abs=1e-6)
+    assert sp.pos_enu_m is None and sp.vel_enu_mps == pytest.approx((0.0, 1.0, 0.5))
+    assert sp.yaw_rad == pytest.approx(math.pi / 2, abs=1e-6)
     sp = _decode(_local(LOCAL, PV, p=(1, 1, -1), v=(0.5, 0, 0))).setpoint
     assert sp.pos_enu_m == (1, 1, 1) and sp.vel_enu_mps == pytest.approx((0.0, 0.5, 0.0)) and sp.acc_enu_mps2 is None
     sp = _decode(_local(LOCAL, PVA, p=(1, 1, -1), v=(0.5, 0, 0), a=(0.1, 0.2, 0.3))).setpoint
@@ -72,7 +73,8 @@ def test_ignored_position_axis_keeps_the_reference():
 
 def test_global_frames():
     g = enu_to_geo((10.0, -5.0, 0.0), JEZERO_HOME)
-    for frame, alt, up in ((R.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 4.0, 4.0), (R.MAV_FRAME_GLOBAL_INT, 4.0, 4.0 - JEZERO_HOME.alt_m)):
+    for frame, alt, up in ((R.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 4.0, 4.0),
+                           (R.MAV_FRAME_GLOBAL_INT, 4.0, 4.0 - JEZERO_HOME.alt_m)):
         m = GCS.set_position_target_global_int_encode(0, 1, 1, frame, POS, to_e7(g.lat_deg), to_e7(g.lon_deg), alt,
                                                       0, 0, 0, 0, 0, 0, 0, 0)
         (msg,) = VEH.parse_buffer(m.pack(GCS))
