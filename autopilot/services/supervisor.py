@@ -111,6 +111,7 @@ BINDINGS: tuple[Binding, ...] = (ctl.BINDING, BINDING, telemetry.BINDING, cmd.BI
                                  nav_params.BINDING, offboard.BINDING)
 _SETPOINT_MSGS = frozenset({"SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"})
 SETPOINT_TEXT_PERIOD_S = 2.0  # at most one STATUSTEXT per this many wall s about refused setpoints
+SETPOINT_IDLE_TELL_S = 2.0    # a setpoint stream outside OFFBOARD this long (wall) is told it is not flown
 
 
 def vehicle_registry(controller: ControllerConfig | None = None, preset: str = "paper",
@@ -163,6 +164,8 @@ class Supervisor:
         self._offb_loss_stage = 0
         self._offb_loss_since_s = 0.0
         self._setpoint_text_at_s = -math.inf
+        self._stream_since_s = 0.0
+        self._stream_told = False
 
         def controller_changed(_: frozenset[str]) -> None:
             self.controller_config = ctl.BINDING.apply(base_controller, reg)
@@ -543,8 +546,11 @@ class Supervisor:
                 self._setpoint_text_at_s = now_s
                 self.text(f"setpoint refused: {raw}", mavlink2.MAV_SEVERITY_WARNING)
             return
+        if self.offboard.silent_s(now_s) > self.offboard_config.loss_timeout_s:
+            self._stream_since_s, self._stream_told = now_s, False  # a new stream begins
         self.offboard.note(raw, now_s)
-        nav.set_setpoint(raw.setpoint)
+        if nav.set_setpoint(raw.setpoint):
+            self._stream_told = True  # flown: nothing to tell
 
     def _offboard_failsafe(self, now_s: float) -> None:
         """Setpoints silent for OFFB_LOSS_T in OFFBOARD: hold (CRITICAL STATUSTEXT); still silent
@@ -552,6 +558,16 @@ class Supervisor:
         st = self.status
         cfg = self.offboard_config
         silent = self.offboard.silent_s(now_s)
+        # Setpoints outside OFFBOARD are kept for the switch (PX4's rule); SETPOINT_IDLE_TELL_S
+        # after a stream (or a lone setpoint) began without one, say so once, so an
+        # ArduPilot-style client (MAVProxy's `guided forward`, MAVROS in GUIDED) is not
+        # silently ignored (docs/guided.md §3).
+        if (not self._stream_told and self.offboard.last_s is not None and st.armed
+                and now_s - self._stream_since_s >= SETPOINT_IDLE_TELL_S):
+            self._stream_told = True
+            if self.navigator.mode != NavMode.OFFBOARD:
+                self.text(f"setpoints held, not flown: mode {st.mode.name}; switch to OFFBOARD "
+                          "(PX4 main mode 6) to fly them", mavlink2.MAV_SEVERITY_NOTICE)
         if self.navigator.mode == NavMode.OFFBOARD and st.armed:
             if silent > cfg.loss_timeout_s:
                 self._offb_loss_stage = 1

@@ -158,3 +158,23 @@ def test_stream_loss_holds_then_lands():
 def struct_int(i: int) -> float:
     import struct
     return struct.unpack("<f", struct.pack("<i", i))[0]
+
+
+def test_setpoints_outside_offboard_are_not_silently_ignored():
+    """MAVProxy's `guided forward 2` (one BODY_NED setpoint) in HOLD: kept for a switch, not flown,
+    and said once after 2 s; a MAVSDK-style switch within that time says nothing."""
+    v = _flying()
+    before = v.pos
+    v.send(GCS.set_position_target_local_ned_encode(0, 1, 0, BODY_NED, 1024 | 2048 | 56 | 448, 2.0, 0, 0,
+                                                    0, 0, 0, 0, 0, 0, 0, 0))
+    v.run(2.1)
+    assert math.dist(v.pos, before) < 1e-9
+    told = [t for t in v.said if "not flown" in t]
+    assert len(told) == 1 and "HOLD" in told[0] and "OFFBOARD" in told[0]
+    v.run(3.0)
+    assert len([t for t in v.said if "not flown" in t]) == 1
+    v2 = _flying()
+    _stream(v2, 0.3, (0, 0, -2))
+    assert v2.command(R.MAV_CMD_DO_SET_MODE, *OFFBOARD)[0] == R.MAV_RESULT_ACCEPTED
+    _stream(v2, 3.0, (0, 0, -2))
+    assert not [t for t in v2.said if "not flown" in t]
