@@ -1,5 +1,5 @@
 """Go-to and hold (docs/guided.md §4), pure: DO_REPOSITION as MAVSDK's goto_location and MAVProxy's
-`guided LAT LON ALT` send it, NAV_LOITER_UNLIM as MAVProxy's `loiter` sends it, DO_PAUSE_CONTINUE,
+`guided LAT LON ALT` send it, NAV_LOITER_UNLIM as pymavlink's `set_mode_loiter()` sends it, DO_PAUSE_CONTINUE,
 a mission paused by a go-to and continued, and the refusals, with a vehicle that tracks its
 reference exactly.
 """
@@ -97,7 +97,7 @@ def test_loiter_unlim_and_pause():
     v = _flying()
     assert _cmd_int(v, R.MAV_CMD_DO_REPOSITION, REL_INT, (20.0, 0.0, 2.0))[0] == R.MAV_RESULT_ACCEPTED
     v.run(3.0)
-    # MAVProxy `loiter`: COMMAND_LONG NAV_LOITER_UNLIM, all zeros: hold here (brake, no jump)
+    # pymavlink set_mode_loiter(): COMMAND_LONG NAV_LOITER_UNLIM, all zeros: hold here (brake, no jump)
     before = v.pos
     assert v.command(R.MAV_CMD_NAV_LOITER_UNLIM)[0] == R.MAV_RESULT_ACCEPTED
     _until_still(v)
