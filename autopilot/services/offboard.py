@@ -158,6 +158,21 @@ def decode_setpoint(msg: Any, here_enu_m: Vec3, psi_rad: float, hold_enu_m: Vec3
     return RawSetpoint(Setpoint(pos, vel, acc, yaw, rate), frame, mask)
 
 
+def check_limits(raw: RawSetpoint, max_alt_m: float, max_distance_m: float) -> RawSetpoint | str:
+    """A position setpoint inside the limits commands get (MIS_MAX_ALT above home, MIS_MAX_DIST
+    from it, never below the ground), or why not: the vehicle keeps its previous target."""
+    p = raw.setpoint.pos_enu_m
+    if p is None:
+        return raw
+    if p[2] < 0.0:
+        return f"position {p[2]:.1f} m is below the ground"
+    if p[2] > max_alt_m:
+        return f"position {p[2]:.1f} m above MIS_MAX_ALT {max_alt_m:g} m"
+    if math.hypot(p[0], p[1]) > max_distance_m:
+        return f"position {math.hypot(p[0], p[1]):.0f} m from home beyond MIS_MAX_DIST {max_distance_m:g} m"
+    return raw
+
+
 class OffboardStream:
     """Arrival times of accepted setpoints (wall clock) and the latest one."""
 

@@ -540,6 +540,9 @@ class Supervisor:
         hold = shaper.target.pos_enu_m if shaper is not None and shaper.target.pos_enu_m is not None \
             else st.state.pos_enu_m
         raw = offboard.decode_setpoint(msg, st.state.pos_enu_m, st.state.euler_rad[2], hold, self._home)
+        if not isinstance(raw, str):
+            c = self.commander.config
+            raw = offboard.check_limits(raw, c.max_alt_m, c.max_distance_m)
         if isinstance(raw, str):
             self.offboard.rejected += 1
             if now_s - self._setpoint_text_at_s >= SETPOINT_TEXT_PERIOD_S:

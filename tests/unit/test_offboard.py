@@ -8,6 +8,8 @@ from __future__ import annotations
 import math
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.services.offboard import decode_setpoint
@@ -178,3 +180,40 @@ def test_setpoints_outside_offboard_are_not_silently_ignored():
     assert v2.command(R.MAV_CMD_DO_SET_MODE, *OFFBOARD)[0] == R.MAV_RESULT_ACCEPTED
     _stream(v2, 3.0, (0, 0, -2))
     assert not [t for t in v2.said if "not flown" in t]
+
+
+def test_positions_outside_the_limits_are_refused_and_the_target_kept():
+    v = _flying()
+    _stream(v, 0.3, (0, 0, -2))
+    assert v.command(R.MAV_CMD_DO_SET_MODE, *OFFBOARD)[0] == R.MAV_RESULT_ACCEPTED
+    _stream(v, 6.0, (1.0, 1.0, -2.0))
+    for p_ned, words in (((0, 0, 1.0), "below the ground"), ((0, 0, -60.0), "MIS_MAX_ALT"),
+                         ((600.0, 0, -2.0), "MIS_MAX_DIST")):
+        said = len(v.said)
+        _stream(v, 2.5, p_ned)
+        assert any(words in t for t in v.said[said:]), words
+    assert math.dist(v.pos, (1.0, 1.0, 2.0)) < 0.01
+    assert v.sup.offboard.rejected > 0
+
+
+_f = st.floats(allow_nan=True, allow_infinity=True, width=32)
+
+
+@settings(max_examples=200, deadline=None)
+@given(kind=st.sampled_from(["local", "global"]), frame=st.integers(0, 25), mask=st.integers(0, 0xFFFF),
+       p=st.tuples(_f, _f, _f), vel=st.tuples(_f, _f, _f), acc=st.tuples(_f, _f, _f), yaw=_f, rate=_f,
+       lat=st.integers(-2**31, 2**31 - 1), lon=st.integers(-2**31, 2**31 - 1))
+def test_decode_never_raises_and_gives_finite_setpoints(kind, frame, mask, p, vel, acc, yaw, rate, lat, lon):
+    if kind == "local":
+        m = GCS.set_position_target_local_ned_encode(0, 1, 1, frame, mask, *p, *vel, *acc, yaw, rate)
+    else:
+        m = GCS.set_position_target_global_int_encode(0, 1, 1, frame, mask, lat, lon, p[2], *vel, *acc, yaw, rate)
+    (msg,) = VEH.parse_buffer(m.pack(GCS))
+    out = _decode(msg, psi=0.7)
+    if isinstance(out, str):
+        return
+    sp = out.setpoint
+    for vec in (sp.pos_enu_m, sp.vel_enu_mps, sp.acc_enu_mps2):
+        assert vec is None or all(math.isfinite(c) for c in vec)
+    for x in (sp.yaw_rad, sp.yaw_rate_radps):
+        assert x is None or math.isfinite(x)
