@@ -110,6 +110,7 @@ VEHICLE_PARAMS: tuple[ParamSpec, ...] = (*ctl.PARAMS, *LOOP_PARAMS, *telemetry.P
 BINDINGS: tuple[Binding, ...] = (ctl.BINDING, BINDING, telemetry.BINDING, cmd.BINDING, mission_items.BINDING,
                                  nav_params.BINDING, offboard.BINDING)
 _SETPOINT_MSGS = frozenset({"SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"})
+_UNFLOWN_SETPOINT_MSGS = frozenset({"SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET"})
 SETPOINT_TEXT_PERIOD_S = 2.0  # at most one STATUSTEXT per this many wall s about refused setpoints
 SETPOINT_IDLE_TELL_S = 2.0    # a setpoint stream outside OFFBOARD this long (wall) is told it is not flown
 
@@ -504,6 +505,11 @@ class Supervisor:
         if mtype in _SETPOINT_MSGS:
             self._setpoint(msg, now_s)
             return
+        if mtype in _UNFLOWN_SETPOINT_MSGS:  # MAVSDK set_attitude / set_actuator_control: said, never silent
+            if msg.target_system in (0, self.sysid):
+                self.offboard.rejected += 1
+                self._setpoint_refused(f"{mtype} unsupported (position/velocity setpoints only)", now_s)
+            return
         if mtype in ("COMMAND_LONG", "COMMAND_INT", "SET_MODE"):
             self.status.offboard_streaming = self.offboard.streaming(now_s)
             outcome = (self.commander.handle_set_mode(msg, self.status, now_s) if mtype == "SET_MODE"
@@ -545,15 +551,18 @@ class Supervisor:
             raw = offboard.check_limits(raw, c.max_alt_m, c.max_distance_m)
         if isinstance(raw, str):
             self.offboard.rejected += 1
-            if now_s - self._setpoint_text_at_s >= SETPOINT_TEXT_PERIOD_S:
-                self._setpoint_text_at_s = now_s
-                self.text(f"setpoint refused: {raw}", mavlink2.MAV_SEVERITY_WARNING)
+            self._setpoint_refused(raw, now_s)
             return
         if self.offboard.silent_s(now_s) > self.offboard_config.loss_timeout_s:
             self._stream_since_s, self._stream_told = now_s, False  # a new stream begins
         self.offboard.note(raw, now_s)
         if nav.set_setpoint(raw.setpoint):
             self._stream_told = True  # flown: nothing to tell
+
+    def _setpoint_refused(self, why: str, now_s: float) -> None:
+        if now_s - self._setpoint_text_at_s >= SETPOINT_TEXT_PERIOD_S:
+            self._setpoint_text_at_s = now_s
+            self.text(f"setpoint refused: {why}", mavlink2.MAV_SEVERITY_WARNING)
 
     def _offboard_failsafe(self, now_s: float) -> None:
         """Setpoints silent for OFFB_LOSS_T in OFFBOARD: hold (CRITICAL STATUSTEXT); still silent

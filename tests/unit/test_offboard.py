@@ -217,3 +217,11 @@ def test_decode_never_raises_and_gives_finite_setpoints(kind, frame, mask, p, ve
         assert vec is None or all(math.isfinite(c) for c in vec)
     for x in (sp.yaw_rad, sp.yaw_rate_radps):
         assert x is None or math.isfinite(x)
+
+
+def test_attitude_setpoints_are_refused_aloud():
+    v = _flying()
+    v.send(GCS.set_attitude_target_encode(0, 1, 1, 0, (1.0, 0.0, 0.0, 0.0), 0, 0, 0, 0.5))
+    assert any("SET_ATTITUDE_TARGET unsupported" in t for t in v.said)
+    res, _ = v.command(R.MAV_CMD_DO_SET_MODE, *OFFBOARD)
+    assert res == R.MAV_RESULT_DENIED  # an attitude stream is no setpoint stream here
