@@ -43,6 +43,7 @@ from autopilot.io.log_pacer import LogPacer
 from autopilot.mavlink.hil_decode import sim_is_lockstep, state_from_odometry
 from autopilot.mavlink.signing import GroundSigning
 from autopilot.records import Reference, TrackingError, VehicleState
+from autopilot.services.offboard import SETPOINT_FIELDS, SETPOINT_TOPIC, setpoint_values
 from autopilot.services.supervisor import Supervisor
 from autopilot.services.vehicle_status import NavStatus
 from marscoax_base.controller_record import CONTROLLER_FIELDS, ControllerRecord, controller_values
@@ -200,6 +201,7 @@ class Autopilot:
 
             self.bridge.declare_record(CONTROLLER_TOPIC, CONTROLLER_FIELDS)
             self.bridge.declare_record("estimator", ESTIMATOR_FIELDS)
+            self.bridge.declare_record(SETPOINT_TOPIC, SETPOINT_FIELDS)
 
     # ------------------------------------------------------------------ status
     @property
@@ -478,6 +480,11 @@ class Autopilot:
             self.bridge.record(CONTROLLER_TOPIC, self.t_us, controller_sample(state, ref, dt_s if scored else 0.0, rec))
             if self.nav_on:
                 self.bridge.record("estimator", self.t_us, self.estimator_record(truth, est))
+            shaper = self.sup.navigator.shaper
+            if shaper is not None:  # offboard: raw and shaped setpoints (docs/guided.md §3)
+                latest = self.sup.offboard.latest
+                raw = latest if latest is not None and latest.setpoint is shaper.target else None
+                self.bridge.record(SETPOINT_TOPIC, self.t_us, setpoint_values(raw, shaper.target, ref))
 
     def estimator_record(self, truth: VehicleState, est: VehicleState | None) -> tuple[float, ...]:
         """ESTIMATOR_FIELDS: the truth beside the estimate, its covariance diagonal, innovations."""
