@@ -28,6 +28,7 @@ from autopilot.control.controller import ControllerConfig, FlatnessController  #
 from autopilot.guidance.reference import H3Reference  # noqa: E402
 from autopilot.mavlink.hil_decode import state_from_odometry  # noqa: E402
 from marscoax_base.airframe import AirframeParams  # noqa: E402
+from marscoax_base.mavlink_codec import FastMAVLink  # noqa: E402
 from marscoax_base.mavlink_frames import decode_datagram  # noqa: E402
 from sitl.gusts import SinusoidalGust  # noqa: E402
 from sitl.hil_encode import odometry_fields  # noqa: E402
@@ -54,27 +55,32 @@ def two_process_flight(instance: int = 42) -> dict:
         return out
 
 
-def per_step_costs(n: int = 4000) -> dict[str, float]:
+def per_step_costs(n: int = 4000, fast: bool = True) -> dict[str, float]:
+    """One step's parts in process; ``fast``: the codec the processes use (FastMAVLink,
+    docs/logging.md §6), else plain pymavlink (what they used before)."""
     ref = H3Reference()
     world = World(state=hover_state((3.0, 0.0, 1.0)), params=AirframeParams(), gust=SinusoidalGust())
     ctrl = FlatnessController(ControllerConfig.preset("paper"))
-    sim_mav = mavlink2.MAVLink(None, 1, 200)
-    ap_mav = mavlink2.MAVLink(None, 1, 1)
-    raw = sim_mav.odometry_encode(**odometry_fields(world.state, 0)).pack(sim_mav)
+    codec = FastMAVLink if fast else mavlink2.MAVLink
+    sim_mav = codec(None, 1, 200)
+    ap_mav = codec(None, 1, 1)
+    pack = sim_mav.pack if fast else (lambda m: m.pack(sim_mav))
+    ap_pack = ap_mav.pack if fast else (lambda m: m.pack(ap_mav))
+    raw = pack(sim_mav.odometry_encode(**odometry_fields(world.state, 0)))
     ctrl.reset(state_from_odometry(decode_datagram(ap_mav, raw)[0][0]))
     t_phys = t_ctrl = t_enc = t_dec = 0.0
     u = (3.71, 0.0, 0.0, 0.0)
     pc = time.perf_counter
     for _ in range(n):
         a = pc()
-        raw = sim_mav.odometry_encode(**odometry_fields(world.state, world.t_us)).pack(sim_mav)
+        raw = pack(sim_mav.odometry_encode(**odometry_fields(world.state, world.t_us)))
         b = pc()
         msg = decode_datagram(ap_mav, raw)[0][0]
         vs = state_from_odometry(msg)
         c = pc()
         u = ctrl.update(vs, ref.sample(vs.t_s), 0.004)
         d = pc()
-        act = ap_mav.hil_actuator_controls_encode(world.t_us, list(u) + [0.0] * 12, 128, 1).pack(ap_mav)
+        act = ap_pack(ap_mav.hil_actuator_controls_encode(world.t_us, list(u) + [0.0] * 12, 128, 1))
         e = pc()
         decode_datagram(sim_mav, act)
         f = pc()
@@ -129,6 +135,7 @@ def udp_round_trip_us(n: int = 5000, spin: bool = True) -> float:
 def main() -> None:
     flight = two_process_flight()
     costs = per_step_costs()
+    before = per_step_costs(fast=False)
     rtt = udp_round_trip_us(spin=True)
     rtt_sleep = udp_round_trip_us(spin=False)
     steps = flight["control_steps"]
@@ -141,7 +148,8 @@ def main() -> None:
           f"wall per step {step_us:.1f} us   IAE {flight['iae_m_s']:.4f} m*s")
     print("per-step cost split (measured in-process with the same code):")
     for k, v in costs.items():
-        print(f"  {k:<20} {v:7.1f} us")
+        extra = f"   (plain pymavlink: {before[k]:.1f} us)" if k.startswith("mavlink") else ""
+        print(f"  {k:<20} {v:7.1f} us{extra}")
     print(f"  {'udp_round_trip_us':<20} {rtt:7.1f} us   (polling; {rtt_sleep:.1f} us when both sides sleep)")
     print(f"  {'sum of parts':<20} {parts:7.1f} us   (rest = loop/dispatch/telemetry: "
           f"{step_us - parts:.1f} us)")
