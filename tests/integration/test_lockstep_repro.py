@@ -1,7 +1,8 @@
 """Lockstep missions reproducible to the last digit, flown in process too, and a link no flood jams.
 
-* Determinism: two MAVSDK-driven flights of the demo mission give the same IAE to the last bit
-  (two ``marscoax demo`` runs: test_demo.py). Before the hold (design §5.2) the mission started
+* Determinism: a MAVSDK-driven flight of the demo mission, armed and started after random
+  delays, gives the in-process flight's IAE to the last bit (two ``marscoax demo`` runs:
+  test_demo.py). Before the hold (design §5.2) the mission started
   at whatever sim time the ground's arm + start arrived (five demo runs gave IAE 20.51 .. 22.59
   m*s); now sim time stands still while the vehicle waits on the ground.
 * Equivalence: every mission in missions/ flown by ``gcs_tools.research.mission_cosim`` in one
@@ -73,17 +74,21 @@ def _mavsdk_flight(tag: str) -> dict:
         return _sigterm_summary(procs, ap, summary)
 
 
-def test_mavsdk_mission_twice_is_identical_and_equals_the_inprocess_flight() -> None:
+def test_mavsdk_mission_with_random_ground_timing_equals_the_inprocess_flight() -> None:
+    """The MAVSDK flight arms and starts after random delays; the in-process flight has none.
+    Equal to the last bit, the ground's timing does not matter. (Two runs of one command line
+    are compared by test_demo.py's demo-twice test; a second MAVSDK flight here cost ~30 s of
+    CI for the same property.)"""
     from gcs_tools.research.mission_cosim import fly_mission_file
 
-    a, b = _mavsdk_flight("a"), _mavsdk_flight("b")
+    a = _mavsdk_flight("a")
     inproc = fly_mission_file(DEMO_PLAN).summary
-    assert a["touchdowns"] == b["touchdowns"] == 1
+    assert a["touchdowns"] == 1
     for key in FLIGHT_KEYS:
-        assert a[key] == b[key] == inproc[key], key
+        assert a[key] == inproc[key], key
 
 
-# the demo mission's two-process flight is the MAVSDK test's (a == b == in process)
+# the demo mission's two-process flight is the MAVSDK test's (a == in process)
 OTHER_MISSIONS = [p for p in MISSIONS if p != DEMO_PLAN]
 
 
