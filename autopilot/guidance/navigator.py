@@ -27,6 +27,11 @@ vehicle is off the circle) and climbs linearly in the swept angle. Yaw parameter
 are MAVLink headings in degrees (0 = north, clockwise); the reference uses the ENU yaw
 psi = pi/2 - heading (design §1), reached by the shortest turn. psi_rad is kept
 *continuous* (unwrapped) so it never steps at +-pi: the controller wraps its error.
+Guided flight (docs/guided.md): :meth:`Navigator.goto` is a brake, a line and a hold (mode
+HOLD, as PX4 reports a reposition); :meth:`Navigator.offboard` flies an :class:`OffboardSegment`
+whose state is the :class:`~autopilot.guidance.setpoint_shaper.SetpointShaper`'s, started from
+the reference state being flown and left through the usual brake leg, the heading taking over
+the shaper's yaw (:meth:`Heading.take_over`), so entering and leaving offboard never step.
 Events are drained with :meth:`Navigator.pop_events`; ItemReached is emitted for every
 executed item, DO_CHANGE_SPEED included. A mission ends with MissionFinished, after
 which the navigator holds (in the air) or idles (after a landing touchdown).
