@@ -225,3 +225,21 @@ def test_attitude_setpoints_are_refused_aloud():
     assert any("SET_ATTITUDE_TARGET unsupported" in t for t in v.said)
     res, _ = v.command(R.MAV_CMD_DO_SET_MODE, *OFFBOARD)
     assert res == R.MAV_RESULT_DENIED  # an attitude stream is no setpoint stream here
+
+
+def test_setpoint_record_layout():
+    """The /setpoint log record (docs/guided.md §3): one value per SETPOINT_FIELDS name, the raw
+    setpoint as received (NaN where the mask ignores it) beside the shaped reference."""
+    from autopilot.guidance.setpoint_shaper import SetpointShaper, ShaperLimits
+    from autopilot.services.offboard import SETPOINT_FIELDS, setpoint_values
+
+    raw = _decode(_local(LOCAL, VEL, v=(1.0, 0.0, -0.5), yaw=0.0))
+    shaper = SetpointShaper(ShaperLimits(), (1.0, 0, 0, 0, 0), (2.0, 0, 0, 0, 0), (3.0, 0, 0), (0.0, 0, 0))
+    shaper.set_target(raw.setpoint)
+    shaper.step(0.004)
+    rec = dict(zip(SETPOINT_FIELDS, setpoint_values(raw, shaper.target, shaper.reference(0.0)), strict=True))
+    assert rec["raw_frame"] == LOCAL and rec["raw_type_mask"] == VEL
+    assert math.isnan(rec["raw_x_m"]) and rec["raw_vy_mps"] == pytest.approx(1.0) and rec["raw_vz_mps"] == 0.5
+    assert math.isnan(rec["raw_psi_rate_radps"]) and rec["raw_psi_rad"] == pytest.approx(math.pi / 2, abs=1e-6)
+    assert rec["x_m"] == pytest.approx(1.0, abs=1e-3) and rec["z_m"] == pytest.approx(3.0, abs=1e-3)
+    assert rec["ay_mps2"] > 0.0   # the shaper accelerates toward the 1 m/s north it was asked
