@@ -45,9 +45,9 @@ flown disarmed, so the refusal says which reading it used. Every other mode (PX4
 ALTCTL, POSCTL, ACRO, STABILIZED, AUTO.READY, FOLLOW_TARGET..., ArduCopter STABILIZE,
 ALT_HOLD, CIRCLE, ...) is DENIED with a STATUSTEXT naming it: there is no stick input and no
 such controller. An accepted mode is the mode HEARTBEAT reports next (tests/contract/
-test_mode_honesty.py). The SET_MODE message is decoded the same way (custom_mode carries PX4's
-main << 16 | sub << 24, or an ArduCopter number) and answered with a COMMAND_ACK for
-MAV_CMD_DO_SET_MODE, as PX4 does.
+test_mode_honesty.py). The SET_MODE message is decoded the same way: a custom_mode with PX4's
+main << 16 | sub << 24 bytes is PX4's whatever the base mode (MAVROS sends base 1), a small
+number is ArduCopter's; it is answered with a COMMAND_ACK for MAV_CMD_DO_SET_MODE, as PX4 does.
 """
 
 from __future__ import annotations
@@ -270,9 +270,10 @@ class ModeRequest:
     name: str
 
 
-def decode_set_mode(p1: float, p2: float, p3: float) -> ModeRequest:
+def decode_set_mode(p1: float, p2: float, p3: float, px4: bool = False) -> ModeRequest:
     """DO_SET_MODE params (base mode, custom mode, custom sub mode) -> :class:`ModeRequest`
-    (module docstring: the numbering is chosen first, then the mode)."""
+    (module docstring: the numbering is chosen first, then the mode; ``px4`` True when the
+    sender is known to use PX4's, as a SET_MODE whose custom_mode is PX4-encoded)."""
     if not (_finite(p1) and _finite(p2)) or p1 != int(p1) or p2 != int(p2):
         return ModeRequest(None, f"{p1:g}/{p2:g}/{p3:g} (not integral)")
     base = int(p1)
@@ -280,7 +281,8 @@ def decode_set_mode(p1: float, p2: float, p3: float) -> ModeRequest:
         return ModeRequest(None, f"base mode {base} (no custom mode: this stack has only custom modes)")
     main = int(p2)
     sub = int(p3) if _finite(p3) else 0
-    px4 = (main == PX4_MAIN_MODE_AUTO and sub >= 1) or sub != 0 or base != mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    px4 = px4 or (main == PX4_MAIN_MODE_AUTO and sub >= 1) or sub != 0 \
+        or base != mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     if px4:
         if main == PX4_MAIN_MODE_AUTO:
             name = f"PX4 AUTO.{_PX4_AUTO_NAMES.get(sub, sub)}"
@@ -508,7 +510,10 @@ class Commander:
         return self._start(s, first, last)
 
     def _set_mode(self, p: tuple[float, ...], s: VehicleStatus, msg: Any) -> Action:
-        req = decode_set_mode(p[0], p[1], p[2])
+        # a SET_MODE whose custom_mode has PX4's main/sub bytes speaks PX4 whatever its base mode
+        # (MAVROS sends base 1 with custom_mode 6 << 16 for OFFBOARD)
+        px4 = msg.get_type() == "SET_MODE" and any(px4_split_custom_mode(msg.custom_mode))
+        req = decode_set_mode(p[0], p[1], p[2], px4)
         if req.target is None:
             raise _Refusal(R.MAV_RESULT_DENIED, f"Mode refused: {req.name} not supported here")
         try:

@@ -140,6 +140,8 @@ def test_do_set_mode_ack_matches_the_flown_mode(where, who, p1, p2, p3, expected
     (QGC, (4 << 16) | (3 << 24), H),     # PX4 AUTO.LOITER as SET_MODE.custom_mode
     (QGC, (4 << 16) | (5 << 24), RTL),
     (QGC, 3 << 16, None),                # PX4 POSCTL
+    (AP, (4 << 16) | (3 << 24), H),      # PX4-encoded custom_mode with base 1 (MAVROS set_mode AUTO.LOITER)
+    (AP, 6 << 16, None),                 # PX4 OFFBOARD (not ArduCopter RTL), refused: no setpoint stream
 ])
 def test_set_mode_message_is_answered_and_honest(base, custom, expected):
     v = _vehicle("in air")
@@ -159,6 +161,12 @@ def test_offboard_with_a_stream_is_reported_and_flown():
         v.run(0.05)
     result, texts = v.command(SET_MODE, ARMED, 6, 0)
     _check(v, "MAVSDK Offboard.start", result, texts, H, FlightMode.OFFBOARD)
+
+
+def test_set_mode_px4_encoding_is_read_as_px4():
+    v = _vehicle("in air")
+    out = v.send(v.gcs.set_mode_encode(1, AP, 6 << 16))
+    assert any("PX4 OFFBOARD" in m.text for m in out if m.get_type() == "STATUSTEXT")
 
 
 def test_refusal_names_the_mode_as_read():
