@@ -258,9 +258,12 @@ class Navigator:
         return ev
 
     def set_speed(self, mps: float) -> None:
-        """Horizontal cruise speed for legs planned from now on (clamped to the maximum)."""
+        """Horizontal cruise speed for legs planned from now on (clamped to the maximum), and at
+        once for offboard position setpoints (docs/guided.md §2)."""
         if mps > 0.0:
             self._cruise_mps = min(mps, self.config.max_horizontal_speed_mps)
+            if self._shaper is not None:
+                self._shaper.set_limits(self.shaper_limits())
 
     def set_config(self, config: NavigatorConfig, t_s: float) -> None:
         """New limits (a parameter change, docs/parameters.md), effective at once: a new cruise

@@ -243,3 +243,12 @@ def test_setpoint_record_layout():
     assert math.isnan(rec["raw_psi_rate_radps"]) and rec["raw_psi_rad"] == pytest.approx(math.pi / 2, abs=1e-6)
     assert rec["x_m"] == pytest.approx(1.0, abs=1e-3) and rec["z_m"] == pytest.approx(3.0, abs=1e-3)
     assert rec["ay_mps2"] > 0.0   # the shaper accelerates toward the 1 m/s north it was asked
+
+
+def test_change_speed_reaches_the_offboard_shaper():
+    v = _flying()
+    _stream(v, 0.3, (0, 0, -2))
+    assert v.command(R.MAV_CMD_DO_SET_MODE, *OFFBOARD)[0] == R.MAV_RESULT_ACCEPTED
+    assert v.command(R.MAV_CMD_DO_CHANGE_SPEED, 1, 0.4)[0] == R.MAV_RESULT_ACCEPTED
+    _stream(v, 6.0, (0.0, 10.0, -2.0))
+    assert max(v.speeds_h(v.t - 3.0)) == pytest.approx(0.4, rel=0.03)
