@@ -99,7 +99,7 @@ def _mavsdk_part(inst: int, report: dict) -> None:
 
 
 def _pymavlink_part(inst: int, report: dict) -> None:
-    os.environ["MAVLINK20"] = "1"
+    os.environ.setdefault("MAVLINK20", "1")  # as the other tests and gcs_tools.client.connection do
     from pymavlink import mavutil
 
     mav = mavutil.mavlink_connection(f"udpout:127.0.0.1:{ground_port(inst)}", source_system=254, source_component=190)
