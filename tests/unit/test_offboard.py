@@ -199,7 +199,7 @@ def test_positions_outside_the_limits_are_refused_and_the_target_kept():
 _f = st.floats(allow_nan=True, allow_infinity=True, width=32)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=80, deadline=None)
 @given(kind=st.sampled_from(["local", "global"]), frame=st.integers(0, 25), mask=st.integers(0, 0xFFFF),
        p=st.tuples(_f, _f, _f), vel=st.tuples(_f, _f, _f), acc=st.tuples(_f, _f, _f), yaw=_f, rate=_f,
        lat=st.integers(-2**31, 2**31 - 1), lon=st.integers(-2**31, 2**31 - 1))

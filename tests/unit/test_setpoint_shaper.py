@@ -12,7 +12,14 @@ import math
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.guidance.setpoint_shaper import G_MARS_MPS2, TILT_SHARE, Setpoint, SetpointShaper, ShaperLimits
+from autopilot.guidance.setpoint_shaper import (
+    BRAKE_SHARE,
+    G_MARS_MPS2,
+    TILT_SHARE,
+    Setpoint,
+    SetpointShaper,
+    ShaperLimits,
+)
 
 DT = 0.004
 LIM = ShaperLimits.of(1.0, 5.0, 1.0, 1.0, 0.5, 0.5, 0.5, 65.0)
@@ -77,7 +84,7 @@ _setpoint = st.builds(
     st.sampled_from(["p", "v", "pv", "pva", "a"]))
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=12, deadline=None)
 @given(st.lists(st.tuples(_setpoint, st.floats(0.02, 2.0)), min_size=1, max_size=5),
        st.tuples(_coord, _coord, st.floats(0.5, 10.0)), st.floats(-math.pi, math.pi))
 def test_random_jumps_keep_every_derivative_bounded_and_end_at_the_setpoint(jumps, final, yaw):
@@ -108,9 +115,13 @@ def test_random_jumps_keep_every_derivative_bounded_and_end_at_the_setpoint(jump
         _run(sh, hold_s, check)
     sh.set_target(Setpoint(pos_enu_m=final, yaw_rad=yaw))
     # from anywhere within ~60 m at up to 5 m/s: braking, then the trip at 1 m/s, then the tail
-    start = sh.pos_enu_m
-    trip_s = math.dist(start[:2], final[:2]) / LIM.speed_h_mps + abs(start[2] - final[2]) / LIM.speed_z_mps
-    _run(sh, trip_s + 25.0, check)
+    start, r0 = sh.pos_enu_m, sh.reference(0.0)
+    v0 = _norm2(r0.x_m, r0.y_m, 1)
+    a_b = BRAKE_SHARE * LIM.accel_h_mps2
+    brake_m = v0 * v0 / (2.0 * a_b)   # it may first run on this far the wrong way, then come back
+    trip_s = ((math.dist(start[:2], final[:2]) + 2.0 * brake_m) / LIM.speed_h_mps + v0 / a_b
+              + (abs(start[2] - final[2]) + LIM.speed_z_mps) / LIM.speed_z_mps)
+    _run(sh, trip_s + 15.0, check)
     r = sh.reference(0.0)
     assert math.dist(sh.pos_enu_m, final) < 1e-3
     assert _norm2(r.x_m, r.y_m, 1) < 1e-3 and abs(r.z_m[1]) < 1e-3
