@@ -439,6 +439,9 @@ class Supervisor:
         st = self.status
         t, pos = st.t_s, st.state.pos_enu_m
         nav = self.navigator
+        if isinstance(action, (cmd.Takeoff, cmd.Land, cmd.ReturnToLaunch, cmd.SetMode, cmd.Reposition,
+                               cmd.StartMission)):
+            self._offb_loss_stage = 0  # the operator took over: no second offboard-loss stage
         if isinstance(action, cmd.Arm):
             self.arm()
         elif isinstance(action, cmd.Disarm):

@@ -157,6 +157,19 @@ def test_stream_loss_holds_then_lands():
     assert v.sup.status.mode is FlightMode.LAND and any("LAND" in t for t in v.said[said:])
 
 
+def test_operator_command_after_the_loss_hold_cancels_the_second_stage():
+    v = _flying()
+    v.param_set("OFFB_LOSS_ACT", struct_int(2), R.MAV_PARAM_TYPE_INT32)
+    _stream(v, 0.3, (0, 0, -2))
+    assert v.command(R.MAV_CMD_DO_SET_MODE, *OFFBOARD)[0] == R.MAV_RESULT_ACCEPTED
+    _stream(v, 1.0, (0, 0, -2))
+    v.run(1.1)
+    assert v.sup.status.mode is FlightMode.HOLD
+    assert v.command(R.MAV_CMD_DO_SET_MODE, 129, 4, 3)[0] == R.MAV_RESULT_ACCEPTED  # the operator: hold
+    v.run(2.0)
+    assert v.sup.status.mode is FlightMode.HOLD and not any("still lost" in t for t in v.said)
+
+
 def struct_int(i: int) -> float:
     import struct
     return struct.unpack("<f", struct.pack("<i", i))[0]
