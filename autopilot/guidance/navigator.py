@@ -27,6 +27,11 @@ vehicle is off the circle) and climbs linearly in the swept angle. Yaw parameter
 are MAVLink headings in degrees (0 = north, clockwise); the reference uses the ENU yaw
 psi = pi/2 - heading (design §1), reached by the shortest turn. psi_rad is kept
 *continuous* (unwrapped) so it never steps at +-pi: the controller wraps its error.
+Guided flight (docs/guided.md): :meth:`Navigator.goto` is a brake, a line and a hold (mode
+HOLD, as PX4 reports a reposition); :meth:`Navigator.offboard` flies an :class:`OffboardSegment`
+whose state is the :class:`~autopilot.guidance.setpoint_shaper.SetpointShaper`'s, started from
+the reference state being flown and left through the usual brake leg, the heading taking over
+the shaper's yaw (:meth:`Heading.take_over`), so entering and leaving offboard never step.
 Events are drained with :meth:`Navigator.pop_events`; ItemReached is emitted for every
 executed item, DO_CHANGE_SPEED included. A mission ends with MissionFinished, after
 which the navigator holds (in the air) or idles (after a landing touchdown).
@@ -253,9 +258,12 @@ class Navigator:
         return ev
 
     def set_speed(self, mps: float) -> None:
-        """Horizontal cruise speed for legs planned from now on (clamped to the maximum)."""
+        """Horizontal cruise speed for legs planned from now on (clamped to the maximum), and at
+        once for offboard position setpoints (docs/guided.md §2)."""
         if mps > 0.0:
             self._cruise_mps = min(mps, self.config.max_horizontal_speed_mps)
+            if self._shaper is not None:
+                self._shaper.set_limits(self.shaper_limits())
 
     def set_config(self, config: NavigatorConfig, t_s: float) -> None:
         """New limits (a parameter change, docs/parameters.md), effective at once: a new cruise

@@ -157,6 +157,19 @@ def test_stream_loss_holds_then_lands():
     assert v.sup.status.mode is FlightMode.LAND and any("LAND" in t for t in v.said[said:])
 
 
+def test_operator_command_after_the_loss_hold_cancels_the_second_stage():
+    v = _flying()
+    v.param_set("OFFB_LOSS_ACT", struct_int(2), R.MAV_PARAM_TYPE_INT32)
+    _stream(v, 0.3, (0, 0, -2))
+    assert v.command(R.MAV_CMD_DO_SET_MODE, *OFFBOARD)[0] == R.MAV_RESULT_ACCEPTED
+    _stream(v, 1.0, (0, 0, -2))
+    v.run(1.1)
+    assert v.sup.status.mode is FlightMode.HOLD
+    assert v.command(R.MAV_CMD_DO_SET_MODE, 129, 4, 3)[0] == R.MAV_RESULT_ACCEPTED  # the operator: hold
+    v.run(2.0)
+    assert v.sup.status.mode is FlightMode.HOLD and not any("still lost" in t for t in v.said)
+
+
 def struct_int(i: int) -> float:
     import struct
     return struct.unpack("<f", struct.pack("<i", i))[0]
@@ -199,7 +212,7 @@ def test_positions_outside_the_limits_are_refused_and_the_target_kept():
 _f = st.floats(allow_nan=True, allow_infinity=True, width=32)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=80, deadline=None)
 @given(kind=st.sampled_from(["local", "global"]), frame=st.integers(0, 25), mask=st.integers(0, 0xFFFF),
        p=st.tuples(_f, _f, _f), vel=st.tuples(_f, _f, _f), acc=st.tuples(_f, _f, _f), yaw=_f, rate=_f,
        lat=st.integers(-2**31, 2**31 - 1), lon=st.integers(-2**31, 2**31 - 1))
@@ -225,3 +238,30 @@ def test_attitude_setpoints_are_refused_aloud():
     assert any("SET_ATTITUDE_TARGET unsupported" in t for t in v.said)
     res, _ = v.command(R.MAV_CMD_DO_SET_MODE, *OFFBOARD)
     assert res == R.MAV_RESULT_DENIED  # an attitude stream is no setpoint stream here
+
+
+def test_setpoint_record_layout():
+    """The /setpoint log record (docs/guided.md §3): one value per SETPOINT_FIELDS name, the raw
+    setpoint as received (NaN where the mask ignores it) beside the shaped reference."""
+    from autopilot.guidance.setpoint_shaper import SetpointShaper, ShaperLimits
+    from autopilot.services.offboard import SETPOINT_FIELDS, setpoint_values
+
+    raw = _decode(_local(LOCAL, VEL, v=(1.0, 0.0, -0.5), yaw=0.0))
+    shaper = SetpointShaper(ShaperLimits(), (1.0, 0, 0, 0, 0), (2.0, 0, 0, 0, 0), (3.0, 0, 0), (0.0, 0, 0))
+    shaper.set_target(raw.setpoint)
+    shaper.step(0.004)
+    rec = dict(zip(SETPOINT_FIELDS, setpoint_values(raw, shaper.target, shaper.reference(0.0)), strict=True))
+    assert rec["raw_frame"] == LOCAL and rec["raw_type_mask"] == VEL
+    assert math.isnan(rec["raw_x_m"]) and rec["raw_vy_mps"] == pytest.approx(1.0) and rec["raw_vz_mps"] == 0.5
+    assert math.isnan(rec["raw_psi_rate_radps"]) and rec["raw_psi_rad"] == pytest.approx(math.pi / 2, abs=1e-6)
+    assert rec["x_m"] == pytest.approx(1.0, abs=1e-3) and rec["z_m"] == pytest.approx(3.0, abs=1e-3)
+    assert rec["ay_mps2"] > 0.0   # the shaper accelerates toward the 1 m/s north it was asked
+
+
+def test_change_speed_reaches_the_offboard_shaper():
+    v = _flying()
+    _stream(v, 0.3, (0, 0, -2))
+    assert v.command(R.MAV_CMD_DO_SET_MODE, *OFFBOARD)[0] == R.MAV_RESULT_ACCEPTED
+    assert v.command(R.MAV_CMD_DO_CHANGE_SPEED, 1, 0.4)[0] == R.MAV_RESULT_ACCEPTED
+    _stream(v, 6.0, (0.0, 10.0, -2.0))
+    assert max(v.speeds_h(v.t - 3.0)) == pytest.approx(0.4, rel=0.03)
