@@ -28,8 +28,9 @@ class StateSourceConfig:
     seed: int = 0
 
     def resolved(self, paper: str | None) -> str:
-        """The source flown. Default 'truth' for missions too: on the estimate the paper's controller
-        loses the demo mission and H.3/H.5 (README "Navigation"), so the switch waits for that fix."""
+        """The source flown. Default 'truth' for missions too: the estimate flies the demo mission but
+        costs ~1.9x per lockstep step and gives ~11x the IAE (README "Navigation"), and it loses
+        H.3/H.5 on the default sensors, so the switch waits for those."""
         if self.kind is not None:
             if self.kind not in STATE_SOURCES:
                 raise ValueError(f"state source must be one of {STATE_SOURCES}, got {self.kind!r}")

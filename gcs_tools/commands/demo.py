@@ -303,14 +303,11 @@ def _run_inprocess(args: argparse.Namespace) -> int:
         print("marscoax demo: --inprocess flies missions in lockstep (for --paper use marscoax reproduce)",
               file=sys.stderr)
         return 2
-    if args.state_source == "estimate":
-        print("marscoax demo: --inprocess flies the sim's truth; for --state-source estimate fly the two "
-              "processes (without --inprocess)", file=sys.stderr)
-        return 2
     started = time.monotonic()
     try:
         home, items = load_mission_file(resolve_mission(args.mission or DEMO_MISSION))
-        res = fly_mission_inprocess(items, instance=args.instance, preset=args.preset or "mission")
+        res = fly_mission_inprocess(items, instance=args.instance, preset=args.preset or "mission",
+                                    state_source=args.state_source)
     except (GcsError, OSError, RuntimeError) as exc:
         print(f"marscoax demo: {exc}", file=sys.stderr)
         return 1
@@ -327,6 +324,8 @@ def _run_inprocess(args: argparse.Namespace) -> int:
         "touchdown_error_m": math.hypot(final[0] - planned[0], final[1] - planned[1])
         if planned is not None and final else None,
         "final_pos_enu_m": final, "log": None, "log_messages": None, "process_logs": None,
+        "state_source": ap.get("state_source"), "est_pos_rms_m": ap.get("est_pos_rms_m"),
+        "est_att_rms_deg": ap.get("est_att_rms_deg"),
     }
     summary["completed"] = summary["landed"]
     if args.json:

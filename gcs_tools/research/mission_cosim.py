@@ -11,6 +11,10 @@ the ground station's messages through :class:`LoopbackGround`, a connection obje
 very ``MissionClient.upload`` and arm / mission-start commands of ``marscoax demo`` run. So the
 IAE equals the two-process flight's bit for bit (tests/integration/test_mission_cosim.py).
 
+``state_source`` flies the mission on the estimate (``"estimate"``) or the truth (None: the
+autopilot's default), as ``marscoax demo --state-source`` does: the estimator aligns on the ground
+in sim time before the vehicle holds for the ground station (design §10).
+
 Both objects bind a loopback UDP socket each (their constructors do) but no datagram is sent
 between them; a run needs no free fixed port.
 """
