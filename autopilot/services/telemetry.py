@@ -52,13 +52,15 @@ REQUESTABLE_MESSAGES: frozenset[int] = STREAMABLE_MESSAGES | {mavlink.MAVLINK_MS
 _EXT = (mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_MISSION_CURRENT,
         mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE)
 _POS = (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
+_NAV = (mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS, mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR)  # ArduPilot: EXTRA3
 DATA_STREAM_GROUPS: dict[int, tuple[int, ...]] = {
     mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: _EXT,
     mavlink.MAV_DATA_STREAM_POSITION: _POS,
     mavlink.MAV_DATA_STREAM_EXTRA1: (mavlink.MAVLINK_MSG_ID_ATTITUDE,),
     mavlink.MAV_DATA_STREAM_EXTRA2: (mavlink.MAVLINK_MSG_ID_VFR_HUD,),
-    mavlink.MAV_DATA_STREAM_ALL: _EXT + _POS + (mavlink.MAVLINK_MSG_ID_ATTITUDE,
-                                                mavlink.MAVLINK_MSG_ID_VFR_HUD),
+    mavlink.MAV_DATA_STREAM_EXTRA3: _NAV,
+    mavlink.MAV_DATA_STREAM_ALL: _EXT + _POS + _NAV + (mavlink.MAVLINK_MSG_ID_ATTITUDE,
+                                                       mavlink.MAVLINK_MSG_ID_VFR_HUD),
 }
 
 # The capability bit this module makes true. AUTOPILOT_VERSION tells the truth (QGC/MAVSDK pick
