@@ -1,0 +1,47 @@
+"""Navigation faults on the real stack (issue 14, README "Navigation"), kept short: a few sim
+seconds in lockstep. Featureless terrain at take-off: the estimator never gets a visual fix, so
+arming is refused with the reason, and SYS_STATUS shows vision present but unhealthy; the ground
+sees ESTIMATOR_STATUS without the horizontal-position flags."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from gcs_tools.client.connection import connect
+from gcs_tools.commands.vehicle_cli import MAV_CMD_COMPONENT_ARM_DISARM, command_long
+from marscoax_base.wire import ground_port
+from tests.integration.harness import free_instances, processes
+
+VISION = mavlink2.MAV_SYS_STATUS_SENSOR_VISION_POSITION
+ESTIMATOR_POS_HORIZ_REL = 8
+
+
+def _first(conn, kind: str, timeout_s: float = 5.0):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        m = conn.recv_match(type=kind, blocking=True, timeout=0.2)
+        if m is not None and m.get_srcSystem() == conn.target_system and m.get_srcComponent() == 1:
+            return m
+    raise AssertionError(f"no {kind} within {timeout_s:g} s")
+
+
+def test_featureless_takeoff_refuses_arming_with_the_reason(tmp_path):
+    (inst,) = free_instances(1)
+    with processes(tmp_path) as procs:
+        # no visual fix for the whole run; the sim stops by itself after 30 sim s
+        procs.start("sitl", ["-m", "sitl", "--instance", str(inst), "--vio-featureless", "0,1000",
+                             "--duration-s", "30"])
+        procs.start("autopilot", ["-m", "autopilot", "--instance", str(inst), "--no-zenoh",
+                                  "--state-source", "estimate"])
+        conn = connect(f"udpout:127.0.0.1:{ground_port(inst)}", 15.0)
+        reply = command_long(conn, MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))
+        assert reply.result == mavlink2.MAV_RESULT_TEMPORARILY_REJECTED, reply
+        assert any("visual fix" in t for t in reply.texts), reply.texts
+        status = _first(conn, "SYS_STATUS")
+        assert status.onboard_control_sensors_present & VISION
+        assert not status.onboard_control_sensors_health & VISION
+        est = _first(conn, "ESTIMATOR_STATUS")
+        assert not est.flags & ESTIMATOR_POS_HORIZ_REL
