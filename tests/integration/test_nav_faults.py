@@ -5,13 +5,13 @@ sees ESTIMATOR_STATUS without the horizontal-position flags."""
 
 from __future__ import annotations
 
+import math
 import time
 
-import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs_tools.client.connection import connect
-from gcs_tools.commands.vehicle_cli import MAV_CMD_COMPONENT_ARM_DISARM, command_long
+from gcs_tools.commands.vehicle_cli import MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_NAV_TAKEOFF, command_long
 from marscoax_base.wire import ground_port
 from tests.integration.harness import free_instances, processes
 
@@ -45,3 +45,41 @@ def test_featureless_takeoff_refuses_arming_with_the_reason(tmp_path):
         assert not status.onboard_control_sensors_health & VISION
         est = _first(conn, "ESTIMATOR_STATUS")
         assert not est.flags & ESTIMATOR_POS_HORIZ_REL
+
+
+def _texts_until(conn, pred, timeout_s: float) -> list[str]:
+    texts: list[str] = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        m = conn.recv_match(type="STATUSTEXT", blocking=True, timeout=0.2)
+        if m is not None and m.get_srcSystem() == conn.target_system:
+            texts.append(str(m.text))
+            if pred(texts[-1]):
+                return texts
+    raise AssertionError(f"not seen within {timeout_s:g} s; got {texts}")
+
+
+def test_vision_outage_in_flight_dead_reckons_then_lands_vertically(tmp_path):
+    """Take-off to 1 m on the estimate; from sim t = 6 s the camera sees no features: WARNING
+    (dead-reckoning), FS_NAV_NOAID_S (set to 1 s) later CRITICAL and a vertical landing, then the
+    touchdown 'landed at' where it lost vision (within 0.25 m by its own estimate)."""
+    (inst,) = free_instances(1)
+    with processes(tmp_path) as procs:
+        procs.start("sitl", ["-m", "sitl", "--instance", str(inst), "--vio-featureless", "6,1000",
+                             "--duration-s", "40"])
+        procs.start("autopilot", ["-m", "autopilot", "--instance", str(inst), "--no-zenoh",
+                                  "--state-source", "estimate"])
+        conn = connect(f"udpout:127.0.0.1:{ground_port(inst)}", 15.0)
+        conn.mav.param_set_send(conn.target_system, 1, b"FS_NAV_NOAID_S", 1.0, 9)
+        deadline = time.monotonic() + 20.0
+        while command_long(conn, MAV_CMD_COMPONENT_ARM_DISARM, (1.0,)).result != mavlink2.MAV_RESULT_ACCEPTED:
+            assert time.monotonic() < deadline, "never armed (estimate not converged?)"
+            time.sleep(0.05)
+        reply = command_long(conn, MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, 1.0))
+        assert reply.result == mavlink2.MAV_RESULT_ACCEPTED, reply
+        texts = _texts_until(conn, lambda t: t.startswith("landed at"), 60.0)
+    warn = next(i for i, t in enumerate(texts) if t.startswith("vision lost: dead-reckoning"))
+    crit = next(i for i, t in enumerate(texts) if "failsafe: no visual fix" in t)
+    assert warn < crit < len(texts) - 1, texts
+    east, north = (float(v[1:]) for v in texts[-1].split()[2:4])
+    assert math.hypot(east, north) < 0.25, texts[-1]
