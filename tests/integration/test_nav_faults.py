@@ -17,6 +17,7 @@ from tests.integration.harness import free_instances, processes
 
 VISION = mavlink2.MAV_SYS_STATUS_SENSOR_VISION_POSITION
 ESTIMATOR_POS_HORIZ_REL = 8
+ESTIMATOR_CONST_POS_MODE = 128
 
 
 def _first(conn, kind: str, timeout_s: float = 5.0):
@@ -47,12 +48,20 @@ def test_featureless_takeoff_refuses_arming_with_the_reason(tmp_path):
         assert not est.flags & ESTIMATOR_POS_HORIZ_REL
 
 
-def _texts_until(conn, pred, timeout_s: float) -> list[str]:
+def _texts_until(conn, pred, timeout_s: float, seen: dict[str, list[int]] | None = None) -> list[str]:
+    """STATUSTEXTs until ``pred`` holds for one; ``seen`` collects ESTIMATOR_STATUS flags and the
+    SYS_STATUS vision health bit meanwhile."""
     texts: list[str] = []
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        m = conn.recv_match(type="STATUSTEXT", blocking=True, timeout=0.2)
-        if m is not None and m.get_srcSystem() == conn.target_system:
+        m = conn.recv_match(type=["STATUSTEXT", "ESTIMATOR_STATUS", "SYS_STATUS"], blocking=True, timeout=0.2)
+        if m is None or m.get_srcSystem() != conn.target_system:
+            continue
+        if m.get_type() == "ESTIMATOR_STATUS" and seen is not None:
+            seen.setdefault("flags", []).append(int(m.flags))
+        elif m.get_type() == "SYS_STATUS" and seen is not None:
+            seen.setdefault("vision_health", []).append(int(m.onboard_control_sensors_health & VISION))
+        elif m.get_type() == "STATUSTEXT":
             texts.append(str(m.text))
             if pred(texts[-1]):
                 return texts
@@ -77,9 +86,17 @@ def test_vision_outage_in_flight_dead_reckons_then_lands_vertically(tmp_path):
             time.sleep(0.05)
         reply = command_long(conn, MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, 1.0))
         assert reply.result == mavlink2.MAV_RESULT_ACCEPTED, reply
-        texts = _texts_until(conn, lambda t: t.startswith("landed at"), 60.0)
+        seen: dict[str, list[int]] = {}
+        texts = _texts_until(conn, lambda t: t.startswith("landed at"), 60.0, seen)
     warn = next(i for i, t in enumerate(texts) if t.startswith("vision lost: dead-reckoning"))
     crit = next(i for i, t in enumerate(texts) if "failsafe: no visual fix" in t)
     assert warn < crit < len(texts) - 1, texts
     east, north = (float(v[1:]) for v in texts[-1].split()[2:4])
     assert math.hypot(east, north) < 0.25, texts[-1]
+    # the ground saw it: first horizontal position fused, then dead-reckoning (CONST_POS_MODE), and
+    # the vision bit healthy, then unhealthy
+    flags = seen["flags"]
+    fused = next(i for i, f in enumerate(flags) if f & ESTIMATOR_POS_HORIZ_REL)
+    assert any(f & ESTIMATOR_CONST_POS_MODE and not f & ESTIMATOR_POS_HORIZ_REL for f in flags[fused:]), flags
+    health = seen["vision_health"]
+    assert VISION in health and health[-1] == 0, health
