@@ -286,7 +286,7 @@ class Autopilot:
         # A frame the sim sent again (answer lost, or the keep-alive of a held frame) carries sensor
         # samples the estimator took already: fusing them once per wall-clock resend would make the
         # estimate depend on the wall clock (design §5.2: lockstep flights are reproducible)
-        last = msgs[-1] if msgs else None
+        last = msgs[-1] if msgs and self.nav_on else None
         resent = (last is not None and self.last_actuator_raw is not None
                   and last.get_msgId() == mavlink2.MAVLINK_MSG_ID_ODOMETRY
                   and last.estimator_type != MAV_ESTIMATOR_TYPE_VIO and int(last.time_usec) == self.last_step_t_us)
@@ -330,7 +330,7 @@ class Autopilot:
         st.last_t_us = t_us
         truth = state_from_odometry(msg)   # scoring and logs; flown only with --state-source truth
         self.truth = truth
-        est = self.nav.estimate(truth.t_s)
+        est = self.nav.estimate(truth.t_s) if self.nav_on else None
         self.nav.in_air = self.flying   # (the land detector's role for the estimator: from the next frame)
         if self.nav_on and self.stats.control_steps % NAV_REPORT_EVERY == 0:
             self.sup.status.nav = self.nav_status(t_us)
