@@ -1,4 +1,5 @@
-"""Guided flight with clients nobody here wrote (issue 18, docs/guided.md), one lockstep flight:
+"""Guided flight with clients nobody here wrote (issue 18, docs/guided.md), one flight, in lockstep
+and again in real time x4:
 
 MAVSDK-Python (Offboard: a 3 m square with every corner within 0.3 m, a velocity leg, a clean
 Offboard.stop(); Action.goto_location and Action.hold), then pymavlink on the same vehicle (50 Hz
@@ -148,12 +149,16 @@ def _pymavlink_part(inst: int, report: dict) -> None:
         mav.close()
 
 
-def test_mavsdk_offboard_goto_hold_then_pymavlink_jumps_and_stream_loss():
+@pytest.mark.parametrize("pace", ["lockstep", pytest.param("realtime_x4", marks=pytest.mark.exclusive)])
+def test_mavsdk_offboard_goto_hold_then_pymavlink_jumps_and_stream_loss(pace):
+    """The same flight in lockstep and in real time x4 (the issue asks for both; the real-time
+    one runs alone, as the suite's other wall-clock tests do: tests/conftest.py)."""
     (inst,) = free_instances(1)
     report: dict = {}
     t0 = time.monotonic()
+    pacing = ["--realtime", "--speed", "4"] if pace == "realtime_x4" else []
     with processes() as procs:
-        procs.start("sitl", ["-m", "sitl", "--instance", str(inst), "--gust", "none"])
+        procs.start("sitl", ["-m", "sitl", "--instance", str(inst), "--gust", "none", *pacing])
         procs.start("autopilot", ["-m", "autopilot", "--instance", str(inst), "--no-zenoh"])
         _mavsdk_part(inst, report)
         _pymavlink_part(inst, report)
