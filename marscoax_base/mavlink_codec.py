@@ -82,14 +82,12 @@ def _plan(cls: Any) -> tuple[Any, ...]:
         reorder = permute
     else:
         starts = [sum(lengths[:k]) for k in range(len(lengths))]
-        spans = [(starts[o], lengths[o]) for o in orders]
+        # an index for a scalar (or a char array, one 's' item), a slice for a numeric array
+        picks: list[int | slice] = [starts[o] if lengths[o] == 1 else slice(starts[o], starts[o] + lengths[o])
+                                    for o in orders]
 
-        def gather(t: tuple[Any, ...], _s: list[tuple[int, int]] = spans) -> list[Any]:
-            out = []
-            for tip, n in _s:
-                v = t[tip]
-                out.append(v if n == 1 or type(v) is bytes else list(t[tip:tip + n]))
-            return out
+        def gather(t: tuple[Any, ...], _p: list[int | slice] = picks) -> list[Any]:
+            return [t[i] if type(i) is int else list(t[i]) for i in _p]
         reorder = gather
     rules = _string_rules(cls)
     texts = tuple((i, r) for i, r in enumerate(rules) if r is not None)
