@@ -18,6 +18,7 @@ pymavlink's decode, or rejects exactly the frames pymavlink rejects. Signatures 
 from __future__ import annotations
 
 import binascii
+import functools
 import struct
 from collections.abc import Callable
 from typing import Any
@@ -70,6 +71,7 @@ def _string_rules(cls: Any) -> tuple[Callable[[bytes], str] | None, ...]:
     return tuple(rules)
 
 
+@functools.cache
 def _plan(cls: Any) -> tuple[Any, ...]:
     """(name, unpacker, crc_extra byte, field names, (index, text rule) of the char fields,
     wire tuple -> values in declaration order)."""
@@ -94,24 +96,37 @@ def _plan(cls: Any) -> tuple[Any, ...]:
     return cls.msgname, cls.unpacker, bytes((cls.crc_extra,)), tuple(cls.fieldnames), texts, reorder
 
 
+@functools.cache
+def _class_and_plan(msgid: int) -> tuple[Any, tuple[Any, ...]] | None:
+    """The common dialect's class of ``msgid`` and its decode plan (None: unknown id)."""
+    cls = _mavlink2.mavlink_map.get(msgid)
+    return None if cls is None else (cls, _plan(cls))
+
+
+def _checked_values(frame: bytes, head: int, plen: int, plan: tuple[Any, ...]) -> tuple[int, list[Any]] | None:
+    """(CRC, field values in declaration order, char arrays still bytes with their NULs cut) of a
+    frame whose length byte is checked, or None when its CRC is wrong. The payload is padded to
+    the struct's size (MAVLink 2 trims trailing zeros) and cut to it (newer extension fields)."""
+    _, unpacker, crc_extra, _, texts, reorder = plan
+    end = head + plen
+    crc = frame[end] | (frame[end + 1] << 8)
+    if crc != x25_crc(frame[1:end] + crc_extra):
+        return None
+    size = unpacker.size
+    payload = frame[head:end]
+    if plen < size:
+        payload += bytes(size - plen)
+    values = reorder(unpacker.unpack(payload[:size]))
+    for i, _ in texts:
+        values[i] = values[i].rstrip(b"\x00")
+    return crc, values
+
+
 class FrameDecoder:
     """Decode single MAVLink 1/2 frames of the common dialect into ``to_dict()``-equal dicts.
 
-    Not thread-safe only in the trivial sense that it is stateless after construction.
+    Stateless: the plans per message id are shared (cached at module level).
     """
-
-    def __init__(self, mavlink_map: dict[int, Any] | None = None) -> None:
-        self._map = mavlink_map if mavlink_map is not None else _mavlink2.mavlink_map
-        self._plans: dict[int, Any] = {}
-
-    def _plan_for(self, msgid: int) -> Any:
-        plan = self._plans.get(msgid)
-        if plan is None:
-            cls = self._map.get(msgid)
-            if cls is None:
-                raise DecodeError(f"unknown message id {msgid}")
-            plan = self._plans[msgid] = _plan(cls)
-        return plan
 
     def decode(self, frame: bytes) -> tuple[int, str, dict[str, Any]]:
         """(msgid, type name, dict equal to pymavlink's ``to_dict()``) of one whole frame
@@ -136,21 +151,17 @@ class FrameDecoder:
             raise DecodeError(f"invalid MAVLink prefix {magic:#x}")
         if plen != n - (head + 2 + sig):
             raise DecodeError("length byte disagrees with the frame's size")
-        name, unpacker, crc_extra, fields, texts, reorder = self._plan_for(msgid)
-        end = head + plen
-        crc = frame[end] | (frame[end + 1] << 8)
-        if crc != x25_crc(frame[1:end] + crc_extra):
+        found = _class_and_plan(msgid)
+        if found is None:
+            raise DecodeError(f"unknown message id {msgid}")
+        plan = found[1]
+        checked = _checked_values(frame, head, plen, plan)
+        if checked is None:
             raise DecodeError(f"invalid CRC in msgid {msgid}")
-        size = unpacker.size
-        payload = frame[head:end]
-        if plen < size:
-            payload += bytes(size - plen)  # MAVLink 2 trims trailing zeros
-        try:
-            values = reorder(unpacker.unpack(payload[:size]))
-        except struct.error as exc:
-            raise DecodeError(str(exc)) from None
+        values = checked[1]
+        name, fields, texts = plan[0], plan[3], plan[4]
         for i, text in texts:
-            values[i] = text(values[i].rstrip(b"\x00"))
+            values[i] = text(values[i])
         d: dict[str, Any] = {"mavpackettype": name}
         d.update(zip(fields, values, strict=True))
         return msgid, name, d
@@ -160,6 +171,7 @@ _V2_HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 
 
+@functools.cache
 def _pack_plan(cls: Any) -> tuple[tuple[str, int], ...]:
     """(attribute, array length or 0) in wire order: what the generated ``pack`` passes to the
     unpacker. A char array converted in ``__init__`` is packed from its ``_<name>_raw`` bytes."""
@@ -180,41 +192,24 @@ class FastMAVLink(_mavlink2.MAVLink):
     Signed frames, a configured signing key and MAVLink 1 output go through pymavlink itself.
     ``tests/contract/test_mavlink_codec.py`` proves both byte for byte over every message type."""
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self._decode_plans: dict[int, Any] = {}
-        self._pack_plans: dict[int, Any] = {}
-
     def decode(self, msgbuf: bytearray) -> Any:
         n = len(msgbuf)
         if self.signing.secret_key is not None or n < 12 or msgbuf[0] != MAGIC_V2 or msgbuf[2] & _IFLAG_SIGNED:
             return super().decode(msgbuf)
         plen = msgbuf[1]
         msgid = msgbuf[7] | (msgbuf[8] << 8) | (msgbuf[9] << 16)
-        cls = _mavlink2.mavlink_map.get(msgid)
-        if cls is None or plen != n - 12:
+        found = _class_and_plan(msgid)
+        if found is None or plen != n - 12:
             return super().decode(msgbuf)  # pymavlink's own error or unknown message, as before
-        plan = self._decode_plans.get(msgid)
-        if plan is None:
-            plan = self._decode_plans[msgid] = (cls, cls.unpacker, bytes((cls.crc_extra,)),
-                                                _plan(cls)[5], any(t == "char" for t in cls.fieldtypes))
-        cls, unpacker, crc_extra, reorder, has_char = plan
-        frame = bytes(msgbuf)
-        end = 10 + plen
-        crc = frame[end] | (frame[end + 1] << 8)
-        if crc != x25_crc(frame[1:end] + crc_extra):
+        cls, plan = found
+        checked = _checked_values(bytes(msgbuf), 10, plen, plan)
+        if checked is None:
             return super().decode(msgbuf)  # raises pymavlink's CRC error
-        size = unpacker.size
-        payload = frame[10:end]
-        if plen < size:
-            payload += bytes(size - plen)
-        values = reorder(unpacker.unpack(payload[:size]))
-        if has_char:
-            values = [v.rstrip(b"\x00") if type(v) is bytes else v for v in values]
+        crc, values = checked
         m = cls(*values)
         m._signed = False
         m._msgbuf = msgbuf
-        m._payload = msgbuf[6:end]
+        m._payload = msgbuf[6:10 + plen]
         m._crc = crc
         m._header = _mavlink2.MAVLink_header(msgid, msgbuf[2], msgbuf[3], plen, msgbuf[4], msgbuf[5], msgbuf[6])
         return m
@@ -223,13 +218,11 @@ class FastMAVLink(_mavlink2.MAVLink):
         """``msg.pack(self)``, the same bytes and message state, faster for unsigned MAVLink 2."""
         if self.signing.sign_outgoing or _mavlink2.WIRE_PROTOCOL_VERSION != "2.0":
             return bytes(msg.pack(self))
-        msgid = type(msg).id  # not msg.id: some messages have a field named "id"
-        plan = self._pack_plans.get(msgid)
-        if plan is None:
-            plan = self._pack_plans[msgid] = (_pack_plan(type(msg)), msg.unpacker, bytes((msg.crc_extra,)))
-        fields, unpacker, crc_extra = plan
+        cls: Any = type(msg)
+        msgid = cls.id  # not msg.id: some messages have a field named "id"
+        unpacker, crc_extra = _plan(cls)[1:3]
         values: list[Any] = []
-        for attr, count in fields:
+        for attr, count in _pack_plan(cls):
             v = getattr(msg, attr)
             if count:
                 part = v[:count]
