@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from marscoax_base.frames import quat_from_euler_zyx
 from marscoax_base.geo import GeoPoint, enu_to_geo, to_e7
 from marscoax_base.numeric import clamp_i16, clamp_i32
 from sitl.hil_encode import body_rates_flu
@@ -79,8 +80,8 @@ def interval_imu_frd(prev: list[float], state: list[float], dt_s: float,
     instantaneous values this keeps every impulse of the interval, e.g. the ground contact that
     stops and levels the body within one plant step (sitl/ground.py): the estimator sees it.
     """
-    qa = _quat_flu(prev[6], prev[7], prev[8])
-    qb = _quat_flu(state[6], state[7], state[8])
+    qa = quat_from_euler_zyx(prev[6], prev[7], prev[8])
+    qb = quat_from_euler_zyx(state[6], state[7], state[8])
     aw, ax, ay, az = qa[0], -qa[1], -qa[2], -qa[3]   # conj(qa) (x) qb: the body-frame rotation
     bw, bx, by, bz = qb
     w = aw * bw - ax * bx - ay * by - az * bz
@@ -97,15 +98,6 @@ def interval_imu_frd(prev: list[float], state: list[float], dt_s: float,
     fb = _to_body(_rot_enu_from_flu(state[6], state[7], state[8]), a)
     fx, fy, fz = 0.5 * (fa[0] + fb[0]), 0.5 * (fa[1] + fb[1]), 0.5 * (fa[2] + fb[2])
     return (fx, -fy, -fz), (p, -q, -rr)
-
-
-def _quat_flu(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
-    """q (w, x, y, z) of R = Rz(psi) Ry(theta) Rx(phi) (A1, FLU -> ENU)."""
-    cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
-    cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
-    cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
 
 def hil_sensor_fields(state: list[float], accel_enu_mps2: tuple[float, float, float], time_usec: int,

@@ -32,6 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from marscoax_base.frames import quat_from_euler_zyx
+
 Vec3 = tuple[float, float, float]
 
 IP, IV, ITH, IBA, IBG = 0, 3, 6, 9, 12
@@ -81,15 +83,6 @@ def quat_exp(rx: float, ry: float, rz: float) -> tuple[float, float, float, floa
     return (math.cos(0.5 * a), rx * s, ry * s, rz * s)
 
 
-def quat_from_euler(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
-    """q of R = Rz(psi) Ry(theta) Rx(phi) (FLU -> ENU, A1)."""
-    cr, sr = math.cos(0.5 * phi), math.sin(0.5 * phi)
-    cp, sp = math.cos(0.5 * theta), math.sin(0.5 * theta)
-    cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
-
-
 def rot(q: tuple[float, ...]) -> tuple[tuple[float, float, float], ...]:
     w, x, y, z = q
     return ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
@@ -135,7 +128,7 @@ class Ekf:
         self._last_f = f_flu
         self.t_us = t_us
         self.pos, self.vel = list(pos), list(vel)
-        self.q = quat_from_euler(*euler)
+        self.q = quat_from_euler_zyx(*euler)
         self.R = rot(self.q)
         self.ba, self.bg = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
         d = ([pp.init_pos_sd_m ** 2] * 3 + [pp.init_vel_sd_mps ** 2] * 3
