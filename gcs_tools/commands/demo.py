@@ -25,6 +25,7 @@ from typing import Any
 
 from gcs_tools.client.connection import GcsError
 from gcs_tools.commands.stack import Stack, StackError
+from gcs_tools.flightlog.live import DEFAULT_HOST, DEFAULT_PORT
 
 DEMO_MISSION = "takeoff_spiral_cruise_land.plan"
 MAX_INSTANCE = 99  # ports 4560+N .. 18570+N stay in their PX4 ranges (design §1)
@@ -49,9 +50,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--logs", type=Path, default=Path("logs"), help="directory for flight logs")
     parser.add_argument("--timeout", type=float, default=600.0, help="give up after this many wall seconds")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("--foxglove", metavar="[HOST:]PORT", nargs="?", const="127.0.0.1:8765", default=None,
+    parser.add_argument("--foxglove", metavar="[HOST:]PORT", nargs="?", const=f"{DEFAULT_HOST}:{DEFAULT_PORT}",
+                        default=None,
                         help="watch the flight live in Foxglove: the logger serves it over WebSocket "
-                             "(default 127.0.0.1:8765; open ws://HOST:PORT in Foxglove)")
+                             f"(default {DEFAULT_HOST}:{DEFAULT_PORT}; open ws://HOST:PORT in Foxglove)")
     parser.add_argument("--state-source", choices=("truth", "estimate"), default=None,
                         help="the autopilot's state: the EKF estimate or the sim's truth (default; "
                              "with --paper it equals `reproduce`)")

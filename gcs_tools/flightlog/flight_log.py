@@ -128,12 +128,12 @@ def truth_from_hil_state(msg: dict[str, Any], home: GeoPoint = JEZERO_HOME) -> d
 
 
 class _Chan:
-    """One topic: its channel in the file, its live channel (or None) and its count."""
+    """One topic's channel in the file, its live channel (or None) and its message count."""
 
-    __slots__ = ("topic", "file", "live", "count")
+    __slots__ = ("file", "live", "count")
 
-    def __init__(self, topic: str, file: Any, live: Any) -> None:
-        self.topic, self.file, self.live, self.count = topic, file, live, 0
+    def __init__(self, file: Any, live: Any) -> None:
+        self.file, self.live, self.count = file, live, 0
 
 
 class FlightLogWriter:
@@ -201,7 +201,7 @@ class FlightLogWriter:
             live_ch = None
             if live and self._live is not None:
                 live_ch = self._live.channel(topic, encoding, fg_schema, meta or {})
-            ch = self._channels[topic] = _Chan(topic, file_ch, live_ch)
+            ch = self._channels[topic] = _Chan(file_ch, live_ch)
         return ch
 
     def _write(self, ch: _Chan, t_us: int, data: bytes) -> None:
@@ -212,8 +212,7 @@ class FlightLogWriter:
         ch.count += 1
         if ch.live is not None:
             ch.live.log(data, t_ns)
-        if self._clock() - self._last_flush >= self._flush_period_s:
-            self.flush()
+        self.tick()
 
     @property
     def counts(self) -> dict[str, int]:

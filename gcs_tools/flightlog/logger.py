@@ -186,7 +186,7 @@ class VehicleLogger:
         """Close this file and continue in a fresh one; ``carry``: the same flight goes on (a
         time rotation), so its parameters, mission and batch sequence numbers carry over."""
         assert self._reopen is not None
-        kept = (dict(self._next_seq), dict(self._params), dict(self._mission), list(self._param_events))
+        kept = (self._next_seq, self._params, self._mission, self._param_events)  # fresh ones follow
         self.close()
         self.writer = self._reopen()
         self.files += 1
