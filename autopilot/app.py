@@ -41,7 +41,7 @@ from autopilot.guidance.reference import CircleReference, H3Reference
 from autopilot.io.links import GroundLink, HilLink
 from autopilot.io.log_pacer import LogPacer
 from autopilot.mavlink.hil_decode import sim_is_lockstep, state_from_odometry
-from autopilot.mavlink.signing import GroundSigning
+from autopilot.mavlink.signing import GroundSigning, RejectNotices
 from autopilot.records import Reference, TrackingError, VehicleState
 from autopilot.services.offboard import SETPOINT_FIELDS, SETPOINT_TOPIC, setpoint_values
 from autopilot.services.supervisor import Supervisor
@@ -160,6 +160,7 @@ class Autopilot:
                                  codec=codec, before_decode=before)
         self._reported_rejects = 0
         self._next_reject_report = 0.0
+        self.reject_notices = RejectNotices()
         base = ControllerConfig.preset(cfg.preset)
         self.controller = FlatnessController(base)
         self.sup = Supervisor(self.sysid, AUTOPILOT_COMPONENT_ID, base, cfg.preset,
@@ -538,10 +539,15 @@ class Autopilot:
             if spent_s > budget_s:
                 break  # a flood: the rest waits in the socket (or the kernel drops it), we sleep
             t0 = time.monotonic()
+            refused_before = self.signing.refused() if self.signing is not None else 0
             r = ground.recv(0.0)
             if r is None:
                 break
             msgs, _raws, addr = r
+            if self.signing is not None and self.signing.refused() > refused_before \
+                    and self.reject_notices.should_tell(addr, now):
+                sup.text_to(addr, "signing: rejected your unsigned/bad msgs; this vehicle needs a signed link",
+                            mavlink2.MAV_SEVERITY_WARNING)
             # Signing on: only a signed (or --allow-unsigned) sender is trusted; an unsigned
             # stranger's read-only frames still get answers, and telemetry from a bounded,
             # evictable share of the peer table (design §8).
@@ -560,7 +566,7 @@ class Autopilot:
         sup.on_link_counters(gs.rx_messages, gs.rx_seq_gaps, gs.rx_rejected)
         if self.signing is not None:
             self.signing.maybe_save(now)
-            rejected = self.signing.rejected + self.signing.counters()["badsig"]
+            rejected = self.signing.refused()
             if rejected > self._reported_rejects and now >= self._next_reject_report:
                 self._next_reject_report = now + 5.0
                 self.say(f"signing: rejected {rejected - self._reported_rejects} unsigned/bad msgs",

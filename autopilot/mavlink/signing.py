@@ -160,6 +160,11 @@ class GroundSigning:
     def rejected(self) -> int:
         return int(self.mav.signing.reject_count)
 
+    def refused(self) -> int:
+        """Frames refused so far: unsigned where a signature is needed, or a bad signature."""
+        s = self.mav.signing
+        return int(s.reject_count) + int(s.badsig_count)
+
     def counters(self) -> dict[str, int]:
         s = self.mav.signing
         return {"goodsig": int(s.goodsig_count), "badsig": int(s.badsig_count),
@@ -169,3 +174,39 @@ class GroundSigning:
         if force or now_s - self._last_save >= self.SAVE_PERIOD_S:
             self._last_save = now_s
             self.store.save(int(self.mav.signing.timestamp), dict(self.mav.signing.stream_timestamps))
+
+
+class RejectNotices:
+    """Who to tell, and when, that their frames were refused (a unicast STATUSTEXT).
+
+    The periodic broadcast report reaches every peer at most every ``broadcast_period_s``; a
+    sender whose frames were just refused would often finish its request before the next one,
+    and a ground tool could then only say "no answer". So the refused sender itself is told at
+    once, at most every ``per_peer_period_s``, with two bounds against a flood from fresh
+    addresses: at most ``max_per_s`` notices a second in all, and a table of at most
+    ``capacity`` addresses (cleared when full: forgetting only makes a notice come earlier).
+    """
+
+    def __init__(self, per_peer_period_s: float = 5.0, max_per_s: float = 2.0, capacity: int = 64) -> None:
+        self.per_peer_period_s = per_peer_period_s
+        self.min_gap_s = 1.0 / max_per_s
+        self.capacity = capacity
+        self._told: dict[tuple[str, int], float] = {}
+        self._last_s = float("-inf")
+        self.sent = 0
+        self.suppressed = 0
+
+    def should_tell(self, addr: tuple[str, int], now_s: float) -> bool:
+        """``addr``'s frames were refused at ``now_s`` (monotonic s): send it a notice now?"""
+        last = self._told.get(addr)
+        if last is not None and now_s - last < self.per_peer_period_s:
+            return False
+        if now_s - self._last_s < self.min_gap_s:
+            self.suppressed += 1
+            return False
+        if len(self._told) >= self.capacity:
+            self._told.clear()
+        self._told[addr] = now_s
+        self._last_s = now_s
+        self.sent += 1
+        return True

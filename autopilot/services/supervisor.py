@@ -249,6 +249,12 @@ class Supervisor:
         for m in self.encoder.statustext(text, severity):
             self.outbox.append((m, None))
 
+    def text_to(self, dest: Any, text: str, severity: int = mavlink2.MAV_SEVERITY_INFO) -> None:
+        """A STATUSTEXT to one address only (e.g. the sender whose frames were refused); not in the
+        process log, which the periodic broadcast report already reaches."""
+        for m in self.encoder.statustext(text, severity):
+            self.outbox.append((m, dest))
+
     def drain(self) -> list[Out]:
         out, self.outbox = self.outbox, []
         return out

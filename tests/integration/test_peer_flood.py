@@ -1,6 +1,6 @@
 """Issue 13 finding 1: a flood of valid HEARTBEATs from fresh source ports changes nothing.
 
-Lockstep H.3 (20 s of sim, the real two processes) clean and under a flood of 1,000 unsigned
+Lockstep H.3 (20 s of sim, the real two processes) clean and under a flood of 2,500 unsigned
 GCS HEARTBEATs per wall second, each from a new UDP source port (``benchmarks/peer_flood.py``
 drives it and also measures the real-time case), with signing off and on. Asserted: the
 IAE is bit-identical, the peer table stayed bounded (the flood churned through the
@@ -27,7 +27,7 @@ from gcs_tools.client.connection import connect
 from tests.integration.harness import free_instances, processes
 
 pytestmark = [pytest.mark.slow, pytest.mark.exclusive]  # wall-clock timing: runs alone (tests/conftest.py)
-RATE_HZ = 1000.0  # fresh ports per wall second: the lockstep flight lasts only a few wall seconds
+RATE_HZ = 2500.0  # fresh ports per wall second: the lockstep flight lasts only 1-3 wall seconds
 DURATION_S = 20.0
 
 
@@ -108,9 +108,10 @@ def test_lockstep_flood_of_fresh_ports_changes_nothing(tmp_path, inst, signing):
         assert s1[key] == s0[key], key
     assert s1["controller_faults"] == 0 and s1["step_errors"] == 0
     peers = s1["ground_peers"]
-    assert flood["flood_sent"] > 1000 and s1["ground_link"]["rx_messages"] > 1000
+    assert flood["flood_sent"] > 1000 and s1["ground_link"]["rx_messages"] > 1000, \
+        (flood["flood_sent"], s1["ground_link"]["rx_messages"])
     assert peers["established"] + peers["probation"] <= 16
-    assert peers["evicted"] > 500
+    assert peers["evicted"] > 500, peers
     assert peers["trusted"] == (1 if signing else 0)
     # the ground station connected before the flood never lost the vehicle's heartbeat
     assert watcher.error is None, watcher.error
