@@ -148,6 +148,8 @@ class FlightLogWriter:
     fileobj : binary, writable, seekable file object (a real file or ``io.BytesIO``).
     metadata : written as the ``marscoax`` metadata record (str -> str).
     chunk_size : bytes of uncompressed chunk data before a chunk is closed.
+    compression_level : zstd level (1: on a 50 s H.3 log, 11.3 MB against 12.2 MB with the
+        writer's default, at the same CPU within this machine's noise; docs/logging.md).
     flush_period_s : upper bound on the time data stays in memory (wall clock, ``clock``).
     pose_rate_hz : decimation of /pose and /tf from the controller record.
     live : an optional ``LiveView`` (gcs_tools.flightlog.live) that also gets the channels a
@@ -158,7 +160,7 @@ class FlightLogWriter:
     def __init__(self, fileobj: IO[bytes], metadata: dict[str, str], *, chunk_size: int = 256 * 1024,
                  flush_period_s: float = 0.5, pose_rate_hz: float = 50.0,
                  home: GeoPoint = JEZERO_HOME, clock: Callable[[], float] = time.monotonic,
-                 compression: str = "zstd", live: Any = None) -> None:
+                 compression: str = "zstd", compression_level: int = 1, live: Any = None) -> None:
         import foxglove
         from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
@@ -168,7 +170,8 @@ class FlightLogWriter:
         self._ctx = foxglove.Context()  # this file's channels only: a fresh context per file
         # compression_threads=0: zstd on this thread, so the logger never takes the vehicle's core
         self._w = foxglove.open_mcap(fileobj, context=self._ctx, writer_options=MCAPWriteOptions(
-            compression=comp[compression], chunk_size=chunk_size, compression_threads=0, profile=""))
+            compression=comp[compression], chunk_size=chunk_size, compression_threads=0, profile="",
+            compression_level=compression_level))
         self._w.write_metadata("marscoax", {str(k): str(v) for k, v in metadata.items()})
         self._channels: dict[str, _Chan] = {}
         self._clock = clock
