@@ -36,7 +36,7 @@ from autopilot.control.controller import ControllerConfig, FlatnessController
 from autopilot.estimation.est_error import EstimationError
 from autopilot.estimation.navigation import MAV_ESTIMATOR_TYPE_VIO, NavigationSource
 from autopilot.estimation.state_source import StateSource
-from autopilot.guidance.navigator import NavMode
+from autopilot.guidance.navigator import FlightMode
 from autopilot.guidance.reference import CircleReference, H3Reference
 from autopilot.io.links import GroundLink, HilLink
 from autopilot.io.log_pacer import LogPacer
@@ -428,7 +428,7 @@ class Autopilot:
             return False
         st = self.sup.status
         return (st.landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND
-                and (not st.armed or self.sup.navigator.mode == NavMode.IDLE))
+                and (not st.armed or self.sup.navigator.mode == FlightMode.IDLE))
 
     def answer_held(self) -> None:
         """Answer the held frame again: hold on, or (armed and started) release it with the idle

@@ -65,7 +65,10 @@ from marscoax_base.geo import GeoPoint
 Converter = Callable[[MissionItem, GeoPoint], tuple[float, float, float]]
 
 
-class NavMode(StrEnum):
+class FlightMode(StrEnum):
+    """The vehicle's flight modes: what the navigator flies (design §5). Their wire encoding
+    (PX4 custom modes in HEARTBEAT) is ``autopilot.services.vehicle_status``'s concern."""
+
     IDLE = "idle"
     TAKEOFF = "takeoff"
     MISSION = "mission"
@@ -158,7 +161,7 @@ class TouchedDown:
 
 @dataclass(frozen=True, slots=True)
 class ModeChanged:
-    mode: NavMode
+    mode: FlightMode
     t_s: float
 
 
@@ -224,7 +227,7 @@ class Navigator:
         self.config = config
         self.home = home
         self._convert = converter
-        self._mode = NavMode.IDLE
+        self._mode = FlightMode.IDLE
         self._leg: _Leg | None = None
         self._legs: deque[_Leg] = deque()
         self._items: tuple[MissionItem, ...] = ()
@@ -239,13 +242,13 @@ class Navigator:
 
     # ----------------------------------------------------------------- public API
     @property
-    def mode(self) -> NavMode:
+    def mode(self) -> FlightMode:
         return self._mode
 
     @property
     def current_seq(self) -> int | None:
         """MAVLink seq of the mission item being flown (None outside a mission)."""
-        if self._mode != NavMode.MISSION or not 0 <= self._index < len(self._items):
+        if self._mode != FlightMode.MISSION or not 0 <= self._index < len(self._items):
             return None
         return self._items[self._index].seq
 
@@ -310,12 +313,12 @@ class Navigator:
     def offboard(self, t_s: float, pos_enu_m: Vec3, setpoint: Setpoint | None = None) -> None:
         """Fly shaped setpoints (docs/guided.md): the shaper starts from the reference state
         being flown (continuous), holding it until ``setpoint`` or :meth:`set_setpoint`."""
-        if self._mode == NavMode.OFFBOARD and self._shaper is not None:
+        if self._mode == FlightMode.OFFBOARD and self._shaper is not None:
             if setpoint is not None:
                 self._shaper.set_target(setpoint)
             return
         leg = self._leg
-        if leg is None or (self._mode == NavMode.IDLE and t_s - leg.t0_s >= leg.segment.duration_s):
+        if leg is None or (self._mode == FlightMode.IDLE and t_s - leg.t0_s >= leg.segment.duration_s):
             x5, y5, z5 = ((pos_enu_m[0], 0.0, 0.0, 0.0, 0.0), (pos_enu_m[1], 0.0, 0.0, 0.0, 0.0),
                           (pos_enu_m[2], 0.0, 0.0, 0.0, 0.0))
         else:
@@ -326,11 +329,11 @@ class Navigator:
             shaper.set_target(setpoint)
         self._shaper = shaper
         self._shaper_t_s = t_s
-        self._begin(NavMode.OFFBOARD, [_Leg(OffboardSegment(shaper))], t_s)
+        self._begin(FlightMode.OFFBOARD, [_Leg(OffboardSegment(shaper))], t_s)
 
     def set_setpoint(self, setpoint: Setpoint) -> bool:
         """A new offboard setpoint (False, ignored, outside OFFBOARD)."""
-        if self._mode != NavMode.OFFBOARD or self._shaper is None:
+        if self._mode != FlightMode.OFFBOARD or self._shaper is None:
             return False
         self._shaper.set_target(setpoint)
         return True
@@ -338,7 +341,7 @@ class Navigator:
     @property
     def shaper(self) -> SetpointShaper | None:
         """The offboard shaper while in OFFBOARD (its target is the raw setpoint)."""
-        return self._shaper if self._mode == NavMode.OFFBOARD else None
+        return self._shaper if self._mode == FlightMode.OFFBOARD else None
 
     def start_mission(self, items: Sequence[MissionItem], t_s: float, pos_enu_m: Vec3,
                       start_seq: int = 0) -> None:
@@ -354,7 +357,7 @@ class Navigator:
     def set_current(self, seq: int, t_s: float, pos_enu_m: Vec3) -> bool:
         """Jump to item ``seq`` while flying a mission; False (and no change) otherwise."""
         idx = next((i for i, it in enumerate(self._items) if it.seq == seq), None)
-        if self._mode != NavMode.MISSION or idx is None:
+        if self._mode != FlightMode.MISSION or idx is None:
             return False
         self._go_to_item(idx, t_s, pos_enu_m)
         return True
@@ -365,17 +368,17 @@ class Navigator:
         legs = [brake]
         if alt_m > start[2]:
             legs.append(self._climb_leg(start, alt_m, self.config.takeoff_speed_mps, "climb"))
-        self._begin(NavMode.TAKEOFF, legs, t_s)
+        self._begin(FlightMode.TAKEOFF, legs, t_s)
 
     def land(self, t_s: float, pos_enu_m: Vec3) -> None:
         """Stop, then descend where the reference stopped and touch down."""
         brake, start = self._stop(t_s, pos_enu_m)
-        self._begin(NavMode.LAND, [brake, self._descend_leg(start, None)], t_s)
+        self._begin(FlightMode.LAND, [brake, self._descend_leg(start, None)], t_s)
 
     def rtl(self, t_s: float, pos_enu_m: Vec3) -> None:
         """Stop, climb to the RTL altitude if lower, fly home, land."""
         brake, start = self._stop(t_s, pos_enu_m)
-        self._begin(NavMode.RTL, [brake, *self._rtl_legs(start, None)], t_s)
+        self._begin(FlightMode.RTL, [brake, *self._rtl_legs(start, None)], t_s)
 
     def goto(self, target_enu_m: Vec3, t_s: float, pos_enu_m: Vec3, speed_mps: float | None = None,
              yaw_rad: float | None = None) -> None:
@@ -387,23 +390,23 @@ class Navigator:
         c = self.config
         h = self._cruise_mps if speed_mps is None else min(speed_mps, c.max_horizontal_speed_mps)
         seg = LineSegment(start, target_enu_m, self._limits(h, self._vspeed_mps))
-        self._begin(NavMode.HOLD, [brake, _Leg(seg, None, yaw_rad=yaw_rad)], t_s)
+        self._begin(FlightMode.HOLD, [brake, _Leg(seg, None, yaw_rad=yaw_rad)], t_s)
 
     def hold(self, t_s: float, pos_enu_m: Vec3) -> None:
         """Stop smoothly and hold where the reference came to rest."""
         brake, _ = self._stop(t_s, pos_enu_m)
-        self._begin(NavMode.HOLD, [brake], t_s)
+        self._begin(FlightMode.HOLD, [brake], t_s)
 
     def update(self, t_s: float, pos_enu_m: Vec3, vel_enu_mps: Vec3) -> Reference:
         """Advance the plan with the vehicle's position/velocity and sample the reference."""
         if self._leg is None:
             self._leg = _Leg(HoldSegment(pos_enu_m))
             self._leg.t0_s = t_s
-        shaper = self._shaper if self._mode == NavMode.OFFBOARD else None
+        shaper = self._shaper if self._mode == FlightMode.OFFBOARD else None
         if shaper is not None:
             shaper.step(t_s - self._shaper_t_s)
             self._shaper_t_s = t_s
-        elif self._mode != NavMode.IDLE:
+        elif self._mode != FlightMode.IDLE:
             self._advance(t_s, pos_enu_m, vel_enu_mps)
         leg = self._leg
         x, y, z = leg.segment.sample(t_s - leg.t0_s)
@@ -442,13 +445,13 @@ class Navigator:
             self._start_leg(self._legs.popleft(), t)
             return
         end = leg.segment.end_pos
-        if self._mode == NavMode.MISSION:
+        if self._mode == FlightMode.MISSION:
             legs = self._enter_items(self._index + 1, end, t)
             if legs:
                 self._legs.extend(legs[1:])
                 self._start_leg(legs[0], t)
                 return
-        self._set_mode(NavMode.HOLD, t)
+        self._set_mode(FlightMode.HOLD, t)
         self._start_leg(_Leg(HoldSegment(end)), t)
 
     def _touchdown(self, t: float, pos: Vec3, vel: Vec3, leg: _Leg) -> bool:
@@ -467,10 +470,10 @@ class Navigator:
         self._events.append(TouchedDown(t, (e[0], e[1], e[2]), (pos[0], pos[1], pos[2])))
         if leg.seq is not None:
             self._events.append(ItemReached(leg.seq, t))
-        if self._mode == NavMode.MISSION:
+        if self._mode == FlightMode.MISSION:
             self._events.append(MissionFinished(t))
         self._legs.clear()
-        self._set_mode(NavMode.IDLE, t)
+        self._set_mode(FlightMode.IDLE, t)
         # Keep the descent segment: it may still be finishing its S-curve to rest on the
         # ground; swapping in a hold now would step the velocity.
         leg.land = False
@@ -483,13 +486,13 @@ class Navigator:
         if leg.yaw_rad is not None:
             self._heading.turn_to(leg.yaw_rad, t)
 
-    def _begin(self, mode: NavMode, legs: list[_Leg], t: float) -> None:
+    def _begin(self, mode: FlightMode, legs: list[_Leg], t: float) -> None:
         self._legs = deque(legs[1:])
         self._touch_since = None
         self._set_mode(mode, t)
         self._start_leg(legs[0], t)
 
-    def _set_mode(self, mode: NavMode, t: float) -> None:
+    def _set_mode(self, mode: FlightMode, t: float) -> None:
         if mode != self._mode:
             self._mode = mode
             self._events.append(ModeChanged(mode, t))
@@ -501,7 +504,7 @@ class Navigator:
         if self._shaper is not None:  # leaving offboard: the heading continues from the shaper's yaw
             self._heading.take_over(self._shaper.yaw_state(), t)
             self._shaper = None
-        if leg is None or (self._mode == NavMode.IDLE and t - leg.t0_s >= leg.segment.duration_s):
+        if leg is None or (self._mode == FlightMode.IDLE and t - leg.t0_s >= leg.segment.duration_s):
             seg: Segment = HoldSegment(pos, 0.0)
         else:
             seg = BrakeSegment(leg.segment.sample(t - leg.t0_s), self._limits())
@@ -509,13 +512,13 @@ class Navigator:
 
     def _go_to_item(self, idx: int, t: float, pos: Vec3) -> None:
         brake, start = self._stop(t, pos)
-        was_idle = self._mode == NavMode.IDLE
-        self._set_mode(NavMode.MISSION, t)
+        was_idle = self._mode == FlightMode.IDLE
+        self._set_mode(FlightMode.MISSION, t)
         legs = self._enter_items(idx, start, t)
         if legs is None:
-            self._begin(NavMode.IDLE if was_idle else NavMode.HOLD, [brake], t)
+            self._begin(FlightMode.IDLE if was_idle else FlightMode.HOLD, [brake], t)
             return
-        self._begin(NavMode.MISSION, [brake, *legs], t)
+        self._begin(FlightMode.MISSION, [brake, *legs], t)
 
     def _enter_items(self, idx: int, start: Vec3, t: float) -> list[_Leg] | None:
         """Legs of the first flyable item from ``idx`` on (instant items are executed and

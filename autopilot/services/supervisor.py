@@ -33,13 +33,13 @@ from autopilot.guidance.mission import (
 )
 from autopilot.guidance.navigator import (
     CurrentItemChanged,
+    FlightMode,
     ItemReached,
     ItemSkipped,
     MissionFinished,
     ModeChanged,
     Navigator,
     NavigatorConfig,
-    NavMode,
     TouchedDown,
 )
 from autopilot.param_registry import INT32, Binding, ParamRegistry, ParamSpec
@@ -49,7 +49,7 @@ from autopilot.services import mission_protocol, offboard, params, telemetry
 from autopilot.services.mission_protocol import MissionProtocol
 from autopilot.services.params import ParamProtocol
 from autopilot.services.telemetry import StreamScheduler, TelemetryConfig, TelemetryEncoder
-from autopilot.services.vehicle_status import FlightMode, LinkCounters, SensorHealth, VehicleStatus
+from autopilot.services.vehicle_status import LinkCounters, SensorHealth, VehicleStatus
 from marscoax_base.geo import JEZERO_HOME, GeoPoint
 
 Out = tuple[Any, Hashable | None]
@@ -267,7 +267,7 @@ class Supervisor:
         self.status.mission_problem = None if res is None or res.ok else res.reason
 
     def _mission_running(self) -> bool:
-        return self.status.armed and self.navigator.mode == NavMode.MISSION
+        return self.status.armed and self.navigator.mode == FlightMode.MISSION
 
     def _clear_refusal(self) -> str | None:
         """Why a MISSION_CLEAR_ALL (or a MISSION_COUNT of 0) is refused now: while a mission is
@@ -291,7 +291,7 @@ class Supervisor:
 
     def _current_changed(self, seq: int) -> None:
         self.status.mission_seq = seq
-        if self.navigator.mode == NavMode.MISSION:
+        if self.navigator.mode == FlightMode.MISSION:
             pos = self.status.state.pos_enu_m
             self.navigator.set_current(seq, self.status.t_s, pos)
 
@@ -326,10 +326,10 @@ class Supervisor:
         nav = self.navigator
         if self._fault_land_at_s is not None and st.t_s >= self._fault_land_at_s and st.armed:
             self._fault_land_at_s = None
-            if nav.mode not in (NavMode.LAND, NavMode.IDLE):
+            if nav.mode not in (FlightMode.LAND, FlightMode.IDLE):
                 nav.land(st.t_s, state.pos_enu_m)
                 self.text("failsafe: internal error, landing", mavlink2.MAV_SEVERITY_CRITICAL)
-        if not st.armed or nav.mode == NavMode.IDLE:
+        if not st.armed or nav.mode == FlightMode.IDLE:
             self._sync_mode()
             st.landed_state = (mavlink2.MAV_LANDED_STATE_ON_GROUND if state.pos_enu_m[2] < 0.05
                                else mavlink2.MAV_LANDED_STATE_IN_AIR)
@@ -340,11 +340,11 @@ class Supervisor:
         for ev in nav.pop_events():
             self._on_nav_event(ev)
         self._sync_mode()
-        if not st.armed or nav.mode == NavMode.IDLE:
+        if not st.armed or nav.mode == FlightMode.IDLE:
             return FlightPhase(False, None)
         mode = nav.mode
-        st.landed_state = (mavlink2.MAV_LANDED_STATE_TAKEOFF if mode == NavMode.TAKEOFF
-                           else mavlink2.MAV_LANDED_STATE_LANDING if mode == NavMode.LAND
+        st.landed_state = (mavlink2.MAV_LANDED_STATE_TAKEOFF if mode == FlightMode.TAKEOFF
+                           else mavlink2.MAV_LANDED_STATE_LANDING if mode == FlightMode.LAND
                            else mavlink2.MAV_LANDED_STATE_IN_AIR)
         return FlightPhase(True, ref)
 
@@ -360,7 +360,7 @@ class Supervisor:
             self.outbox.append((self.encoder.heartbeat(st), None))
 
     def _sync_mode(self) -> None:
-        mode = FlightMode(self.navigator.mode.value)
+        mode = self.navigator.mode
         if mode is not self.status.mode:
             self.status.mode = mode
             self.outbox.append((self.encoder.heartbeat(self.status), None))
@@ -447,7 +447,7 @@ class Supervisor:
         STATUSTEXT when the failsafe acts; once per flight."""
         st = self.status
         nav = self.navigator
-        if not st.armed or nav.mode in (NavMode.IDLE, NavMode.LAND) or st.on_ground:
+        if not st.armed or nav.mode in (FlightMode.IDLE, FlightMode.LAND) or st.on_ground:
             self._nav_dead_reckoning = False
             return
         cfg = self.config
@@ -629,10 +629,10 @@ class Supervisor:
         if (not self._stream_told and self.offboard.last_s is not None and st.armed
                 and now_s - self._stream_since_s >= SETPOINT_IDLE_TELL_S):
             self._stream_told = True
-            if self.navigator.mode != NavMode.OFFBOARD:
+            if self.navigator.mode != FlightMode.OFFBOARD:
                 self.text(f"setpoints held, not flown: mode {st.mode.name}; switch to OFFBOARD "
                           "(PX4 main mode 6) to fly them", mavlink2.MAV_SEVERITY_NOTICE)
-        if self.navigator.mode == NavMode.OFFBOARD and st.armed:
+        if self.navigator.mode == FlightMode.OFFBOARD and st.armed:
             if silent > cfg.loss_timeout_s:
                 self._offb_loss_stage = 1
                 self._offb_loss_since_s = now_s
@@ -642,7 +642,7 @@ class Supervisor:
             return
         if self._offb_loss_stage != 1:
             return
-        if self.navigator.mode != NavMode.HOLD or not st.armed:
+        if self.navigator.mode != FlightMode.HOLD or not st.armed:
             self._offb_loss_stage = 0  # the operator took over
             return
         if now_s - self._offb_loss_since_s > cfg.loss_timeout_s and cfg.loss_action in (2, 3):

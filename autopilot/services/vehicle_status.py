@@ -34,11 +34,11 @@ meaningless for this stack; MAVSDK and QGC (PX4 decoding off for generic) are wh
 
 from __future__ import annotations
 
-import enum
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot.guidance.navigator import FlightMode
 from autopilot.records import VehicleState
 from marscoax_base.geo import JEZERO_HOME, GeoPoint
 
@@ -69,47 +69,32 @@ _FLYING_FLAGS = (mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUID
                  | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED)
 
 
-class FlightMode(enum.Enum):
-    """The navigator's modes (design §5) with their PX4-style wire encoding (module docstring)."""
+def mode_custom_mode(mode: FlightMode) -> int:
+    """HEARTBEAT.custom_mode of ``mode`` (PX4 AUTO.<sub>, or OFFBOARD; module docstring)."""
+    if mode is FlightMode.OFFBOARD:
+        return px4_custom_mode(PX4_MAIN_MODE_OFFBOARD, 0)
+    return px4_custom_mode(PX4_MAIN_MODE_AUTO, _PX4_SUB[mode])
 
-    IDLE = "idle"
-    TAKEOFF = "takeoff"
-    MISSION = "mission"
-    HOLD = "hold"
-    LAND = "land"
-    RTL = "rtl"
-    OFFBOARD = "offboard"
 
-    @property
-    def px4_sub_mode(self) -> int:
-        return _PX4_SUB.get(self, 0)
+def mode_base_flags(mode: FlightMode) -> int:
+    """MAV_MODE_FLAG bits ``mode`` sets (arming bit excluded)."""
+    flags = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    if mode is not FlightMode.IDLE:
+        flags |= _FLYING_FLAGS
+    return flags
 
-    @property
-    def custom_mode(self) -> int:
-        """HEARTBEAT.custom_mode (PX4 AUTO.<sub>, or OFFBOARD)."""
-        if self is FlightMode.OFFBOARD:
-            return px4_custom_mode(PX4_MAIN_MODE_OFFBOARD, 0)
-        return px4_custom_mode(PX4_MAIN_MODE_AUTO, _PX4_SUB[self])
 
-    def base_mode_flags(self) -> int:
-        """MAV_MODE_FLAG bits this mode sets (arming bit excluded)."""
-        flags = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        if self is not FlightMode.IDLE:
-            flags |= _FLYING_FLAGS
-        return flags
-
-    @staticmethod
-    def from_custom_mode(custom_mode: int) -> FlightMode | None:
-        """Decode a HEARTBEAT custom_mode of ours (None if it is not one of our modes)."""
-        main, sub = px4_split_custom_mode(custom_mode)
-        if (main, sub) == (PX4_MAIN_MODE_OFFBOARD, 0):
-            return FlightMode.OFFBOARD
-        if main != PX4_MAIN_MODE_AUTO:
-            return None
-        for mode, s in _PX4_SUB.items():
-            if s == sub:
-                return mode
+def mode_from_custom_mode(custom_mode: int) -> FlightMode | None:
+    """Decode a HEARTBEAT custom_mode of ours (None if it is not one of our modes)."""
+    main, sub = px4_split_custom_mode(custom_mode)
+    if (main, sub) == (PX4_MAIN_MODE_OFFBOARD, 0):
+        return FlightMode.OFFBOARD
+    if main != PX4_MAIN_MODE_AUTO:
         return None
+    for mode, s in _PX4_SUB.items():
+        if s == sub:
+            return mode
+    return None
 
 
 _PX4_SUB: dict[FlightMode, int] = {
@@ -237,7 +222,7 @@ class VehicleStatus:
 
     def base_mode(self) -> int:
         """HEARTBEAT.base_mode (module docstring)."""
-        flags = self.mode.base_mode_flags()
+        flags = mode_base_flags(self.mode)
         if self.armed:
             flags |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         if self.hil_enabled:
@@ -245,7 +230,7 @@ class VehicleStatus:
         return flags
 
     def custom_mode(self) -> int:
-        return self.mode.custom_mode
+        return mode_custom_mode(self.mode)
 
     def effective_system_status(self) -> int:
         """MAV_STATE: BOOT until the IMU reports, CRITICAL under a failsafe, ACTIVE when

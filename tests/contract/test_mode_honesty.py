@@ -15,7 +15,7 @@ from __future__ import annotations
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.services.vehicle_status import FlightMode
+from autopilot.services.vehicle_status import FlightMode, mode_from_custom_mode
 from tests.unit.test_supervisor import Vehicle
 
 R = mavlink
@@ -104,7 +104,7 @@ def _vehicle(where: str) -> Vehicle:
 
 def _heartbeat_mode(v: Vehicle) -> FlightMode | None:
     (hb,) = [m for m in v.to_gcs.parse_buffer(v.sup.encoder.heartbeat(v.sup.status).pack(v.sup.mav))]
-    return FlightMode.from_custom_mode(hb.custom_mode)
+    return mode_from_custom_mode(hb.custom_mode)
 
 
 def _check(v: Vehicle, who: str, result: int, texts: list[str], before: FlightMode,

@@ -11,7 +11,13 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.records import VehicleState
 from autopilot.services.telemetry import StreamScheduler, TelemetryEncoder
-from autopilot.services.vehicle_status import FlightMode, LinkCounters, SensorHealth, VehicleStatus
+from autopilot.services.vehicle_status import (
+    FlightMode,
+    LinkCounters,
+    SensorHealth,
+    VehicleStatus,
+    mode_from_custom_mode,
+)
 from marscoax_base.geo import JEZERO_HOME, MARS_MEAN_RADIUS_M, GeoPoint
 
 HB = mavlink.MAVLINK_MSG_ID_HEARTBEAT
@@ -114,7 +120,7 @@ def test_heartbeat_modes_px4_style(gcs, mode, sub):
     hb = gcs(gcs.enc.heartbeat(healthy(mode=mode, armed=True)))
     assert hb.type == mavlink.MAV_TYPE_COAXIAL and hb.autopilot == mavlink.MAV_AUTOPILOT_GENERIC
     assert hb.custom_mode == (4 << 16) + (sub << 24)  # PX4: main AUTO in byte 2, sub mode in byte 3
-    assert FlightMode.from_custom_mode(hb.custom_mode) is mode
+    assert mode_from_custom_mode(hb.custom_mode) is mode
     assert hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     auto = bool(hb.base_mode & mavlink.MAV_MODE_FLAG_AUTO_ENABLED)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from autopilot.services.vehicle_status import FlightMode
+from autopilot.services.vehicle_status import FlightMode, mode_from_custom_mode
 from gcs_tools.client.connection import connect
 from gcs_tools.client.mission_client import MissionClient
 from gcs_tools.client.plan_files import load_mission_file
@@ -70,10 +70,10 @@ def test_ground_link_loss_holds_then_lands_and_does_not_resume(tmp_path):
         joined = " | ".join(texts)
         assert "failsafe: ground link lost" in joined and "holding" in joined, joined
         assert "still lost, RTL" in joined, joined            # FS_GCS_ACTION default 2 = RTL
-        assert FlightMode.from_custom_mode(modes[-1]) in (FlightMode.RTL, FlightMode.LAND, FlightMode.IDLE)
+        assert mode_from_custom_mode(modes[-1]) in (FlightMode.RTL, FlightMode.LAND, FlightMode.IDLE)
         texts, modes = _collect(conn, 3.0, heartbeat=True)   # back: no silent resume
         assert any("ground link regained" in t for t in texts), texts
-        assert all(FlightMode.from_custom_mode(m) is not FlightMode.MISSION for m in modes)
+        assert all(mode_from_custom_mode(m) is not FlightMode.MISSION for m in modes)
         conn.close()
 
 

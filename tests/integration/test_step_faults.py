@@ -22,7 +22,7 @@ import pytest
 
 from autopilot.ap_config import AutopilotConfig
 from autopilot.app import Autopilot
-from autopilot.guidance.navigator import NavMode
+from autopilot.guidance.navigator import FlightMode
 from autopilot.services import supervisor
 from tests.integration.harness import free_instances
 
@@ -122,10 +122,10 @@ def _assert_failsafe(rig: Rig, where: str, u: tuple[float, ...], safe_command: b
     assert any(f"in {where}" in t and "internal error" in t for t in texts), texts
     assert f"CRITICAL internal error #1 in {where}" in rig.log.getvalue()
     assert "Traceback" in rig.log.getvalue()
-    assert ap.sup.navigator.mode == NavMode.HOLD and ap.armed
+    assert ap.sup.navigator.mode == FlightMode.HOLD and ap.armed
     assert ap.sup.status.failsafe == f"internal error in {where}"
     rig.steps(int((FAULT_HOLD_S + 0.2) * 1e6 / PERIOD_US))
-    assert ap.sup.navigator.mode == NavMode.LAND
+    assert ap.sup.navigator.mode == FlightMode.LAND
     assert any("landing" in t for t in rig.critical_texts())
 
 

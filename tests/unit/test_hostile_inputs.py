@@ -23,7 +23,7 @@ from autopilot.guidance.mission import (
     item_at_enu,
     validate_item,
 )
-from autopilot.guidance.navigator import Navigator, NavigatorConfig, NavMode
+from autopilot.guidance.navigator import FlightMode, Navigator, NavigatorConfig
 from autopilot.io import links
 from autopilot.io.links import GroundLink
 from autopilot.records import MissionItem, Reference, VehicleState
@@ -168,7 +168,7 @@ def test_navigator_clamps_a_degenerate_spiral_instead_of_raising():
             ref = nav.update(k * 0.02, pos, (0.0, 0.0, 0.0))
             assert all(math.isfinite(v) for v in ref.x_m + ref.y_m + ref.z_m)
             pos = (ref.x_m[0], ref.y_m[0], ref.z_m[0])
-        assert nav.mode == NavMode.HOLD  # the spiral was flown to its end
+        assert nav.mode == FlightMode.HOLD  # the spiral was flown to its end
 
 
 # ------------------------------------------------------------------ finding 3: thrust floor
@@ -291,7 +291,7 @@ def test_limits_are_checked_again_at_arming_and_mission_start():
     assert any("mission" in t and "altitude" in t for t in texts), texts
     assert v.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196) == ACCEPTED  # forced
     assert v.command(mavlink2.MAV_CMD_MISSION_START, 0, 0) == FAILED
-    assert v.sup.navigator.mode == NavMode.IDLE
+    assert v.sup.navigator.mode == FlightMode.IDLE
     v.send(v.gcs.param_set_encode(SYSID, COMPID, b"MIS_MAX_ALT", 5.0, mavlink2.MAV_PARAM_TYPE_REAL32))
     assert v.command(mavlink2.MAV_CMD_MISSION_START, 0, 0) == ACCEPTED
 
@@ -309,7 +309,7 @@ def test_mission_uploaded_in_flight_is_flown_and_clear_in_flight_is_refused():
     assert v.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
     assert v.command(mavlink2.MAV_CMD_MISSION_START, 0, 0) == ACCEPTED
     v.step(25.0)
-    assert v.sup.navigator.mode == NavMode.MISSION and (v.sup.navigator.current_seq or 0) >= 3
+    assert v.sup.navigator.mode == FlightMode.MISSION and (v.sup.navigator.current_seq or 0) >= 3
     new = _mission([(-1.0, float(i), 2.5) for i in range(1, 8)])          # 8 items, elsewhere
     assert v.upload(new) == 0
     v.step(0.1)
@@ -318,16 +318,16 @@ def test_mission_uploaded_in_flight_is_flown_and_clear_in_flight_is_refused():
         mc = v.mission_current()
         assert mc.total == 8 and mc.seq == nav_seq, (mc, nav_seq)
         v.step(1.0)
-        if v.sup.navigator.mode != NavMode.MISSION:
+        if v.sup.navigator.mode != FlightMode.MISSION:
             break
     assert v.pos[0] == pytest.approx(-1.0, abs=0.35)   # flew the new mission's points
-    assert v.sup.navigator.mode == NavMode.HOLD  # finished: an upload now is only stored
+    assert v.sup.navigator.mode == FlightMode.HOLD  # finished: an upload now is only stored
     # a clear while flying a mission is refused and changes nothing
     assert v.upload(_mission([(0.0, 1.0, 2.0), (0.0, 2.0, 2.0), (0.0, 3.0, 2.0)] * 4)) == 0
-    assert v.sup.navigator.mode == NavMode.HOLD
+    assert v.sup.navigator.mode == FlightMode.HOLD
     assert v.command(mavlink2.MAV_CMD_MISSION_START, 0, 0) == ACCEPTED
     v.step(3.0)
-    assert v.sup.navigator.mode == NavMode.MISSION
+    assert v.sup.navigator.mode == FlightMode.MISSION
     out = v.send(v.gcs.mission_clear_all_encode(SYSID, COMPID, 0))
     ack = next(m for m in out if m.get_type() == "MISSION_ACK")
     assert ack.type == MissionResult.ERROR and len(v.sup.mission.items) == 13
@@ -338,7 +338,7 @@ def test_mission_uploaded_in_flight_is_flown_and_clear_in_flight_is_refused():
     v.step(0.5)
     out = v.send(v.gcs.mission_clear_all_encode(SYSID, COMPID, 0))
     assert next(m for m in out if m.get_type() == "MISSION_ACK").type == 0
-    assert v.mission_current().total == 65535 and v.sup.navigator.mode == NavMode.HOLD
+    assert v.mission_current().total == 65535 and v.sup.navigator.mode == FlightMode.HOLD
 
 
 def test_unsigned_stranger_heartbeat_does_not_hold_off_the_ground_link_failsafe():

@@ -17,7 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from autopilot.guidance.mission import Cmd, Frame, MissionLimits, item_at_enu, validate_mission
-from autopilot.guidance.navigator import Navigator, NavigatorConfig, NavMode
+from autopilot.guidance.navigator import FlightMode, Navigator, NavigatorConfig
 from autopilot.records import MissionItem
 from marscoax_base.geo import JEZERO_HOME
 
@@ -63,7 +63,7 @@ def _fly(nav: Navigator, t0_s: float, pos: tuple[float, float, float], steps: in
         assert all(math.isfinite(v) for v in vals), ref
         pos = (ref.x_m[0], ref.y_m[0], ref.z_m[0])
         nav.pop_events()
-        if nav.mode in (NavMode.HOLD, NavMode.IDLE) and t - t0_s > 1.0:
+        if nav.mode in (FlightMode.HOLD, FlightMode.IDLE) and t - t0_s > 1.0:
             break
     return t
 

@@ -9,13 +9,13 @@ import pytest
 
 from autopilot.guidance.navigator import (
     CurrentItemChanged,
+    FlightMode,
     ItemReached,
     ItemSkipped,
     MissionFinished,
     ModeChanged,
     Navigator,
     NavigatorConfig,
-    NavMode,
     TouchedDown,
 )
 from autopilot.records import MissionItem
@@ -75,7 +75,7 @@ class Run:
 
 
 def _idle(run):
-    return run.nav.mode == NavMode.IDLE
+    return run.nav.mode == FlightMode.IDLE
 
 
 def assert_smooth(refs, dt, snap_factor=1.001):
@@ -113,7 +113,7 @@ def test_h3_mission_events_in_order_and_lands_at_home():
     expected += ["TouchedDown", "ItemReached(8)", "MissionFinished"]
     assert kinds(run.events) == expected
     modes = [e.mode for e in run.events if isinstance(e, ModeChanged)]
-    assert modes == [NavMode.MISSION, NavMode.IDLE]
+    assert modes == [FlightMode.MISSION, FlightMode.IDLE]
     run.until(run.t + 3.0)  # the touchdown S-curve finishes; the reference stays on the ground
     last = run.refs[-1]
     assert abs(last.x_m[0]) < 0.01 and abs(last.y_m[0]) < 0.01 and last.z_m == (0.0, 0.0, 0.0)
@@ -162,7 +162,7 @@ def test_clockwise_for_positive_radius():
     end = run.refs[-1]
     # Took off at home (centre), flew to the circle's east point, then a quarter turn clockwise.
     assert (end.x_m[0], end.y_m[0]) == pytest.approx((0.0, -2.0), abs=0.01)
-    assert nav.mode == NavMode.HOLD
+    assert nav.mode == FlightMode.HOLD
 
 
 def _mid_mission(dt=1e-3):
@@ -180,7 +180,7 @@ def test_hold_from_the_middle_of_a_segment_stops_smoothly():
     nav.hold(run.t, run.pos)
     run.collect(nav.pop_events())
     run.until(run.t + 8.0)
-    assert nav.mode == NavMode.HOLD
+    assert nav.mode == FlightMode.HOLD
     assert_smooth(run.refs, run.dt)
     last = run.refs[-1]
     assert all(abs(v) < 1e-12 for v in last.x_m[1:]) and last.y_m[0] == pytest.approx(3.0, abs=0.01)
@@ -211,7 +211,7 @@ def test_rtl_from_the_middle_climbs_flies_home_and_lands():
     assert max(r.z_m[0] for r in run.refs if r.t_s > t_rtl) == pytest.approx(CFG.rtl_altitude_m, abs=1e-6)
     last = run.refs[-1]
     assert (last.x_m[0], last.y_m[0], last.z_m[0]) == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)
-    assert isinstance(run.events[-1], ModeChanged) and run.events[-1].mode == NavMode.IDLE
+    assert isinstance(run.events[-1], ModeChanged) and run.events[-1].mode == FlightMode.IDLE
 
 
 def test_set_current_mid_segment_and_restart_are_smooth():
@@ -294,7 +294,7 @@ def test_waypoint_hold_time_delay_loiter_time_and_skipped_item():
     assert t_of[("ItemReached", 2)] - t_of[("CurrentItemChanged", 2)] == pytest.approx(3.0, abs=0.011)
     assert any(isinstance(e, ItemSkipped) and e.seq == 3 and e.command == 31000 for e in ev)
     assert t_of[("ItemReached", 4)] - t_of[("CurrentItemChanged", 4)] > 4.0
-    assert nav.mode == NavMode.HOLD
+    assert nav.mode == FlightMode.HOLD
     last = run.refs[-1]
     assert (last.x_m[0], last.y_m[0]) == pytest.approx((1.0, 1.0), abs=0.01)
 
@@ -327,7 +327,7 @@ def test_planned_home_line_is_skipped_and_takeoff_mode_holds_at_altitude():
     nav.land(run.t, run.pos)
     run.until(stop=_idle)
     nav.takeoff(1.5, run.t, run.pos)  # at once: the touchdown S-curve is still finishing
-    run.until(stop=lambda r: r.nav.mode == NavMode.HOLD)
+    run.until(stop=lambda r: r.nav.mode == FlightMode.HOLD)
     assert run.refs[-1].z_m[0] == pytest.approx(1.5) and run.refs[-1].x_m[0] == pytest.approx(1.0, abs=0.01)
     assert_smooth(run.refs, run.dt)
 
@@ -343,10 +343,10 @@ def test_touchdown_needs_the_vehicle_still_on_the_ground():
 
     run = Run(nav, dt=5e-3, vehicle=vehicle)
     nav.takeoff(1.0, 0.0, run.pos)
-    run.until(stop=lambda r: r.nav.mode == NavMode.HOLD)
+    run.until(stop=lambda r: r.nav.mode == FlightMode.HOLD)
     nav.land(run.t, run.pos)
     run.until(run.t + 30.0)
-    assert nav.mode == NavMode.LAND and not any(isinstance(e, TouchedDown) for e in run.events)
+    assert nav.mode == FlightMode.LAND and not any(isinstance(e, TouchedDown) for e in run.events)
     bouncing[0] = False
     t_still = run.t
     run.until(stop=_idle)

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.services.offboard import decode_setpoint
-from autopilot.services.vehicle_status import FlightMode
+from autopilot.services.vehicle_status import FlightMode, mode_from_custom_mode
 from marscoax_base.geo import JEZERO_HOME, enu_to_geo, to_e7
 from tests.unit.test_supervisor import Vehicle
 
@@ -133,7 +133,7 @@ def test_offboard_needs_a_stream_then_flies_a_square_and_reports_offboard():
     assert v.command(R.MAV_CMD_DO_SET_MODE, *OFFBOARD)[0] == R.MAV_RESULT_ACCEPTED
     v.run(0.1)
     assert v.sup.status.mode is FlightMode.OFFBOARD
-    assert FlightMode.from_custom_mode(v.sup.status.custom_mode()) is FlightMode.OFFBOARD
+    assert mode_from_custom_mode(v.sup.status.custom_mode()) is FlightMode.OFFBOARD
     assert math.dist(v.pos, start) < 0.05  # the switch did not jump
     for corner in ((3.0, 0.0), (3.0, 3.0), (0.0, 3.0), (0.0, 0.0)):
         _stream(v, 8.0, (corner[1], corner[0], -2.0))
