@@ -33,6 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.sitl_rtf import two_process_flight  # noqa: E402
+from gcs_tools.flightlog.record_codec import decode_record  # noqa: E402
 
 
 def flight_with_logger(logs: Path, instance: int = 43) -> dict:
@@ -58,9 +59,8 @@ def samples_from_log(path: Path, frames_per_batch: int = 8) -> list[tuple[str, b
                 frames.append((t_us, ch.metadata["link"], ch.metadata["direction"], bytes(msg.data)))
             elif ch.metadata.get("zenoh_key", "").startswith("tap/") and "fields" in ch.metadata:
                 fields = tuple(ch.metadata["fields"].split(","))
-                body = json.loads(msg.data)
-                records.setdefault(ch.metadata["zenoh_key"], (fields, []))[1].append(
-                    (t_us, tuple(float(body[k]) if body[k] is not None else float("nan") for k in fields)))
+                _t, values = decode_record(ch.message_encoding, fields, msg.data)
+                records.setdefault(ch.metadata["zenoh_key"], (fields, []))[1].append((t_us, values))
             elif ch.topic.startswith("/telemetry/"):
                 telemetry.append((t_us, ch.metadata["zenoh_key"], bytes(msg.data)))
     prefix = "marscoax/1/"

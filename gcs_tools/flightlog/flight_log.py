@@ -10,9 +10,10 @@ Channels (``L`` = hil|gcs, ``D`` = rx|tx as seen by the autopilot):
   message encoding ``mavlink2`` (the frame is self-describing with the common dialect).
 * ``/mavlink/L/D/<MSGNAME>`` - the decoded message as JSON, schema ``mavlink.<MSGNAME>``
   (jsonschema generated from pymavlink's field table), plus ``t_us``.
-* ``/<record>`` (e.g. ``/controller``) - one fixed-layout record per message as JSON
-  ``{"t_us", "timestamp", <field>: value...}``, schema ``marscoax.<record>``; the field order is
-  in the channel metadata ``fields``. The autopilot's ``/controller`` layout is
+* ``/<record>`` (e.g. ``/controller``) - one fixed-layout record per message as ROS 2 CDR
+  (``t_us``, ``timestamp``, one float64 per field; ``gcs_tools.flightlog.record_codec``), schema
+  ``marscoax_msgs/msg/<Record>`` (``ros2msg``); the field order is also in the channel metadata
+  ``fields``. Logs from before held them as JSON; the log tools read both. The autopilot's ``/controller`` layout is
   ``marscoax_base.controller_record.CONTROLLER_FIELDS`` (the one the log tools read).
 * ``/truth`` - the sim's truth decoded from HIL_STATE_QUATERNION (hil rx), converted to ENU/FLU
   (design §1), schema ``marscoax.truth``.
@@ -46,6 +47,7 @@ from typing import IO, Any
 
 from mcap.writer import Writer
 
+from gcs_tools.flightlog import record_codec
 from marscoax_base.controller_record import EULER_FIELDS, POSITION_FIELDS, REFERENCE_FIELDS
 from marscoax_base.controller_record import TOPIC as CONTROLLER_TOPIC
 from marscoax_base.frames import euler_enu_from_ned, euler_zyx_from_quat, frd_to_flu, ned_to_enu, quat_from_euler_zyx
@@ -184,6 +186,7 @@ class FlightLogWriter:
         self._last_trail_us = -(10**18)
         self._last_trail_sent_us = -(10**18)
         self._raw_channels: dict[tuple[str, str], _Chan] = {}
+        self._derive_index: dict[tuple[str, ...], tuple[Any, ...]] = {}
         self._waypoints: list[tuple[float, ...]] = []
         self.closed = False
         self._live = live
@@ -253,30 +256,41 @@ class FlightLogWriter:
             self._write(tch, truth["t_us"], _dumps(truth))
 
     def write_record(self, topic: str, t_us: int, fields: Sequence[str], values: Sequence[float]) -> None:
-        """One fixed-layout record on ``/<topic>``; the controller record also feeds /pose, /tf, paths."""
+        """One fixed-layout record on ``/<topic>`` as CDR (``record_codec``); the controller
+        record also feeds /pose, /tf and the reference path."""
         chan = f"/{topic}"
         ch = self._channels.get(chan)
         if ch is None:
-            schema = {"type": "object", "properties": {
-                "t_us": {"type": "integer"}, "timestamp": _TIME, **{f: {"type": "number"} for f in fields}}}
-            ch = self._channel(chan, "json", f"marscoax.{topic}", schema,
+            schema = self._fg.Schema(name=record_codec.schema_name(topic), encoding=record_codec.SCHEMA_ENCODING,
+                                     data=record_codec.ros2msg_schema(fields).encode())
+            ch = self._channel(chan, record_codec.ENCODING, "", schema,
                                {"zenoh_key": f"tap/{topic}", "fields": ",".join(fields)})
-        body: dict[str, Any] = {"t_us": int(t_us), "timestamp": foxglove_time(int(t_us))}
-        body.update(zip(fields, values, strict=True))
-        self._write(ch, t_us, _dumps(body))
+        if len(values) != len(fields):
+            raise ValueError(f"/{topic}: {len(values)} values for {len(fields)} fields")
+        t_us = int(t_us)
+        self._write(ch, t_us, record_codec.encode_record(t_us, values))
         if topic == CONTROLLER_TOPIC:
-            self._derive_from_controller(int(t_us), body)
+            self._derive_from_controller(t_us, fields, values)
 
-    def _derive_from_controller(self, t_us: int, rec: dict[str, Any]) -> None:
-        if all(k in rec for k in POSITION_FIELDS) and t_us - self._last_pose_us >= self._pose_period_us:
+    def _derive_from_controller(self, t_us: int, fields: Sequence[str], values: Sequence[float]) -> None:
+        idx = self._derive_index.get(tuple(fields))
+        if idx is None:
+            at = {f: k for k, f in enumerate(fields)}
+            idx = self._derive_index[tuple(fields)] = (
+                tuple(at[f] for f in POSITION_FIELDS) if all(f in at for f in POSITION_FIELDS) else None,
+                tuple(at.get(f) for f in EULER_FIELDS),
+                tuple(at[f] for f in REFERENCE_FIELDS[:3]) if all(f in at for f in REFERENCE_FIELDS[:3]) else None,
+                at.get(REFERENCE_FIELDS[3]))
+        pos_i, euler_i, ref_i, ref_psi_i = idx
+        if pos_i is not None and t_us - self._last_pose_us >= self._pose_period_us:
             self._last_pose_us = t_us
-            euler = tuple(rec.get(k, 0.0) for k in EULER_FIELDS)
-            self.write_pose(t_us, tuple(rec[k] for k in POSITION_FIELDS), euler)
-        if all(k in rec for k in REFERENCE_FIELDS[:3]):
+            euler = tuple(values[k] if k is not None else 0.0 for k in euler_i)
+            self.write_pose(t_us, tuple(values[k] for k in pos_i), euler)
+        if ref_i is not None:
             if t_us - self._last_trail_us >= 500_000:
                 self._last_trail_us = t_us
-                self._trail.append(_pose(tuple(rec[k] for k in REFERENCE_FIELDS[:3]),
-                                         (0.0, 0.0, rec.get(REFERENCE_FIELDS[3], 0.0))))
+                self._trail.append(_pose(tuple(values[k] for k in ref_i),
+                                         (0.0, 0.0, values[ref_psi_i] if ref_psi_i is not None else 0.0)))
             if t_us - self._last_trail_sent_us >= 2_000_000:
                 self._last_trail_sent_us = t_us
                 self._write_poses("/reference_path", t_us, list(self._trail))

@@ -28,6 +28,7 @@ from collections.abc import Iterator, Sequence
 from typing import Any
 
 from autopilot.io.zenoh_config import add_zenoh_args
+from gcs_tools.flightlog.record_codec import decode_record
 from marscoax_base.controller_record import (
     DISTURBANCE_ESTIMATE_FIELDS,
     EULER_FIELDS,
@@ -143,13 +144,17 @@ def controller_series(path: str, topic: str = CONTROLLER_CHANNEL) -> dict[str, l
 def _controller_columns(reader: Any, topic: str = CONTROLLER_CHANNEL) -> dict[str, list[float]]:
     cols: dict[str, list[float]] = {}
     for _s, channel, message in reader.iter_messages(topics=[topic], log_time_order=True):
-        body = json.loads(message.data)
         declared = channel.metadata.get("fields")
-        fields = declared.split(",") if declared else [k for k in body if k not in ("t_us", "timestamp")]
-        cols.setdefault("t_us", []).append(body["t_us"])
-        for k in fields:
-            v = body.get(k)
-            cols.setdefault(k, []).append(math.nan if v is None else float(v))
+        if declared:
+            fields = declared.split(",")
+            t_us, values = decode_record(channel.message_encoding, fields, message.data)
+        else:  # an undeclared JSON layout: the record's own keys
+            body = json.loads(message.data)
+            fields = [k for k in body if k not in ("t_us", "timestamp")]
+            t_us, values = body["t_us"], [math.nan if body[k] is None else float(body[k]) for k in fields]
+        cols.setdefault("t_us", []).append(t_us)
+        for k, v in zip(fields, values, strict=True):
+            cols.setdefault(k, []).append(v)
     return cols
 
 
@@ -439,8 +444,8 @@ def replay_items(path: str) -> Iterator[tuple[int, str, Any]]:
                 yield t_us, "frame", (channel.metadata["link"], channel.metadata["direction"], message.data)
             elif key.startswith("tap/"):
                 fields = tuple(channel.metadata["fields"].split(","))
-                body = json.loads(message.data)
-                yield t_us, "record", (key[4:], fields, tuple(float(body[k]) for k in fields))
+                _t, values = decode_record(channel.message_encoding, fields, message.data)
+                yield t_us, "record", (key[4:], fields, values)
             elif key.startswith("mavlink/"):
                 body = json.loads(message.data)
                 out = {"schema": "marscoax.mavlink/1", "t_us": body.pop("t_us", t_us),

@@ -53,7 +53,8 @@ def test_log_plot_shows_the_disturbance_estimate_of_a_real_lockstep_flight(tmp_p
         cols = controller_series(str(log))
     (chan,) = [c for c in summary.channels.values() if c.topic == "/controller"]
     assert tuple(chan.metadata["fields"].split(",")) == CONTROLLER_FIELDS
-    assert summary.schemas[chan.schema_id].name == "marscoax.controller"
+    assert summary.schemas[chan.schema_id].name == "marscoax_msgs/msg/Controller"
+    assert (chan.message_encoding, summary.schemas[chan.schema_id].encoding) == ("cdr", "ros2msg")
     assert out.returncode == 0, out.stderr
     pngs = [Path(p) for p in out.stdout.split()]
     assert tmp_path / "disturbance.png" in pngs and (tmp_path / "disturbance.png").stat().st_size > 1000

@@ -20,6 +20,7 @@ import pytest
 
 from autopilot.io.zenoh_bridge import ZenohBridge
 from autopilot.io.zenoh_config import config_dict, to_zenoh_config
+from gcs_tools.flightlog.record_codec import decode_record
 from marscoax_base.controller_record import CONTROLLER_FIELDS
 from marscoax_base.wire import ZENOH_BASE_PORT
 from marscoax_base.zenoh_batch import decode_frame_batch, decode_record_batch
@@ -153,12 +154,14 @@ def test_logger_writes_indexed_log_with_every_sample(logged) -> None:
         summary = reader.get_summary()
         names = {s.name for s in summary.schemas.values()}
         assert {"foxglove.PoseInFrame", "foxglove.FrameTransform", "foxglove.PosesInFrame",
-                "marscoax.controller", "mavlink.HEARTBEAT", "mavlink.STATUSTEXT"} <= names
+                "marscoax_msgs/msg/Controller", "mavlink.HEARTBEAT", "mavlink.STATUSTEXT"} <= names
         counts = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
         assert counts["/controller"] == len(flight.records)
         assert counts["/mavlink/hil/tx/raw"] == sum(1 for f in flight.frames if f[1] == "hil")
         assert counts["/telemetry/pose"] == len(flight.poses)
-        ctl = [(m.log_time, json.loads(m.data)) for _, _, m in reader.iter_messages(topics=["/controller"])]
+        ctl = [(m.log_time, dict(zip(CONTROLLER_FIELDS, decode_record(c.message_encoding, CONTROLLER_FIELDS, m.data)[1],
+                                    strict=True)))
+               for _, c, m in reader.iter_messages(topics=["/controller"])]
         raws = [m.data for _, _, m in reader.iter_messages(topics=["/mavlink/gcs/tx/raw"])]
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
     assert [t // 1000 for t, _ in ctl] == [t for t, _ in flight.records]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import struct
 
 import pytest
 from mcap.exceptions import McapError
@@ -12,6 +13,7 @@ from mcap.reader import make_reader
 from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs_tools.flightlog.flight_log import FlightLogWriter, quat_from_euler, recover
+from gcs_tools.flightlog.record_codec import decode_record
 from marscoax_base.controller_record import CONTROLLER_FIELDS
 from marscoax_base.geo import JEZERO_HOME, enu_to_geo, to_e7
 from marscoax_base.zenoh_batch import (
@@ -68,11 +70,17 @@ def test_round_trip_indexed_reader_sees_exact_schemas_and_times() -> None:
     assert summary is not None and summary.statistics is not None
     schema_names = {s.name for s in summary.schemas.values()}
     assert {"foxglove.PoseInFrame", "foxglove.FrameTransform", "foxglove.PosesInFrame",
-            "mavlink.HEARTBEAT", "mavlink.HIL_STATE_QUATERNION", "marscoax.controller",
+            "mavlink.HEARTBEAT", "mavlink.HIL_STATE_QUATERNION", "marscoax_msgs/msg/Controller",
             "marscoax.truth"} <= schema_names
     for s in summary.schemas.values():
         if s.name == "foxglove.SceneUpdate":  # the SDK's protobuf schema (a FileDescriptorSet)
             assert s.encoding == "protobuf" and s.data
+            continue
+        if s.name == "marscoax_msgs/msg/Controller":  # CDR records (record_codec)
+            lines = s.data.decode().splitlines()
+            assert s.encoding == "ros2msg" and lines[:3] == ["int64 t_us", "builtin_interfaces/Time timestamp",
+                                                               f"float64 {CONTROLLER_FIELDS[0]}"]
+            assert len([ln for ln in lines if ln.startswith("float64 ")]) == len(CONTROLLER_FIELDS)
             continue
         assert s.encoding == "jsonschema"
         json.loads(s.data)
@@ -91,6 +99,13 @@ def test_round_trip_indexed_reader_sees_exact_schemas_and_times() -> None:
     poses = []
     wanted = ["/pose", "/truth", "/controller"]
     for _schema, channel, message in make_reader(buf).iter_messages(topics=wanted):
+        if channel.topic == "/controller":
+            assert channel.message_encoding == "cdr"
+            t_us, values = decode_record("cdr", CONTROLLER_FIELDS, message.data)
+            sec, nsec = struct.unpack_from("<iI", message.data, 12)
+            assert message.log_time == t_us * 1000 == sec * 10**9 + nsec
+            assert values == pytest.approx(_controller_values(t_us // 10_000))
+            continue
         body = json.loads(message.data)
         if channel.topic == "/pose":
             ts = body["timestamp"]
@@ -100,8 +115,6 @@ def test_round_trip_indexed_reader_sees_exact_schemas_and_times() -> None:
             assert body["pos_enu_m"] == pytest.approx([2.0, -1.0, 5.0], abs=0.02)
             assert body["vel_enu_mps"] == pytest.approx([2.0, 1.0, 0.5])
             assert body["euler_rad"][2] == pytest.approx(math.pi / 2)  # yaw_ned 0 = north
-        else:
-            assert message.log_time == body["t_us"] * 1000
     q = poses[0]["pose"]["orientation"]
     assert q == pytest.approx(quat_from_euler(0.1, -0.05, 0.3))
     assert sum(v * v for v in q.values()) == pytest.approx(1.0)
@@ -144,7 +157,8 @@ def test_recover_truncated_file_keeps_flushed_data(tmp_path) -> None:
     assert not rep.had_footer and rep.bytes_dropped > 0
     with open(out, "rb") as f:
         reader = make_reader(f)
-        ctl = [json.loads(m.data)["t_us"] for _, c, m in reader.iter_messages(topics=["/controller"])]
+        ctl = [decode_record(c.message_encoding, c.metadata["fields"].split(","), m.data)[0]
+               for _, c, m in reader.iter_messages(topics=["/controller"])]
     # everything up to the last flush (>= 0.5 s of fake wall time before the end) survives, in order
     assert ctl == sorted(ctl) and ctl[0] == 0
     assert ctl[-1] >= (300 - 1 - 50 - 1) * 10_000
