@@ -393,9 +393,14 @@ def account(clean: dict[str, Any], fuzzed: dict[str, Any]) -> dict[str, dict[str
         # datagrams before the socket (design §5.1), so none is received there
         received = 0 if t in CONNECTED else rep.sent[t] - max(0, rep.drops.get(t, 0))
         if t == "sim":
+            # a frame the sim resent (its 0.1 s timer, on a loaded machine) gets the autopilot's
+            # answer twice, and the second one is stale: the peer's own, bounded by the resends
+            def own_stale(run: dict[str, Any]) -> int:
+                return max(0, int(run["sim"]["stale"]) - int(run["sim"]["resends"]))
+
             counted = {"rejected": fuzzed["sim"]["rejected"] - clean["sim"]["rejected"],
                        "foreign": fuzzed["sim"]["foreign"] - clean["sim"]["foreign"],
-                       "stale": fuzzed["sim"]["stale"] - clean["sim"]["stale"]}
+                       "stale": own_stale(fuzzed) - own_stale(clean)}
         elif t == "ap_hil":
             counted = {"rejected": delta("hil_link", "rx_rejected"), "foreign": delta("hil_link", "rx_foreign")}
         else:

@@ -65,10 +65,10 @@ def test_external_scheduler_gives_the_embedded_rows_bit_for_bit(tmp_path: Path) 
     embedded = _campaign("run", str(spec), "--out", str(tmp_path / "embedded"), "--workers", "2")
     assert embedded["flights"] == 6
     port = _free_port()
-    sched = subprocess.Popen(["dask", "scheduler", "--host", "127.0.0.1", "--port", str(port),
+    sched = subprocess.Popen([sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1", "--port", str(port),
                               "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
                              start_new_session=True)
-    workers = [subprocess.Popen(["dask", "worker", f"tcp://127.0.0.1:{port}", "--nthreads", "1",
+    workers = [subprocess.Popen([sys.executable, "-m", "dask", "worker", f"tcp://127.0.0.1:{port}", "--nthreads", "1",
                                  "--no-dashboard", "--name", f"w{i}"], stdout=subprocess.DEVNULL,
                                 stderr=subprocess.STDOUT, start_new_session=True) for i in range(2)]
     try:
