@@ -358,6 +358,7 @@ class Supervisor:
             st.mode = FlightMode.MISSION
             st.landed_state = mavlink2.MAV_LANDED_STATE_IN_AIR
             self.outbox.append((self.encoder.heartbeat(st), None))
+            self.text("armed")  # said as a commanded arming says it: the log's outcome reads it
 
     def _sync_mode(self) -> None:
         mode = self.navigator.mode

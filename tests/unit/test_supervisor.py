@@ -383,3 +383,19 @@ def test_rangefinder_loss_and_divergence_land():
     quiet.sup.nav_failsafe(0.1, 0.5, False)   # short gaps: nothing happens
     quiet.run(DT)
     assert quiet.sup.status.mode is not FlightMode.LAND and quiet.sup.status.failsafe is None
+
+
+def test_paper_mode_says_armed_once_so_the_log_outcome_does_not_claim_no_flight():
+    """On main a --paper flight armed silently: `log summary` said 'never armed' of a flown H.3."""
+    from gcs_tools.flightlog.log_tools import flight_outcome
+
+    v = Vehicle()
+    st = VehicleState(0.0, (3.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    v.sup.paper_step(st)
+    out = v.drain()
+    v.sup.paper_step(st)
+    out += v.drain()
+    texts = [m.text for m in out if m.get_type() == "STATUSTEXT"]
+    assert texts == ["armed"] and v.sup.status.armed
+    assert any(m.get_type() == "HEARTBEAT" and m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED for m in out)
+    assert flight_outcome([{"text": t} for t in texts]).startswith("NOT landed")
