@@ -2,10 +2,11 @@
 
 The autopilot publishes one record per control step on Zenoh ``marscoax/S/tap/controller``
 (``marscoax_base.zenoh_batch`` record batches); the logger writes it to the MCAP channel
-``/controller`` (CDR, schema ``marscoax_msgs/msg/Controller``, docs/logging.md §2a), and ``marscoax log summary | plot | replay``
-read it back by these names. Layout (``CONTROLLER_FIELDS``): the state and reference the
-controller used at this step, the step length counted into the IAE (H.4; 0 when the step is
-not part of the scored flight), then the controller's internals (:class:`ControllerRecord`).
+``/controller`` (CDR, schema ``marscoax_msgs/msg/Controller``, docs/logging.md §2a), and
+``marscoax log summary | plot | replay`` read it back by these names. Layout
+(``CONTROLLER_FIELDS``): the state and reference the controller used at this step, the step
+length counted into the IAE (H.4; 0 when the step is not part of the scored flight), then the
+controller's internals (:class:`ControllerRecord`).
 """
 
 from __future__ import annotations
