@@ -4,14 +4,20 @@ Frames (design §1): world ENU, body FLU, the attitude R = Rz(psi) Ry(theta) Rx(
 Nominal state: position p, velocity v (ENU), attitude quaternion q (FLU -> ENU), accelerometer
 bias b_a and gyro bias b_g (FLU). Error state (15): dp, dv, dtheta (world-frame small angle,
 R_true = exp([dtheta]x) R), db_a, db_g. The design is the classic indirect (error-state)
-Kalman filter of an INS, as MAVeN and PX4's EKF2 are:
+Kalman filter of an INS, as MAVeN and PX4's EKF2 are (design §10):
 
-    propagation (every IMU sample, dt; f, w the interval means):  q <- q (x) exp((w - b_g) dt),
+    nominal state (every IMU sample, dt; f, w the interval means):  q <- q (x) exp((w - b_g) dt),
         a = (R_start + R_end) / 2 (f - b_a) - g e_z,  p += v dt + a dt^2 / 2,  v += a dt;
-        P <- F P F^T + Q with F = I + A dt,
-        A[dp, dv] = I,  A[dv, dtheta] = -[R (f - b_a)]x,  A[dv, db_a] = -R,  A[dtheta, db_g] = -R;
-    updates (scalar, sequential): y = z - h(x),  S = H P H^T + r,  test ratio = y^2 / (gate^2 S)
-        (rejected when > 1), K = P H^T / S, inject dx = K y, P <- P - K H P.
+    covariance (over the samples accumulated since its last propagation, T = sum dt, at least
+        ``cov_period_s`` and before every update; PX4's EKF2 likewise runs its covariance at
+        100 Hz on down-sampled IMU data): P <- F P F^T + Q with F = I + A T + (A T)^2 / 2,
+        A T [dp, dv] = T I,  A T [dv, dtheta] = -[dV]x,  A T [dv, db_a] = A T [dtheta, db_g] = -C,
+        dV = sum R (f - b_a) dt (world delta velocity without gravity), C = sum R dt;
+        Q = diag(0, sa^2 sum dt^2, sg^2 sum dt^2, ra^2 T, rg^2 T);
+    updates (scalar, sequential): y = z - h(x) - H dx,  S = H P H^T + r,
+        test ratio = y^2 / (gate^2 S) (rejected when > 1), K = P H^T / S,  dx += K y,
+        P <- P - K H P; the error dx of one measurement set (one laser reading, one VIO frame)
+        is injected into the nominal state once, after its last scalar update.
 
 Measurements: laser range over flat ground (range = p_z / R22, R22 = cos(phi) cos(theta), with its
 tilt terms in H), visual
@@ -20,8 +26,11 @@ frame's capture time (kept for ``history_s``: the correction found there is appl
 usual delayed-measurement approximation), visual heading (H from the ZYX kinematics, exact at
 any tilt below 90 deg). Each IMU sample is the mean over the period ending at its stamp (what an
 integrating IMU reports) and is integrated over that period.
-The covariance is fixed-size 15 x 15 numpy (propagated through the non-zero block of A dt only);
-the nominal state is plain floats.
+The covariance is a fixed-size 15 x 15 numpy array, touched only at its own rate and in the
+updates (numpy on 15 x 15 costs its call overhead, so few, whole-matrix operations); the nominal
+state and the accumulators are plain floats. ``P`` between two propagations is the covariance as
+of the last one (at most ``cov_period_s`` old): reading it never propagates it, so what the
+ground side reads cannot change the filter's numbers.
 """
 
 from __future__ import annotations
@@ -37,13 +46,21 @@ from marscoax_base.frames import quat_from_euler_zyx
 Vec3 = tuple[float, float, float]
 
 IP, IV, ITH, IBA, IBG = 0, 3, 6, 9, 12
+Row = tuple[tuple[int, float], ...]   # a measurement row: (error-state index, coefficient) pairs
 
-# flat indices into the 9 x 12 block Gs = (F - I)[0:9, 3:15] that predict() fills, in its order:
-# dp/dv (dt I), dv/dtheta (-[a]x dt), dv/db_a (-R dt), dtheta/db_g (-R dt)
-_G_IDX = np.array([r * 12 + c for r, c in
-                   [(i, i) for i in range(3)] + [(3 + i, 3 + j) for i in range(3) for j in range(3)]
-                   + [(3 + i, 6 + j) for i in range(3) for j in range(3)]
-                   + [(6 + i, 9 + j) for i in range(3) for j in range(3)]])
+
+def _block(r0: int, c0: int, diagonal: bool = False) -> list[int]:
+    if diagonal:
+        return [(r0 + i) * 15 + c0 + i for i in range(3)]
+    return [(r0 + i) * 15 + c0 + j for i in range(3) for j in range(3)]
+
+
+# flat indices into F (15 x 15, row-major) that _propagate_cov fills, in its order:
+# dp/dv (T I), dp/dtheta, dp/db_a, dv/dtheta, dv/db_a, dv/db_g, dtheta/db_g
+_F_IDX = np.array(_block(IP, IV, True) + _block(IP, ITH) + _block(IP, IBA) + _block(IV, ITH)
+                  + _block(IV, IBA) + _block(IV, IBG) + _block(ITH, IBG))
+# flat indices of the process noise on P's diagonal: dv, dtheta, db_a, db_g
+_Q_IDX = np.array([i * 16 for i in range(3, 15)])
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,6 +82,7 @@ class EkfParams:
     vision_yaw_noise_floor_rad: float = 0.005
     gate_sigma: float = 5.0               # innovation gate (EKF2's EKF2_EV_POS_GATE is 5)
     history_s: float = 0.25               # delayed measurements older than this are rejected
+    cov_period_s: float = 0.01            # covariance propagated once this much IMU time accumulated, s
 
 
 def quat_mul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
@@ -101,7 +119,8 @@ def wrap_pi(a: float) -> float:
 
 
 class Ekf:
-    """The filter. Feed ``initialise`` once, then ``predict`` every IMU sample and the updates."""
+    """The filter. Feed ``initialise`` once, then ``predict`` every IMU sample and the updates
+    (``update`` / ``update_row`` for one scalar, ``fuse`` for a set fused together)."""
 
     def __init__(self, params: EkfParams) -> None:
         self.p = params
@@ -113,13 +132,23 @@ class Ekf:
         self.ba = [0.0, 0.0, 0.0]
         self.bg = [0.0, 0.0, 0.0]
         self.P = np.zeros((15, 15))
-        self._Gs = np.zeros((9, 12))       # rows 0:9, columns 3:15 of F - I (see predict)
-        self._Q = np.zeros((15, 15))
-        self._qdt = -1.0
+        self._F = np.eye(15)
+        self._Fflat = self._F.reshape(225)   # a view: F's entries by flat index
+        # accumulated since the covariance's last propagation: T, sum dt^2, dV (3), C (9, row-major)
+        self._acc = [0.0] * 14
+        self.cov_propagations = 0
         self.R = rot(self.q)
         self.history: deque[tuple[int, tuple[float, ...]]] = deque()
         self.last_gyro_flu: Vec3 = (0.0, 0.0, 0.0)
         self._last_f: Vec3 = (0.0, 0.0, 0.0)
+        self._keep_us = int(params.history_s * 1e6)
+        self._g = params.g_mps2
+        self._cov_period_s = params.cov_period_s - 1e-9   # a period of whole samples is reached
+        self._gate2 = params.gate_sigma ** 2
+        self._qa = params.accel_noise_mps2 ** 2
+        self._qg = params.gyro_noise_radps ** 2
+        self._qba = params.accel_bias_rw ** 2
+        self._qbg = params.gyro_bias_rw ** 2
 
     # ---------------------------------------------------------------- init
     def initialise(self, t_us: int, pos: Vec3, vel: Vec3, euler: Vec3, f_flu: Vec3) -> None:
@@ -135,6 +164,7 @@ class Ekf:
              + [pp.init_tilt_sd_rad ** 2] * 2 + [pp.init_yaw_sd_rad ** 2]
              + [pp.init_accel_bias_sd ** 2] * 3 + [pp.init_gyro_bias_sd ** 2] * 3)
         self.P = np.diag(d)
+        self._acc = [0.0] * 14
         self.history.clear()
         self._remember()
         self.initialised = True
@@ -147,6 +177,7 @@ class Ekf:
 
     # ---------------------------------------------------------- propagation
     def predict(self, t_us: int, f_flu: Vec3, w_flu: Vec3) -> None:
+        """One IMU sample (FLU means over the period ending at ``t_us``: f m/s^2, w rad/s)."""
         dt = (t_us - self.t_us) / 1e6
         self.t_us = t_us
         self.last_gyro_flu = w_flu
@@ -157,10 +188,21 @@ class Ekf:
         # each sample is the mean over the interval ending at its stamp (delta velocity / delta
         # angle, sitl.sensors.interval_imu_frd): attitude first, then the specific force rotated
         # with the mean of the interval's start and end attitudes
-        q = quat_mul(self.q, quat_exp((w_flu[0] - bg[0]) * dt, (w_flu[1] - bg[1]) * dt, (w_flu[2] - bg[2]) * dt))
-        n = 1.0 / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        self.q = (q[0] * n, q[1] * n, q[2] * n, q[3] * n)
-        Rn = rot(self.q)
+        rx, ry, rz = (w_flu[0] - bg[0]) * dt, (w_flu[1] - bg[1]) * dt, (w_flu[2] - bg[2]) * dt
+        a = math.sqrt(rx * rx + ry * ry + rz * rz)
+        if a < 1e-9:
+            bw, bx, by, bz = 1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz
+        else:
+            s = math.sin(0.5 * a) / a
+            bw, bx, by, bz = math.cos(0.5 * a), rx * s, ry * s, rz * s
+        aw, ax_, ay_, az_ = self.q
+        qw = aw * bw - ax_ * bx - ay_ * by - az_ * bz
+        qx = aw * bx + ax_ * bw + ay_ * bz - az_ * by
+        qy = aw * by - ax_ * bz + ay_ * bw + az_ * bx
+        qz = aw * bz + ax_ * by - ay_ * bx + az_ * bw
+        n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        self.q = q = (qw * n, qx * n, qy * n, qz * n)
+        Rn = rot(q)
         fx, fy, fz = f_flu[0] - ba[0], f_flu[1] - ba[1], f_flu[2] - ba[2]
         r0, r1, r2 = R
         s0, s1, s2 = Rn
@@ -169,44 +211,72 @@ class Ekf:
         az = 0.5 * ((r2[0] + s2[0]) * fx + (r2[1] + s2[1]) * fy + (r2[2] + s2[2]) * fz)
         p, v = self.pos, self.vel
         h = 0.5 * dt * dt
+        azg = az - self._g
         p[0] += v[0] * dt + ax * h
         p[1] += v[1] * dt + ay * h
-        p[2] += v[2] * dt + (az - self.p.g_mps2) * h
+        p[2] += v[2] * dt + azg * h
         v[0] += ax * dt
         v[1] += ay * dt
-        v[2] += (az - self.p.g_mps2) * dt
-        # covariance, P <- F P F^T + Q with F = I + G: G is non-zero only in rows 0:9, columns 3:15
-        # (the A dt of the docstring), so F P F^T = X + (X G^T) with X = P + G P, both products
-        # with the 9 x 12 block Gs (two small matrix products instead of two 15 x 15 ones)
-        mr = (-r0[0] * dt, -r0[1] * dt, -r0[2] * dt, -r1[0] * dt, -r1[1] * dt, -r1[2] * dt,
-              -r2[0] * dt, -r2[1] * dt, -r2[2] * dt)
-        Gs = self._Gs
-        Gs.flat[_G_IDX] = (dt, dt, dt, 0.0, az * dt, -ay * dt, -az * dt, 0.0, ax * dt, ay * dt, -ax * dt, 0.0) + mr + mr
-        if dt != self._qdt:
-            self._qdt = dt
-            pp = self.p
-            qd = np.zeros(15)
-            qd[3:6] = (pp.accel_noise_mps2 * dt) ** 2
-            qd[6:9] = (pp.gyro_noise_radps * dt) ** 2
-            qd[9:12] = pp.accel_bias_rw ** 2 * dt
-            qd[12:15] = pp.gyro_bias_rw ** 2 * dt
-            self._Q = np.diag(qd)
-        P = self.P
-        X = P.copy()
-        X[:9] += Gs @ P[3:]
-        X[:, :9] += X[:, 3:] @ Gs.T
-        X += self._Q
-        self.P = X
+        v[2] += azg * dt
         self.R = Rn
-        self._remember()
+        # the covariance's accumulators: T, sum dt^2, dV = sum a dt, C = sum R_start dt
+        c = self._acc
+        c[0] += dt
+        c[1] += dt * dt
+        c[2] += ax * dt
+        c[3] += ay * dt
+        c[4] += az * dt
+        c[5] += r0[0] * dt
+        c[6] += r0[1] * dt
+        c[7] += r0[2] * dt
+        c[8] += r1[0] * dt
+        c[9] += r1[1] * dt
+        c[10] += r1[2] * dt
+        c[11] += r2[0] * dt
+        c[12] += r2[1] * dt
+        c[13] += r2[2] * dt
+        if c[0] >= self._cov_period_s:
+            self._propagate_cov()
+        # the delayed-measurement memory (see at)
+        hist = self.history
+        hist.append((t_us, (p[0], p[1], p[2], v[0], v[1], v[2], s1[0], s0[0])))
+        oldest = t_us - self._keep_us
+        while hist[0][0] < oldest:
+            hist.popleft()
+
+    def _propagate_cov(self) -> None:
+        """P <- F P F^T + Q over the accumulated samples (module docstring), then restart them."""
+        T, T2, dvx, dvy, dvz, c00, c01, c02, c10, c11, c12, c20, c21, c22 = self._acc
+        self._acc = [0.0] * 14
+        ht = 0.5 * T
+        # S = [dV]x; the second-order terms: dp/dtheta = -S T/2, dp/db_a = -C T/2, dv/db_g = S C/2
+        sc = (-dvz * c10 + dvy * c20, -dvz * c11 + dvy * c21, -dvz * c12 + dvy * c22,
+              dvz * c00 - dvx * c20, dvz * c01 - dvx * c21, dvz * c02 - dvx * c22,
+              -dvy * c00 + dvx * c10, -dvy * c01 + dvx * c11, -dvy * c02 + dvx * c12)
+        self._Fflat[_F_IDX] = (
+            T, T, T,
+            0.0, dvz * ht, -dvy * ht, -dvz * ht, 0.0, dvx * ht, dvy * ht, -dvx * ht, 0.0,
+            -c00 * ht, -c01 * ht, -c02 * ht, -c10 * ht, -c11 * ht, -c12 * ht, -c20 * ht, -c21 * ht, -c22 * ht,
+            0.0, dvz, -dvy, -dvz, 0.0, dvx, dvy, -dvx, 0.0,
+            -c00, -c01, -c02, -c10, -c11, -c12, -c20, -c21, -c22,
+            0.5 * sc[0], 0.5 * sc[1], 0.5 * sc[2], 0.5 * sc[3], 0.5 * sc[4], 0.5 * sc[5],
+            0.5 * sc[6], 0.5 * sc[7], 0.5 * sc[8],
+            -c00, -c01, -c02, -c10, -c11, -c12, -c20, -c21, -c22)
+        F = self._F
+        P = F @ self.P @ F.T
+        qa, qg, qba, qbg = self._qa * T2, self._qg * T2, self._qba * T, self._qbg * T
+        P.reshape(225)[_Q_IDX] += (qa, qa, qa, qg, qg, qg, qba, qba, qba, qbg, qbg, qbg)
+        self.P = P
+        self.cov_propagations += 1
+
+    def flush(self) -> None:
+        """Propagate the covariance to the nominal state's time (done before every update)."""
+        if self._acc[0] > 0.0:
+            self._propagate_cov()
 
     def _remember(self) -> None:
-        hist = self.history
-        p, v = self.pos, self.vel
-        hist.append((self.t_us, (p[0], p[1], p[2], v[0], v[1], v[2], math.atan2(self.R[1][0], self.R[0][0]))))
-        oldest = self.t_us - int(self.p.history_s * 1e6)
-        while hist and hist[0][0] < oldest:
-            hist.popleft()
+        p, v, R = self.pos, self.vel, self.R
+        self.history.append((self.t_us, (p[0], p[1], p[2], v[0], v[1], v[2], R[1][0], R[0][0])))
 
     def at(self, stamp_us: int) -> tuple[float, ...] | None:
         """The remembered (x, y, z, vx, vy, vz, psi) at ``stamp_us`` (nearest sample), None outside."""
@@ -218,64 +288,117 @@ class Ekf:
             i -= 1
         while i + 1 < len(hist) and hist[i + 1][0] <= stamp_us:
             i += 1
-        return hist[i][1]
+        s = hist[i][1]
+        return s[:6] + (math.atan2(s[6], s[7]),)
 
     # --------------------------------------------------------------- updates
+    def fuse(self, rows: list[tuple[Row, float, float]]) -> list[float]:
+        """Sequential scalar updates of one measurement set, then one injection of their error.
+
+        Each row is (h: the measurement row as (error-state index, coefficient) pairs; innovation
+        y = z - h(x) against the nominal state before this set, m, m/s or rad; noise variance r).
+        Returns the test ratios in order (> 1: that scalar was rejected, the others still fused).
+
+        The m scalar updates are done on the set's m x m projection (module docstring): with
+        U = P H^T and M = H P H^T, every intermediate covariance is P - U A U^T and every
+        intermediate error dx = U d, so the sequential recursion runs on A (m x m) and d (m) in
+        plain floats: c = e_j - A M e_j (so P_j-1 h_j = U c), s = M_j . c + r,
+        y' = y - M_j . d, then A += c c^T / s, d += c y' / s; the 15 x 15 covariance is touched
+        once at the end, P <- P - U A U^T. Exactly the sequential recursion, in few numpy calls."""
+        self.flush()
+        m = len(rows)
+        flat, coef = [], []
+        for j, (h, _y, _r) in enumerate(rows):
+            for i, a in h:
+                flat.append(j * 15 + i)
+                coef.append(a)
+        H = np.zeros((m, 15))
+        H.reshape(m * 15)[flat] = coef
+        P = self.P
+        U = P @ H.T
+        M = (H @ U).tolist()
+        A = [[0.0] * m for _ in range(m)]
+        d = [0.0] * m
+        c = [0.0] * m
+        gate2 = self._gate2
+        ratios = []
+        done: list[int] = []       # accepted rows so far (A, d and c are zero elsewhere)
+        for j in range(m):
+            _h, y, r = rows[j]
+            Mj = M[j]
+            s = Mj[j] + r
+            for a in done:         # c = e_j - A M_j, s = M_j . c + r, y' = y - M_j . d
+                Aa = A[a]
+                acc = 0.0
+                for b in done:
+                    acc += Aa[b] * Mj[b]
+                c[a] = -acc
+                s -= Mj[a] * acc
+                y -= Mj[a] * d[a]
+            ratio = y * y / (gate2 * s) if s > 0.0 else math.inf
+            ratios.append(ratio)
+            if not ratio <= 1.0:   # rejected (also a NaN ratio)
+                continue
+            c[j] = 1.0
+            done.append(j)
+            inv = 1.0 / s
+            g = y * inv
+            for a in done:         # A += c c^T / s, d += c y' / s
+                ca = c[a]
+                cs = ca * inv
+                Aa = A[a]
+                for b in done:
+                    Aa[b] += cs * c[b]
+                d[a] += ca * g
+        if done:
+            for a in range(m):     # [A | d] in one array: one product gives U A and U d
+                A[a].append(d[a])
+            W = U @ np.array(A)
+            P -= W[:, :m] @ U.T
+            self._inject(W[:, m].tolist())
+        return ratios
+
     def update(self, index: int, innovation: float, var: float) -> float:
         """Scalar update of error-state component ``index``; returns the test ratio (> 1: rejected)."""
-        P = self.P
-        s = P[index, index] + var
-        ratio = innovation * innovation / (self.p.gate_sigma ** 2 * s)
-        if ratio > 1.0 or not math.isfinite(ratio):
-            return ratio
-        k = P[:, index] / s
-        dx = k * innovation
-        self.P = P - np.outer(k, P[index, :])
-        self._inject(dx)
-        return ratio
+        return self.fuse([(((index, 1.0),), innovation, var)])[0]
 
-    def update_row(self, h: np.ndarray, innovation: float, var: float) -> float:
-        """Scalar update with a general measurement row ``h`` (15,); returns the test ratio."""
-        ph = self.P @ h
-        s = float(h @ ph) + var
-        ratio = innovation * innovation / (self.p.gate_sigma ** 2 * s)
-        if ratio > 1.0 or not math.isfinite(ratio):
-            return ratio
-        k = ph / s
-        self.P = self.P - np.outer(k, ph)
-        self._inject(k * innovation)
-        return ratio
+    def update_row(self, h: Row, innovation: float, var: float) -> float:
+        """Scalar update with a measurement row ``h`` ((index, coefficient) pairs); the test ratio."""
+        return self.fuse([(h, innovation, var)])[0]
 
-    def yaw_row(self) -> np.ndarray:
+    def yaw_row(self) -> Row:
         """d psi / d dtheta (world-frame error): psi_dot = [0, sin phi / cos theta, cos phi / cos theta] R^T w."""
         phi, theta, _ = self.euler()
         ct = max(math.cos(theta), 1e-3)
         a1, a2 = math.sin(phi) / ct, math.cos(phi) / ct
         R = self.R
-        h = np.zeros(15)
-        h[ITH:ITH + 3] = (a1 * R[0][1] + a2 * R[0][2], a1 * R[1][1] + a2 * R[1][2], a1 * R[2][1] + a2 * R[2][2])
-        return h
+        return ((ITH, a1 * R[0][1] + a2 * R[0][2]), (ITH + 1, a1 * R[1][1] + a2 * R[1][2]),
+                (ITH + 2, a1 * R[2][1] + a2 * R[2][2]))
 
-    def range_row(self) -> tuple[np.ndarray, float]:
-        """Laser range over flat ground, range = p_z / R22, and its row (p_z and the tilt)."""
+    def range_row(self) -> tuple[Row, float]:
+        """Laser range over flat ground, range = p_z / R22, m, and its row (p_z and the tilt)."""
         R = self.R
         c = max(R[2][2], 0.05)
         pz = self.pos[2]
         b = (R[0][2], R[1][2])   # body z axis in the world; d R22 / d dtheta = (b_y, -b_x, 0)
-        h = np.zeros(15)
-        h[IP + 2] = 1.0 / c
         k = -pz / (c * c)
-        h[ITH], h[ITH + 1] = k * b[1], -k * b[0]
-        return h, pz / c
+        return ((IP + 2, 1.0 / c), (ITH, k * b[1]), (ITH + 1, -k * b[0])), pz / c
 
-    def _inject(self, dx: np.ndarray) -> None:
-        d = dx.tolist()
+    def _inject(self, d: list[float]) -> None:
+        """Add the error state ``d`` (15, module docstring) to the nominal state."""
         p, v, ba, bg = self.pos, self.vel, self.ba, self.bg
-        for i in range(3):
-            p[i] += d[i]
-            v[i] += d[3 + i]
-            ba[i] += d[9 + i]
-            bg[i] += d[12 + i]
+        p[0] += d[0]
+        p[1] += d[1]
+        p[2] += d[2]
+        v[0] += d[3]
+        v[1] += d[4]
+        v[2] += d[5]
+        ba[0] += d[9]
+        ba[1] += d[10]
+        ba[2] += d[11]
+        bg[0] += d[12]
+        bg[1] += d[13]
+        bg[2] += d[14]
         q = quat_mul(quat_exp(d[6], d[7], d[8]), self.q)
         n = 1.0 / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
         self.q = (q[0] * n, q[1] * n, q[2] * n, q[3] * n)

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from autopilot.estimation.ekf import IBA, IP, ITH, IV, Ekf, EkfParams, wrap_pi
-from autopilot.mavlink.hil_decode import euler_rates_from_body, euler_zyx_from_quat
+from autopilot.mavlink.hil_decode import euler_zyx_from_quat
 from autopilot.records import VehicleState
 
 MAV_ESTIMATOR_TYPE_VIO = 3
@@ -92,7 +92,9 @@ class NavigationSource:
     def on_imu(self, msg: Any) -> None:
         f = (float(msg.xacc), -float(msg.yacc), -float(msg.zacc))   # FRD -> FLU
         w = (float(msg.xgyro), -float(msg.ygyro), -float(msg.zgyro))
-        if not all(math.isfinite(v) for v in f + w):
+        # one test for all six: a NaN or inf in any makes the sum non-finite, and float32 fields
+        # cannot overflow a double sum
+        if not math.isfinite(f[0] + f[1] + f[2] + w[0] + w[1] + w[2]):
             return
         t_us = int(msg.time_usec)
         self.counters.imu += 1
@@ -178,6 +180,7 @@ class NavigationSource:
         ox, oy, opsi = self._vio_offset
         ins = self.innovations
         ix, iy, ipsi = x_e - ox - past[0], y_n - oy - past[1], wrap_pi(psi - opsi - past[6])
+        ekf.flush()   # the covariance now (the reset test below reads it)
         if reset != self._vio_reset:
             # a new base image: the odometry frame may have jumped. A jump inside the gate is fused
             # as an ordinary measurement; a larger one re-anchors the frame on our estimate then
@@ -193,9 +196,11 @@ class NavigationSource:
                 ipsi = 0.0
         ins["pos_x"], ins["pos_y"], ins["yaw"] = ix, iy, ipsi
         ins["vel_x"], ins["vel_y"] = vx_e - past[3], vy_n - past[4]
-        rp = max(ekf.update(IP, ix, pos_var), ekf.update(IP + 1, iy, pos_var))
-        rv = max(ekf.update(IV, ins["vel_x"], vel_var), ekf.update(IV + 1, ins["vel_y"], vel_var))
-        ry = ekf.update_row(ekf.yaw_row(), ipsi, yaw_var)
+        # one set: sequential scalar updates, one injection (autopilot.estimation.ekf)
+        r = ekf.fuse([(((IP, 1.0),), ix, pos_var), (((IP + 1, 1.0),), iy, pos_var),
+                      (((IV, 1.0),), ins["vel_x"], vel_var), (((IV + 1, 1.0),), ins["vel_y"], vel_var),
+                      (ekf.yaw_row(), ipsi, yaw_var)])
+        rp, rv, ry = max(r[0], r[1]), max(r[2], r[3]), r[4]
         self.ratios.update(pos=rp, vel=rv, yaw=ry)
         if rp > 1.0:
             c.vision_rejected += 1
@@ -229,11 +234,20 @@ class NavigationSource:
         ekf = self.ekf
         if not ekf.initialised:
             return None
-        phi, theta, psi = ekf.euler()
-        p, q, r = ekf.body_rates_flu()
+        # ekf.euler() and euler_rates_from_body(phi, theta, *ekf.body_rates_flu()) inlined (the
+        # same expressions, so the same floats): this runs every control step
+        R = ekf.R
+        r2 = R[2]
+        phi = math.atan2(r2[1], r2[2])
+        theta = -math.asin(max(-1.0, min(1.0, r2[0])))
+        w, bg = ekf.last_gyro_flu, ekf.bg
+        p, q, r = w[0] - bg[0], w[1] - bg[1], w[2] - bg[2]
+        sphi, cphi = math.sin(phi), math.cos(phi)
+        t = q * sphi + r * cphi
         pos, vel = ekf.pos, ekf.vel
-        return VehicleState(t_s, (pos[0], pos[1], pos[2]), (vel[0], vel[1], vel[2]), (phi, theta, psi),
-                            euler_rates_from_body(phi, theta, p, q, r))
+        return VehicleState(t_s, (pos[0], pos[1], pos[2]), (vel[0], vel[1], vel[2]),
+                            (phi, theta, math.atan2(R[1][0], R[0][0])),
+                            (p + t * math.tan(theta), q * cphi - r * sphi, t / math.cos(theta)))
 
     def _fresh(self, last_us: int | None, timeout_s: float) -> bool:
         return last_us is not None and self._t_us - last_us <= timeout_s * 1e6
