@@ -354,7 +354,9 @@ class SimProcess:
               f"stale={c.stale_actuators} holds={c.holds} hold_resends={c.hold_resends} "
               f"late={c.late_actuators} invalid={c.invalid_actuators} "
               f"peer_changes={c.peer_changes} "
-              f"autopilot_silences={c.autopilot_silences} hard_landings={self.world.hard_landings}",
+              f"autopilot_silences={c.autopilot_silences} hard_landings={self.world.hard_landings} "
+              f"max_touchdown_mps={self.world.max_touchdown_mps:.3f} "
+              f"truth_enu={','.join(f'{v:.3f}' for v in self.world.state[:3])}",
               file=self.log, flush=True)
         self.sock.close()
         return 0

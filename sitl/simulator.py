@@ -51,6 +51,7 @@ class World:
     ground: GroundParams = field(default_factory=GroundParams)
     t_us: int = 0
     last_touchdown_mps: float = 0.0
+    max_touchdown_mps: float = 0.0     # the fastest touchdown so far (downward m/s just before contact)
     hard_landings: int = 0
 
     def step(self, u: tuple[float, float, float, float], step_us: int, plant_rate_hz: int) -> None:
@@ -63,6 +64,7 @@ class World:
                              self.ground)
         if was_airborne and self.state[2] <= self.ground.ground_z_m:
             self.last_touchdown_mps = max(0.0, -vz_before)
+            self.max_touchdown_mps = max(self.max_touchdown_mps, self.last_touchdown_mps)
             if self.last_touchdown_mps > self.ground.hard_landing_mps:
                 self.hard_landings += 1
         self.t_us += step_us

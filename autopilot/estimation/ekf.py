@@ -19,8 +19,8 @@ Kalman filter of an INS, as MAVeN and PX4's EKF2 are (design §10):
         P <- P - K H P; the error dx of one measurement set (one laser reading, one VIO frame)
         is injected into the nominal state once, after its last scalar update.
 
-Measurements: laser range over flat ground (range = p_z / R22, R22 = cos(phi) cos(theta), with its
-tilt terms in H), visual
+Measurements: laser range over flat ground (range = p_z / R22, R22 = cos(phi) cos(theta); H on p_z
+only, the tilt taken from the estimate, see range_row), visual
 position x, y (H = e_px, e_py) and velocity x, y (H = e_vx, e_vy) against the state at the
 frame's capture time (kept for ``history_s``: the correction found there is applied now, the
 usual delayed-measurement approximation), visual heading (H from the ZYX kinematics, exact at
@@ -82,7 +82,7 @@ class EkfParams:
     vision_yaw_noise_floor_rad: float = 0.005
     gate_sigma: float = 5.0               # innovation gate (EKF2's EKF2_EV_POS_GATE is 5)
     history_s: float = 0.25               # delayed measurements older than this are rejected
-    cov_period_s: float = 0.01            # covariance propagated once this much IMU time accumulated, s
+    cov_period_s: float = 0.02            # covariance propagated once this much IMU time accumulated, s
 
 
 def quat_mul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
@@ -376,13 +376,16 @@ class Ekf:
                 (ITH + 2, a1 * R[2][1] + a2 * R[2][2]))
 
     def range_row(self) -> tuple[Row, float]:
-        """Laser range over flat ground, range = p_z / R22, m, and its row (p_z and the tilt)."""
-        R = self.R
-        c = max(R[2][2], 0.05)
-        pz = self.pos[2]
-        b = (R[0][2], R[1][2])   # body z axis in the world; d R22 / d dtheta = (b_y, -b_x, 0)
-        k = -pz / (c * c)
-        return ((IP + 2, 1.0 / c), (ITH, k * b[1]), (ITH + 1, -k * b[0])), pz / c
+        """Laser range over flat ground, range = p_z / R22, m, and its row: p_z only (1 / R22).
+
+        The tilt dependence is taken from the estimate and not fused into the attitude (PX4's
+        EKF2 likewise fuses the range as a height, range x R22, with its tilt estimate): with
+        the tilt terms in the row, every reading corrected the attitude and, through their
+        correlation, which grows while there is no visual fix, the horizontal velocity and
+        position; over 2 cm ripples a dead-reckoned hover at 3 m went unstable after ~7 s (a
+        58 deg tilt; design §10, tests/integration/test_nav_faults.py)."""
+        c = max(self.R[2][2], 0.05)
+        return ((IP + 2, 1.0 / c),), self.pos[2] / c
 
     def _inject(self, d: list[float]) -> None:
         """Add the error state ``d`` (15, module docstring) to the nominal state."""

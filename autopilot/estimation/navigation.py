@@ -34,6 +34,7 @@ class NavConfig:
     range_max_tilt_rad: float = math.radians(30.0)  # the laser is not fused beyond this tilt (EKF2: range_cos_max_tilt)
     ground_height_m: float = 0.3        # laser below its minimum and estimate below this: on the ground
     divergence_s: float = 1.0           # all visual position innovations rejected this long = diverged
+    reanchor_after_s: float = 1.0       # a fix after this long without one starts a new visual frame
 
 
 @dataclass(slots=True)
@@ -70,6 +71,7 @@ class NavigationSource:
         self._last_range_rx_us: int | None = None
         self._last_vision_us: int | None = None
         self._last_vision_rx_us: int | None = None
+        self._last_fix_rx_us: int | None = None   # the last frame that had a fix (accepted or not)
         self._reject_since_us: int | None = None
         self._vio_reset: int | None = None
         self._vio_offset = (0.0, 0.0, 0.0)   # VIO frame minus our frame (x, y, yaw), re-anchored at resets
@@ -172,6 +174,9 @@ class NavigationSource:
             self._vio_reset = reset
             self._last_vision_us = self._t_us
             return
+        # a frame with a fix after more than reanchor_after_s without one (see the gap below)
+        gap = self._last_fix_rx_us is not None and self._t_us - self._last_fix_rx_us > self.cfg.reanchor_after_s * 1e6
+        self._last_fix_rx_us = self._t_us
         past = ekf.at(stamp)
         if past is None:
             c.vision_stamp_rejected += 1   # from the future or older than the filter remembers
@@ -181,7 +186,18 @@ class NavigationSource:
         ins = self.innovations
         ix, iy, ipsi = x_e - ox - past[0], y_n - oy - past[1], wrap_pi(psi - opsi - past[6])
         ekf.flush()   # the covariance now (the reset test below reads it)
-        if reset != self._vio_reset:
+        if gap:
+            # the camera had no fix for a while (featureless ground, lost frames): its tracker starts
+            # from a new base image, so its frame is re-anchored on our dead-reckoned estimate, as
+            # for a reset beyond the gate. Fusing the drift of the dead-reckoning as one step instead
+            # (the covariance has grown, the gate lets it through) made a 0.35 m jump of the
+            # estimate after a 10 s outage at 3 m, and a 50 deg tilt answering it (design §10).
+            # Rejected frames do not count as a gap: the divergence failsafe must still see them.
+            self._vio_offset = (x_e - past[0], y_n - past[1], wrap_pi(psi - past[6]))
+            ix = iy = ipsi = 0.0
+            self._vio_reset = reset
+            c.vision_resets += 1
+        elif reset != self._vio_reset:
             # a new base image: the odometry frame may have jumped. A jump inside the gate is fused
             # as an ordinary measurement; a larger one re-anchors the frame on our estimate then
             self._vio_reset = reset
