@@ -5,11 +5,12 @@ seed one run of the sensor suite sitl.nav_sensors into autopilot.estimation.navi
 the IAE on the truth-fed and on the estimate-fed flight of the same reference, their ratio, and
 RMS / max estimation errors (horizontal, vertical, velocity, roll/pitch, yaw) over the flight.
 Then the estimator's cost per control step: a recorded sensor stream (HIL_SENSOR every step,
-DISTANCE_SENSOR 50 Hz, VIO 30 Hz) replayed through a fresh estimator, timed beside
-FlatnessController.update on the same run's states (the ratio is what transfers between machines).
+DISTANCE_SENSOR 50 Hz, VIO 30 Hz) replayed through a fresh estimator, CPU time, the minimum of
+interleaved replays timed beside FlatnessController.update on the same run's states (the ratio is
+what transfers between machines), and its split by message type (README "Navigation").
 The demo mission needs the navigator in process (in-process missions: another branch); its
 figures come from ``marscoax demo --json`` (est_pos_rms_m, est_att_rms_deg).
-Usage: python benchmarks/navigation.py [--seeds 0,1,2] [--refs h3,h5] [--ideal]
+Usage: python benchmarks/navigation.py [--seeds 0,1,2] [--refs h3,h5] [--ideal] [--repeats 5] [--cost-only]
 """
 
 from __future__ import annotations
@@ -53,8 +54,8 @@ def errors(res) -> dict[str, float]:  # noqa: ANN001
             "yaw_rms_deg": rms(ea[:, 2]), "yaw_max_deg": float(np.abs(ea[:, 2]).max())}
 
 
-def cost_per_step(sensors: NavSensorConfig, seed: int) -> tuple[float, float, int]:
-    """(estimator us/step, controller us/step, steps) on the truth-fed H.3 flight's sensor stream."""
+def _stream(sensors: NavSensorConfig, seed: int):  # noqa: ANN202
+    """The truth-fed H.3 flight's decoded sensor messages per control step, and its wire states."""
     ref = H3Reference()
     truth = run_cosim(CosimConfig(state_codec=wire_state_codec, command_codec=wire_command_codec,
                                   keep_records=False), ref)
@@ -72,34 +73,74 @@ def cost_per_step(sensors: NavSensorConfig, seed: int) -> tuple[float, float, in
         acc = coordinate_accel_enu_mps2(s, u, float(t), air, gust)  # type: ignore[arg-type]
         stream.append([rx.decode(bytearray(m.pack(tx))) for m in suite.messages(tx, s, acc, int(round(t * 1e6)))])
         states.append(wire_state_codec(s, float(t)))
+    return ref, stream, states
+
+
+def _replay(stream: list) -> float:
+    """CPU seconds (this process) of one fresh estimator over the whole stream."""
     nav = NavigationSource(NavConfig())
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for k, msgs in enumerate(stream):
         for m in msgs:
             nav.on_message(m)
         nav.estimate(k * 0.004)
-    est_s = time.perf_counter() - t0
-    ctrl = FlatnessController(ControllerConfig())
-    ctrl.reset(states[0])
-    t0 = time.perf_counter()
-    for k, vs in enumerate(states):
-        ctrl.update(vs, ref.sample(k * 0.004), 0.004)
-    ctrl_s = time.perf_counter() - t0
+    return time.process_time() - t0
+
+
+def _split(stream: list) -> dict[str, float]:
+    """CPU ns per control step by message type (and the estimate() call), one replay."""
+    nav = NavigationSource(NavConfig())
+    pc = time.process_time_ns
+    out: dict[str, int] = {}
+    for k, msgs in enumerate(stream):
+        for m in msgs:
+            t0 = pc()
+            nav.on_message(m)
+            kind = m.get_type()
+            out[kind] = out.get(kind, 0) + pc() - t0
+        t0 = pc()
+        nav.estimate(k * 0.004)
+        out["estimate()"] = out.get("estimate()", 0) + pc() - t0
+    out["covariance propagations"] = nav.ekf.cov_propagations * 1000   # shown as a count per step below
+    return {key: v / len(stream) for key, v in out.items()}
+
+
+def cost_per_step(sensors: NavSensorConfig, seed: int, repeats: int = 5) -> tuple[float, float, int, dict[str, float]]:
+    """(estimator us/step, controller us/step, steps, split) on the truth-fed H.3 flight's sensor
+    stream: CPU time (time.process_time, so other processes' load counts less), the minimum over
+    ``repeats`` interleaved replays of the estimator and runs of FlatnessController.update on the
+    same flight's states; the split (us per step by message type) is the per-key minimum of as
+    many replays timed message by message (its sum exceeds the plain replay by the timers' cost)."""
+    ref, stream, states = _stream(sensors, seed)
+    est_s = ctrl_s = math.inf
+    split: dict[str, float] = {}
+    for _ in range(repeats):
+        est_s = min(est_s, _replay(stream))
+        ctrl = FlatnessController(ControllerConfig())
+        ctrl.reset(states[0])
+        t0 = time.process_time()
+        for k, vs in enumerate(states):
+            ctrl.update(vs, ref.sample(k * 0.004), 0.004)
+        ctrl_s = min(ctrl_s, time.process_time() - t0)
+        sp = _split(stream)
+        split = sp if not split else {key: min(v, sp[key]) for key, v in split.items()}
     n = len(stream)
-    return est_s / n * 1e6, ctrl_s / n * 1e6, n
+    return est_s / n * 1e6, ctrl_s / n * 1e6, n, {key: v / 1000 for key, v in split.items()}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--refs", default="h3,h5")
+    ap.add_argument("--repeats", type=int, default=5, help="replays timed for the cost (the minimum counts)")
+    ap.add_argument("--cost-only", action="store_true", help="only the estimator's cost per step")
     ap.add_argument("--ideal", action="store_true",
                     help="error-free sensors, flat ground (the estimator still in the loop)")
     args = ap.parse_args()
     sensors = (NavSensorConfig(ImuParams.ideal(), RangefinderParams(noise_m=0.0), IDEAL_VIO,
                                TerrainParams(ripple_amplitude_m=0.0)) if args.ideal else NavSensorConfig())
     codecs = {"state_codec": wire_state_codec, "command_codec": wire_command_codec, "keep_records": False}
-    for name in args.refs.split(","):
+    for name in ([] if args.cost_only else args.refs.split(",")):
         ref = REFS[name]()
         truth = run_cosim(CosimConfig(**codecs), ref)
         print(f"{name}: IAE on truth {truth.iae_m_s:.4f} m*s")
@@ -110,9 +151,12 @@ def main() -> None:
             e = errors(est) if ok else {}
             figures = "  ".join(f"{k} {v:.4g}" for k, v in e.items()) if ok else "diverged (vehicle lost)"
             print(f"  seed {seed}: IAE on estimate {est.iae_m_s:.4g} m*s (x{ratio:.3f})  {figures}", flush=True)
-    est_us, ctrl_us, n = cost_per_step(sensors, 0)
-    print(f"estimator cost: {est_us:.1f} us per control step (IMU propagation + laser/VIO updates, {n} steps); "
-          f"controller update {ctrl_us:.1f} us; ratio {est_us / ctrl_us:.2f}")
+    est_us, ctrl_us, n, split = cost_per_step(sensors, 0, args.repeats)
+    print(f"estimator cost: {est_us:.1f} us CPU per control step (IMU propagation + laser/VIO updates, {n} "
+          f"steps, min of {args.repeats} replays); controller update {ctrl_us:.1f} us; ratio {est_us / ctrl_us:.2f}")
+    props = split.pop("covariance propagations")
+    print("  per step by message (us): " + ", ".join(f"{k} {v:.1f}" for k, v in split.items())
+          + f"; covariance propagations per step {props:.2f}")
 
 
 if __name__ == "__main__":
