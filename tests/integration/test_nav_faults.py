@@ -248,3 +248,20 @@ def test_sand_ripples_and_laser_dropouts_keep_the_altitude_error_bounded(tmp_pat
     assert not any("failsafe" in t for t in texts), texts
     east, north, _up = sim["truth_enu_m"]
     assert math.hypot(east - 5.0, north) < 0.3, sim
+
+
+@pytest.mark.slow
+def test_laser_outage_in_a_hover_lands_vertically_on_the_imu_height(tmp_path):
+    """Hover at 2 m in calm air; the laser answers nothing from sim t = 10 s on: FS_NAV_RNG_S
+    (1 s) later CRITICAL and a vertical landing whose height is the IMU's and the filter's alone
+    (vision still fused horizontally). Stated bounds: touchdown slower than 0.6 m/s, within 0.3 m
+    of the take-off point by the truth, tilt below 20 deg. Measured: 0.45 m/s, the estimate ends
+    ~3 cm low, so the landing detector cuts the thrust that far above the ground and it drops."""
+    sim, summary, texts = _flight(tmp_path, ["--range-outage", "10,1000", "--duration-s", "60"], _takeoff(2.0))
+    print("laser", sim, {k: summary[k] for k in ("max_tilt_deg", "est_vert_max_m")})
+    assert any("failsafe: rangefinder lost" in t for t in texts), texts
+    assert summary["touchdowns"] == 1
+    assert sim["max_touchdown_mps"] < 0.6, sim
+    east, north, _up = sim["truth_enu_m"]
+    assert math.hypot(east, north) < 0.3, sim
+    assert summary["max_tilt_deg"] < 20.0, summary["max_tilt_deg"]

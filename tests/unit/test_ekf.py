@@ -86,7 +86,7 @@ def test_the_accumulated_covariance_equals_the_every_sample_one_to_second_order(
     d = np.sqrt(np.diag(every.P))
     # relative to the standard deviations: the two differ by higher-order terms of a 20 ms interval
     # (without the interval's second-order position terms, dp/dtheta or dp/db_a, it is 5e-3 to 7e-3)
-    assert np.max(np.abs(acc.P - every.P) / np.outer(d, d)) < 2e-3
+    assert np.max(np.abs(acc.P - every.P) / np.outer(d, d)) < 2e-4   # measured 1.5e-5
 
 
 def test_reading_the_covariance_changes_nothing():
