@@ -11,6 +11,7 @@ what transfers between machines), and its split by message type (README "Navigat
 The demo mission needs the navigator in process (in-process missions: another branch); its
 figures come from ``marscoax demo --json`` (est_pos_rms_m, est_att_rms_deg).
 Usage: python benchmarks/navigation.py [--seeds 0,1,2] [--refs h3,h5] [--ideal] [--repeats 5] [--cost-only]
+       [--baseline TREE]
 """
 
 from __future__ import annotations
@@ -76,9 +77,29 @@ def _stream(sensors: NavSensorConfig, seed: int):  # noqa: ANN202
     return ref, stream, states
 
 
-def _replay(stream: list) -> float:
+def _baseline(tree: str):  # noqa: ANN202
+    """NavigationSource class of another source tree's autopilot/estimation (e.g. an older commit's
+    ``git archive``), loaded beside ours under other module names, its ekf import pointed at its own."""
+    import importlib.util
+    import sys
+
+    mods = {}
+    for name in ("ekf", "navigation"):
+        spec = importlib.util.spec_from_file_location(f"baseline_{name}", f"{tree}/autopilot/estimation/{name}.py")
+        assert spec is not None and spec.loader is not None
+        mods[name] = sys.modules[spec.name] = importlib.util.module_from_spec(spec)   # dataclasses look it up
+        ours = sys.modules["autopilot.estimation.ekf"]
+        sys.modules["autopilot.estimation.ekf"] = mods.get("ekf", ours)
+        try:
+            spec.loader.exec_module(mods[name])
+        finally:
+            sys.modules["autopilot.estimation.ekf"] = ours
+    return lambda: mods["navigation"].NavigationSource(mods["navigation"].NavConfig())
+
+
+def _replay(stream: list, make=None) -> float:  # noqa: ANN001
     """CPU seconds (this process) of one fresh estimator over the whole stream."""
-    nav = NavigationSource(NavConfig())
+    nav = make() if make is not None else NavigationSource(NavConfig())
     t0 = time.process_time()
     for k, msgs in enumerate(stream):
         for m in msgs:
@@ -134,13 +155,16 @@ def main() -> None:
     ap.add_argument("--refs", default="h3,h5")
     ap.add_argument("--repeats", type=int, default=5, help="replays timed for the cost (the minimum counts)")
     ap.add_argument("--cost-only", action="store_true", help="only the estimator's cost per step")
+    ap.add_argument("--baseline", metavar="TREE", default=None,
+                    help="only the cost, interleaved with another source tree's estimator (e.g. "
+                         "`git archive 01413f5 | tar -x -C TREE`): before/after ratio")
     ap.add_argument("--ideal", action="store_true",
                     help="error-free sensors, flat ground (the estimator still in the loop)")
     args = ap.parse_args()
     sensors = (NavSensorConfig(ImuParams.ideal(), RangefinderParams(noise_m=0.0), IDEAL_VIO,
                                TerrainParams(ripple_amplitude_m=0.0)) if args.ideal else NavSensorConfig())
     codecs = {"state_codec": wire_state_codec, "command_codec": wire_command_codec, "keep_records": False}
-    for name in ([] if args.cost_only else args.refs.split(",")):
+    for name in ([] if args.cost_only or args.baseline else args.refs.split(",")):
         ref = REFS[name]()
         truth = run_cosim(CosimConfig(**codecs), ref)
         print(f"{name}: IAE on truth {truth.iae_m_s:.4f} m*s")
@@ -151,6 +175,17 @@ def main() -> None:
             e = errors(est) if ok else {}
             figures = "  ".join(f"{k} {v:.4g}" for k, v in e.items()) if ok else "diverged (vehicle lost)"
             print(f"  seed {seed}: IAE on estimate {est.iae_m_s:.4g} m*s (x{ratio:.3f})  {figures}", flush=True)
+    if args.baseline:
+        _ref, stream, _states = _stream(sensors, 0)
+        make = _baseline(args.baseline)
+        ours = base = math.inf
+        for _ in range(args.repeats):   # interleaved, the minimum of each
+            base = min(base, _replay(stream, make))
+            ours = min(ours, _replay(stream))
+        n = len(stream)
+        print(f"baseline {args.baseline}: {base / n * 1e6:.1f} us CPU per control step; this tree "
+              f"{ours / n * 1e6:.1f} us; baseline / this {base / ours:.2f} (min of {args.repeats} interleaved replays)")
+        return
     est_us, ctrl_us, n, split = cost_per_step(sensors, 0, args.repeats)
     print(f"estimator cost: {est_us:.1f} us CPU per control step (IMU propagation + laser/VIO updates, {n} "
           f"steps, min of {args.repeats} replays); controller update {ctrl_us:.1f} us; ratio {est_us / ctrl_us:.2f}")
