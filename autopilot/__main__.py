@@ -44,8 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "default: flying on the estimate the paper's controller still loses the vehicle)")
     p.add_argument("--nav-monitor", action="store_true",
                    help="with --state-source truth: run the estimator anyway and report how far it is from "
-                        "the truth (est_* figures, /estimator in the log); off by default, it costs about "
-                        "as much as the controller per step")
+                        "the truth (est_* figures, /estimator in the log); off by default, it costs "
+                        "1.3-1.6x the controller's CPU per step (benchmarks/navigation.py)")
     p.add_argument("--seed", type=int, default=0, help="seed for state-source noise")
     p.add_argument("--no-zenoh", action="store_true", help="do not open a Zenoh session")
     p.add_argument("--summary", type=Path, default=None, help="write the flight summary JSON here on exit")

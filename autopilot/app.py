@@ -170,7 +170,7 @@ class Autopilot:
         self.state_kind = cfg.state_source.resolved(cfg.paper)
         self.nav = NavigationSource(cfg.nav)
         # The estimator runs when it is flown, or beside the truth on request (--nav-monitor): it
-        # costs about as much per step as the controller, so truth-fed flights skip it.
+        # costs 1.3-1.6x the controller's CPU per step (README Navigation), so truth-fed flights skip it.
         self.nav_on = self.state_kind == "estimate" or cfg.nav_monitor
         self.truth: VehicleState | None = None   # scoring and logs only (design §10)
         self.t_us = 0
