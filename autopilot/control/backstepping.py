@@ -76,9 +76,15 @@ def altitude_tau(law: AltitudeLaw, ref: tuple[float, float, float], z: float, vz
 
     e1 = z_r - z, e2 = c e1 + z_r' - vz = s_z. Returns (tau_z, e1, s_z).
     """
+    return altitude_tau_gains(law.c_z1, law.k_z, law.k_sz, law.gamma_z, ref, z, vz, wz_hat)
+
+
+def altitude_tau_gains(c_z1: float, k_z: float, k_sz: float, gamma_z: float, ref: tuple[float, float, float],
+                       z: float, vz: float, wz_hat: float) -> tuple[float, float, float]:
+    """``altitude_tau`` with the gains as floats (the form the controller's step function calls)."""
     e1 = ref[0] - z
-    e2 = law.c_z1 * e1 + ref[1] - vz
-    return _second_order_law(law.c_z1, law.k_z, law.k_sz, law.gamma_z, e1, e2, wz_hat, ref[2]), e1, e2
+    e2 = c_z1 * e1 + ref[1] - vz
+    return _second_order_law(c_z1, k_z, k_sz, gamma_z, e1, e2, wz_hat, ref[2]), e1, e2
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,7 +104,13 @@ def yaw_u4(law: YawLaw, ref: tuple[float, float, float], psi: float, psi_d: floa
     e1 = psi_r - psi (wrapped to [-pi, pi), marscoax_base.frames), e2 = c1 e1 + psi_r' - psi'. ``k_psi_model`` is
     the model's yaw damping of (A1) (with its sign), not a gain. Returns (u4, e1, s_psi).
     """
+    return yaw_u4_gains(law.c_psi1, law.c_psi2, law.k_s_psi, law.gamma_psi, ref, psi, psi_d, k_psi_model)
+
+
+def yaw_u4_gains(c_psi1: float, c_psi2: float, k_s_psi: float, gamma_psi: float, ref: tuple[float, float, float],
+                 psi: float, psi_d: float, k_psi_model: float) -> tuple[float, float, float]:
+    """``yaw_u4`` with the gains as floats (the form the controller's step function calls)."""
     e1 = wrap_pi(ref[0] - psi)
-    e2 = law.c_psi1 * e1 + ref[1] - psi_d
-    u4 = _second_order_law(law.c_psi1, law.c_psi2, law.k_s_psi, law.gamma_psi, e1, e2, k_psi_model * psi_d, ref[2])
+    e2 = c_psi1 * e1 + ref[1] - psi_d
+    u4 = _second_order_law(c_psi1, c_psi2, k_s_psi, gamma_psi, e1, e2, k_psi_model * psi_d, ref[2])
     return u4, e1, e2

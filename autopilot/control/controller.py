@@ -14,10 +14,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 from autopilot.control import envelope as env
 from autopilot.control import feso as fe
-from autopilot.control.backstepping import AltitudeLaw, YawLaw, altitude_tau, position_gains, position_v, yaw_u4
+from autopilot.control.backstepping import altitude_tau_gains, position_gains, position_v, yaw_u4_gains
 from autopilot.control.flatness import a_xy_accel, a_xy_rate, attitude_from_flat, invert_accel
 from autopilot.param_registry import INT32, REAL32, Binding, ParamSpec, field_value
 from autopilot.records import Reference, VehicleState
@@ -25,6 +26,7 @@ from marscoax_base.airframe import AirframeParams
 from marscoax_base.controller_record import ControllerRecord
 
 TAU_DERIVS = ("lumped", "numeric", "extension")
+_LUMPED, _EXTENSION = 0, 2  # TAU_DERIVS indices, as control_step takes them
 #: The controller's own floor under u1_min_mps2 (design §3.9): the thrust T divides the
 #: horizontal law (a'' = v / T) and the attitude inversion, so U1_MIN = 0 (an allowed
 #: parameter) is *clamped* here to this positive floor rather than refused.
@@ -285,7 +287,12 @@ def _clip(v: float, lo: float, hi: float) -> tuple[float, bool]:
 
 
 class FlatnessController:
-    """FESO + flatness + backstepping controller (design §3). See module docstring."""
+    """FESO + flatness + backstepping controller (design §3). See module docstring.
+
+    The step itself is the pure function :func:`control_step` (floats and tuples in and out); this
+    class holds its state between steps, and the fault path (``_safe``). The campaign's compiled
+    flight runs the same function (docs/campaigns.md).
+    """
 
     def __init__(self, config: ControllerConfig | None = None) -> None:
         self._cfg = config or ControllerConfig()
@@ -299,8 +306,8 @@ class FlatnessController:
         self._prev_cmd: tuple[float, float, float, float] = (c.airframe.g_mps2, 0.0, 0.0, 0.0)
         self.record = ControllerRecord()
         self.fault_count = 0
-        self._filter = env.CommandFilter()
-        self._zfilter = env.AltitudeFilter()
+        self._cf = env.command_filter_reset((0.0, 0.0), (0.0, 0.0))
+        self._af = env.altitude_filter_reset(0.0, 0.0)
         self._env_fresh = True
         self._env_gains = env.EnvelopeGains()
         self.envelope_steps = 0      # steps on which the envelope shaped the command
@@ -318,17 +325,30 @@ class FlatnessController:
                                 (self._obs_z, c.alt_l_lin, c.alt_l_frac, c.alt_alpha)):
             obs.set_gains(ll, lf, al, kind=c.observer_kind, delta=c.neso_delta_m,
                           substeps=c.observer_substeps)
-        self._k_vec, self._m4 = position_gains(c.c1, c.c2, c.c3, c.k5)
-        self._alt = AltitudeLaw(c.c_z1, c.k_z_gain, c.k_sz, c.gamma_z)
-        self._yaw = YawLaw(c.c_psi1, c.c_psi2, c.k_s_psi, c.gamma_psi)
         self._k = replace(c.airframe, drag_sign=c.model_drag_sign).effective_damping()
-        self._tilt_max = math.radians(c.max_tilt_deg)
         self._u1_lo = max(c.u1_min_mps2, U1_FLOOR_MPS2)  # T > 0: every division by it is defined
         self._u1_hi = max(c.u1_max_mps2, self._u1_lo)
-        self._tan_tilt = math.tan(self._tilt_max)
         if c.envelope != "on":
             self._env_fresh = True   # re-align the command filter when it is switched on
         self._zoh.clear()
+        self.step_params = self._step_params()
+
+    def _step_params(self) -> tuple[Any, ...]:
+        """The configuration as :func:`control_step` takes it (see there)."""
+        c = self._cfg
+        ox, oz = self._obs_x, self._obs_z
+        k_vec, m4 = position_gains(c.c1, c.c2, c.c3, c.k5)
+        tilt_max = math.radians(c.max_tilt_deg)
+        eg = self._env_gains
+        return (fe.KIND_CODES[c.observer_kind], ox._substeps,
+                (ox._l_lin, ox._l_frac, ox._alpha, ox._fal_alpha, ox._fal_scale, ox._delta),
+                (oz._l_lin, oz._l_frac, oz._alpha, oz._fal_alpha, oz._fal_scale, oz._delta),
+                k_vec, m4, c.k_s, c.gamma, (c.c_z1, c.k_z_gain, c.k_sz, c.gamma_z),
+                (c.c_psi1, c.c_psi2, c.k_s_psi, c.gamma_psi), self._k, c.airframe.g_mps2,
+                c.chain_source == "truth", c.envelope == "on", TAU_DERIVS.index(c.tau_derivs),
+                c.tau_filter_omega_radps, c.tau_filter_zeta, tilt_max, self._u1_lo, self._u1_hi, math.tan(tilt_max),
+                c.env_thrust_min_g, c.env_xy_margin, c.u2u3_max_radps2, c.u4_max_radps2,
+                eg.barrier_omega, eg.accel_frac, env.command_filter_gains(eg), env.altitude_filter_gains(eg))
 
     def reset(self, state: VehicleState) -> None:
         """Observers start at the measurement (derivatives and disturbances at zero,
@@ -342,10 +362,16 @@ class FlatnessController:
         self._prev_cmd = (self._cfg.airframe.g_mps2, 0.0, 0.0, 0.0)
         self.record = ControllerRecord(t_s=state.t_s)
         self.fault_count = 0
-        self._filter.reset((x, y), (vx, vy))
-        self._zfilter.reset(z, vz)
+        self._cf = env.command_filter_reset((x, y), (vx, vy))
+        self._af = env.altitude_filter_reset(z, vz)
         self._env_fresh = True
         self.envelope_steps = 0
+
+    def step_state(self) -> tuple[Any, ...]:
+        """The state :func:`control_step` carries between steps: (obs_x, obs_y, obs_z, tau_f, tau_fd,
+        command filter, altitude filter, env_fresh)."""
+        return (self._obs_x.xhat, self._obs_y.xhat, self._obs_z.xhat, self._tau_f, self._tau_fd, self._cf, self._af,
+                self._env_fresh)
 
     # -- fault path ---------------------------------------------------------------
     def _safe(self, state: VehicleState, code: int) -> tuple[float, float, float, float]:
@@ -383,7 +409,10 @@ class FlatnessController:
         except Exception:  # the state itself is unusable: hover thrust, no torques
             return (self._cfg.airframe.g_mps2, 0.0, 0.0, 0.0)
 
-    def _filter_matrix(self, dt_s: float) -> tuple[float, ...]:
+    def filter_matrix(self, dt_s: float) -> tuple[float, ...]:
+        """The tau_z filter's ZOH matrix for ``dt_s`` (zeros with tau_derivs 'lumped', which needs none)."""
+        if self._cfg.tau_derivs == "lumped":
+            return _NO_ZOH
         m = self._zoh.get(dt_s)
         if m is None:
             m = _second_order_zoh(self._cfg.tau_filter_omega_radps, self._cfg.tau_filter_zeta, dt_s)
@@ -394,152 +423,179 @@ class FlatnessController:
     def update(self, state: VehicleState, ref: Reference, dt_s: float
                ) -> tuple[float, float, float, float]:
         """One control step: returns (u1, u2, u3, u4) of (A1). Never NaN (see ``_safe``)."""
-        c = self._cfg
         x, y, z = state.pos_enu_m
         vx, vy, vz = state.vel_enu_mps
         phi, theta, psi = state.euler_rad
         p, q, r = state.euler_rate_radps
-        # x * 0 is 0 for every finite x and NaN for NaN/Inf: one cheap test for all twelve
-        # (a sum overflowing past 1e308 is also treated as bad input)
-        if (x + y + z + vx + vy + vz + phi + theta + psi + p + q + r) * 0.0 != 0.0:
-            return self._safe(state, FAULT_NONFINITE_STATE)
-        if abs(phi) >= _HALF_PI or abs(theta) >= _HALF_PI:
-            return self._safe(state, FAULT_TILT_90)
-        rx, ry, rz, rpsi = ref.x_m, ref.y_m, ref.z_m, ref.psi_rad
-        if (sum(rx) + sum(ry) + sum(rz) + sum(rpsi)) * 0.0 != 0.0 or not dt_s > 0.0:
-            return self._safe(state, FAULT_NONFINITE_REF)
-        k_x, k_y, _k_z, k_phi, k_theta, k_psi = self._k
-        g = c.airframe.g_mps2
-        truth = c.chain_source == "truth"
-        code = 0
-
-        # altitude (E2 estimates, E4 law) -> tau_z, T
-        zh = self._obs_z.xhat
-        shaped = c.envelope == "on"
-        if shaped:
-            if self._env_fresh:
-                self._filter.align(rx, ry)
-                self._zfilter.align(rz)
-                self._env_fresh = False
-            # E4 tracks z_f, whose acceleration stays inside what the thrust range allows
-            t_floor = c.env_thrust_min_g * g
-            t_cap = env.thrust_priority(math.inf, self._u1_hi, c.env_xy_margin, self._filter.demand)[0]
-            m_z = ENV_Z_MARGIN_G * g
-            rz = self._zfilter.output(rz, zh[2] + t_floor - g + m_z, zh[2] + t_cap - g - m_z)
-        tau_c, e_z1, s_z = altitude_tau(self._alt, rz, z, vz if truth else zh[1], zh[2])
-        mode = c.tau_derivs
-        if mode == "lumped":
-            tau, tau_d, tau_dd = tau_c, 0.0, 0.0
-        else:
-            w = c.tau_filter_omega_radps
-            tau_d = self._tau_fd
-            tau_dd = w * w * (tau_c - self._tau_f) - 2.0 * c.tau_filter_zeta * w * tau_d
-            tau = self._tau_f if mode == "extension" else tau_c
-        cph, cth = math.cos(phi), math.cos(theta)
-        ct = cph * cth
-        thrust = tau + g
-        t_lo, t_hi = self._u1_lo * ct, self._u1_hi * ct
-        r_max = math.inf
-        if shaped:
-            # altitude priority: vertical thrust first, the tilt gets what remains (envelope.py)
-            # and a thrust floor that keeps the flat chain's 1/T (horizontal authority) bounded
-            # z_f at its climb limit: all the vertical thrust there is (E4's margin is not tilt)
-            t_dem = t_cap if self._zfilter.clipped_high else max(thrust, t_floor)
-            thrust_v, r_thr = env.thrust_priority(t_dem, self._u1_hi, c.env_xy_margin,
-                                                  self._filter.demand)
-            r_max = min(self._tan_tilt, r_thr)
-            thrust, sat_u1 = _clip(thrust_v, max(t_lo, min(t_floor, t_hi)), t_hi)
-            sat_u1 = sat_u1 or thrust_v != tau + g
-        else:
-            thrust, sat_u1 = _clip(thrust, t_lo, t_hi)
-        if tau + g <= 0.0:
-            code |= FAULT_THRUST_NONPOSITIVE
-
-        # horizontal axes (FESO + §2.5) -> desired a''
-        ax, ay, axd, ayd = a_xy_rate(phi, theta, psi, p, q, r)
-        xh = self._obs_x.xhat
-        yh = self._obs_y.xhat
-        if truth:
-            p3x = thrust * ax + k_x * vx
-            p3y = thrust * ay + k_y * vy
-            cx = (vx, p3x, tau_d * ax + thrust * axd + k_x * p3x)
-            cy = (vy, p3y, tau_d * ay + thrust * ayd + k_y * p3y)
-        else:
-            cx = (xh[1], xh[2], xh[3])
-            cy = (yh[1], yh[2], yh[3])
-        rfx, rfy = rx, ry
-        if shaped:
-            # the law tracks the constrained command filter's x_f (compensated error x_f - p)
-            w_hat = (xh[2] - thrust * ax, yh[2] - thrust * ay)
-            rfx, rfy = self._filter.output(rx, ry, w_hat, thrust * r_max)
-        v_x, s_x = position_v(rfx, x, cx[0], cx[1], cx[2], xh[4], self._k_vec, self._m4, c.k_s, c.gamma)
-        v_y, s_y = position_v(rfy, y, cy[0], cy[1], cy[2], yh[4], self._k_vec, self._m4, c.k_s, c.gamma)
-        axdd = (v_x - 2.0 * tau_d * axd - tau_dd * ax) / thrust
-        aydd = (v_y - 2.0 * tau_d * ayd - tau_dd * ay) / thrust
-
-        # yaw (F1)
-        u4, e_psi1, s_psi = yaw_u4(self._yaw, rpsi, psi, r, k_psi)
-        u4, sat_u4 = _clip(u4, -c.u4_max_radps2, c.u4_max_radps2)
-        psi_dd = u4 + k_psi * r
-
-        # inversion (§2.3) and limits
-        sat_tilt = False
-        axdd_c, aydd_c = axdd, aydd
-        if shaped:
-            (axdd, aydd), sat_tilt = env.tilt_barrier((ax, ay), (axd, ayd), (axdd, aydd), r_max,
-                                                      self._env_gains.barrier_omega,
-                                                      self._env_gains.accel_frac * c.u2u3_max_radps2)
-        phi_dd, theta_dd = invert_accel(axdd, aydd, phi, theta, psi, p, q, r, psi_dd)
-        tm = self._tilt_max
-        # Tilt guard (envelope off): past max_tilt, a critically damped pull-back replaces
-        # the command whenever the command would tilt further.
-        if not shaped and abs(theta) > tm and theta * theta_dd > 0.0:
-            theta_dd = -100.0 * (theta - math.copysign(tm, theta)) - 20.0 * q
-            sat_tilt = True
-        if not shaped and abs(phi) > tm and phi * phi_dd > 0.0:
-            phi_dd = -100.0 * (phi - math.copysign(tm, phi)) - 20.0 * p
-            sat_tilt = True
-        lim = c.u2u3_max_radps2
-        u2, sat_u2 = _clip(phi_dd - k_phi * p, -lim, lim)
-        u3, sat_u3 = _clip(theta_dd - k_theta * q, -lim, lim)
-        u1 = thrust / ct
-        if not all(map(math.isfinite, (u1, u2, u3, u4))):
-            return self._safe(state, FAULT_SINGULAR | code)
-
-        # observers with the inputs as realised (anti-windup)
-        if sat_u2 or sat_u3 or sat_tilt:
-            axdd_r, aydd_r = a_xy_accel(phi, theta, psi, p, q, r, u2 + k_phi * p, u3 + k_theta * q, psi_dd)
-        else:
-            axdd_r, aydd_r = axdd, aydd
-        vx_known = thrust * axdd_r + 2.0 * tau_d * axd + tau_dd * ax
-        vy_known = thrust * aydd_r + 2.0 * tau_d * ayd + tau_dd * ay
-        if shaped:
-            # what the limits removed from x^(4) moves x_f with the vehicle (no wind-up)
-            self._filter.advance(dt_s, (thrust * (axdd_r - axdd_c), thrust * (aydd_r - aydd_c)))
-            self._zfilter.advance(dt_s, thrust - (tau + g))
-            if sat_tilt or sat_u1 or self._filter.clipped or self._zfilter.clipped:
-                self.envelope_steps += 1
-        self._obs_x.update(x, vx_known, dt_s)
-        self._obs_y.update(y, vy_known, dt_s)
-        self._obs_z.update(z, thrust - g, dt_s)
-        if mode != "lumped":
-            a11, a12, a21, a22, b1, b2 = self._filter_matrix(dt_s)
-            tf, tfd = self._tau_f, self._tau_fd
-            self._tau_f = a11 * tf + a12 * tfd + b1 * tau_c
-            self._tau_fd = a21 * tf + a22 * tfd + b2 * tau_c
-
-        wx_hat = xh[2] - thrust * ax
-        wy_hat = yh[2] - thrust * ay
-        phi_des, theta_des = attitude_from_flat(rx[2] - wx_hat, ry[2] - wy_hat, thrust, rpsi[0])
-        cmd = (u1, u2, u3, u4)
+        (status, cmd, ox, oy, oz, self._tau_f, self._tau_fd, self._cf, self._af, self._env_fresh, env_step, code,
+         rec) = control_step(self.step_params, self._obs_x.xhat, self._obs_y.xhat, self._obs_z.xhat, self._tau_f,
+                             self._tau_fd, self._cf, self._af, self._env_fresh, x, y, z, vx, vy, vz, phi, theta,
+                             psi, p, q, r, ref.x_m, ref.y_m, ref.z_m, ref.psi_rad, dt_s,
+                             self.filter_matrix(dt_s) if dt_s > 0.0 else _NO_ZOH)
+        if status:
+            return self._safe(state, status)
+        self._obs_x._x = list(ox)
+        self._obs_y._x = list(oy)
+        self._obs_z._x = list(oz)
+        if env_step:
+            self.envelope_steps += 1
         self._prev_cmd = cmd
         if code:
             self.fault_count += 1
-        self.record = ControllerRecord(
-            state.t_s, 1.0 if code else 0.0, float(code), float(sat_u1), float(sat_u2), float(sat_u3),
-            float(sat_u4), float(sat_tilt), xh[0], xh[1], xh[2], xh[3], xh[4],
-            yh[0], yh[1], yh[2], yh[3], yh[4], zh[0], zh[1], zh[2], rx[0] - x, s_x, ry[0] - y, s_y, e_z1, s_z,
-            e_psi1, s_psi, v_x, v_y, axdd, -aydd, thrust - g, tau_d, tau_dd, thrust, phi_des, theta_des,
-            u1, u2, u3, u4)
+        self.record = ControllerRecord(state.t_s, *rec)
         return cmd
 
+
+_NO_ZOH = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+_NO_CMD = (0.0, 0.0, 0.0, 0.0)
+_NO_REC = (0.0,) * (len(ControllerRecord.FIELDS) - 1)
+
+
+def control_step(prm: tuple[Any, ...], xh: tuple[float, ...], yh: tuple[float, ...], zh: tuple[float, ...],
+                 tau_f: float, tau_fd: float, cf: tuple[float, ...], af: tuple[float, ...], env_fresh: bool,
+                 x: float, y: float, z: float, vx: float, vy: float, vz: float, phi: float, theta: float,
+                 psi: float, p: float, q: float, r: float, rx: tuple[float, ...], ry: tuple[float, ...],
+                 rz: tuple[float, ...], rpsi: tuple[float, ...], dt_s: float, zoh: tuple[float, ...]
+                 ) -> tuple[Any, ...]:
+    """One control step of :class:`FlatnessController` as a pure function (module docstring, design §3).
+
+    ``prm`` = ``FlatnessController.step_params`` (the configuration), the state = ``step_state()``
+    (observer estimates, tau_z filter, envelope filters), the measurement, the reference, dt and the
+    tau_z filter's ZOH matrix (``filter_matrix``). Returns (status, (u1..u4), the new state as
+    ``step_state`` orders it, envelope_step, fault code, the record's values after ``t_s``).
+    status != 0 asks for the safe command with that fault code (the class's ``_safe``); the state
+    it returns then is the one the class keeps (the observers are not advanced).
+    Floats, ints, bools and tuples only, so the function also compiles unchanged (docs/campaigns.md).
+    """
+    (kind, substeps, (pl, pf, pa, pfa, pfs, pdl), (al, af_, aa, afa, afs, adl), k_vec, m4, k_s, gamma,
+     (c_z1, k_zg, k_sz, gamma_z), (c_psi1, c_psi2, k_s_psi, gamma_psi), kd, g, truth, shaped, mode,
+     w_f, zeta_f, tm, u1_lo, u1_hi, tan_tilt, thrust_min_g, xy_margin, lim, u4_max, barrier_omega,
+     accel_frac, cf_gains, af_gains) = prm
+    # x * 0 is 0 for every finite x and NaN for NaN/Inf: one cheap test for all twelve
+    # (a sum overflowing past 1e308 is also treated as bad input)
+    if (x + y + z + vx + vy + vz + phi + theta + psi + p + q + r) * 0.0 != 0.0:
+        return (FAULT_NONFINITE_STATE, _NO_CMD, xh, yh, zh, tau_f, tau_fd, cf, af, env_fresh, False, 0, _NO_REC)
+    if abs(phi) >= _HALF_PI or abs(theta) >= _HALF_PI:
+        return (FAULT_TILT_90, _NO_CMD, xh, yh, zh, tau_f, tau_fd, cf, af, env_fresh, False, 0, _NO_REC)
+    if ((rx[0] + rx[1] + rx[2] + rx[3] + rx[4] + ry[0] + ry[1] + ry[2] + ry[3] + ry[4] + rz[0] + rz[1] + rz[2]
+         + rpsi[0] + rpsi[1] + rpsi[2]) * 0.0 != 0.0 or not dt_s > 0.0):
+        return (FAULT_NONFINITE_REF, _NO_CMD, xh, yh, zh, tau_f, tau_fd, cf, af, env_fresh, False, 0, _NO_REC)
+    k_x, k_y, _k_z, k_phi, k_theta, k_psi = kd
+    code = 0
+
+    # altitude (E2 estimates, E4 law) -> tau_z, T
+    t_floor = 0.0
+    t_cap = 0.0
+    if shaped:
+        if env_fresh:
+            cf = env.command_filter_align(cf, rx, ry)
+            af = env.altitude_filter_align(af, rz)
+            env_fresh = False
+        # E4 tracks z_f, whose acceleration stays inside what the thrust range allows
+        t_floor = thrust_min_g * g
+        t_cap = env.thrust_priority(math.inf, u1_hi, xy_margin, cf[env.CF_DEMAND])[0]
+        m_z = ENV_Z_MARGIN_G * g
+        af, rz = env.altitude_filter_output(af, rz, zh[2] + t_floor - g + m_z, zh[2] + t_cap - g - m_z, af_gains)
+    tau_c, e_z1, s_z = altitude_tau_gains(c_z1, k_zg, k_sz, gamma_z, rz, z, vz if truth else zh[1], zh[2])
+    if mode == _LUMPED:
+        tau, tau_d, tau_dd = tau_c, 0.0, 0.0
+    else:
+        tau_d = tau_fd
+        tau_dd = w_f * w_f * (tau_c - tau_f) - 2.0 * zeta_f * w_f * tau_d
+        tau = tau_f if mode == _EXTENSION else tau_c
+    cph, cth = math.cos(phi), math.cos(theta)
+    ct = cph * cth
+    thrust = tau + g
+    t_lo, t_hi = u1_lo * ct, u1_hi * ct
+    r_max = math.inf
+    if shaped:
+        # altitude priority: vertical thrust first, the tilt gets what remains (envelope.py)
+        # and a thrust floor that keeps the flat chain's 1/T (horizontal authority) bounded
+        # z_f at its climb limit: all the vertical thrust there is (E4's margin is not tilt)
+        t_dem = t_cap if af[env.AF_CLIPPED_HIGH] else max(thrust, t_floor)
+        thrust_v, r_thr = env.thrust_priority(t_dem, u1_hi, xy_margin, cf[env.CF_DEMAND])
+        r_max = min(tan_tilt, r_thr)
+        thrust, sat_u1 = _clip(thrust_v, max(t_lo, min(t_floor, t_hi)), t_hi)
+        sat_u1 = sat_u1 or thrust_v != tau + g
+    else:
+        thrust, sat_u1 = _clip(thrust, t_lo, t_hi)
+    if tau + g <= 0.0:
+        code |= FAULT_THRUST_NONPOSITIVE
+
+    # horizontal axes (FESO + §2.5) -> desired a''
+    ax, ay, axd, ayd = a_xy_rate(phi, theta, psi, p, q, r)
+    if truth:
+        p3x = thrust * ax + k_x * vx
+        p3y = thrust * ay + k_y * vy
+        cx = (vx, p3x, tau_d * ax + thrust * axd + k_x * p3x)
+        cy = (vy, p3y, tau_d * ay + thrust * ayd + k_y * p3y)
+    else:
+        cx = (xh[1], xh[2], xh[3])
+        cy = (yh[1], yh[2], yh[3])
+    rfx, rfy = rx, ry
+    if shaped:
+        # the law tracks the constrained command filter's x_f (compensated error x_f - p)
+        w_hat = (xh[2] - thrust * ax, yh[2] - thrust * ay)
+        cf, rfx, rfy = env.command_filter_output(cf, rx, ry, w_hat, thrust * r_max, cf_gains)
+    v_x, s_x = position_v(rfx, x, cx[0], cx[1], cx[2], xh[4], k_vec, m4, k_s, gamma)
+    v_y, s_y = position_v(rfy, y, cy[0], cy[1], cy[2], yh[4], k_vec, m4, k_s, gamma)
+    axdd = (v_x - 2.0 * tau_d * axd - tau_dd * ax) / thrust
+    aydd = (v_y - 2.0 * tau_d * ayd - tau_dd * ay) / thrust
+
+    # yaw (F1)
+    u4, e_psi1, s_psi = yaw_u4_gains(c_psi1, c_psi2, k_s_psi, gamma_psi, rpsi, psi, r, k_psi)
+    u4, sat_u4 = _clip(u4, -u4_max, u4_max)
+    psi_dd = u4 + k_psi * r
+
+    # inversion (§2.3) and limits
+    sat_tilt = False
+    axdd_c, aydd_c = axdd, aydd
+    if shaped:
+        (axdd, aydd), sat_tilt = env.tilt_barrier((ax, ay), (axd, ayd), (axdd, aydd), r_max, barrier_omega,
+                                                  accel_frac * lim)
+    phi_dd, theta_dd = invert_accel(axdd, aydd, phi, theta, psi, p, q, r, psi_dd)
+    # Tilt guard (envelope off): past max_tilt, a critically damped pull-back replaces
+    # the command whenever the command would tilt further.
+    if not shaped and abs(theta) > tm and theta * theta_dd > 0.0:
+        theta_dd = -100.0 * (theta - math.copysign(tm, theta)) - 20.0 * q
+        sat_tilt = True
+    if not shaped and abs(phi) > tm and phi * phi_dd > 0.0:
+        phi_dd = -100.0 * (phi - math.copysign(tm, phi)) - 20.0 * p
+        sat_tilt = True
+    u2, sat_u2 = _clip(phi_dd - k_phi * p, -lim, lim)
+    u3, sat_u3 = _clip(theta_dd - k_theta * q, -lim, lim)
+    u1 = thrust / ct
+    if not (math.isfinite(u1) and math.isfinite(u2) and math.isfinite(u3) and math.isfinite(u4)):
+        return (FAULT_SINGULAR | code, _NO_CMD, xh, yh, zh, tau_f, tau_fd, cf, af, env_fresh, False, 0, _NO_REC)
+
+    # observers with the inputs as realised (anti-windup)
+    if sat_u2 or sat_u3 or sat_tilt:
+        axdd_r, aydd_r = a_xy_accel(phi, theta, psi, p, q, r, u2 + k_phi * p, u3 + k_theta * q, psi_dd)
+    else:
+        axdd_r, aydd_r = axdd, aydd
+    vx_known = thrust * axdd_r + 2.0 * tau_d * axd + tau_dd * ax
+    vy_known = thrust * aydd_r + 2.0 * tau_d * ayd + tau_dd * ay
+    env_step = False
+    if shaped:
+        # what the limits removed from x^(4) moves x_f with the vehicle (no wind-up)
+        cf = env.command_filter_advance(cf, dt_s, (thrust * (axdd_r - axdd_c), thrust * (aydd_r - aydd_c)))
+        af = env.altitude_filter_advance(af, dt_s, thrust - (tau + g))
+        env_step = bool(sat_tilt or sat_u1 or cf[env.CF_CLIPPED] or af[env.AF_CLIPPED])
+    nxh = fe.eso5_step(xh, x, vx_known, dt_s, substeps, kind, pl, pf, pa, pfa, pfs, pdl, False)
+    nyh = fe.eso5_step(yh, y, vy_known, dt_s, substeps, kind, pl, pf, pa, pfa, pfs, pdl, False)
+    nzh = fe.eso3_step(zh, z, thrust - g, dt_s, substeps, kind, al, af_, aa, afa, afs, adl, False)
+    if mode != _LUMPED:
+        a11, a12, a21, a22, b1, b2 = zoh
+        tf, tfd = tau_f, tau_fd
+        tau_f = a11 * tf + a12 * tfd + b1 * tau_c
+        tau_fd = a21 * tf + a22 * tfd + b2 * tau_c
+
+    wx_hat = xh[2] - thrust * ax
+    wy_hat = yh[2] - thrust * ay
+    phi_des, theta_des = attitude_from_flat(rx[2] - wx_hat, ry[2] - wy_hat, thrust, rpsi[0])
+    rec = (1.0 if code else 0.0, float(code), float(sat_u1), float(sat_u2), float(sat_u3),
+           float(sat_u4), float(sat_tilt), xh[0], xh[1], xh[2], xh[3], xh[4],
+           yh[0], yh[1], yh[2], yh[3], yh[4], zh[0], zh[1], zh[2], rx[0] - x, s_x, ry[0] - y, s_y, e_z1, s_z,
+           e_psi1, s_psi, v_x, v_y, axdd, -aydd, thrust - g, tau_d, tau_dd, thrust, phi_des, theta_des,
+           u1, u2, u3, u4)
+    return (0, (u1, u2, u3, u4), nxh, nyh, nzh, tau_f, tau_fd, cf, af, env_fresh, env_step, code, rec)

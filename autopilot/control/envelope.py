@@ -12,7 +12,7 @@ Three pieces, pure floats, called once per control step by the flatness controll
   realises exactly, so a second-order control barrier h = r_max - |a|,
   h'' + 2 w h' + w^2 h >= 0, bounds the radial part of a'' and keeps h >= 0 (and pulls
   back, critically damped, when r_max shrinks below |a|).
-* :class:`CommandFilter` - a constrained command filter (Farrell et al. 2009) on the
+* ``command_filter_*`` - a constrained command filter (Farrell et al. 2009) on the
   horizontal reference: a 4th-order chain x_f whose acceleration stays inside the disc of
   reachable accelerations (centred at the estimated lumped disturbance w_hat, radius
   (1 - margin) T tan T_eff). The position law tracks x_f (the compensated error
@@ -113,129 +113,139 @@ def tilt_barrier(a: Vec2, a_d: Vec2, a_dd: Vec2, r_max: float, omega: float,
     return (a_dd[0] - cut * nx, a_dd[1] - cut * ny), True
 
 
-class CommandFilter:
-    """Constrained command filter for the horizontal flat outputs (x, y), 4th order.
-
-    State per axis: p_f, v_f, a_f, j_f. Per step (reference r = (r0..r4) per axis):
-      e = r0 - p_f; v_d = r1 + e min(kp, sqrt(2 b A / |e|))   (sqrt braking, b = brake_frac)
-      a_d = r2 + kv (v_d - v_f);  a_d - w_hat clipped to the disc of radius A = (1 - margin) R
-      s_f = ff4 + w_a^2 (a_d - a_f) + 2 zeta w_a (ff3 - j_f)  (= x_f^(4))
-    with the reference's own r3, r4 as feed-forward ff3, ff4 while a_d is not clipped (so an
-    already feasible reference passes through unchanged: x_f = x_r is invariant), none while
-    it is. :meth:`advance` integrates with s_f + delta, delta = the x^(4) the barrier removed.
-    """
-
-    def __init__(self, gains: EnvelopeGains | None = None) -> None:
-        self.gains = gains or EnvelopeGains()
-        self._p = [0.0, 0.0]
-        self._v = [0.0, 0.0]
-        self._a = [0.0, 0.0]
-        self._j = [0.0, 0.0]
-        self._s = [0.0, 0.0]
-        self.clipped = False
-        self.demand = 0.0   # |horizontal thrust acceleration| the filter asked, before clipping
-
-    def reset(self, pos: Vec2, vel: Vec2) -> None:
-        self._p = [pos[0], pos[1]]
-        self._v = [vel[0], vel[1]]
-        self._a = [0.0, 0.0]
-        self._j = [0.0, 0.0]
-        self._s = [0.0, 0.0]
-        self.clipped = False
-        self.demand = 0.0
-
-    def align(self, rx: tuple[float, ...], ry: tuple[float, ...]) -> None:
-        """Start the filter on the reference itself (the first step of a flight)."""
-        self._p = [rx[0], ry[0]]
-        self._v = [rx[1], ry[1]]
-        self._a = [rx[2], ry[2]]
-        self._j = [rx[3], ry[3]]
-
-    def output(self, rx: tuple[float, ...], ry: tuple[float, ...], w_hat: Vec2, r_accel: float
-               ) -> tuple[tuple[float, float, float, float, float], tuple[float, float, float, float, float]]:
-        """The filtered references (x_f, y_f), each (p, p', p'', p''', p'''') at this step."""
-        g = self.gains
-        p, v, a, j = self._p, self._v, self._a, self._j
-        ex, ey = rx[0] - p[0], ry[0] - p[1]
-        e = math.hypot(ex, ey)
-        acc = max((1.0 - g.accel_margin) * r_accel, 0.0)
-        k = g.kp
-        if e > 1e-12 and acc < math.inf:
-            # brake with what the disturbance leaves of the reachable acceleration
-            brake = max(g.brake_frac * (acc - math.hypot(w_hat[0], w_hat[1])), g.min_brake_mps2)
-            k = min(k, math.sqrt(2.0 * brake / e))
-        # the way back is flown no faster than v_return: past it the airframe's + k v drag
-        # (design §2.1) eats the margin the disturbance left
-        cvx, cvy, _ = _clip_norm(k * ex, k * ey, g.v_return_mps)
-        vdx, vdy = rx[1] + cvx, ry[1] + cvy
-        adx, ady = rx[2] + g.kv * (vdx - v[0]), ry[2] + g.kv * (vdy - v[1])
-        self.demand = math.hypot(adx - w_hat[0], ady - w_hat[1])
-        cx, cy, clipped = _clip_norm(adx - w_hat[0], ady - w_hat[1], acc)
-        if clipped:
-            adx, ady = w_hat[0] + cx, w_hat[1] + cy
-            f3x = f3y = f4x = f4y = 0.0
-        else:
-            f3x, f3y, f4x, f4y = rx[3], ry[3], rx[4], ry[4]
-        wa = g.omega_a
-        c2, c1 = wa * wa, 2.0 * g.zeta_a * wa
-        sx = f4x + c2 * (adx - a[0]) + c1 * (f3x - j[0])
-        sy = f4y + c2 * (ady - a[1]) + c1 * (f3y - j[1])
-        self._s = [sx, sy]
-        self.clipped = clipped
-        return (p[0], v[0], a[0], j[0], sx), (p[1], v[1], a[1], j[1], sy)
-
-    def advance(self, dt_s: float, delta: Vec2) -> None:
-        """Integrate one step (semi-implicit Euler) with x_f^(4) = s_f + delta."""
-        for i in (0, 1):
-            self._j[i] += dt_s * (self._s[i] + delta[i])
-            self._a[i] += dt_s * self._j[i]
-            self._v[i] += dt_s * self._a[i]
-            self._p[i] += dt_s * self._v[i]
-
-    def offset(self, rx: tuple[float, ...], ry: tuple[float, ...]) -> float:
-        """|x_r - x_f| in the plane (the part of the error the envelope accepted)."""
-        return math.hypot(rx[0] - self._p[0], ry[0] - self._p[1])
+# ---------------------------------------------------------------- command filters
+# Pure functions on state tuples (floats in, tuples out): the controller's step function calls them,
+# and so does its compiled form (docs/campaigns.md).
+#
+# Horizontal command filter for the flat outputs (x, y), 4th order. Per step (reference
+# r = (r0..r4) per axis):
+#   e = r0 - p_f; v_d = r1 + e min(kp, sqrt(2 b A / |e|))   (sqrt braking, b = brake_frac)
+#   a_d = r2 + kv (v_d - v_f);  a_d - w_hat clipped to the disc of radius A = (1 - margin) R
+#   s_f = ff4 + w_a^2 (a_d - a_f) + 2 zeta w_a (ff3 - j_f)  (= x_f^(4))
+# with the reference's own r3, r4 as feed-forward ff3, ff4 while a_d is not clipped (so an
+# already feasible reference passes through unchanged: x_f = x_r is invariant), none while
+# it is. ``command_filter_advance`` integrates with s_f + delta, delta = the x^(4) the barrier removed.
+#
+# State: p_f, v_f, a_f, j_f, each (x, y), then s_f (x, y), the clipped flag (0/1, index
+# CF_CLIPPED) and the demand |a_d - w_hat| the filter asked before clipping (CF_DEMAND).
+CF_CLIPPED = 10
+CF_DEMAND = 11
 
 
-class AltitudeFilter:
-    """Constrained command filter for z (2nd order, E4 needs z_r, z_r', z_r'').
+def command_filter_gains(g: EnvelopeGains) -> tuple[float, float, float, float, float, float, float, float]:
+    """The gains ``command_filter_output`` takes."""
+    return (g.kp, g.kv, g.omega_a, g.zeta_a, g.accel_margin, g.brake_frac, g.min_brake_mps2, g.v_return_mps)
 
-    a_d = r2 + kv (r1 + k e - v_f), e = r0 - z_f (k = kp, sqrt braking near the limit),
-    clipped to [a_lo, a_hi] = the vertical accelerations the thrust range allows with the
-    estimated disturbance; :meth:`advance` integrates z_f'' = a_d + delta, delta = the
-    thrust the limits removed (so E4's errors do not integrate the saturation).
-    """
 
-    def __init__(self, gains: EnvelopeGains | None = None) -> None:
-        self.gains = gains or EnvelopeGains()
-        self._p = 0.0
-        self._v = 0.0
-        self._a = 0.0
-        self.clipped = False
-        self.clipped_high = False   # asked for more climb than the thrust allows
+def command_filter_reset(pos: Vec2, vel: Vec2) -> tuple[float, ...]:
+    return (pos[0], pos[1], vel[0], vel[1], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
-    def reset(self, z: float, vz: float) -> None:
-        self._p, self._v, self._a = z, vz, 0.0
-        self.clipped = self.clipped_high = False
 
-    def align(self, rz: tuple[float, ...]) -> None:
-        self._p, self._v = rz[0], rz[1]
+def command_filter_align(st: tuple[float, ...], rx: tuple[float, ...], ry: tuple[float, ...]) -> tuple[float, ...]:
+    """Start the filter on the reference itself (the first step of a flight)."""
+    return (rx[0], ry[0], rx[1], ry[1], rx[2], ry[2], rx[3], ry[3], st[8], st[9], st[10], st[11])
 
-    def output(self, rz: tuple[float, ...], a_lo: float, a_hi: float) -> tuple[float, float, float]:
-        g = self.gains
-        e = rz[0] - self._p
-        # approaching from below brakes downwards (a_lo), from above upwards (a_hi)
-        brake = max(g.brake_frac * (-a_lo if e > 0.0 else a_hi), g.min_brake_mps2)
-        k = g.kp_z
-        if abs(e) > 1e-12:
-            k = min(k, math.sqrt(2.0 * brake / abs(e)))
-        a_d = rz[2] + g.kv_z * (rz[1] + min(max(k * e, -g.vz_return_mps), g.vz_return_mps) - self._v)
-        lo, hi = a_lo, max(a_hi, a_lo)
-        self.clipped = not lo <= a_d <= hi
-        self.clipped_high = a_d > hi
-        self._a = min(max(a_d, lo), hi) if self.clipped else a_d
-        return self._p, self._v, self._a
 
-    def advance(self, dt_s: float, delta: float) -> None:
-        self._v += dt_s * (self._a + delta)
-        self._p += dt_s * self._v
+def command_filter_output(st: tuple[float, ...], rx: tuple[float, ...], ry: tuple[float, ...], w_hat: Vec2,
+                          r_accel: float, gains: tuple[float, ...]
+                          ) -> tuple[tuple[float, ...], tuple[float, float, float, float, float],
+                                     tuple[float, float, float, float, float]]:
+    """(new state, x_f, y_f): the filtered references, each (p, p', p'', p''', p'''') at this step."""
+    kp, kv, omega_a, zeta_a, accel_margin, brake_frac, min_brake, v_return = gains
+    p0, p1, v0, v1, a0, a1, j0, j1 = st[0], st[1], st[2], st[3], st[4], st[5], st[6], st[7]
+    ex, ey = rx[0] - p0, ry[0] - p1
+    e = math.hypot(ex, ey)
+    acc = max((1.0 - accel_margin) * r_accel, 0.0)
+    k = kp
+    if e > 1e-12 and acc < math.inf:
+        # brake with what the disturbance leaves of the reachable acceleration
+        brake = max(brake_frac * (acc - math.hypot(w_hat[0], w_hat[1])), min_brake)
+        k = min(k, math.sqrt(2.0 * brake / e))
+    # the way back is flown no faster than v_return: past it the airframe's + k v drag
+    # (design §2.1) eats the margin the disturbance left
+    cvx, cvy, _ = _clip_norm(k * ex, k * ey, v_return)
+    vdx, vdy = rx[1] + cvx, ry[1] + cvy
+    adx, ady = rx[2] + kv * (vdx - v0), ry[2] + kv * (vdy - v1)
+    demand = math.hypot(adx - w_hat[0], ady - w_hat[1])
+    cx, cy, clipped = _clip_norm(adx - w_hat[0], ady - w_hat[1], acc)
+    if clipped:
+        adx, ady = w_hat[0] + cx, w_hat[1] + cy
+        f3x = f3y = f4x = f4y = 0.0
+    else:
+        f3x, f3y, f4x, f4y = rx[3], ry[3], rx[4], ry[4]
+    c2, c1 = omega_a * omega_a, 2.0 * zeta_a * omega_a
+    sx = f4x + c2 * (adx - a0) + c1 * (f3x - j0)
+    sy = f4y + c2 * (ady - a1) + c1 * (f3y - j1)
+    new = (p0, p1, v0, v1, a0, a1, j0, j1, sx, sy, 1.0 if clipped else 0.0, demand)
+    return new, (p0, v0, a0, j0, sx), (p1, v1, a1, j1, sy)
+
+
+def command_filter_advance(st: tuple[float, ...], dt_s: float, delta: Vec2) -> tuple[float, ...]:
+    """Integrate one step (semi-implicit Euler) with x_f^(4) = s_f + delta."""
+    j0 = st[6] + dt_s * (st[8] + delta[0])
+    a0 = st[4] + dt_s * j0
+    v0 = st[2] + dt_s * a0
+    p0 = st[0] + dt_s * v0
+    j1 = st[7] + dt_s * (st[9] + delta[1])
+    a1 = st[5] + dt_s * j1
+    v1 = st[3] + dt_s * a1
+    p1 = st[1] + dt_s * v1
+    return (p0, p1, v0, v1, a0, a1, j0, j1, st[8], st[9], st[10], st[11])
+
+
+def command_filter_offset(st: tuple[float, ...], rx: tuple[float, ...], ry: tuple[float, ...]) -> float:
+    """|x_r - x_f| in the plane (the part of the error the envelope accepted)."""
+    return math.hypot(rx[0] - st[0], ry[0] - st[1])
+
+
+# Altitude command filter for z (2nd order, E4 needs z_r, z_r', z_r''):
+#   a_d = r2 + kv (r1 + k e - v_f), e = r0 - z_f (k = kp, sqrt braking near the limit),
+# clipped to [a_lo, a_hi] = the vertical accelerations the thrust range allows with the
+# estimated disturbance; ``altitude_filter_advance`` integrates z_f'' = a_d + delta, delta = the
+# thrust the limits removed (so E4's errors do not integrate the saturation).
+#
+# State: z_f, v_f, a_f, the clipped flag (AF_CLIPPED) and the clipped-high flag (AF_CLIPPED_HIGH:
+# asked for more climb than the thrust allows), 0/1.
+AF_CLIPPED = 3
+AF_CLIPPED_HIGH = 4
+
+
+def altitude_filter_gains(g: EnvelopeGains) -> tuple[float, float, float, float, float]:
+    """The gains ``altitude_filter_output`` takes."""
+    return (g.kp_z, g.kv_z, g.vz_return_mps, g.brake_frac, g.min_brake_mps2)
+
+
+def altitude_filter_reset(z: float, vz: float) -> tuple[float, float, float, float, float]:
+    return (z, vz, 0.0, 0.0, 0.0)
+
+
+def altitude_filter_align(st: tuple[float, ...], rz: tuple[float, ...]) -> tuple[float, float, float, float, float]:
+    return (rz[0], rz[1], st[2], st[3], st[4])
+
+
+def altitude_filter_output(st: tuple[float, ...], rz: tuple[float, ...], a_lo: float, a_hi: float,
+                           gains: tuple[float, ...]
+                           ) -> tuple[tuple[float, float, float, float, float], tuple[float, float, float]]:
+    """(new state, (z_f, z_f', z_f''))."""
+    kp_z, kv_z, vz_return, brake_frac, min_brake = gains
+    p, v = st[0], st[1]
+    e = rz[0] - p
+    # approaching from below brakes downwards (a_lo), from above upwards (a_hi)
+    brake = max(brake_frac * (-a_lo if e > 0.0 else a_hi), min_brake)
+    k = kp_z
+    if abs(e) > 1e-12:
+        k = min(k, math.sqrt(2.0 * brake / abs(e)))
+    a_d = rz[2] + kv_z * (rz[1] + min(max(k * e, -vz_return), vz_return) - v)
+    lo, hi = a_lo, max(a_hi, a_lo)
+    clipped = not lo <= a_d <= hi
+    clipped_high = a_d > hi
+    a = min(max(a_d, lo), hi) if clipped else a_d
+    return (p, v, a, 1.0 if clipped else 0.0, 1.0 if clipped_high else 0.0), (p, v, a)
+
+
+def altitude_filter_advance(st: tuple[float, ...], dt_s: float, delta: float
+                            ) -> tuple[float, float, float, float, float]:
+    """Integrate one step: z_f'' = a_f + delta."""
+    v = st[1] + dt_s * (st[2] + delta)
+    p = st[0] + dt_s * v
+    return (p, v, st[2], st[3], st[4])

@@ -39,6 +39,8 @@ from collections.abc import Sequence
 import numpy as np
 
 KINDS = ("feso", "leso", "neso")
+KIND_CODES = {k: i for i, k in enumerate(KINDS)}  # 0 feso, 1 leso, 2 neso (the pure step functions)
+FESO, LESO, NESO = 0, 1, 2
 
 # Table H2 (position FESO, 5 states per axis). l_41 is printed as 2500; the H1
 # bandwidth rule with omega_1 = 5 gives 5 * 5^4 = 3125 (see design §3.6).
@@ -191,32 +193,16 @@ class ExtendedStateObserver:
         """
         x = self._x
         n1 = self._n1
+        if n1 == 5 or n1 == 3:
+            # the controller's observers: the pure step functions it also runs compiled (docs/campaigns.md)
+            step = eso5_step if n1 == 5 else eso3_step
+            x = step(x, y_meas, u_known, dt_s, self._substeps, KIND_CODES[self._kind], self._l_lin, self._l_frac,
+                     self._alpha, self._fal_alpha, self._fal_scale, self._delta, self.frozen_disturbance)
+            self._x = list(x)
+            return x
         h = dt_s / self._substeps
         kind = self._kind
         frozen = self.frozen_disturbance
-        if kind != "neso" and n1 in (3, 5):
-            # unrolled fast path (3 observers per control step in the hot loop)
-            ll = self._l_lin
-            lf = self._l_frac
-            alpha = self._alpha
-            has_frac = kind == "feso"
-            for _ in range(self._substeps):
-                e = y_meas - x[0]
-                sg = sig(e, alpha) if has_frac else 0.0
-                if n1 == 5:
-                    x0, x1, x2, x3, x4 = x
-                    x = [x0 + h * (x1 + ll[0] * e + lf[0] * sg),
-                         x1 + h * (x2 + ll[1] * e + lf[1] * sg),
-                         x2 + h * (x3 + ll[2] * e + lf[2] * sg),
-                         x3 + h * (x4 + ll[3] * e + lf[3] * sg + u_known),
-                         x4 if frozen else x4 + h * (ll[4] * e + lf[4] * sg)]
-                else:
-                    x0, x1, x2 = x
-                    x = [x0 + h * (x1 + ll[0] * e + lf[0] * sg),
-                         x1 + h * (x2 + ll[1] * e + lf[1] * sg + u_known),
-                         x2 if frozen else x2 + h * (ll[2] * e + lf[2] * sg)]
-            self._x = x
-            return tuple(x)
         last = n1 - 1
         l_lin = self._l_lin
         for _ in range(self._substeps):
@@ -238,3 +224,59 @@ class ExtendedStateObserver:
             x = new
         self._x = x
         return tuple(x)
+
+
+def eso5_step(x: Sequence[float], y_meas: float, u_known: float, dt_s: float, substeps: int, kind: int,
+              ll: Sequence[float], lf: Sequence[float], alpha: float, fa: Sequence[float], fs: Sequence[float],
+              delta: float, frozen: bool) -> tuple[float, float, float, float, float]:
+    """One ``update`` of the 5-state observer as a pure function (the controller's horizontal FESO).
+
+    ``kind`` is FESO/LESO/NESO; ``lf`` must be zero unless FESO, ``fa``/``fs`` are the fal exponents
+    and scales (NESO). Floats in, a tuple out, so it also compiles unchanged (docs/campaigns.md).
+    The operation order is that of the generic loop (NESO) and of the unrolled form (FESO/LESO).
+    """
+    x0, x1, x2, x3, x4 = x[0], x[1], x[2], x[3], x[4]
+    h = dt_s / substeps
+    for _ in range(substeps):
+        e = y_meas - x0
+        if kind == NESO:
+            c0 = fs[0] * fal(e, fa[0], delta)
+            c1 = fs[1] * fal(e, fa[1], delta)
+            c2 = fs[2] * fal(e, fa[2], delta)
+            c3 = fs[3] * fal(e, fa[3], delta)
+            c4 = fs[4] * fal(e, fa[4], delta)
+            n3 = x3 + h * (x4 + c3)
+            n3 += h * u_known
+            x0, x1, x2, x3, x4 = (x0 + h * (x1 + c0), x1 + h * (x2 + c1), x2 + h * (x3 + c2), n3,
+                                  x4 if frozen else x4 + h * c4)
+        else:
+            sg = sig(e, alpha) if kind == FESO else 0.0
+            x0, x1, x2, x3, x4 = (x0 + h * (x1 + ll[0] * e + lf[0] * sg),
+                                  x1 + h * (x2 + ll[1] * e + lf[1] * sg),
+                                  x2 + h * (x3 + ll[2] * e + lf[2] * sg),
+                                  x3 + h * (x4 + ll[3] * e + lf[3] * sg + u_known),
+                                  x4 if frozen else x4 + h * (ll[4] * e + lf[4] * sg))
+    return (x0, x1, x2, x3, x4)
+
+
+def eso3_step(x: Sequence[float], y_meas: float, u_known: float, dt_s: float, substeps: int, kind: int,
+              ll: Sequence[float], lf: Sequence[float], alpha: float, fa: Sequence[float], fs: Sequence[float],
+              delta: float, frozen: bool) -> tuple[float, float, float]:
+    """``eso5_step`` for the 3-state observer (the controller's altitude FESO, E2)."""
+    x0, x1, x2 = x[0], x[1], x[2]
+    h = dt_s / substeps
+    for _ in range(substeps):
+        e = y_meas - x0
+        if kind == NESO:
+            c0 = fs[0] * fal(e, fa[0], delta)
+            c1 = fs[1] * fal(e, fa[1], delta)
+            c2 = fs[2] * fal(e, fa[2], delta)
+            n1 = x1 + h * (x2 + c1)
+            n1 += h * u_known
+            x0, x1, x2 = x0 + h * (x1 + c0), n1, x2 if frozen else x2 + h * c2
+        else:
+            sg = sig(e, alpha) if kind == FESO else 0.0
+            x0, x1, x2 = (x0 + h * (x1 + ll[0] * e + lf[0] * sg),
+                          x1 + h * (x2 + ll[1] * e + lf[1] * sg + u_known),
+                          x2 if frozen else x2 + h * (ll[2] * e + lf[2] * sg))
+    return (x0, x1, x2)
