@@ -7,6 +7,7 @@ and two runs with one seed are bit-identical.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,9 +29,13 @@ class SinusoidalGust:
     freq_enu_radps: tuple[float, float, float] = (0.6, 0.5, 0.4)
 
     def accel_enu_mps2(self, t_s: float) -> tuple[float, float, float]:
-        a = self.amp_enu_mps2
-        w = self.freq_enu_radps
-        return (a[0] * math.sin(w[0] * t_s), a[1] * math.sin(w[1] * t_s), a[2] * math.sin(w[2] * t_s))
+        return sinusoidal_accel(self.amp_enu_mps2, self.freq_enu_radps, t_s)
+
+
+def sinusoidal_accel(a: tuple[float, float, float], w: tuple[float, float, float], t_s: float
+                     ) -> tuple[float, float, float]:
+    """``SinusoidalGust`` at ``t_s`` as a pure function (the campaign's compiled flight calls it too)."""
+    return (a[0] * math.sin(w[0] * t_s), a[1] * math.sin(w[1] * t_s), a[2] * math.sin(w[2] * t_s))
 
 
 @dataclass(slots=True)
@@ -101,12 +106,29 @@ class StochasticMarsGust:
         return got
 
     def accel_enu_mps2(self, t_s: float) -> tuple[float, float, float]:
-        pos = t_s / self.grid_dt_s
-        k = math.floor(pos)
-        frac = pos - k
-        ci, j = divmod(k, self.chunk_len)
-        cx, cy, cz = self._chunk(int(ci))
-        j = int(j)
-        return (cx[j] + frac * (cx[j + 1] - cx[j]),
-                cy[j] + frac * (cy[j + 1] - cy[j]),
-                cz[j] + frac * (cz[j + 1] - cz[j]))
+        ci, j, frac = grid_point(t_s, self.grid_dt_s, self.chunk_len)
+        cx, cy, cz = self._chunk(ci)
+        return lerp3(cx, cy, cz, j, frac)
+
+    def table(self, duration_s: float) -> np.ndarray:
+        """The chunks covering [0, duration_s] (and the grid point after it) as one array
+        (chunk, axis, point): what ``grid_point`` indexes (the campaign's compiled flight)."""
+        last = grid_point(duration_s + self.grid_dt_s, self.grid_dt_s, self.chunk_len)[0]
+        return np.asarray([self._chunk(i) for i in range(last + 1)], dtype=float)
+
+
+def grid_point(t_s: float, grid_dt_s: float, chunk_len: int) -> tuple[int, int, float]:
+    """(chunk, index in it, fraction to the next grid point) of ``t_s`` on the gust's grid."""
+    pos = t_s / grid_dt_s
+    k = math.floor(pos)
+    frac = pos - k
+    ci, j = divmod(k, chunk_len)
+    return int(ci), int(j), frac
+
+
+def lerp3(cx: Sequence[float], cy: Sequence[float], cz: Sequence[float], j: int, frac: float
+          ) -> tuple[float, float, float]:
+    """The three axes' linear interpolation between grid points j and j + 1."""
+    return (cx[j] + frac * (cx[j + 1] - cx[j]),
+            cy[j] + frac * (cy[j + 1] - cy[j]),
+            cz[j] + frac * (cz[j + 1] - cz[j]))

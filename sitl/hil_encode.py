@@ -13,6 +13,7 @@ Integer clamps are not conventions and come from marscoax_base.numeric.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 from marscoax_base.geo import GeoPoint, enu_to_geo, to_e7
 from marscoax_base.numeric import UINT16_MAX, clamp_i16, clamp_i32
@@ -58,23 +59,32 @@ def body_rates_flu(phi: float, theta: float, dphi: float, dtheta: float, dpsi: f
     )
 
 
+def odometry_values(state: Sequence[float]) -> tuple[float, ...]:
+    """ODOMETRY's float fields (x, y, z, vx, vy, vz, q[0..3], rollspeed, pitchspeed, yawspeed) of the
+    plant state, as a pure function (the campaign's compiled flight calls it too)."""
+    x, y, z, vx, vy, vz = state[0], state[1], state[2], state[3], state[4], state[5]
+    phi, theta, psi, dphi, dtheta, dpsi = state[6], state[7], state[8], state[9], state[10], state[11]
+    roll, pitch, yaw = ned_euler_from_enu(phi, theta, psi)
+    qw, qx, qy, qz = quat_from_euler_zyx(roll, pitch, yaw)
+    p, qr, r = body_rates_flu(phi, theta, dphi, dtheta, dpsi)
+    return (y, x, -z, vy, vx, -vz, qw, qx, qy, qz, p, -qr, -r)
+
+
 def odometry_fields(state: list[float], time_usec: int) -> dict[str, object]:
     """ODOMETRY (331) field values carrying the full truth state at float32 precision.
 
     ``state`` is the plant state [x, y, z, vx, vy, vz, phi, theta, psi, dphi, dtheta, dpsi] (ENU).
     """
-    x, y, z, vx, vy, vz, phi, theta, psi, dphi, dtheta, dpsi = state
-    q = quat_from_euler_zyx(*ned_euler_from_enu(phi, theta, psi))
-    p, qr, r = body_rates_flu(phi, theta, dphi, dtheta, dpsi)
+    x_n, y_n, z_n, vx_n, vy_n, vz_n, qw, qx, qy, qz, p, q, r = odometry_values(state)
     nan21 = [math.nan] + [0.0] * 20  # first element NaN = covariance unknown (MAVLink spec)
     return {
         "time_usec": time_usec,
         "frame_id": MAV_FRAME_LOCAL_NED,
         "child_frame_id": MAV_FRAME_LOCAL_NED,
-        "x": y, "y": x, "z": -z,
-        "q": list(q),
-        "vx": vy, "vy": vx, "vz": -vz,
-        "rollspeed": p, "pitchspeed": -qr, "yawspeed": -r,
+        "x": x_n, "y": y_n, "z": z_n,
+        "q": [qw, qx, qy, qz],
+        "vx": vx_n, "vy": vy_n, "vz": vz_n,
+        "rollspeed": p, "pitchspeed": q, "yawspeed": r,
         "pose_covariance": nan21,
         "velocity_covariance": nan21,
         "reset_counter": 0,

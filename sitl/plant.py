@@ -60,20 +60,28 @@ def _deriv(s: Sequence[float], u1: float, u2: float, u3: float, u4: float,
 def rk4_step(state: Sequence[float], u: Sequence[float], t_s: float, dt_s: float,
              params: AirframeParams, gust: Gust) -> list[float]:
     """One classic RK4 step of (A1) from t_s to t_s + dt_s, u held, gust at the stage times
-    (t_s, t_s + dt_s/2 twice, t_s + dt_s).
+    (t_s, t_s + dt_s/2 twice, t_s + dt_s): ``rk4_core`` with the gust sampled there."""
+    k_x, k_y, k_z, k_phi, k_theta, k_psi = params.effective_damping()
+    d0x, d0y, d0z = gust.accel_enu_mps2(t_s)
+    dmx, dmy, dmz = gust.accel_enu_mps2(t_s + 0.5 * dt_s)
+    d1x, d1y, d1z = gust.accel_enu_mps2(t_s + dt_s)
+    return list(rk4_core(state, u[0], u[1], u[2], u[3], d0x, d0y, d0z, dmx, dmy, dmz, d1x, d1y, d1z, dt_s,
+                         params.g_mps2, k_x, k_y, k_z, k_phi, k_theta, k_psi))
+
+
+def rk4_core(state: Sequence[float], u1: float, u2: float, u3: float, u4: float,
+             d0x: float, d0y: float, d0z: float, dmx: float, dmy: float, dmz: float,
+             d1x: float, d1y: float, d1z: float, h: float, g: float, k_x: float, k_y: float, k_z: float,
+             k_phi: float, k_theta: float, k_psi: float) -> tuple[float, ...]:
+    """The RK4 step of ``rk4_step`` as a pure function: the gust d0 at t, dm at t + h/2, d1 at t + h;
+    floats in, a tuple out, so the campaign's compiled flight runs it unchanged (docs/campaigns.md).
 
     Hand-unrolled (the hot loop of the co-simulation): positions and angles enter A1 only
     through their rates, so each stage needs just the 6 rates and the 3 angles.
     """
-    k_x, k_y, k_z, k_phi, k_theta, k_psi = params.effective_damping()
-    g = params.g_mps2
-    u1, u2, u3, u4 = u[0], u[1], u[2], u[3]
-    h = dt_s
     h2 = 0.5 * h
-    d0x, d0y, d0z = gust.accel_enu_mps2(t_s)
-    dmx, dmy, dmz = gust.accel_enu_mps2(t_s + h2)
-    d1x, d1y, d1z = gust.accel_enu_mps2(t_s + h)
-    x, y, z, vx, vy, vz, ph, th, ps, pd, qd, rd = state
+    x, y, z, vx, vy, vz = state[0], state[1], state[2], state[3], state[4], state[5]
+    ph, th, ps, pd, qd, rd = state[6], state[7], state[8], state[9], state[10], state[11]
     # angular part is linear and decoupled: rate' = u + k rate
     a_p = u2 + k_phi * pd
     a_q = u3 + k_theta * qd
@@ -111,7 +119,7 @@ def rk4_step(state: Sequence[float], u: Sequence[float], t_s: float, dt_s: float
     ay4 = (sps * sth * cph - cps * sph) * u1 + k_y * vy4 + d1y
     az4 = cth * cph * u1 - g + k_z * vz4 + d1z
     h6 = h / 6.0
-    return [x + h6 * (vx + 2.0 * (vx2 + vx3) + vx4),
+    return (x + h6 * (vx + 2.0 * (vx2 + vx3) + vx4),
             y + h6 * (vy + 2.0 * (vy2 + vy3) + vy4),
             z + h6 * (vz + 2.0 * (vz2 + vz3) + vz4),
             vx + h6 * (ax1 + 2.0 * (ax2 + ax3) + ax4),
@@ -122,7 +130,7 @@ def rk4_step(state: Sequence[float], u: Sequence[float], t_s: float, dt_s: float
             ps + h6 * (rd + 2.0 * (rd2 + rd3) + rd4),
             pd + h6 * (a_p + 2.0 * (a_p2 + a_p3) + a_p4),
             qd + h6 * (a_q + 2.0 * (a_q2 + a_q3) + a_q4),
-            rd + h6 * (a_r + 2.0 * (a_r2 + a_r3) + a_r4)]
+            rd + h6 * (a_r + 2.0 * (a_r2 + a_r3) + a_r4))
 
 
 def rk4_step_reference(state: Sequence[float], u: Sequence[float], t_s: float, dt_s: float,

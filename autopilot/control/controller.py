@@ -19,6 +19,21 @@ from typing import Any
 from autopilot.control import envelope as env
 from autopilot.control import feso as fe
 from autopilot.control.backstepping import altitude_tau_gains, position_gains, position_v, yaw_u4_gains
+from autopilot.control.envelope import (
+    AF_CLIPPED,
+    AF_CLIPPED_HIGH,
+    CF_CLIPPED,
+    CF_DEMAND,
+    altitude_filter_advance,
+    altitude_filter_align,
+    altitude_filter_output,
+    command_filter_advance,
+    command_filter_align,
+    command_filter_output,
+    thrust_priority,
+    tilt_barrier,
+)
+from autopilot.control.feso import eso3_step, eso5_step
 from autopilot.control.flatness import a_xy_accel, a_xy_rate, attitude_from_flat, invert_accel
 from autopilot.param_registry import INT32, REAL32, Binding, ParamSpec, field_value
 from autopilot.records import Reference, VehicleState
@@ -488,14 +503,14 @@ def control_step(prm: tuple[Any, ...], xh: tuple[float, ...], yh: tuple[float, .
     t_cap = 0.0
     if shaped:
         if env_fresh:
-            cf = env.command_filter_align(cf, rx, ry)
-            af = env.altitude_filter_align(af, rz)
+            cf = command_filter_align(cf, rx, ry)
+            af = altitude_filter_align(af, rz)
             env_fresh = False
         # E4 tracks z_f, whose acceleration stays inside what the thrust range allows
         t_floor = thrust_min_g * g
-        t_cap = env.thrust_priority(math.inf, u1_hi, xy_margin, cf[env.CF_DEMAND])[0]
+        t_cap = thrust_priority(math.inf, u1_hi, xy_margin, cf[CF_DEMAND])[0]
         m_z = ENV_Z_MARGIN_G * g
-        af, rz = env.altitude_filter_output(af, rz, zh[2] + t_floor - g + m_z, zh[2] + t_cap - g - m_z, af_gains)
+        af, rz = altitude_filter_output(af, rz, zh[2] + t_floor - g + m_z, zh[2] + t_cap - g - m_z, af_gains)
     tau_c, e_z1, s_z = altitude_tau_gains(c_z1, k_zg, k_sz, gamma_z, rz, z, vz if truth else zh[1], zh[2])
     if mode == _LUMPED:
         tau, tau_d, tau_dd = tau_c, 0.0, 0.0
@@ -512,8 +527,8 @@ def control_step(prm: tuple[Any, ...], xh: tuple[float, ...], yh: tuple[float, .
         # altitude priority: vertical thrust first, the tilt gets what remains (envelope.py)
         # and a thrust floor that keeps the flat chain's 1/T (horizontal authority) bounded
         # z_f at its climb limit: all the vertical thrust there is (E4's margin is not tilt)
-        t_dem = t_cap if af[env.AF_CLIPPED_HIGH] else max(thrust, t_floor)
-        thrust_v, r_thr = env.thrust_priority(t_dem, u1_hi, xy_margin, cf[env.CF_DEMAND])
+        t_dem = t_cap if af[AF_CLIPPED_HIGH] else max(thrust, t_floor)
+        thrust_v, r_thr = thrust_priority(t_dem, u1_hi, xy_margin, cf[CF_DEMAND])
         r_max = min(tan_tilt, r_thr)
         thrust, sat_u1 = _clip(thrust_v, max(t_lo, min(t_floor, t_hi)), t_hi)
         sat_u1 = sat_u1 or thrust_v != tau + g
@@ -536,7 +551,7 @@ def control_step(prm: tuple[Any, ...], xh: tuple[float, ...], yh: tuple[float, .
     if shaped:
         # the law tracks the constrained command filter's x_f (compensated error x_f - p)
         w_hat = (xh[2] - thrust * ax, yh[2] - thrust * ay)
-        cf, rfx, rfy = env.command_filter_output(cf, rx, ry, w_hat, thrust * r_max, cf_gains)
+        cf, rfx, rfy = command_filter_output(cf, rx, ry, w_hat, thrust * r_max, cf_gains)
     v_x, s_x = position_v(rfx, x, cx[0], cx[1], cx[2], xh[4], k_vec, m4, k_s, gamma)
     v_y, s_y = position_v(rfy, y, cy[0], cy[1], cy[2], yh[4], k_vec, m4, k_s, gamma)
     axdd = (v_x - 2.0 * tau_d * axd - tau_dd * ax) / thrust
@@ -551,7 +566,7 @@ def control_step(prm: tuple[Any, ...], xh: tuple[float, ...], yh: tuple[float, .
     sat_tilt = False
     axdd_c, aydd_c = axdd, aydd
     if shaped:
-        (axdd, aydd), sat_tilt = env.tilt_barrier((ax, ay), (axd, ayd), (axdd, aydd), r_max, barrier_omega,
+        (axdd, aydd), sat_tilt = tilt_barrier((ax, ay), (axd, ayd), (axdd, aydd), r_max, barrier_omega,
                                                   accel_frac * lim)
     phi_dd, theta_dd = invert_accel(axdd, aydd, phi, theta, psi, p, q, r, psi_dd)
     # Tilt guard (envelope off): past max_tilt, a critically damped pull-back replaces
@@ -578,12 +593,12 @@ def control_step(prm: tuple[Any, ...], xh: tuple[float, ...], yh: tuple[float, .
     env_step = False
     if shaped:
         # what the limits removed from x^(4) moves x_f with the vehicle (no wind-up)
-        cf = env.command_filter_advance(cf, dt_s, (thrust * (axdd_r - axdd_c), thrust * (aydd_r - aydd_c)))
-        af = env.altitude_filter_advance(af, dt_s, thrust - (tau + g))
-        env_step = bool(sat_tilt or sat_u1 or cf[env.CF_CLIPPED] or af[env.AF_CLIPPED])
-    nxh = fe.eso5_step(xh, x, vx_known, dt_s, substeps, kind, pl, pf, pa, pfa, pfs, pdl, False)
-    nyh = fe.eso5_step(yh, y, vy_known, dt_s, substeps, kind, pl, pf, pa, pfa, pfs, pdl, False)
-    nzh = fe.eso3_step(zh, z, thrust - g, dt_s, substeps, kind, al, af_, aa, afa, afs, adl, False)
+        cf = command_filter_advance(cf, dt_s, (thrust * (axdd_r - axdd_c), thrust * (aydd_r - aydd_c)))
+        af = altitude_filter_advance(af, dt_s, thrust - (tau + g))
+        env_step = bool(sat_tilt or sat_u1 or cf[CF_CLIPPED] or af[AF_CLIPPED])
+    nxh = eso5_step(xh, x, vx_known, dt_s, substeps, kind, pl, pf, pa, pfa, pfs, pdl, False)
+    nyh = eso5_step(yh, y, vy_known, dt_s, substeps, kind, pl, pf, pa, pfa, pfs, pdl, False)
+    nzh = eso3_step(zh, z, thrust - g, dt_s, substeps, kind, al, af_, aa, afa, afs, adl, False)
     if mode != _LUMPED:
         a11, a12, a21, a22, b1, b2 = zoh
         tf, tfd = tau_f, tau_fd

@@ -45,16 +45,21 @@ def euler_rates_from_body(phi: float, theta: float, p: float, q: float, r: float
 def state_from_odometry(msg: Any) -> VehicleState:
     """Decode an ODOMETRY message (frame LOCAL_NED, twist in LOCAL_NED) into the paper's state."""
     w, qx, qy, qz = msg.q
+    pos, vel, euler, rates = decode_odometry(msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, w, qx, qy, qz,
+                                             msg.rollspeed, msg.pitchspeed, msg.yawspeed)
+    return VehicleState(t_s=msg.time_usec / 1e6, pos_enu_m=pos, vel_enu_mps=vel, euler_rad=euler,
+                        euler_rate_radps=rates)
+
+
+def decode_odometry(x: float, y: float, z: float, vx: float, vy: float, vz: float, w: float, qx: float,
+                    qy: float, qz: float, rollspeed: float, pitchspeed: float, yawspeed: float
+                    ) -> tuple[tuple[float, float, float], ...]:
+    """ODOMETRY's float fields -> (pos ENU, vel ENU, (phi, theta, psi), Euler-angle rates), a pure
+    function (the campaign's compiled flight calls it too)."""
     roll, pitch, yaw = euler_zyx_from_quat(w, qx, qy, qz)
     phi, theta = roll, -pitch
     psi = math.pi / 2.0 - yaw
     psi = (psi + math.pi) % (2.0 * math.pi) - math.pi
-    p, q, r = msg.rollspeed, -msg.pitchspeed, -msg.yawspeed
+    p, q, r = rollspeed, -pitchspeed, -yawspeed
     dphi, dtheta, dpsi = euler_rates_from_body(phi, theta, p, q, r)
-    return VehicleState(
-        t_s=msg.time_usec / 1e6,
-        pos_enu_m=(msg.y, msg.x, -msg.z),
-        vel_enu_mps=(msg.vy, msg.vx, -msg.vz),
-        euler_rad=(phi, theta, psi),
-        euler_rate_radps=(dphi, dtheta, dpsi),
-    )
+    return (y, x, -z), (vy, vx, -vz), (phi, theta, psi), (dphi, dtheta, dpsi)

@@ -10,19 +10,18 @@ in-process flight see exactly the numbers the two-process flight sees: the same 
 from __future__ import annotations
 
 import struct
-from types import SimpleNamespace
+from collections.abc import Sequence
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot.estimation.navigation import NavConfig, NavigationSource
-from autopilot.mavlink.hil_decode import state_from_odometry
+from autopilot.mavlink.hil_decode import decode_odometry
 from autopilot.records import VehicleState
-from sitl.hil_encode import odometry_fields
+from sitl.hil_encode import odometry_values
 from sitl.nav_sensors import NavSensorConfig, NavSensors
 from sitl.sensors import SensorParams
 
 _F32 = struct.Struct("<f")
-_F32x4 = struct.Struct("<4f")
 
 
 def f32(x: float) -> float:
@@ -32,16 +31,17 @@ def f32(x: float) -> float:
 
 def wire_state_codec(state: list[float], t_s: float) -> VehicleState:
     """Plant state -> ODOMETRY fields -> float32 -> the autopilot's decoded VehicleState."""
-    f = odometry_fields(state, int(round(t_s * 1e6)))
-    msg = SimpleNamespace(
-        time_usec=f["time_usec"],
-        x=f32(f["x"]), y=f32(f["y"]), z=f32(f["z"]),  # type: ignore[arg-type]
-        vx=f32(f["vx"]), vy=f32(f["vy"]), vz=f32(f["vz"]),  # type: ignore[arg-type]
-        q=list(_F32x4.unpack(_F32x4.pack(*f["q"]))),  # type: ignore[misc]
-        rollspeed=f32(f["rollspeed"]), pitchspeed=f32(f["pitchspeed"]),  # type: ignore[arg-type]
-        yawspeed=f32(f["yawspeed"]),  # type: ignore[arg-type]
-    )
-    return state_from_odometry(msg)
+    pos, vel, euler, rates = wire_state_values(state)
+    return VehicleState(int(round(t_s * 1e6)) / 1e6, pos, vel, euler, rates)
+
+
+def wire_state_values(state: Sequence[float]) -> tuple[tuple[float, float, float], ...]:
+    """The float part of ``wire_state_codec``: the SITL's ODOMETRY values (sitl.hil_encode), each
+    rounded to float32 as MAVLink packs it, decoded as the autopilot decodes them
+    (autopilot.mavlink.hil_decode): (pos, vel, euler, Euler-angle rates)."""
+    v = odometry_values(state)
+    return decode_odometry(f32(v[0]), f32(v[1]), f32(v[2]), f32(v[3]), f32(v[4]), f32(v[5]), f32(v[6]),
+                           f32(v[7]), f32(v[8]), f32(v[9]), f32(v[10]), f32(v[11]), f32(v[12]))
 
 
 def wire_command_codec(u: tuple[float, ...]) -> tuple[float, float, float, float]:
