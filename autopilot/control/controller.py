@@ -608,9 +608,12 @@ def control_step(prm: tuple[Any, ...], xh: tuple[float, ...], yh: tuple[float, .
     wx_hat = xh[2] - thrust * ax
     wy_hat = yh[2] - thrust * ay
     phi_des, theta_des = attitude_from_flat(rx[2] - wx_hat, ry[2] - wy_hat, thrust, rpsi[0])
-    rec = (1.0 if code else 0.0, float(code), float(sat_u1), float(sat_u2), float(sat_u3),
-           float(sat_u4), float(sat_tilt), xh[0], xh[1], xh[2], xh[3], xh[4],
-           yh[0], yh[1], yh[2], yh[3], yh[4], zh[0], zh[1], zh[2], rx[0] - x, s_x, ry[0] - y, s_y, e_z1, s_z,
-           e_psi1, s_psi, v_x, v_y, axdd, -aydd, thrust - g, tau_d, tau_dd, thrust, phi_des, theta_des,
-           u1, u2, u3, u4)
+    # in pieces: CPython builds a tuple display of more than 30 items through a list, which numba cannot compile
+    # (1.0 if b else 0.0): float(b) of a bool, which numba does not compile
+    rec = ((1.0 if code else 0.0, float(code), 1.0 if sat_u1 else 0.0, 1.0 if sat_u2 else 0.0,
+            1.0 if sat_u3 else 0.0, 1.0 if sat_u4 else 0.0, 1.0 if sat_tilt else 0.0, xh[0], xh[1], xh[2], xh[3], xh[4],
+            yh[0], yh[1], yh[2], yh[3], yh[4], zh[0], zh[1], zh[2])
+           + (rx[0] - x, s_x, ry[0] - y, s_y, e_z1, s_z,
+              e_psi1, s_psi, v_x, v_y, axdd, -aydd, thrust - g, tau_d, tau_dd, thrust, phi_des, theta_des,
+              u1, u2, u3, u4))
     return (0, (u1, u2, u3, u4), nxh, nyh, nzh, tau_f, tau_fd, cf, af, env_fresh, env_step, code, rec)

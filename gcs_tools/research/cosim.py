@@ -167,7 +167,6 @@ def run_cosim(config: CosimConfig, reference: ReferenceLike) -> CosimResult:
     tracking = TrackingError()
     flatness = isinstance(ctrl, FlatnessController)
     keep = config.keep_records and flatness
-    k_x, k_y, k_z = air.effective_damping()[:3]
     ts: list[float] = []
     states: list[list[float]] = []
     refs: list[tuple[float, float, float]] = []
@@ -206,11 +205,22 @@ def run_cosim(config: CosimConfig, reference: ReferenceLike) -> CosimResult:
         s = advance(s, u, k * n_sub, n_sub, pr, air, gust, config.ground)
         if closed is not None and getattr(reference, "done", False):
             break
-    st = np.asarray(states, dtype=float).reshape(-1, 12)
-    u_arr = np.asarray(us, dtype=float).reshape(-1, 4)
-    g_arr = np.asarray(gusts, dtype=float).reshape(-1, 3)
+    return result_from_arrays(
+        np.asarray(ts), np.asarray(states, dtype=float).reshape(-1, 12), np.asarray(refs, dtype=float).reshape(-1, 3),
+        np.asarray(us, dtype=float).reshape(-1, 4), np.asarray(gusts, dtype=float).reshape(-1, 3),
+        np.asarray(recs, dtype=float) if keep else None, (tracking.iae_x_m_s, tracking.iae_y_m_s, tracking.iae_z_m_s),
+        getattr(ctrl, "fault_count", 0), sat, list(s), air,
+        ests=ests if nav is not None else None)
+
+
+def result_from_arrays(ts: np.ndarray, st: np.ndarray, refs: np.ndarray, u_arr: np.ndarray, g_arr: np.ndarray,
+                       rec_arr: np.ndarray | None, iae_xyz: tuple[float, float, float], fault_count: int, sat: int,
+                       final_state: list[float], air: AirframeParams, max_tilt_rad: float | None = None,
+                       ests: list[VehicleState] | None = None) -> CosimResult:
+    """The flight's arrays (at the control samples) -> :class:`CosimResult` (also the compiled
+    flight's, gcs_tools.research.cosim_compiled). ``max_tilt_rad`` None: computed here from ``st``."""
+    k_x, k_y, k_z = air.effective_damping()[:3]
     w_true = g_arr + st[:, 3:6] * np.array([k_x, k_y, k_z])
-    rec_arr = np.asarray(recs, dtype=float) if keep else None
     fields_ = ControllerRecord.FIELDS
     if rec_arr is not None and len(rec_arr):
         # lumped w at 2nd order as the observers see it: p3_hat - T a (x, y), z3_hat (z)
@@ -224,19 +234,21 @@ def run_cosim(config: CosimConfig, reference: ReferenceLike) -> CosimResult:
     else:
         w_hat = np.full((len(ts), 3), math.nan)
     euler = st[:, 6:9]
+    if max_tilt_rad is None:
+        max_tilt_rad = max((tilt_rad(a, b) for a, b in euler[:, 0:2]), default=0.0)
+    iae_x, iae_y, iae_z = iae_xyz
     return CosimResult(
-        t_s=np.asarray(ts), pos_enu_m=st[:, 0:3], vel_enu_mps=st[:, 3:6],
-        ref_enu_m=np.asarray(refs, dtype=float).reshape(-1, 3), euler_rad=euler, u=u_arr,
+        t_s=ts, pos_enu_m=st[:, 0:3], vel_enu_mps=st[:, 3:6],
+        ref_enu_m=refs, euler_rad=euler, u=u_arr,
         gust_enu_mps2=g_arr, lumped_w_true_enu_mps2=w_true, lumped_w_hat_enu_mps2=w_hat,
         records=rec_arr, record_fields=fields_,
-        iae_m_s=tracking.iae_m_s, iae_x_m_s=tracking.iae_x_m_s, iae_y_m_s=tracking.iae_y_m_s,
-        iae_z_m_s=tracking.iae_z_m_s,
+        iae_m_s=iae_x + iae_y + iae_z, iae_x_m_s=iae_x, iae_y_m_s=iae_y, iae_z_m_s=iae_z,
         max_abs_phi_deg=float(np.degrees(np.max(np.abs(euler[:, 0])))) if len(euler) else 0.0,
         max_abs_theta_deg=float(np.degrees(np.max(np.abs(euler[:, 1])))) if len(euler) else 0.0,
-        max_tilt_deg=math.degrees(max((tilt_rad(a, b) for a, b in euler[:, 0:2]), default=0.0)),
+        max_tilt_deg=math.degrees(max_tilt_rad),
         u1_min_mps2=float(u_arr[:, 0].min()) if len(u_arr) else math.nan,
         u1_max_mps2=float(u_arr[:, 0].max()) if len(u_arr) else math.nan,
-        fault_count=getattr(ctrl, "fault_count", 0), saturated_steps=sat, final_state=list(s),
-        est_pos_enu_m=np.asarray([e.pos_enu_m for e in ests]) if nav is not None else None,
-        est_vel_enu_mps=np.asarray([e.vel_enu_mps for e in ests]) if nav is not None else None,
-        est_euler_rad=np.asarray([e.euler_rad for e in ests]) if nav is not None else None)
+        fault_count=fault_count, saturated_steps=sat, final_state=final_state,
+        est_pos_enu_m=np.asarray([e.pos_enu_m for e in ests]) if ests is not None else None,
+        est_vel_enu_mps=np.asarray([e.vel_enu_mps for e in ests]) if ests is not None else None,
+        est_euler_rad=np.asarray([e.euler_rad for e in ests]) if ests is not None else None)
