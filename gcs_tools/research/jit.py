@@ -131,6 +131,9 @@ def compiled(fn: Callable[..., Any]) -> Any:
     got = _compiled.get(fn)
     if got is not None:
         return got
+    # LLVM at -O1 unless set: a cold compile of the flight loop 2.5x cheaper than numba's -O3, the
+    # flight within a few % (docs/campaigns.md, measured); no fast-math either way (bit-identical)
+    os.environ.setdefault("NUMBA_OPT", "1")
     import numba
 
     if not _setup_done:
@@ -149,6 +152,6 @@ def compiled(fn: Callable[..., Any]) -> Any:
     clone.__module__ = fn.__module__
     clone.__qualname__ = fn.__qualname__
     clone.__doc__ = fn.__doc__
-    got = numba.njit(cache=True)(clone)
+    got = numba.njit(cache=True, nogil=True)(clone)  # nogil: a Dask worker's profiler thread runs beside it
     _compiled[fn] = got
     return got

@@ -28,7 +28,8 @@ from autopilot.control.controller import ControllerConfig
 from autopilot.estimation.state_source import StateSource
 from autopilot.guidance.reference import CircleReference, H3Reference
 from autopilot.records import VehicleState
-from gcs_tools.research.cosim import CosimConfig, run_cosim
+from gcs_tools.research import jit
+from gcs_tools.research.cosim import CosimConfig, CosimResult, run_cosim
 from gcs_tools.research.paper_experiments import scale_controller, scale_feso
 from gcs_tools.research.wire_codec import wire_command_codec, wire_state_codec
 from marscoax_base.airframe import AirframeParams
@@ -89,7 +90,7 @@ def true_airframe(row: Mapping[str, Any]) -> AirframeParams:
 def _codecs(row: Mapping[str, Any]) -> tuple[Callable[..., VehicleState], Callable[..., tuple[float, ...]]]:
     state_codec: Callable[..., VehicleState] = wire_state_codec
     command_codec: Callable[..., tuple[float, ...]] = wire_command_codec
-    if row["pos_noise_m"] or row["vel_noise_mps"] or row["att_noise_rad"]:
+    if _noisy(row):
         src = StateSource(StateSourceConfig(pos_noise_m=row["pos_noise_m"], vel_noise_mps=row["vel_noise_mps"],
                                             att_noise_rad=row["att_noise_rad"], seed=int(row["noise_seed"])))
 
@@ -112,12 +113,36 @@ def cosim_for(row: Mapping[str, Any]) -> tuple[CosimConfig, Any]:
                        keep_records=False), reference
 
 
-def fly_row(row: Mapping[str, Any]) -> dict[str, Any]:
-    """Fly one row; never raises (an exception is a failed flight with its message)."""
+def _noisy(row: Mapping[str, Any]) -> bool:
+    return bool(row["pos_noise_m"] or row["vel_noise_mps"] or row["att_noise_rad"])
+
+
+def fly(row: Mapping[str, Any], compiled: bool | None = None) -> CosimResult:
+    """The co-simulation of ``row``: through the compiled loop (gcs_tools.research.cosim_compiled,
+    the same plant, controller and wire functions compiled; bit-identical) when numba is there
+    (``compiled`` None: gcs_tools.research.jit.available()) and the row's flight is one it covers
+    (no measurement noise; it leaves to ``run_cosim`` on faults and non-finite values), else
+    ``run_cosim``."""
+    cfg, reference = cosim_for(row)
+    if compiled is None:
+        compiled = jit.available()
+    if compiled and not _noisy(row):
+        from gcs_tools.research.cosim_compiled import run_compiled
+
+        m, i = row["mass_scale"], row["inertia_scale"]
+        res = run_compiled(replace(cfg, state_codec=wire_state_codec, command_codec=wire_command_codec), reference,
+                           (m, i, i, i))
+        if res is not None:
+            return res
+    return run_cosim(cfg, reference)
+
+
+def fly_row(row: Mapping[str, Any], compiled: bool | None = None) -> dict[str, Any]:
+    """Fly one row (``fly``); never raises (an exception is a failed flight with its message)."""
     t0 = time.perf_counter()
     out: dict[str, Any] = {k: None for k in RESULT_FIELDS}
     try:
-        res = run_cosim(*cosim_for(row))
+        res = fly(row, compiled)
         phi, theta = res.euler_rad[:, 0], res.euler_rad[:, 1]
         tilt = np.degrees(np.arccos(np.clip(np.cos(phi) * np.cos(theta), -1.0, 1.0)))
         final = res.final_state

@@ -129,8 +129,13 @@ def _make_client(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
 
     n = workers or os.cpu_count() or 1
     os.environ[worker_guard.PARENT_ENV] = str(os.getpid())  # the workers inherit it
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=40, preload=[worker_guard.__name__])
+    import dask
+
+    # no statistical profiler in the embedded workers: its thread sampling every 10 ms competes for
+    # the GIL with the flights' Python parts (measured up to 4x slower flights, docs/campaigns.md)
+    with dask.config.set({"distributed.worker.profile.enabled": False}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=40, preload=[worker_guard.__name__])
     return Client(cluster), cluster
 
 
