@@ -26,6 +26,11 @@ from pathlib import Path
 
 import pytest
 
+# Campaign flights in Python unless a test asks for the compiled loop (tests/unit/test_cosim_compiled.py,
+# the replay test): a cold numba cache costs each compiling process tens of seconds (docs/campaigns.md).
+# Set here, so the campaign subprocesses and their Dask workers inherit it.
+os.environ.setdefault("MARSCOAX_JIT", "0")
+
 
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", "exclusive: wall-clock timing; never runs beside another test")

@@ -31,7 +31,7 @@ range = [0, N]
 [pass]
 max_tilt_deg = 80.0
 """
-VOLATILE = ("wall_s", "worker")
+VOLATILE = ("wall_s", "worker", "compiled")
 
 
 def _spec(tmp: Path, n: int) -> Path:
@@ -40,9 +40,9 @@ def _spec(tmp: Path, n: int) -> Path:
     return p
 
 
-def _campaign(*args: str, timeout: float = 600) -> dict:
+def _campaign(*args: str, timeout: float = 600, env: dict[str, str] | None = None) -> dict:
     res = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "campaign", *args, "--json"],
-                         capture_output=True, text=True, timeout=timeout)
+                         capture_output=True, text=True, timeout=timeout, env={**os.environ, **(env or {})})
     assert res.returncode == 0, res.stdout + res.stderr
     return json.loads(res.stdout.strip().splitlines()[-1])
 
@@ -114,7 +114,10 @@ def test_replay_of_a_row_is_bit_identical(tmp_path: Path) -> None:
     # 12 s of H.3 (through the first jump at 4 pi): duration_s replays as --paper-duration-s
     spec.write_text('name = "replay"\nexperiment = "h3"\ngust = "stochastic"\npreset = "tuned"\n'
                     'duration_s = 12.0\n[axes.seed]\nvalues = [7]\n')
-    _campaign("run", str(spec), "--out", str(tmp_path / "c"), "--workers", "1")
+    # the row flown by the compiled loop (the suite's default is Python, tests/conftest.py)
+    _campaign("run", str(spec), "--out", str(tmp_path / "c"), "--workers", "1", env={"MARSCOAX_JIT": "1"})
+    (row,) = pq.read_table(tmp_path / "c" / "flights.parquet").to_pylist()
+    assert row["compiled"]
     (inst,) = free_instances(1)
     res = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "campaign", "replay", str(tmp_path / "c"), "0",
                           "--instance", str(inst), "--logs", str(tmp_path / "logs"), "--json"],

@@ -117,12 +117,14 @@ def _noisy(row: Mapping[str, Any]) -> bool:
     return bool(row["pos_noise_m"] or row["vel_noise_mps"] or row["att_noise_rad"])
 
 
-def fly(row: Mapping[str, Any], compiled: bool | None = None) -> CosimResult:
-    """The co-simulation of ``row``: through the compiled loop (gcs_tools.research.cosim_compiled,
-    the same plant, controller and wire functions compiled; bit-identical) when numba is there
-    (``compiled`` None: gcs_tools.research.jit.available()) and the row's flight is one it covers
-    (no measurement noise; it leaves to ``run_cosim`` on faults and non-finite values), else
-    ``run_cosim``."""
+def fly(row: Mapping[str, Any], compiled: bool | None = None) -> tuple[CosimResult, bool]:
+    """(the co-simulation of ``row``, whether the compiled loop flew it).
+
+    The compiled loop (gcs_tools.research.cosim_compiled: the same plant, controller and wire
+    functions compiled; bit-identical) flies it when numba is there (``compiled`` None:
+    gcs_tools.research.jit.available()) and the flight is one it covers (no measurement noise;
+    it leaves to ``run_cosim`` on faults and non-finite values); else ``run_cosim``.
+    """
     cfg, reference = cosim_for(row)
     if compiled is None:
         compiled = jit.available()
@@ -133,16 +135,17 @@ def fly(row: Mapping[str, Any], compiled: bool | None = None) -> CosimResult:
         res = run_compiled(replace(cfg, state_codec=wire_state_codec, command_codec=wire_command_codec), reference,
                            (m, i, i, i))
         if res is not None:
-            return res
-    return run_cosim(cfg, reference)
+            return res, True
+    return run_cosim(cfg, reference), False
 
 
 def fly_row(row: Mapping[str, Any], compiled: bool | None = None) -> dict[str, Any]:
     """Fly one row (``fly``); never raises (an exception is a failed flight with its message)."""
     t0 = time.perf_counter()
     out: dict[str, Any] = {k: None for k in RESULT_FIELDS}
+    out["compiled"] = False
     try:
-        res = fly(row, compiled)
+        res, out["compiled"] = fly(row, compiled)
         phi, theta = res.euler_rad[:, 0], res.euler_rad[:, 1]
         tilt = np.degrees(np.arccos(np.clip(np.cos(phi) * np.cos(theta), -1.0, 1.0)))
         final = res.final_state

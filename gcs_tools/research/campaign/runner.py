@@ -39,12 +39,13 @@ SETTING_COLUMNS = ("row_id", "experiment", *AXES)
 
 
 def _columns() -> list[str]:
-    return [*SETTING_COLUMNS, *RESULT_FIELDS, "passed", "reason", "wall_s", "worker"]
+    return [*SETTING_COLUMNS, *RESULT_FIELDS, "passed", "reason", "wall_s", "worker", "compiled"]
 
 
 def _schema() -> pa.Schema:
     types: dict[str, pa.DataType] = {"row_id": pa.int64(), "experiment": pa.string(), "passed": pa.bool_(),
                                      "reason": pa.string(), "wall_s": pa.float64(), "worker": pa.string(),
+                                     "compiled": pa.bool_(),
                                      "diverged": pa.bool_(), "error": pa.string(),
                                      "fault_count": pa.int64(), "saturated_steps": pa.int64()}
     for name, kind in AXES.items():
