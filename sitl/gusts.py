@@ -92,13 +92,17 @@ class StochasticMarsGust:
         self._phase = rng.uniform(0.0, 2.0 * math.pi, size=(3, self.n_modes))
         self._chunks = {}
 
+    def _chunk_values(self, index: int) -> list[np.ndarray]:
+        """The three axes' values on chunk ``index``'s grid points (chunk_len + 1 of them)."""
+        k = np.arange(index * self.chunk_len, (index + 1) * self.chunk_len + 1, dtype=float)
+        t = k * self.grid_dt_s
+        arg = np.outer(t, self._freq)  # (n_t, n_modes)
+        return [np.sin(arg + self._phase[a]) @ self._amp[a] for a in range(3)]
+
     def _chunk(self, index: int) -> tuple[list[float], list[float], list[float]]:
         got = self._chunks.get(index)
         if got is None:
-            k = np.arange(index * self.chunk_len, (index + 1) * self.chunk_len + 1, dtype=float)
-            t = k * self.grid_dt_s
-            arg = np.outer(t, self._freq)  # (n_t, n_modes)
-            vals = [np.sin(arg + self._phase[a]) @ self._amp[a] for a in range(3)]
+            vals = self._chunk_values(index)
             got = (vals[0].tolist(), vals[1].tolist(), vals[2].tolist())
             if len(self._chunks) > 64:  # bound memory on very long runs
                 self._chunks.clear()
@@ -114,7 +118,7 @@ class StochasticMarsGust:
         """The chunks covering [0, duration_s] (and the grid point after it) as one array
         (chunk, axis, point): what ``grid_point`` indexes (the campaign's compiled flight)."""
         last = grid_point(duration_s + self.grid_dt_s, self.grid_dt_s, self.chunk_len)[0]
-        return np.asarray([self._chunk(i) for i in range(last + 1)], dtype=float)
+        return np.asarray([self._chunk_values(i) for i in range(last + 1)], dtype=float)
 
 
 def grid_point(t_s: float, grid_dt_s: float, chunk_len: int) -> tuple[int, int, float]:
