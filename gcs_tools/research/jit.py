@@ -89,7 +89,7 @@ def _setup() -> None:
     from numba.extending import overload
 
     @overload(math.remainder)
-    def _remainder(x, y):  # type: ignore[no-untyped-def]  # CPython's m_remainder (its mathmodule.c)
+    def _remainder(x, y):  # type: ignore[no-untyped-def]  # CPython's own algorithm (docs/campaigns.md, Speed)
         def impl(x, y):  # type: ignore[no-untyped-def]  # (numba wants the typing signature's names, unannotated)
             if not (math.isfinite(x) and math.isfinite(y)):
                 if math.isnan(x):
