@@ -469,8 +469,9 @@ _NO_REC = (0.0,) * (len(ControllerRecord.FIELDS) - 1)
 def control_step(prm: tuple[Any, ...], xh: tuple[float, ...], yh: tuple[float, ...], zh: tuple[float, ...],
                  tau_f: float, tau_fd: float, cf: tuple[float, ...], af: tuple[float, ...], env_fresh: bool,
                  x: float, y: float, z: float, vx: float, vy: float, vz: float, phi: float, theta: float,
-                 psi: float, p: float, q: float, r: float, rx: tuple[float, ...], ry: tuple[float, ...],
-                 rz: tuple[float, ...], rpsi: tuple[float, ...], dt_s: float, zoh: tuple[float, ...]
+                 psi: float, p: float, q: float, r: float, rx: tuple[float, float, float, float, float],
+                 ry: tuple[float, float, float, float, float], rz: tuple[float, float, float],
+                 rpsi: tuple[float, float, float], dt_s: float, zoh: tuple[float, ...]
                  ) -> tuple[Any, ...]:
     """One control step of :class:`FlatnessController` as a pure function (module docstring, design §3).
 

@@ -196,10 +196,10 @@ class ExtendedStateObserver:
         if n1 == 5 or n1 == 3:
             # the controller's observers: the pure step functions it also runs compiled (docs/campaigns.md)
             step = eso5_step if n1 == 5 else eso3_step
-            x = step(x, y_meas, u_known, dt_s, self._substeps, KIND_CODES[self._kind], self._l_lin, self._l_frac,
-                     self._alpha, self._fal_alpha, self._fal_scale, self._delta, self.frozen_disturbance)
-            self._x = list(x)
-            return x
+            xs = step(x, y_meas, u_known, dt_s, self._substeps, KIND_CODES[self._kind], self._l_lin, self._l_frac,
+                      self._alpha, self._fal_alpha, self._fal_scale, self._delta, self.frozen_disturbance)
+            self._x = list(xs)
+            return xs
         h = dt_s / self._substeps
         kind = self._kind
         frozen = self.frozen_disturbance

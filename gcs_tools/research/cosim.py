@@ -21,7 +21,9 @@ acceleration under the command held over the last period, as the SITL frame does
 controller is reset with est at k = 0 and updated with est; the IAE still scores the truth vs.
 
 The plant step is the SITL's own function, so both share one discretisation by construction.
-The per-step loop is pure Python floats; arrays are built once at the end. ``make_controller``
+The per-step loop is pure Python floats; arrays are built once at the end. Campaign workers fly the
+same contract through the same functions compiled (gcs_tools.research.cosim_compiled, bit-identical;
+docs/campaigns.md "Speed"). ``make_controller``
 flies any controller with the reset/update interface (the PID baseline) through the same loop;
 controller records are kept for FlatnessController only.
 """
