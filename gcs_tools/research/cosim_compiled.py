@@ -175,7 +175,7 @@ def run_compiled(config: CosimConfig, reference: ReferenceLike,
         grid_dt, chunk_len = float(gust.grid_dt_s), int(gust.chunk_len)
     else:
         kind = GUST_NONE
-    refs = _reference_table(reference, n_steps, cr)
+    refs = _reference_table(reference, n_steps, cr)  # type: ignore[arg-type]  # frozen dataclasses
     out_state = np.empty((n_steps, 12))
     out_u = np.empty((n_steps, 4))
     out_gust = np.empty((n_steps, 3))

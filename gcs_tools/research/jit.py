@@ -138,7 +138,7 @@ def compiled(fn: Callable[..., Any]) -> Any:
 
     if not _setup_done:
         # one cache directory for everything reachable from the first root compiled in this process
-        numba.config.CACHE_DIR = str(_cache_dir(fn))
+        numba.config.CACHE_DIR = str(_cache_dir(fn))  # type: ignore[attr-defined]
         _setup()
         got = _compiled.get(fn)
         if got is not None:
