@@ -35,6 +35,8 @@ from gcs_tools.research.campaign.spec import AXES, CampaignSpec, SpecError
 PART_FLUSH_S = 1.0     # write a part at least this often while flights finish
 PART_MAX_ROWS = 200
 TASK_RETRIES = 2
+WORKER_MALLOC_TRIM = 256 * 2**20  # bytes (glibc M_TRIM_THRESHOLD) in embedded workers
+WORKER_MALLOC_MMAP = 64 * 2**20   # bytes (glibc M_MMAP_THRESHOLD): a flight's arrays come from the heap
 SETTING_COLUMNS = ("row_id", "experiment", *AXES)
 
 
@@ -133,8 +135,12 @@ def _make_client(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
     import dask
 
     # no statistical profiler in the embedded workers: its thread sampling every 10 ms competes for
-    # the GIL with the flights' Python parts (measured up to 4x slower flights, docs/campaigns.md)
-    with dask.config.set({"distributed.worker.profile.enabled": False}):
+    # the GIL with the flights' Python parts (measured up to 4x slower flights), and a heap that keeps
+    # its memory: distributed's MALLOC_TRIM_THRESHOLD_=65536 sends every flight's arrays to fresh
+    # mmap'd pages (25 ms of page faults per flight, measured; docs/campaigns.md "Speed")
+    with dask.config.set({"distributed.worker.profile.enabled": False,
+                          "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": str(WORKER_MALLOC_TRIM),
+                          "distributed.nanny.pre-spawn-environ.MALLOC_MMAP_THRESHOLD_": str(WORKER_MALLOC_MMAP)}):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
                                silence_logs=40, preload=[worker_guard.__name__])
     return Client(cluster), cluster
