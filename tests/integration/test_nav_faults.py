@@ -47,9 +47,16 @@ def test_featureless_takeoff_refuses_arming_with_the_reason(tmp_path):
         procs.start("autopilot", ["-m", "autopilot", "--instance", str(inst), "--no-zenoh",
                                   "--state-source", "estimate"])
         conn = connect(f"udpout:127.0.0.1:{ground_port(inst)}", 15.0)
-        reply = command_long(conn, MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))
-        assert reply.result == mavlink2.MAV_RESULT_TEMPORARILY_REJECTED, reply
-        assert any("visual fix" in t for t in reply.texts), reply.texts
+        # the first request may come before any sensor data ("waiting for sensor data"): ask
+        # again until the refusal names the missing visual fix; never may it be accepted
+        deadline = time.monotonic() + 20.0
+        while True:
+            reply = command_long(conn, MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))
+            assert reply.result == mavlink2.MAV_RESULT_TEMPORARILY_REJECTED, reply
+            if any("visual fix" in t for t in reply.texts):
+                break
+            assert time.monotonic() < deadline, reply.texts
+            time.sleep(0.2)
         status = _first(conn, "SYS_STATUS")
         assert status.onboard_control_sensors_present & VISION
         assert not status.onboard_control_sensors_health & VISION
