@@ -114,10 +114,6 @@ def euler_from_rot(r: tuple[tuple[float, float, float], ...]) -> Vec3:
             math.atan2(r[1][0], r[0][0]))
 
 
-def wrap_pi(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
 class Ekf:
     """The filter. Feed ``initialise`` once, then ``predict`` every IMU sample and the updates
     (``update`` / ``update_row`` for one scalar, ``fuse`` for a set fused together)."""

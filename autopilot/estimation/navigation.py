@@ -14,9 +14,10 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from autopilot.estimation.ekf import IBA, IP, ITH, IV, Ekf, EkfParams, wrap_pi
+from autopilot.estimation.ekf import IBA, IP, ITH, IV, Ekf, EkfParams
 from autopilot.mavlink.hil_decode import euler_zyx_from_quat
 from autopilot.records import VehicleState
+from marscoax_base.frames import wrap_pi
 
 MAV_ESTIMATOR_TYPE_VIO = 3
 _TILT_INIT_SAMPLES = 50  # accelerometer samples averaged for the initial roll/pitch
