@@ -40,8 +40,11 @@ _ISSUED_AT: dict[int, float] = {}
 
 
 # Instances 90..MAX_INSTANCE stay out of the pool: a few tests name a fixed one (97 for the
-# bind-failure message).
-POOL = range(10, MAX_INSTANCE - 9)
+# bind-failure message). Instance 10 stays out too: its API port 14540+10 is the GCS port 14550
+# every vehicle sends to, so a test's client there hears (and pymavlink's udpin answers) the
+# vehicles of the tests running beside it (a MAVProxy test uploaded its mission to another
+# test's signing vehicle that way).
+POOL = range(11, MAX_INSTANCE - 9)
 
 
 def _worker_instances() -> range:
