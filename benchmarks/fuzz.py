@@ -379,6 +379,12 @@ def fly(procs: Procs, instance: int, tag: str, hostile: dict[str, Hostile] | Non
             "logs": {n: procs.log(n) for n in (f"sitl-{tag}", f"autopilot-{tag}")}}
 
 
+def own_stale(run: dict[str, Any]) -> int:
+    """Stale actuator answers the sim's own resends explain: a frame the sim resent (its 0.1 s
+    timer, on a loaded machine) gets the autopilot's answer twice, the second one stale."""
+    return max(0, int(run["sim"]["stale"]) - int(run["sim"]["resends"]))
+
+
 def account(clean: dict[str, Any], fuzzed: dict[str, Any]) -> dict[str, dict[str, int]]:
     """Hostile datagrams received vs. what the receivers counted, per target."""
     rep: SendReport = fuzzed["send"]
@@ -393,11 +399,6 @@ def account(clean: dict[str, Any], fuzzed: dict[str, Any]) -> dict[str, dict[str
         # datagrams before the socket (design §5.1), so none is received there
         received = 0 if t in CONNECTED else rep.sent[t] - max(0, rep.drops.get(t, 0))
         if t == "sim":
-            # a frame the sim resent (its 0.1 s timer, on a loaded machine) gets the autopilot's
-            # answer twice, and the second one is stale: the peer's own, bounded by the resends
-            def own_stale(run: dict[str, Any]) -> int:
-                return max(0, int(run["sim"]["stale"]) - int(run["sim"]["resends"]))
-
             counted = {"rejected": fuzzed["sim"]["rejected"] - clean["sim"]["rejected"],
                        "foreign": fuzzed["sim"]["foreign"] - clean["sim"]["foreign"],
                        "stale": own_stale(fuzzed) - own_stale(clean)}

@@ -246,12 +246,11 @@ class Supervisor:
     def text(self, text: str, severity: int = mavlink2.MAV_SEVERITY_INFO) -> None:
         """A STATUSTEXT to every ground peer (and the process log through ``say``)."""
         self._say(text, severity)
-        for m in self.encoder.statustext(text, severity):
-            self.outbox.append((m, None))
+        self.text_to(None, text, severity)
 
     def text_to(self, dest: Any, text: str, severity: int = mavlink2.MAV_SEVERITY_INFO) -> None:
-        """A STATUSTEXT to one address only (e.g. the sender whose frames were refused); not in the
-        process log, which the periodic broadcast report already reaches."""
+        """A STATUSTEXT to ``dest`` only (None: every ground peer), e.g. to the sender whose frames
+        were refused; not in the process log (``text`` logs, then calls this)."""
         for m in self.encoder.statustext(text, severity):
             self.outbox.append((m, dest))
 

@@ -27,7 +27,6 @@ import orjson
 ENCODING = "cdr"
 SCHEMA_ENCODING = "ros2msg"
 CDR_LE = b"\x00\x01\x00\x00"
-_HEAD = struct.Struct("<4sqiI")  # header, t_us, timestamp.sec, timestamp.nanosec
 _TIME_DEF = "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
 _SEPARATOR = "=" * 80 + "\n"
 
@@ -45,6 +44,7 @@ def ros2msg_schema(fields: Sequence[str]) -> str:
 
 @cache
 def _struct(n_fields: int) -> struct.Struct:
+    # header, t_us, timestamp.sec, timestamp.nanosec, then the fields
     return struct.Struct(f"<4sqiI{n_fields}d")
 
 
@@ -79,4 +79,4 @@ def decode_record(encoding: str, fields: Sequence[str], data: bytes) -> tuple[in
 
 def record_size(n_fields: int) -> int:
     """Bytes of one CDR record with ``n_fields`` fields."""
-    return _HEAD.size + 8 * n_fields
+    return _struct(n_fields).size
