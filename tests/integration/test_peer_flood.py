@@ -118,8 +118,9 @@ def test_lockstep_flood_of_fresh_ports_changes_nothing(tmp_path, inst, signing):
     # HEARTBEAT at 1 Hz wall from its connection to the end of the flight: no gap of 2.5 s (the
     # flight may last only a few wall seconds, so the ends count as well)
     assert watcher.connected_at is not None and watcher.stopped_at is not None
+    # (connect() consumed the first HEARTBEAT; a flood flight of under ~1 wall s after it may
+    # bring none more, which is 1 Hz: the gap bound is the property, not a count. CI once saw 0.)
     arr = [watcher.connected_at, *watcher.arrivals, watcher.stopped_at]
-    assert len(watcher.arrivals) >= 1, "the watcher heard the vehicle"
     gaps = [b - a for a, b in zip(arr, arr[1:], strict=False)]
     assert max(gaps) < 2.5, gaps
     # ATTITUDE (paced on the wall clock) never stopped for it, up to the end of the flight
