@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from marscoax_base.frames import wrap_pi
+
 MAV_ESTIMATOR_TYPE_VIO = 3
 MAV_FRAME_LOCAL_NED = 1
 
@@ -144,7 +146,7 @@ class Vio:
                        s[1] + self._offset[1] + pos_sd * float(n[1]), math.nan),  # height: the laser's job
             vel_enu_mps=(s[3] + vel_sd * float(n[2]), s[4] + vel_sd * float(n[3]), math.nan),
             euler_rad=(s[6] + p.heading_noise_rad * float(n[12]), s[7] + p.heading_noise_rad * float(n[13]),
-                       (psi + math.pi) % (2.0 * math.pi) - math.pi),
+                       wrap_pi(psi)),
             pos_sd_m=pos_sd, vel_sd_mps=vel_sd, heading_sd_rad=p.heading_noise_rad,
             reset_counter=self._reset_counter, valid=not featureless)
         delay_us = 0 if t_us == 0 else int(round(p.latency_s * 1e6))

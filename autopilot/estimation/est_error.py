@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass, field
 
 from autopilot.records import VehicleState
+from marscoax_base.frames import wrap_pi
 
 _KEYS = ("horiz_m", "vert_m", "vel_mps", "roll_pitch_deg", "yaw_deg", "pos_m", "att_deg")
 
@@ -27,7 +28,7 @@ class EstimationError:
         dv = math.sqrt(sum((e - t) ** 2 for e, t in zip(est.vel_enu_mps, truth.vel_enu_mps, strict=True)))
         dphi = math.degrees(est.euler_rad[0] - truth.euler_rad[0])
         dtheta = math.degrees(est.euler_rad[1] - truth.euler_rad[1])
-        dpsi = math.degrees((est.euler_rad[2] - truth.euler_rad[2] + math.pi) % (2.0 * math.pi) - math.pi)
+        dpsi = math.degrees(wrap_pi(est.euler_rad[2] - truth.euler_rad[2]))
         vals = {"horiz_m": math.hypot(dx, dy), "vert_m": abs(dz), "vel_mps": dv,
                 "roll_pitch_deg": max(abs(dphi), abs(dtheta)), "yaw_deg": abs(dpsi),
                 "pos_m": math.sqrt(dx * dx + dy * dy + dz * dz),

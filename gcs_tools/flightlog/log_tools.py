@@ -37,7 +37,7 @@ from marscoax_base.controller_record import (
     REFERENCE_FIELDS,
 )
 from marscoax_base.controller_record import TOPIC as CONTROLLER_TOPIC
-from marscoax_base.frames import tilt_rad
+from marscoax_base.frames import tilt_rad, wrap_pi
 
 CONTROLLER_CHANNEL = f"/{CONTROLLER_TOPIC}"
 # y-axis labels of the disturbance figure, one per DISTURBANCE_ESTIMATE_FIELDS entry
@@ -194,7 +194,7 @@ def navigation_from_log(path: str, cols: dict[str, list[float]]) -> dict[str, An
         sq_p += sum((est[f"est_{a}_m"][i] - est[f"truth_{a}_m"][i]) ** 2 for a in "xyz")
         for name in ("phi", "theta", "psi"):
             d = est[f"est_{name}_rad"][i] - est[f"truth_{name}_rad"][i]
-            sq_a += math.degrees((d + math.pi) % (2.0 * math.pi) - math.pi) ** 2
+            sq_a += math.degrees(wrap_pi(d)) ** 2
     if flown_estimate:
         for name in ("x_m", "y_m", "z_m", "phi_rad", "theta_rad"):
             cols[name] = est[f"truth_{name}"]

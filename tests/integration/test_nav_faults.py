@@ -97,6 +97,11 @@ def test_vision_outage_in_flight_dead_reckons_then_lands_vertically(tmp_path):
                                   "--state-source", "estimate"])
         conn = connect(f"udpout:127.0.0.1:{ground_port(inst)}", 15.0)
         conn.mav.param_set_send(conn.target_system, 1, b"FS_NAV_NOAID_S", 1.0, 9)
+        # ESTIMATOR_STATUS and SYS_STATUS at 50 Hz wall, as a ground station may ask: at their
+        # default 1 Hz the lockstep flight's 6 s with vision can pass between two (it did, unloaded)
+        for msg_id in (mavlink2.MAVLINK_MSG_ID_ESTIMATOR_STATUS, mavlink2.MAVLINK_MSG_ID_SYS_STATUS):
+            ack = command_long(conn, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), 20000.0))
+            assert ack.result == mavlink2.MAV_RESULT_ACCEPTED, ack
         deadline = time.monotonic() + 20.0
         while command_long(conn, MAV_CMD_COMPONENT_ARM_DISARM, (1.0,)).result != mavlink2.MAV_RESULT_ACCEPTED:
             assert time.monotonic() < deadline, "never armed (estimate not converged?)"
