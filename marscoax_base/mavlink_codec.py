@@ -24,6 +24,7 @@ from collections.abc import Callable
 from typing import Any
 
 from pymavlink.dialects.v20 import common as _mavlink2
+from pymavlink.generator import mavcrc as _mavcrc
 
 MAGIC_V2 = 0xFD
 MAGIC_V1 = 0xFE
@@ -34,10 +35,15 @@ _BITREV8 = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
 _BITREV16_HI = [int(f"{i:08b}"[::-1], 2) for i in range(256)]
 
 
-def x25_crc(data: bytes) -> int:
+def _x25_crc_hqx(data: bytes) -> int:
     """MAVLink's checksum (CRC-16/MCRF4XX: X.25 polynomial, reflected, init 0xFFFF) of ``data``."""
     c = binascii.crc_hqx(data.translate(_BITREV8), 0xFFFF)
     return (_BITREV16_HI[c & 0xFF] << 8) | _BITREV16_HI[c >> 8]
+
+
+# pymavlink's own CRC routine (fastcrc's, a dependency of pymavlink: ~4x faster than the
+# bit-reversed crc_hqx above), where it has one; the crc_hqx form otherwise
+x25_crc: Callable[[bytes], int] = _mavcrc.mcrf4xx if getattr(_mavcrc, "mcrf4xx", None) else _x25_crc_hqx
 
 
 class DecodeError(ValueError):
@@ -71,29 +77,45 @@ def _string_rules(cls: Any) -> tuple[Callable[[bytes], str] | None, ...]:
     return tuple(rules)
 
 
+def _wire_picks(cls: Any) -> list[str]:
+    """Per field in declaration order, the expression that takes its value out of the unpacked
+    wire tuple ``t``: ``t[i]`` for a scalar or a char array (one ``s`` item), ``list(t[a:b])``
+    for a numeric array."""
+    lengths = list(cls.lengths)
+    starts = [sum(lengths[:k]) for k in range(len(lengths))]
+    return [f"t[{starts[o]}]" if lengths[o] == 1 else f"list(t[{starts[o]}:{starts[o] + lengths[o]}])"
+            for o in cls.orders]
+
+
+def _compile(name: str, source: str, env: dict[str, Any]) -> Callable[..., Any]:
+    """A function generated from ``source`` (one expression over the wire tuple ``t``), the way
+    ``collections.namedtuple`` builds its methods: one call per frame instead of a loop over
+    the fields (the decode is the logger's largest cost, docs/logging.md §2)."""
+    code = f"def {name}(t):\n    return {source}\n"
+    ns: dict[str, Any] = dict(env)
+    exec(compile(code, f"<mavlink_codec {name}>", "exec"), ns)  # noqa: S102 - source built from the dialect's tables
+    return ns[name]
+
+
 @functools.cache
 def _plan(cls: Any) -> tuple[Any, ...]:
     """(name, unpacker, crc_extra byte, field names, (index, text rule) of the char fields,
-    wire tuple -> values in declaration order)."""
-    orders = list(cls.orders)
-    lengths = list(cls.lengths)
-    reorder: Callable[[tuple[Any, ...]], list[Any]]
-    if sum(lengths) == len(lengths):  # no arrays: a permutation
-        def permute(t: tuple[Any, ...], _o: list[int] = orders) -> list[Any]:
-            return [t[i] for i in _o]
-        reorder = permute
-    else:
-        starts = [sum(lengths[:k]) for k in range(len(lengths))]
-        # an index for a scalar (or a char array, one 's' item), a slice for a numeric array
-        picks: list[int | slice] = [starts[o] if lengths[o] == 1 else slice(starts[o], starts[o] + lengths[o])
-                                    for o in orders]
-
-        def gather(t: tuple[Any, ...], _p: list[int | slice] = picks) -> list[Any]:
-            return [t[i] if type(i) is int else list(t[i]) for i in _p]
-        reorder = gather
+    wire tuple -> values in declaration order with char arrays cut at their trailing NULs,
+    wire tuple -> the ``to_dict()`` dict)."""
     rules = _string_rules(cls)
+    picks = _wire_picks(cls)
     texts = tuple((i, r) for i, r in enumerate(rules) if r is not None)
-    return cls.msgname, cls.unpacker, bytes((cls.crc_extra,)), tuple(cls.fieldnames), texts, reorder
+    raw = [f"{e}.rstrip(NUL)" if rules[k] is not None else e for k, e in enumerate(picks)]
+    values = _compile("values", "[" + ", ".join(raw) + "]", {"NUL": b"\x00"})
+    env: dict[str, Any] = {"NUL": b"\x00", "NAME": cls.msgname}
+    items = ['"mavpackettype": NAME']
+    for k, (field, e) in enumerate(zip(cls.fieldnames, raw, strict=True)):
+        if rules[k] is not None:
+            env[f"R{k}"] = rules[k]
+            e = f"R{k}({e})"
+        items.append(f"{field!r}: {e}")
+    as_dict = _compile("as_dict", "{" + ", ".join(items) + "}", env)
+    return cls.msgname, cls.unpacker, bytes((cls.crc_extra,)), tuple(cls.fieldnames), texts, values, as_dict
 
 
 @functools.cache
@@ -103,11 +125,11 @@ def _class_and_plan(msgid: int) -> tuple[Any, tuple[Any, ...]] | None:
     return None if cls is None else (cls, _plan(cls))
 
 
-def _checked_values(frame: bytes, head: int, plen: int, plan: tuple[Any, ...]) -> tuple[int, list[Any]] | None:
-    """(CRC, field values in declaration order, char arrays still bytes with their NULs cut) of a
-    frame whose length byte is checked, or None when its CRC is wrong. The payload is padded to
-    the struct's size (MAVLink 2 trims trailing zeros) and cut to it (newer extension fields)."""
-    _, unpacker, crc_extra, _, texts, reorder = plan
+def _checked_payload(frame: bytes, head: int, plen: int, plan: tuple[Any, ...]) -> tuple[int, tuple[Any, ...]] | None:
+    """(CRC, the unpacked wire tuple) of a frame whose length byte is checked, or None when its
+    CRC is wrong. The payload is padded to the struct's size (MAVLink 2 trims trailing zeros)
+    and cut to it (newer extension fields)."""
+    unpacker, crc_extra = plan[1], plan[2]
     end = head + plen
     crc = frame[end] | (frame[end + 1] << 8)
     if crc != x25_crc(frame[1:end] + crc_extra):
@@ -116,10 +138,7 @@ def _checked_values(frame: bytes, head: int, plen: int, plan: tuple[Any, ...]) -
     payload = frame[head:end]
     if plen < size:
         payload += bytes(size - plen)
-    values = reorder(unpacker.unpack(payload[:size]))
-    for i, _ in texts:
-        values[i] = values[i].rstrip(b"\x00")
-    return crc, values
+    return crc, unpacker.unpack(payload[:size])
 
 
 class FrameDecoder:
@@ -155,16 +174,10 @@ class FrameDecoder:
         if found is None:
             raise DecodeError(f"unknown message id {msgid}")
         plan = found[1]
-        checked = _checked_values(frame, head, plen, plan)
+        checked = _checked_payload(frame, head, plen, plan)
         if checked is None:
             raise DecodeError(f"invalid CRC in msgid {msgid}")
-        values = checked[1]
-        name, fields, texts = plan[0], plan[3], plan[4]
-        for i, text in texts:
-            values[i] = text(values[i])
-        d: dict[str, Any] = {"mavpackettype": name}
-        d.update(zip(fields, values, strict=True))
-        return msgid, name, d
+        return msgid, plan[0], plan[6](checked[1])
 
 
 _V2_HEADER = struct.Struct("<BBBBBBBHB")
@@ -202,11 +215,11 @@ class FastMAVLink(_mavlink2.MAVLink):
         if found is None or plen != n - 12:
             return super().decode(msgbuf)  # pymavlink's own error or unknown message, as before
         cls, plan = found
-        checked = _checked_values(bytes(msgbuf), 10, plen, plan)
+        checked = _checked_payload(bytes(msgbuf), 10, plen, plan)
         if checked is None:
             return super().decode(msgbuf)  # raises pymavlink's CRC error
-        crc, values = checked
-        m = cls(*values)
+        crc, wire = checked
+        m = cls(*plan[5](wire))
         m._signed = False
         m._msgbuf = msgbuf
         m._payload = msgbuf[6:10 + plen]

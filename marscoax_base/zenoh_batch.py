@@ -15,6 +15,7 @@ know; ``seq`` counts batches per key from 0 so a reader can detect lost batches)
 
 from __future__ import annotations
 
+import functools
 import struct
 from collections.abc import Sequence
 
@@ -63,7 +64,7 @@ def encode_record_batch(seq: int, fields: Sequence[str],
                         records: Sequence[tuple[int, Sequence[float]]]) -> bytes:
     """Pack ``(t_us, values)`` records sharing the layout ``fields``."""
     names = ",".join(fields).encode()
-    row = struct.Struct(f"<Q{len(fields)}d")
+    row = _row_struct(len(fields))
     parts = [_HEADER.pack(BATCH_VERSION, KIND_RECORDS, seq & 0xFFFFFFFF, len(records)),
              _REC_HEADER.pack(len(fields), len(names)), names]
     parts.extend(row.pack(t_us, *values) for t_us, values in records)
@@ -72,6 +73,22 @@ def encode_record_batch(seq: int, fields: Sequence[str],
 
 def decode_record_batch(payload: bytes) -> tuple[int, tuple[str, ...], list[tuple[int, tuple[float, ...]]]]:
     """Inverse of ``encode_record_batch``: ``(seq, field_names, [(t_us, values), ...])``."""
+    seq, names, row, body = _record_rows(payload)
+    return seq, names, [(r[0], r[1:]) for r in row.iter_unpack(body)]
+
+
+def decode_record_batch_raw(payload: bytes) -> tuple[int, tuple[str, ...], list[tuple[int, bytes]]]:
+    """``decode_record_batch`` with each record's values left as their wire bytes (``n_fields``
+    little-endian float64): ``(seq, field_names, [(t_us, doubles), ...])``, checked alike. The
+    logger stores them as they are (the CDR record's fields have the same bytes)."""
+    seq, names, row, body = _record_rows(payload)
+    size = row.size
+    return seq, names, [(int.from_bytes(body[k:k + 8], "little"), body[k + 8:k + size])
+                        for k in range(0, len(body), size)]
+
+
+def _record_rows(payload: bytes) -> tuple[int, tuple[str, ...], struct.Struct, bytes]:
+    """(seq, field names, the row struct, the rows' bytes) of a checked record batch."""
     version, kind, seq, count = _check_header(payload, KIND_RECORDS)
     off = _HEADER.size
     if off + _REC_HEADER.size > len(payload):
@@ -82,13 +99,15 @@ def decode_record_batch(payload: bytes) -> tuple[int, tuple[str, ...], list[tupl
     off += names_len
     if len(names) != n_fields:
         raise BatchFormatError("field names do not match the field count")
-    row = struct.Struct(f"<Q{n_fields}d")
+    row = _row_struct(n_fields)
     if off + count * row.size != len(payload):
         raise BatchFormatError("record batch length mismatch")
-    out = []
-    for t_us, *values in row.iter_unpack(payload[off:]):
-        out.append((t_us, tuple(values)))
-    return seq, names, out
+    return seq, names, row, bytes(payload[off:])
+
+
+@functools.cache
+def _row_struct(n_fields: int) -> struct.Struct:
+    return struct.Struct(f"<Q{n_fields}d")
 
 
 def _check_header(payload: bytes, kind: int) -> tuple[int, int, int, int]:

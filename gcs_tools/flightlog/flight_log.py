@@ -55,6 +55,8 @@ from marscoax_base.geo import JEZERO_HOME, GeoPoint, geo_to_enu
 from marscoax_base.json_safe import dumps as _dumps
 from marscoax_base.json_safe import finite as _finite
 
+_NO_T = object()  # write_mavlink: "the message had no t_us field"
+
 _TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
 _VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
 _QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}}
@@ -247,9 +249,16 @@ class FlightLogWriter:
             ch = self._channel(topic, "json", f"mavlink.{name}", mavlink_json_schema(name),
                                {"zenoh_key": f"mavlink/{name}", "link": link, "direction": direction},
                                live=link != "hil")  # the hil link's 250 Hz frames stay in the file
-        body = dict(body)
+        # the stored JSON is the message plus its time, last; the caller's dict comes back as it
+        # was (no copy per frame: t_us is added for the dump and taken out again)
+        had = body.get("t_us", _NO_T)
         body["t_us"] = int(t_us)
-        self._write(ch, t_us, _dumps(body))
+        data = _dumps(body)
+        if had is _NO_T:
+            del body["t_us"]
+        else:
+            body["t_us"] = had
+        self._write(ch, t_us, data)
         if name == "HIL_STATE_QUATERNION" and link == "hil" and direction == "rx":
             truth = truth_from_hil_state(body, self._home)
             tch = self._channel("/truth", "json", "marscoax.truth", {"type": "object"})
@@ -258,6 +267,19 @@ class FlightLogWriter:
     def write_record(self, topic: str, t_us: int, fields: Sequence[str], values: Sequence[float]) -> None:
         """One fixed-layout record on ``/<topic>`` as CDR (``record_codec``); the controller
         record also feeds /pose, /tf and the reference path."""
+        if len(values) != len(fields):
+            raise ValueError(f"/{topic}: {len(values)} values for {len(fields)} fields")
+        self._record(topic, int(t_us), fields, record_codec.encode_record(t_us, values), values, b"")
+
+    def write_record_raw(self, topic: str, t_us: int, fields: Sequence[str], doubles: bytes) -> None:
+        """``write_record`` of values as the little-endian float64 bytes a Zenoh record batch
+        carries (``zenoh_batch.decode_record_batch_raw``): stored without unpacking them."""
+        if len(doubles) != 8 * len(fields):
+            raise ValueError(f"/{topic}: {len(doubles)} bytes for {len(fields)} float64 fields")
+        self._record(topic, int(t_us), fields, record_codec.encode_record_raw(t_us, doubles), None, doubles)
+
+    def _record(self, topic: str, t_us: int, fields: Sequence[str], data: bytes,
+                values: Sequence[float] | None, doubles: bytes) -> None:
         chan = f"/{topic}"
         ch = self._channels.get(chan)
         if ch is None:
@@ -265,14 +287,15 @@ class FlightLogWriter:
                                      data=record_codec.ros2msg_schema(fields).encode())
             ch = self._channel(chan, record_codec.ENCODING, "", schema,
                                {"zenoh_key": f"tap/{topic}", "fields": ",".join(fields)})
-        if len(values) != len(fields):
-            raise ValueError(f"/{topic}: {len(values)} values for {len(fields)} fields")
-        t_us = int(t_us)
-        self._write(ch, t_us, record_codec.encode_record(t_us, values))
+        self._write(ch, t_us, data)
         if topic == CONTROLLER_TOPIC:
-            self._derive_from_controller(t_us, fields, values)
+            self._derive_from_controller(t_us, fields, values, doubles)
 
-    def _derive_from_controller(self, t_us: int, fields: Sequence[str], values: Sequence[float]) -> None:
+    def _derive_from_controller(self, t_us: int, fields: Sequence[str], values: Sequence[float] | None,
+                                doubles: bytes) -> None:
+        """/pose and /tf at ``pose_rate_hz``, the reference trail every 0.5 s and /reference_path
+        and /scene every 2 s from controller records; ``values`` None: unpacked from ``doubles``
+        only when one of them is due (most records need none)."""
         idx = self._derive_index.get(tuple(fields))
         if idx is None:
             at = {f: k for k, f in enumerate(fields)}
@@ -282,19 +305,25 @@ class FlightLogWriter:
                 tuple(at[f] for f in REFERENCE_FIELDS[:3]) if all(f in at for f in REFERENCE_FIELDS[:3]) else None,
                 at.get(REFERENCE_FIELDS[3]))
         pos_i, euler_i, ref_i, ref_psi_i = idx
-        if pos_i is not None and t_us - self._last_pose_us >= self._pose_period_us:
+        pose_due = pos_i is not None and t_us - self._last_pose_us >= self._pose_period_us
+        trail_due = ref_i is not None and t_us - self._last_trail_us >= 500_000
+        sent_due = ref_i is not None and t_us - self._last_trail_sent_us >= 2_000_000
+        if not (pose_due or trail_due or sent_due):
+            return
+        if values is None:
+            values = record_codec.unpack_doubles(doubles)
+        if pose_due:
             self._last_pose_us = t_us
             euler = tuple(values[k] if k is not None else 0.0 for k in euler_i)
             self.write_pose(t_us, tuple(values[k] for k in pos_i), euler)
-        if ref_i is not None:
-            if t_us - self._last_trail_us >= 500_000:
-                self._last_trail_us = t_us
-                self._trail.append(_pose(tuple(values[k] for k in ref_i),
-                                         (0.0, 0.0, values[ref_psi_i] if ref_psi_i is not None else 0.0)))
-            if t_us - self._last_trail_sent_us >= 2_000_000:
-                self._last_trail_sent_us = t_us
-                self._write_poses("/reference_path", t_us, list(self._trail))
-                self.write_scene(t_us)  # re-sent: a viewer that joins late still sees the scene
+        if trail_due:
+            self._last_trail_us = t_us
+            self._trail.append(_pose(tuple(values[k] for k in ref_i),
+                                     (0.0, 0.0, values[ref_psi_i] if ref_psi_i is not None else 0.0)))
+        if sent_due:
+            self._last_trail_sent_us = t_us
+            self._write_poses("/reference_path", t_us, list(self._trail))
+            self.write_scene(t_us)  # re-sent: a viewer that joins late still sees the scene
 
     def write_pose(self, t_us: int, pos_enu_m: Sequence[float], euler_rad: Sequence[float]) -> None:
         """Vehicle pose as ``foxglove.PoseInFrame`` (/pose) and ``foxglove.FrameTransform`` (/tf)."""

@@ -56,7 +56,7 @@ from gcs_tools.flightlog.flight_log import FlightLogWriter
 from gcs_tools.flightlog.live import DEFAULT_HOST, DEFAULT_PORT, LiveView, parse_endpoint
 from marscoax_base.json_safe import dumps as _dumps
 from marscoax_base.mavlink_codec import DecodeError, FrameDecoder
-from marscoax_base.zenoh_batch import BatchFormatError, decode_frame_batch, decode_record_batch
+from marscoax_base.zenoh_batch import BatchFormatError, decode_frame_batch, decode_record_batch_raw
 
 QUEUE_DEFAULT = 1000   # samples per vehicle (~8 s of a real-time vehicle's batches and telemetry)
 # Samples taken from one vehicle before serving the next and acking: a lockstep batch can hold
@@ -154,11 +154,11 @@ class VehicleLogger:
                     self._frame(t_us, link, direction, raw)
                 self.acked_seq = seq
             elif head == "tap":
-                seq, fields, recs = decode_record_batch(payload)
+                seq, fields, rows = decode_record_batch_raw(payload)
                 self._check_seq(suffix, seq)
                 topic = suffix[4:]
-                for t_us, values in recs:
-                    self.writer.write_record(topic, t_us, fields, values)
+                for t_us, doubles in rows:
+                    self.writer.write_record_raw(topic, t_us, fields, doubles)
             elif "/" not in suffix:
                 self._telemetry(suffix, payload)
         except BatchFormatError:

@@ -42,16 +42,35 @@ def ros2msg_schema(fields: Sequence[str]) -> str:
     return "\n".join(lines) + "\n" + _SEPARATOR + _TIME_DEF
 
 
+_HEAD = struct.Struct("<4sqiI")  # header, t_us, timestamp.sec, timestamp.nanosec; the fields follow
+
+
 @cache
 def _struct(n_fields: int) -> struct.Struct:
-    # header, t_us, timestamp.sec, timestamp.nanosec, then the fields
-    return struct.Struct(f"<4sqiI{n_fields}d")
+    return struct.Struct(_HEAD.format + f"{n_fields}d")
+
+
+@cache
+def _doubles(n_fields: int) -> struct.Struct:
+    return struct.Struct(f"<{n_fields}d")
 
 
 def encode_record(t_us: int, values: Sequence[float]) -> bytes:
     """One record's CDR bytes (``timestamp`` = ``t_us`` as seconds and nanoseconds)."""
+    return encode_record_raw(t_us, _doubles(len(values)).pack(*values))
+
+
+def encode_record_raw(t_us: int, doubles: bytes) -> bytes:
+    """``encode_record`` of values given as their little-endian float64 bytes (what a Zenoh
+    record batch carries, ``marscoax_base.zenoh_batch.decode_record_batch_raw``): no unpack
+    and pack again, the same bytes."""
     t = int(t_us)
-    return _struct(len(values)).pack(CDR_LE, t, t // 1_000_000, (t % 1_000_000) * 1000, *values)
+    return _HEAD.pack(CDR_LE, t, t // 1_000_000, (t % 1_000_000) * 1000) + doubles
+
+
+def unpack_doubles(doubles: bytes) -> tuple[float, ...]:
+    """The values of ``encode_record_raw``'s ``doubles``."""
+    return _doubles(len(doubles) // 8).unpack(doubles)
 
 
 def decode_record(encoding: str, fields: Sequence[str], data: bytes) -> tuple[int, tuple[float, ...]]:

@@ -15,8 +15,9 @@ import struct
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
+from pymavlink.generator import mavcrc
 
-from marscoax_base.mavlink_codec import DecodeError, FrameDecoder, x25_crc
+from marscoax_base.mavlink_codec import DecodeError, FrameDecoder, _x25_crc_hqx, x25_crc
 
 _INT_RANGES = {"int8_t": (-128, 127), "uint8_t": (0, 255), "int16_t": (-2**15, 2**15 - 1),
                "uint16_t": (0, 2**16 - 1), "int32_t": (-2**31, 2**31 - 1), "uint32_t": (0, 2**32 - 1),
@@ -100,10 +101,14 @@ def _assert_equal(frame: bytes) -> None:
 
 
 def test_crc_matches_pymavlink():
+    """Both CRC routines (fastcrc's through pymavlink where present, the crc_hqx fallback)
+    against pymavlink's reference loop in pure Python."""
     rng = random.Random(1)
     for _ in range(200):
         data = bytes(rng.randrange(256) for _ in range(rng.randint(0, 300)))
-        assert x25_crc(data) == mavlink2.x25crc(bytearray(data)).crc
+        ref = mavcrc.x25crc_slow(bytearray(data)).crc
+        assert x25_crc(data) == ref
+        assert _x25_crc_hqx(data) == ref
 
 
 @pytest.mark.parametrize("variant", ["v2", "v2_signed", "v1"])

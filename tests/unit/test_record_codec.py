@@ -8,10 +8,25 @@ import math
 import struct
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from mcap.writer import Writer
 
 from gcs_tools.flightlog.log_tools import controller_series
-from gcs_tools.flightlog.record_codec import decode_record, encode_record, record_size, ros2msg_schema
+from gcs_tools.flightlog.record_codec import (
+    decode_record,
+    encode_record,
+    encode_record_raw,
+    record_size,
+    ros2msg_schema,
+    unpack_doubles,
+)
+from marscoax_base.zenoh_batch import (
+    BatchFormatError,
+    decode_record_batch,
+    decode_record_batch_raw,
+    encode_record_batch,
+)
 
 FIELDS = ("x_m", "y_m", "u1")
 
@@ -65,3 +80,52 @@ def test_a_log_with_json_records_from_before_reads_the_same_columns(tmp_path):
     assert cols["t_us"] == [0, 4000, 8000, 12000, 16000]
     assert cols["x_m"] == [0.0, 0.5, 1.0, 1.5, 2.0] and cols["u1"] == [3.71] * 5
     assert math.isnan(cols["y_m"][2]) and cols["y_m"][3] == -1.0
+
+
+@settings(max_examples=200, deadline=None)
+@given(t_us=st.integers(0, 2**31 * 10**6 - 10),  # the CDR stamp's int32 seconds
+       recs=st.lists(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64), min_size=3, max_size=3),
+                     min_size=0, max_size=6))
+def test_raw_record_path_gives_the_same_values_and_cdr_bytes(t_us, recs):
+    """The logger's path (rows left as wire bytes, ``encode_record_raw``) and the unpacking one
+    (``decode_record_batch`` + ``encode_record``) agree to the bit, NaN payloads included."""
+    batch = encode_record_batch(9, FIELDS, [(t_us + k, tuple(v)) for k, v in enumerate(recs)])
+    seq, names, rows = decode_record_batch_raw(batch)
+    seq2, names2, unpacked = decode_record_batch(batch)
+    assert (seq, names) == (seq2, names2) == (9, FIELDS) and len(rows) == len(unpacked) == len(recs)
+    for (t_raw, doubles), (t_val, values) in zip(rows, unpacked, strict=True):
+        assert t_raw == t_val
+        assert doubles == struct.pack("<3d", *values)
+        assert struct.pack("<3d", *unpack_doubles(doubles)) == doubles
+        assert encode_record_raw(t_raw, doubles) == encode_record(t_val, values)
+    for cut in (1, 8):  # a truncated batch is refused by both
+        if recs:
+            with pytest.raises(BatchFormatError):
+                decode_record_batch_raw(batch[:-cut])
+
+
+def test_writer_stores_raw_and_unpacked_records_alike(tmp_path):
+    """FlightLogWriter.write_record_raw writes what write_record writes (and derives /pose)."""
+    from gcs_tools.flightlog.flight_log import FlightLogWriter
+    from marscoax_base.controller_record import CONTROLLER_FIELDS, TOPIC
+
+    n = len(CONTROLLER_FIELDS)
+    outs = []
+    for raw in (False, True):
+        path = tmp_path / f"{raw}.mcap"
+        with open(path, "wb") as f:
+            w = FlightLogWriter(f, {"sysid": "1"})
+            for k in range(60):
+                values = tuple(0.01 * k + i for i in range(n))
+                if raw:
+                    w.write_record_raw(TOPIC, 4000 * k, CONTROLLER_FIELDS, struct.pack(f"<{n}d", *values))
+                else:
+                    w.write_record(TOPIC, 4000 * k, CONTROLLER_FIELDS, values)
+            with pytest.raises(ValueError):
+                w.write_record_raw(TOPIC, 0, CONTROLLER_FIELDS, b"\x00" * 8)
+            w.close()
+        from mcap.reader import make_reader
+        with open(path, "rb") as f:
+            outs.append([(c.topic, m.log_time, bytes(m.data)) for _, c, m in make_reader(f).iter_messages()])
+    assert outs[0] == outs[1]
+    assert {t for t, _, _ in outs[0]} >= {"/controller", "/pose", "/tf"}
