@@ -82,4 +82,5 @@ class AutopilotConfig:
     def targets(self) -> tuple[tuple[str, int], ...]:
         if self.gcs_targets is not None:
             return self.gcs_targets
-        return (("127.0.0.1", GCS_PORT), ("127.0.0.1", api_port(self.instance)))
+        # once each: instance 10's API port is the GCS port (marscoax_base.wire.shared_api_port_warning)
+        return tuple(dict.fromkeys((("127.0.0.1", GCS_PORT), ("127.0.0.1", api_port(self.instance)))))

@@ -56,6 +56,7 @@ from marscoax_base.wire import (
     ACTUATOR_NAV_FLAG,
     AUTOPILOT_COMPONENT_ID,
     SIM_COMPONENT_ID,
+    shared_api_port_warning,
 )
 
 SIM_RESTART_BACKSTEP_US = 1_000_000  # time going back further than this (or to 0) = a new sim run
@@ -649,6 +650,9 @@ class Autopilot:
         g_host, g_port = self.ground.local_addr
         print(f"[autopilot {self.cfg.instance}] sysid {self.sysid}; HIL -> {sim_host}:{sim_port} from UDP port "
               f"{self.hil.local_addr[1]}; ground link on {g_host}:{g_port}", file=self.log, flush=True)
+        shared = shared_api_port_warning(self.cfg.instance) if self.cfg.gcs_targets is None else None
+        if shared is not None:
+            self._log_line(f"warning: {shared}")
         hil = self.hil
         if self.bridge is not None and self.cfg.wait_logger_s > 0:
             if self.bridge.wait_for_token("logger", self.cfg.wait_logger_s):

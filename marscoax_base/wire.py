@@ -16,7 +16,8 @@ GROUND_BASE_PORT = 18570      # the autopilot binds UDP 127.0.0.1:18570+N (groun
 API_BASE_PORT = 14540         # the autopilot also sends to 14540+N (MAVSDK / API clients)
 GCS_PORT = 14550              # ... and to 14550 (QGC, MAVProxy)
 ZENOH_BASE_PORT = 7450        # the autopilot's Zenoh peer listens on tcp/127.0.0.1:7450+N
-MAX_INSTANCE = 99             # instances 0..99 keep every port family apart
+MAX_INSTANCE = 99             # instances 0..99 keep every port family apart, but for one clash:
+SHARED_API_INSTANCE = GCS_PORT - API_BASE_PORT  # instance 10's API port is the GCS port 14550
 
 AUTOPILOT_COMPONENT_ID = 1    # MAV_COMP_ID_AUTOPILOT1
 SIM_COMPONENT_ID = 200        # the simulator is its own component of the vehicle's system
@@ -54,6 +55,17 @@ def api_port(instance: int) -> int:
 
 def zenoh_port(instance: int) -> int:
     return ZENOH_BASE_PORT + instance
+
+
+def shared_api_port_warning(instance: int) -> str | None:
+    """What a user of instance 10 should know (PX4's numbering has the same clash): its API port
+    14540 + 10 is the ground-station port 14550 every vehicle sends to, so an API client there
+    hears every vehicle on the machine, not this one alone. None for every other instance."""
+    if api_port(instance) != GCS_PORT:
+        return None
+    return (f"instance {instance}: its API port {api_port(instance)} is the ground-station port {GCS_PORT} "
+            f"every vehicle sends to, so a client there hears every running vehicle (select system "
+            f"{sysid_of(instance)}), and its telemetry goes there once; another instance avoids this")
 
 
 def parse_hostport(text: str) -> tuple[str, int]:

@@ -22,7 +22,13 @@ from pathlib import Path
 from typing import Any
 
 from gcs_tools.client.statustext import StatusTextJoiner
-from marscoax_base.wire import AUTOPILOT_COMPONENT_ID, GCS_COMPONENT_ID, api_port
+from marscoax_base.wire import (
+    AUTOPILOT_COMPONENT_ID,
+    GCS_COMPONENT_ID,
+    api_port,
+    ground_port,
+    shared_api_port_warning,
+)
 
 DEFAULT_URL = f"udpin:0.0.0.0:{api_port(0)}"  # instance 0
 MAV_TYPE_GCS = 6
@@ -35,7 +41,11 @@ class GcsError(RuntimeError):
 
 
 def instance_url(instance: int) -> str:
-    """Default URL for autopilot instance ``instance`` (design §5)."""
+    """Default URL for autopilot instance ``instance`` (design §5): its API port, or for the one
+    instance whose API port is the shared GCS port (``wire.shared_api_port_warning``) its own
+    ground link, so the tool talks to that vehicle and no other."""
+    if shared_api_port_warning(instance) is not None:
+        return f"udpout:127.0.0.1:{ground_port(instance)}"
     return f"udpin:0.0.0.0:{api_port(instance)}"
 
 

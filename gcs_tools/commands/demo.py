@@ -26,9 +26,9 @@ from typing import Any
 from gcs_tools.client.connection import GcsError
 from gcs_tools.commands.stack import Stack, StackError
 from gcs_tools.flightlog.live import DEFAULT_HOST, DEFAULT_PORT
+from marscoax_base.wire import MAX_INSTANCE, shared_api_port_warning
 
 DEMO_MISSION = "takeoff_spiral_cruise_land.plan"
-MAX_INSTANCE = 99  # ports 4560+N .. 18570+N stay in their PX4 ranges (design §1)
 PAPER_DURATION_S = 50.0  # H.3 and H.5 references (autopilot.guidance.reference)
 
 
@@ -98,6 +98,8 @@ def busy_ports(instance: int) -> str | None:
               (socket.SOCK_DGRAM, wire.ground_port(instance), "ground link"),
               (socket.SOCK_DGRAM, wire.api_port(instance), "API"),
               (socket.SOCK_STREAM, wire.zenoh_port(instance), "Zenoh")]
+    if wire.shared_api_port_warning(instance) is not None:
+        del checks[2]  # the shared GCS port: a ground station listening there is expected, not a clash
     for kind, port, what in checks:
         s = socket.socket(socket.AF_INET, kind)
         if kind == socket.SOCK_STREAM:
@@ -204,6 +206,9 @@ def run(args: argparse.Namespace) -> int:
     started = time.monotonic()
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     inst = args.instance
+    shared = shared_api_port_warning(inst)
+    if shared is not None:
+        print(f"marscoax demo: warning: {shared}", file=sys.stderr)
     run_dir = args.logs / f"run-{stamp}-i{inst}"
     summary_path = run_dir / "autopilot-summary.json"
     items: list[Any] = []

@@ -31,6 +31,19 @@ def test_both_processes_derive_their_addresses_from_the_wire_contract() -> None:
     assert ap.targets == (("127.0.0.1", wire.GCS_PORT), ("127.0.0.1", wire.api_port(7)))
 
 
+def test_instance_10_whose_api_port_is_the_gcs_port_is_told_and_reached_on_its_own_link() -> None:
+    """14540 + 10 = 14550: the one instance of 0..99 whose API port is the shared GCS port."""
+    from gcs_tools.client.connection import instance_url
+
+    shared = [n for n in range(wire.MAX_INSTANCE + 1) if wire.shared_api_port_warning(n) is not None]
+    assert shared == [wire.SHARED_API_INSTANCE] == [10]
+    assert "14550" in wire.shared_api_port_warning(10) and "system 11" in wire.shared_api_port_warning(10)
+    assert AutopilotConfig(instance=10).targets == (("127.0.0.1", wire.GCS_PORT),)   # sent there once
+    # the ground tools' default link to it is its own ground port, not the port every vehicle reaches
+    assert instance_url(10) == f"udpout:127.0.0.1:{wire.ground_port(10)}"
+    assert instance_url(11) == f"udpin:0.0.0.0:{wire.api_port(11)}"
+
+
 def test_statustext_chunks_follow_the_spec() -> None:
     from marscoax_base.wire import STATUSTEXT_LEN, statustext_chunks
 
