@@ -96,6 +96,10 @@ def tilt_barrier(a: Vec2, a_d: Vec2, a_dd: Vec2, r_max: float, omega: float,
     h = r_max - |a|, h' = -n.a', h'' = -n.a'' - |a'_perp|^2 / |a| (n = a / |a|); the
     condition h'' + 2 w h' + w^2 h >= 0 reads n.a'' <= w^2 h - 2 w n.a' - |a'_perp|^2 / |a|.
     Only the radial component is cut, the tangential one (turning the tilt direction) is kept.
+    The curvature term uses max(|a|, r_max / 2): |a'_perp|^2 / |a| is singular at the centre,
+    where a passing close to level with any tilt rate made it cut a'' hard, far from the edge
+    (a double integrator from a = 0 at a' = (0, 0.83) under a'' = (0.016, -18.9) was thrown
+    sideways and left a disc of radius 1 by 0.04); from half the disc outwards it is exact.
     """
     ddx, ddy, big = _clip_norm(a_dd[0], a_dd[1], a_dd_max)
     a_dd = (ddx, ddy)
@@ -105,7 +109,7 @@ def tilt_barrier(a: Vec2, a_d: Vec2, a_dd: Vec2, r_max: float, omega: float,
     nx, ny = a[0] / r, a[1] / r
     rd = nx * a_d[0] + ny * a_d[1]
     perp2 = max(a_d[0] * a_d[0] + a_d[1] * a_d[1] - rd * rd, 0.0)
-    bound = omega * omega * (r_max - r) - 2.0 * omega * rd - perp2 / r
+    bound = omega * omega * (r_max - r) - 2.0 * omega * rd - perp2 / max(r, 0.5 * r_max)
     radial = nx * a_dd[0] + ny * a_dd[1]
     if radial <= bound:
         return a_dd, big

@@ -9,7 +9,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from autopilot.control import envelope as env
@@ -73,6 +73,7 @@ def test_tilt_is_the_norm_of_a():
 
 @given(st.floats(0.1, 2.0), st.floats(-3.0, 3.0), st.floats(-3.0, 3.0), st.floats(-40.0, 40.0),
        st.floats(-40.0, 40.0))
+@example(1.0, 0.0, 0.832, 0.016, -18.9)  # found by this property: the curvature term's singularity at a = 0
 @settings(max_examples=60, deadline=None)
 def test_barrier_keeps_a_double_integrator_in_the_disc(r_max, v0x, v0y, ux, uy):
     """a'' = the barrier's output, integrated at 250 Hz from inside the disc, never leaves it by
@@ -91,6 +92,17 @@ def test_barrier_keeps_a_double_integrator_in_the_disc(r_max, v0x, v0y, ux, uy):
         worst = max(worst, math.hypot(a[0], a[1]) - r_max)
     # an initial rate of 3/s toward the edge is braked at w = 15: overshoot below 1 %
     assert worst < 0.01 * max(r_max, 1.0) + 0.2 * math.hypot(v0x, v0y) / 15.0
+
+
+def test_barrier_does_not_act_near_the_centre_of_the_disc():
+    """a passing close to level with a tilt rate: far from the edge, nothing to cut (the
+    curvature term |a'_perp|^2 / |a| alone asked for a cut of ~1e4 here before)."""
+    for a in ((1e-4, 0.0), (0.0, -3e-3), (2e-5, 2e-5)):
+        out, active = env.tilt_barrier(a, (0.0, 1.0), (0.5, -2.0), 1.0, 15.0, 100.0)
+        assert not active and out == (0.5, -2.0)
+    # at the edge it still cuts the outward part
+    out, active = env.tilt_barrier((0.99, 0.0), (1.0, 0.0), (10.0, 3.0), 1.0, 15.0, 100.0)
+    assert active and out[0] < 10.0 and out[1] == pytest.approx(3.0)
 
 
 def test_thrust_priority_keeps_vertical_first():
