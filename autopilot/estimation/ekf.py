@@ -36,7 +36,9 @@ ground side reads cannot change the filter's numbers.
 from __future__ import annotations
 
 import math
+import struct
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,13 +57,19 @@ def _block(r0: int, c0: int, diagonal: bool = False) -> list[int]:
     return [(r0 + i) * 15 + c0 + j for i in range(3) for j in range(3)]
 
 
-# flat indices into F (15 x 15, row-major) that _propagate_cov fills, in its order:
-# dp/dv (T I), dp/dtheta, dp/db_a, dv/dtheta, dv/db_a, dv/db_g, dtheta/db_g
-_F_IDX = np.array(_block(IP, IV, True) + _block(IP, ITH) + _block(IP, IBA) + _block(IV, ITH)
-                  + _block(IV, IBA) + _block(IV, IBG) + _block(ITH, IBG))
-# flat indices of the process noise on P's diagonal: dv, dtheta, db_a, db_g
-_Q_IDX = np.array([i * 16 for i in range(3, 15)])
+def _skew_off(r0: int, c0: int) -> list[int]:
+    """The off-diagonal (non-zero) entries of a 3 x 3 skew block, row-major."""
+    return [(r0 + i) * 15 + c0 + j for i in range(3) for j in range(3) if i != j]
 
+
+# flat indices into F (15 x 15, row-major) that _propagate_cov fills, in its order:
+# dp/dv (T I), dp/dtheta (skew: its zero diagonal stays from the identity), dp/db_a,
+# dv/dtheta (skew), dv/db_a, dv/db_g, dtheta/db_g
+_F_IDX = np.array(_block(IP, IV, True) + _skew_off(IP, ITH) + _block(IP, IBA) + _skew_off(IV, ITH)
+                  + _block(IV, IBA) + _block(IV, IBG) + _block(ITH, IBG))
+_F_PACK = struct.Struct(f"{len(_F_IDX)}d").pack   # floats -> bytes -> one array: 2x cheaper than np.array
+_Q_COUNT = 12   # the process noise on P's diagonal: dv, dtheta, db_a, db_g (flat 48, 64, ..., 224)
+_ZERO_ACC = (0.0,) * 14
 
 @dataclass(frozen=True, slots=True)
 class EkfParams:
@@ -116,7 +124,10 @@ def euler_from_rot(r: tuple[tuple[float, float, float], ...]) -> Vec3:
 
 class Ekf:
     """The filter. Feed ``initialise`` once, then ``predict`` every IMU sample and the updates
-    (``update`` / ``update_row`` for one scalar, ``fuse`` for a set fused together)."""
+    (``update`` / ``update_row`` for one scalar, ``fuse`` for a set fused together).
+
+    ``R9`` is the attitude matrix flat, row-major (R[i][j] = R9[3 i + j]); ``R`` the nested view.
+    ``P`` is always one C-contiguous 15 x 15 array, updated in place (assigning it copies)."""
 
     def __init__(self, params: EkfParams) -> None:
         self.p = params
@@ -130,13 +141,17 @@ class Ekf:
         self.P = np.zeros((15, 15))
         self._F = np.eye(15)
         self._Fflat = self._F.reshape(225)   # a view: F's entries by flat index
+        self._Ft = self._F.T
+        self._FP = np.empty((15, 15))        # F P, the propagation's intermediate
+        self._q_noise: dict[tuple[float, float], np.ndarray] = {}   # Q's diagonal by (T, sum dt^2)
+        self._H: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # by sparsity
         # accumulated since the covariance's last propagation: T, sum dt^2, dV (3), C (9, row-major)
-        self._acc = [0.0] * 14
+        self._acc = _ZERO_ACC
         self.cov_propagations = 0
-        self.R = rot(self.q)
-        self.history: deque[tuple[int, tuple[float, ...]]] = deque()
+        self.R9 = _rot9(self.q)
+        # the delayed-measurement memory: (t_us, x, y, z, vx, vy, vz, R10, R00) per sample
+        self.history: deque[tuple[float, ...]] = deque()
         self.last_gyro_flu: Vec3 = (0.0, 0.0, 0.0)
-        self._last_f: Vec3 = (0.0, 0.0, 0.0)
         self._keep_us = int(params.history_s * 1e6)
         self._g = params.g_mps2
         self._cov_period_s = params.cov_period_s - 1e-9   # a period of whole samples is reached
@@ -146,21 +161,35 @@ class Ekf:
         self._qba = params.accel_bias_rw ** 2
         self._qbg = params.gyro_bias_rw ** 2
 
+    @property
+    def P(self) -> np.ndarray:
+        return self._P
+
+    @P.setter
+    def P(self, value: np.ndarray) -> None:
+        self._P = np.array(value, dtype=np.float64, order="C")
+        self._P_noise = self._P.reshape(225)[16 * (15 - _Q_COUNT)::16]   # a view: Q's diagonal entries
+
+    @property
+    def R(self) -> tuple[tuple[float, float, float], ...]:
+        r = self.R9
+        return ((r[0], r[1], r[2]), (r[3], r[4], r[5]), (r[6], r[7], r[8]))
+
     # ---------------------------------------------------------------- init
     def initialise(self, t_us: int, pos: Vec3, vel: Vec3, euler: Vec3, f_flu: Vec3) -> None:
-        """Start at this state; ``f_flu`` = the latest accelerometer sample (the first trapezoid end)."""
+        """Start at this state (``f_flu``, the latest accelerometer sample, is not needed: each
+        sample is integrated over its own period)."""
         pp = self.p
-        self._last_f = f_flu
         self.t_us = t_us
         self.pos, self.vel = list(pos), list(vel)
         self.q = quat_from_euler_zyx(*euler)
-        self.R = rot(self.q)
+        self.R9 = _rot9(self.q)
         self.ba, self.bg = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
         d = ([pp.init_pos_sd_m ** 2] * 3 + [pp.init_vel_sd_mps ** 2] * 3
              + [pp.init_tilt_sd_rad ** 2] * 2 + [pp.init_yaw_sd_rad ** 2]
              + [pp.init_accel_bias_sd ** 2] * 3 + [pp.init_gyro_bias_sd ** 2] * 3)
         self.P = np.diag(d)
-        self._acc = [0.0] * 14
+        self._acc = _ZERO_ACC
         self.history.clear()
         self._remember()
         self.initialised = True
@@ -173,18 +202,20 @@ class Ekf:
 
     # ---------------------------------------------------------- propagation
     def predict(self, t_us: int, f_flu: Vec3, w_flu: Vec3) -> None:
-        """One IMU sample (FLU means over the period ending at ``t_us``: f m/s^2, w rad/s)."""
+        """One IMU sample (FLU means over the period ending at ``t_us``: f m/s^2, w rad/s).
+
+        Every control step: plain floats in locals, one tuple per quantity read and written
+        (rot() and the list updates inlined; the same expressions, so the same floats)."""
         dt = (t_us - self.t_us) / 1e6
         self.t_us = t_us
         self.last_gyro_flu = w_flu
-        self._last_f = f_flu
         if dt <= 0.0:
             return
-        ba, bg, R = self.ba, self.bg, self.R
+        bgx, bgy, bgz = self.bg
         # each sample is the mean over the interval ending at its stamp (delta velocity / delta
         # angle, sitl.sensors.interval_imu_frd): attitude first, then the specific force rotated
         # with the mean of the interval's start and end attitudes
-        rx, ry, rz = (w_flu[0] - bg[0]) * dt, (w_flu[1] - bg[1]) * dt, (w_flu[2] - bg[2]) * dt
+        rx, ry, rz = (w_flu[0] - bgx) * dt, (w_flu[1] - bgy) * dt, (w_flu[2] - bgz) * dt
         a = math.sqrt(rx * rx + ry * ry + rz * rz)
         if a < 1e-9:
             bw, bx, by, bz = 1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz
@@ -197,72 +228,77 @@ class Ekf:
         qy = aw * by - ax_ * bz + ay_ * bw + az_ * bx
         qz = aw * bz + ax_ * by - ay_ * bx + az_ * bw
         n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        self.q = q = (qw * n, qx * n, qy * n, qz * n)
-        Rn = rot(q)
-        fx, fy, fz = f_flu[0] - ba[0], f_flu[1] - ba[1], f_flu[2] - ba[2]
-        r0, r1, r2 = R
-        s0, s1, s2 = Rn
-        ax = 0.5 * ((r0[0] + s0[0]) * fx + (r0[1] + s0[1]) * fy + (r0[2] + s0[2]) * fz)
-        ay = 0.5 * ((r1[0] + s1[0]) * fx + (r1[1] + s1[1]) * fy + (r1[2] + s1[2]) * fz)
-        az = 0.5 * ((r2[0] + s2[0]) * fx + (r2[1] + s2[1]) * fy + (r2[2] + s2[2]) * fz)
-        p, v = self.pos, self.vel
+        w, x, y, z = qw * n, qx * n, qy * n, qz * n
+        self.q = (w, x, y, z)
+        # R(q) at the interval's end (as rot())
+        s00, s01, s02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+        s10, s11, s12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+        s20, s21, s22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = self.R9
+        self.R9 = (s00, s01, s02, s10, s11, s12, s20, s21, s22)
+        bax, bay, baz = self.ba
+        fx, fy, fz = f_flu[0] - bax, f_flu[1] - bay, f_flu[2] - baz
+        ax = 0.5 * ((r00 + s00) * fx + (r01 + s01) * fy + (r02 + s02) * fz)
+        ay = 0.5 * ((r10 + s10) * fx + (r11 + s11) * fy + (r12 + s12) * fz)
+        az = 0.5 * ((r20 + s20) * fx + (r21 + s21) * fy + (r22 + s22) * fz)
+        px, py, pz = self.pos
+        vx, vy, vz = self.vel
         h = 0.5 * dt * dt
         azg = az - self._g
-        p[0] += v[0] * dt + ax * h
-        p[1] += v[1] * dt + ay * h
-        p[2] += v[2] * dt + azg * h
-        v[0] += ax * dt
-        v[1] += ay * dt
-        v[2] += azg * dt
-        self.R = Rn
+        px += vx * dt + ax * h
+        py += vy * dt + ay * h
+        pz += vz * dt + azg * h
+        vx += ax * dt
+        vy += ay * dt
+        vz += azg * dt
+        self.pos = [px, py, pz]
+        self.vel = [vx, vy, vz]
         # the covariance's accumulators: T, sum dt^2, dV = sum a dt, C = sum R_start dt
-        c = self._acc
-        c[0] += dt
-        c[1] += dt * dt
-        c[2] += ax * dt
-        c[3] += ay * dt
-        c[4] += az * dt
-        c[5] += r0[0] * dt
-        c[6] += r0[1] * dt
-        c[7] += r0[2] * dt
-        c[8] += r1[0] * dt
-        c[9] += r1[1] * dt
-        c[10] += r1[2] * dt
-        c[11] += r2[0] * dt
-        c[12] += r2[1] * dt
-        c[13] += r2[2] * dt
-        if c[0] >= self._cov_period_s:
+        T, T2, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11, c12, c13 = self._acc
+        T += dt
+        self._acc = (T, T2 + dt * dt, c2 + ax * dt, c3 + ay * dt, c4 + az * dt,
+                     c5 + r00 * dt, c6 + r01 * dt, c7 + r02 * dt, c8 + r10 * dt, c9 + r11 * dt,
+                     c10 + r12 * dt, c11 + r20 * dt, c12 + r21 * dt, c13 + r22 * dt)
+        if T >= self._cov_period_s:
             self._propagate_cov()
         # the delayed-measurement memory (see at)
         hist = self.history
-        hist.append((t_us, (p[0], p[1], p[2], v[0], v[1], v[2], s1[0], s0[0])))
+        hist.append((t_us, px, py, pz, vx, vy, vz, s10, s00))
         oldest = t_us - self._keep_us
         while hist[0][0] < oldest:
             hist.popleft()
 
     def _propagate_cov(self) -> None:
-        """P <- F P F^T + Q over the accumulated samples (module docstring), then restart them."""
+        """P <- F P F^T + Q over the accumulated samples (module docstring), then restart them.
+
+        F's 57 varying entries go in as one packed buffer (converting a tuple of floats costs
+        ~65 ns a float, packing ~15), F P F^T into preallocated arrays, Q's diagonal from a cache
+        (T and sum dt^2 take few values): the same floats as F @ P @ F.T + diag(Q)."""
         T, T2, dvx, dvy, dvz, c00, c01, c02, c10, c11, c12, c20, c21, c22 = self._acc
-        self._acc = [0.0] * 14
+        self._acc = _ZERO_ACC
         ht = 0.5 * T
         # S = [dV]x; the second-order terms: dp/dtheta = -S T/2, dp/db_a = -C T/2, dv/db_g = S C/2
-        sc = (-dvz * c10 + dvy * c20, -dvz * c11 + dvy * c21, -dvz * c12 + dvy * c22,
-              dvz * c00 - dvx * c20, dvz * c01 - dvx * c21, dvz * c02 - dvx * c22,
-              -dvy * c00 + dvx * c10, -dvy * c01 + dvx * c11, -dvy * c02 + dvx * c12)
-        self._Fflat[_F_IDX] = (
+        self._Fflat[_F_IDX] = np.frombuffer(_F_PACK(
             T, T, T,
-            0.0, dvz * ht, -dvy * ht, -dvz * ht, 0.0, dvx * ht, dvy * ht, -dvx * ht, 0.0,
+            dvz * ht, -dvy * ht, -dvz * ht, dvx * ht, dvy * ht, -dvx * ht,
             -c00 * ht, -c01 * ht, -c02 * ht, -c10 * ht, -c11 * ht, -c12 * ht, -c20 * ht, -c21 * ht, -c22 * ht,
-            0.0, dvz, -dvy, -dvz, 0.0, dvx, dvy, -dvx, 0.0,
+            dvz, -dvy, -dvz, dvx, dvy, -dvx,
             -c00, -c01, -c02, -c10, -c11, -c12, -c20, -c21, -c22,
-            0.5 * sc[0], 0.5 * sc[1], 0.5 * sc[2], 0.5 * sc[3], 0.5 * sc[4], 0.5 * sc[5],
-            0.5 * sc[6], 0.5 * sc[7], 0.5 * sc[8],
-            -c00, -c01, -c02, -c10, -c11, -c12, -c20, -c21, -c22)
-        F = self._F
-        P = F @ self.P @ F.T
-        qa, qg, qba, qbg = self._qa * T2, self._qg * T2, self._qba * T, self._qbg * T
-        P.reshape(225)[_Q_IDX] += (qa, qa, qa, qg, qg, qg, qba, qba, qba, qbg, qbg, qbg)
-        self.P = P
+            0.5 * (-dvz * c10 + dvy * c20), 0.5 * (-dvz * c11 + dvy * c21), 0.5 * (-dvz * c12 + dvy * c22),
+            0.5 * (dvz * c00 - dvx * c20), 0.5 * (dvz * c01 - dvx * c21), 0.5 * (dvz * c02 - dvx * c22),
+            0.5 * (-dvy * c00 + dvx * c10), 0.5 * (-dvy * c01 + dvx * c11), 0.5 * (-dvy * c02 + dvx * c12),
+            -c00, -c01, -c02, -c10, -c11, -c12, -c20, -c21, -c22))
+        P = self._P
+        np.dot(self._F, P, out=self._FP)
+        np.dot(self._FP, self._Ft, out=P)
+        key = (T, T2)
+        q = self._q_noise.get(key)
+        if q is None:
+            qa, qg, qba, qbg = self._qa * T2, self._qg * T2, self._qba * T, self._qbg * T
+            q = np.array((qa, qa, qa, qg, qg, qg, qba, qba, qba, qbg, qbg, qbg))
+            if len(self._q_noise) < 64:
+                self._q_noise[key] = q
+        self._P_noise += q
         self.cov_propagations += 1
 
     def flush(self) -> None:
@@ -271,8 +307,8 @@ class Ekf:
             self._propagate_cov()
 
     def _remember(self) -> None:
-        p, v, R = self.pos, self.vel, self.R
-        self.history.append((self.t_us, (p[0], p[1], p[2], v[0], v[1], v[2], R[1][0], R[0][0])))
+        p, v, r = self.pos, self.vel, self.R9
+        self.history.append((self.t_us, p[0], p[1], p[2], v[0], v[1], v[2], r[3], r[0]))
 
     def at(self, stamp_us: int) -> tuple[float, ...] | None:
         """The remembered (x, y, z, vx, vy, vz, psi) at ``stamp_us`` (nearest sample), None outside."""
@@ -284,8 +320,8 @@ class Ekf:
             i -= 1
         while i + 1 < len(hist) and hist[i + 1][0] <= stamp_us:
             i += 1
-        s = hist[i][1]
-        return s[:6] + (math.atan2(s[6], s[7]),)
+        s = hist[i]
+        return s[1:7] + (math.atan2(s[7], s[8]),)
 
     # --------------------------------------------------------------- updates
     def fuse(self, rows: list[tuple[Row, float, float]]) -> list[float]:
@@ -300,19 +336,32 @@ class Ekf:
         intermediate error dx = U d, so the sequential recursion runs on A (m x m) and d (m) in
         plain floats: c = e_j - A M e_j (so P_j-1 h_j = U c), s = M_j . c + r,
         y' = y - M_j . d, then A += c c^T / s, d += c y' / s; the 15 x 15 covariance is touched
-        once at the end, P <- P - U A U^T. Exactly the sequential recursion, in few numpy calls."""
+        once at the end, P <- P - U A U^T. Exactly the sequential recursion, in few numpy calls
+        (H kept per sparsity pattern, its coefficients written in place; one row on one state,
+        the laser's height, in closed form: _fuse_one)."""
         self.flush()
         m = len(rows)
+        if m == 1 and len(rows[0][0]) == 1:
+            ((i, a),), y, r = rows[0]
+            return [self._fuse_one(i, a, y, r)]
         flat, coef = [], []
         for j, (h, _y, _r) in enumerate(rows):
             for i, a in h:
                 flat.append(j * 15 + i)
                 coef.append(a)
-        H = np.zeros((m, 15))
-        H.reshape(m * 15)[flat] = coef
-        P = self.P
-        U = P @ H.T
-        M = (H @ U).tolist()
+        key = tuple(flat)
+        cached = self._H.get(key)
+        if cached is None:
+            H = np.zeros((m, 15))
+            cached = (H, H.reshape(m * 15), H.T)
+            if len(self._H) < 16:
+                self._H[key] = cached
+        H, Hf, Ht = cached
+        for k, a in zip(flat, coef, strict=True):
+            Hf[k] = a
+        P = self._P
+        U = np.dot(P, Ht)
+        M = np.dot(H, U).tolist()
         A = [[0.0] * m for _ in range(m)]
         d = [0.0] * m
         c = [0.0] * m
@@ -347,16 +396,32 @@ class Ekf:
                     Aa[b] += cs * c[b]
                 d[a] += ca * g
         if done:
-            for a in range(m):     # [A | d] in one array: one product gives U A and U d
-                A[a].append(d[a])
-            W = U @ np.array(A)
-            P -= W[:, :m] @ U.T
+            Ad: list[float] = []   # [A | d] in one array: one product gives U A and U d
+            for a in range(m):
+                Ad += A[a]
+                Ad.append(d[a])
+            W = np.dot(U, np.frombuffer(_pack(m * (m + 1))(*Ad)).reshape(m, m + 1))
+            P -= np.dot(W[:, :m], U.T)
             self._inject(W[:, m].tolist())
         return ratios
 
+    def _fuse_one(self, i: int, a: float, y: float, r: float) -> float:
+        """``fuse`` of one row on one state (h = a e_i) in closed form: U = a P e_i, s = a U_i + r,
+        P <- P - (U / s) U^T, dx = U y / s (the same floats as the general path); the test ratio."""
+        P = self._P
+        U = P[:, i] * a
+        s = a * float(U[i]) + r
+        ratio = y * y / (self._gate2 * s) if s > 0.0 else math.inf
+        if ratio <= 1.0:
+            inv = 1.0 / s
+            P -= np.multiply.outer(U * inv, U)
+            self._inject((U * (y * inv)).tolist())
+        return ratio
+
     def update(self, index: int, innovation: float, var: float) -> float:
         """Scalar update of error-state component ``index``; returns the test ratio (> 1: rejected)."""
-        return self.fuse([(((index, 1.0),), innovation, var)])[0]
+        self.flush()
+        return self._fuse_one(index, 1.0, innovation, var)
 
     def update_row(self, h: Row, innovation: float, var: float) -> float:
         """Scalar update with a measurement row ``h`` ((index, coefficient) pairs); the test ratio."""
@@ -364,12 +429,12 @@ class Ekf:
 
     def yaw_row(self) -> Row:
         """d psi / d dtheta (world-frame error): psi_dot = [0, sin phi / cos theta, cos phi / cos theta] R^T w."""
-        phi, theta, _ = self.euler()
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = self.R9
+        phi = math.atan2(r21, r22)            # euler_from_rot's roll and pitch
+        theta = -math.asin(max(-1.0, min(1.0, r20)))
         ct = max(math.cos(theta), 1e-3)
         a1, a2 = math.sin(phi) / ct, math.cos(phi) / ct
-        R = self.R
-        return ((ITH, a1 * R[0][1] + a2 * R[0][2]), (ITH + 1, a1 * R[1][1] + a2 * R[1][2]),
-                (ITH + 2, a1 * R[2][1] + a2 * R[2][2]))
+        return ((ITH, a1 * r01 + a2 * r02), (ITH + 1, a1 * r11 + a2 * r12), (ITH + 2, a1 * r21 + a2 * r22))
 
     def range_row(self) -> tuple[Row, float]:
         """Laser range over flat ground, range = p_z / R22, m, and its row: p_z only (1 / R22).
@@ -380,11 +445,12 @@ class Ekf:
         correlation, which grows while there is no visual fix, the horizontal velocity and
         position; over 2 cm ripples a dead-reckoned hover at 3 m went unstable after ~7 s (a
         58 deg tilt; design §10, tests/integration/test_nav_faults.py)."""
-        c = max(self.R[2][2], 0.05)
+        c = max(self.R9[8], 0.05)
         return ((IP + 2, 1.0 / c),), self.pos[2] / c
 
     def _inject(self, d: list[float]) -> None:
-        """Add the error state ``d`` (15, module docstring) to the nominal state."""
+        """Add the error state ``d`` (15, module docstring) to the nominal state: q <- exp(dtheta) (x) q
+        (quat_exp, quat_mul and rot inlined)."""
         p, v, ba, bg = self.pos, self.vel, self.ba, self.bg
         p[0] += d[0]
         p[1] += d[1]
@@ -398,10 +464,21 @@ class Ekf:
         bg[0] += d[12]
         bg[1] += d[13]
         bg[2] += d[14]
-        q = quat_mul(quat_exp(d[6], d[7], d[8]), self.q)
-        n = 1.0 / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        self.q = (q[0] * n, q[1] * n, q[2] * n, q[3] * n)
-        self.R = rot(self.q)
+        rx, ry, rz = d[6], d[7], d[8]
+        a = math.sqrt(rx * rx + ry * ry + rz * rz)
+        if a < 1e-9:
+            aw, ax, ay, az = 1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz
+        else:
+            s = math.sin(0.5 * a) / a
+            aw, ax, ay, az = math.cos(0.5 * a), rx * s, ry * s, rz * s
+        bw, bx, by, bz = self.q
+        qw = aw * bw - ax * bx - ay * by - az * bz
+        qx = aw * bx + ax * bw + ay * bz - az * by
+        qy = aw * by - ax * bz + ay * bw + az * bx
+        qz = aw * bz + ax * by - ay * bx + az * bw
+        n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        self.q = q = (qw * n, qx * n, qy * n, qz * n)
+        self.R9 = _rot9(q)
 
     # ---------------------------------------------------------------- output
     def euler(self) -> Vec3:
@@ -412,4 +489,23 @@ class Ekf:
         return (w[0] - bg[0], w[1] - bg[1], w[2] - bg[2])
 
     def sd(self) -> np.ndarray:
-        return np.sqrt(np.maximum(np.diag(self.P), 0.0))
+        return np.sqrt(np.maximum(np.diag(self._P), 0.0))
+
+
+def _rot9(q: tuple[float, ...]) -> tuple[float, ...]:
+    """rot(q) flat, row-major (the same expressions)."""
+    w, x, y, z = q
+    return (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
+
+
+_PACKS: dict[int, Callable[..., bytes]] = {}
+
+
+def _pack(n: int) -> Callable[..., bytes]:
+    """struct's packer of n doubles (a list of floats into one array cheaply: np.frombuffer)."""
+    f = _PACKS.get(n)
+    if f is None:
+        f = _PACKS[n] = struct.Struct(f"{n}d").pack
+    return f

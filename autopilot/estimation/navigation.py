@@ -93,8 +93,9 @@ class NavigationSource:
             self.on_vision(msg)
 
     def on_imu(self, msg: Any) -> None:
-        f = (float(msg.xacc), -float(msg.yacc), -float(msg.zacc))   # FRD -> FLU
-        w = (float(msg.xgyro), -float(msg.ygyro), -float(msg.zgyro))
+        # the fields are floats as pymavlink unpacks them (float32 widened); FRD -> FLU
+        f = (msg.xacc, -msg.yacc, -msg.zacc)
+        w = (msg.xgyro, -msg.ygyro, -msg.zgyro)
         # one test for all six: a NaN or inf in any makes the sum non-finite, and float32 fields
         # cannot overflow a double sum
         if not math.isfinite(f[0] + f[1] + f[2] + w[0] + w[1] + w[2]):
@@ -102,11 +103,12 @@ class NavigationSource:
         t_us = int(msg.time_usec)
         self.counters.imu += 1
         self._last_imu_us = self._t_us = t_us
-        self._last_f = f
-        if self.ekf.initialised:
-            self.ekf.predict(t_us, f, w)
+        ekf = self.ekf
+        if ekf.initialised:
+            ekf.predict(t_us, f, w)
             return
-        self.ekf.last_gyro_flu = w
+        self._last_f = f
+        ekf.last_gyro_flu = w
         if self._accel_n >= _TILT_INIT_SAMPLES:  # moving average of the latest samples
             self._accel_sum = [s * (1.0 - 1.0 / self._accel_n) for s in self._accel_sum]
             self._accel_n -= 1
@@ -133,10 +135,10 @@ class NavigationSource:
             return
         self.range_m = d_cm / 100.0
         self._last_range_us = self._t_us
-        if ekf.initialised and ekf.R[2][2] >= self._cos_max_tilt:
+        if ekf.initialised and ekf.R9[8] >= self._cos_max_tilt:
             h, predicted = ekf.range_row()    # flat-ground assumption (MAVeN's)
             y = self.range_m - predicted
-            self.innovations["hgt"] = y * ekf.R[2][2]
+            self.innovations["hgt"] = y * ekf.R9[8]
             r = ekf.update_row(h, y, self.cfg.ekf.range_noise_m ** 2)
             self.ratios["hgt"] = r
             if r > 1.0:
@@ -252,18 +254,19 @@ class NavigationSource:
         if not ekf.initialised:
             return None
         # ekf.euler() and euler_rates_from_body(phi, theta, *ekf.body_rates_flu()) inlined (the
-        # same expressions, so the same floats): this runs every control step
-        R = ekf.R
-        r2 = R[2]
-        phi = math.atan2(r2[1], r2[2])
-        theta = -math.asin(max(-1.0, min(1.0, r2[0])))
+        # same expressions, so the same floats; the clamp of asin's argument as max(-1, min(1, .))
+        # would do it, NaN included): this runs every control step
+        r00, _, _, r10, _, _, r20, r21, r22 = ekf.R9
+        phi = math.atan2(r21, r22)
+        s = r20 if r20 < 1.0 else 1.0
+        theta = -math.asin(s if s > -1.0 else -1.0)
         w, bg = ekf.last_gyro_flu, ekf.bg
         p, q, r = w[0] - bg[0], w[1] - bg[1], w[2] - bg[2]
         sphi, cphi = math.sin(phi), math.cos(phi)
         t = q * sphi + r * cphi
         pos, vel = ekf.pos, ekf.vel
         return VehicleState(t_s, (pos[0], pos[1], pos[2]), (vel[0], vel[1], vel[2]),
-                            (phi, theta, math.atan2(R[1][0], R[0][0])),
+                            (phi, theta, math.atan2(r10, r00)),
                             (p + t * math.tan(theta), q * cphi - r * sphi, t / math.cos(theta)))
 
     def _fresh(self, last_us: int | None, timeout_s: float) -> bool:
