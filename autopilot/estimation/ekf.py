@@ -93,29 +93,6 @@ class EkfParams:
     cov_period_s: float = 0.02            # covariance propagated once this much IMU time accumulated, s
 
 
-def quat_mul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
-
-
-def quat_exp(rx: float, ry: float, rz: float) -> tuple[float, float, float, float]:
-    """Unit quaternion of the rotation vector (rx, ry, rz) rad."""
-    a = math.sqrt(rx * rx + ry * ry + rz * rz)
-    if a < 1e-9:
-        return (1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz)
-    s = math.sin(0.5 * a) / a
-    return (math.cos(0.5 * a), rx * s, ry * s, rz * s)
-
-
-def rot(q: tuple[float, ...]) -> tuple[tuple[float, float, float], ...]:
-    w, x, y, z = q
-    return ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
-            (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
-            (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
-
-
 def euler_from_rot(r: tuple[tuple[float, float, float], ...]) -> Vec3:
     """(phi, theta, psi) of (A1) from R = Rz(psi) Ry(theta) Rx(phi)."""
     return (math.atan2(r[2][1], r[2][2]), -math.asin(max(-1.0, min(1.0, r[2][0]))),
@@ -170,6 +147,20 @@ class Ekf:
         self._P = np.array(value, dtype=np.float64, order="C")
         self._P_noise = self._P.reshape(225)[16 * (15 - _Q_COUNT)::16]   # a view: Q's diagonal entries
 
+    def __getstate__(self) -> dict[str, object]:
+        """Copies and pickles without the views and caches (rebuilt by __setstate__)."""
+        state = dict(self.__dict__)
+        for k in ("_Fflat", "_Ft", "_P_noise", "_H", "_q_noise"):
+            del state[k]
+        return state
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__dict__.update(state)
+        self._Fflat = self._F.reshape(225)
+        self._Ft = self._F.T
+        self.P = self._P
+        self._H, self._q_noise = {}, {}
+
     @property
     def R(self) -> tuple[tuple[float, float, float], ...]:
         r = self.R9
@@ -205,7 +196,8 @@ class Ekf:
         """One IMU sample (FLU means over the period ending at ``t_us``: f m/s^2, w rad/s).
 
         Every control step: plain floats in locals, one tuple per quantity read and written
-        (rot() and the list updates inlined; the same expressions, so the same floats)."""
+        (the rotation matrix and the list updates inlined; the same expressions as before, so the same
+        floats)."""
         dt = (t_us - self.t_us) / 1e6
         self.t_us = t_us
         self.last_gyro_flu = w_flu
@@ -230,10 +222,11 @@ class Ekf:
         n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         w, x, y, z = qw * n, qx * n, qy * n, qz * n
         self.q = (w, x, y, z)
-        # R(q) at the interval's end (as rot())
-        s00, s01, s02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
-        s10, s11, s12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
-        s20, s21, s22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+        # R(q) at the interval's end (_rot9's expressions)
+        xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
+        s00, s01, s02 = 1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)
+        s10, s11, s12 = 2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)
+        s20, s21, s22 = 2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = self.R9
         self.R9 = (s00, s01, s02, s10, s11, s12, s20, s21, s22)
         bax, bay, baz = self.ba
@@ -362,44 +355,11 @@ class Ekf:
         P = self._P
         U = np.dot(P, Ht)
         M = np.dot(H, U).tolist()
-        A = [[0.0] * m for _ in range(m)]
-        d = [0.0] * m
-        c = [0.0] * m
         gate2 = self._gate2
-        ratios = []
-        done: list[int] = []       # accepted rows so far (A, d and c are zero elsewhere)
-        for j in range(m):
-            _h, y, r = rows[j]
-            Mj = M[j]
-            s = Mj[j] + r
-            for a in done:         # c = e_j - A M_j, s = M_j . c + r, y' = y - M_j . d
-                Aa = A[a]
-                acc = 0.0
-                for b in done:
-                    acc += Aa[b] * Mj[b]
-                c[a] = -acc
-                s -= Mj[a] * acc
-                y -= Mj[a] * d[a]
-            ratio = y * y / (gate2 * s) if s > 0.0 else math.inf
-            ratios.append(ratio)
-            if not ratio <= 1.0:   # rejected (also a NaN ratio)
-                continue
-            c[j] = 1.0
-            done.append(j)
-            inv = 1.0 / s
-            g = y * inv
-            for a in done:         # A += c c^T / s, d += c y' / s
-                ca = c[a]
-                cs = ca * inv
-                Aa = A[a]
-                for b in done:
-                    Aa[b] += cs * c[b]
-                d[a] += ca * g
-        if done:
-            Ad: list[float] = []   # [A | d] in one array: one product gives U A and U d
-            for a in range(m):
-                Ad += A[a]
-                Ad.append(d[a])
+        straight = _straight_recursion(m)
+        out = straight(M, rows, gate2) if straight is not None else None
+        ratios, Ad = out if out is not None else _recursion(M, rows, gate2)
+        if Ad:                     # [A | d] in one array: one product gives U A and U d
             W = np.dot(U, np.frombuffer(_pack(m * (m + 1))(*Ad)).reshape(m, m + 1))
             P -= np.dot(W[:, :m], U.T)
             self._inject(W[:, m].tolist())
@@ -450,21 +410,13 @@ class Ekf:
 
     def _inject(self, d: list[float]) -> None:
         """Add the error state ``d`` (15, module docstring) to the nominal state: q <- exp(dtheta) (x) q
-        (quat_exp, quat_mul and rot inlined)."""
+        (the quaternion exponential, product and rotation matrix inlined)."""
+        d0, d1, d2, d3, d4, d5, rx, ry, rz, d9, d10, d11, d12, d13, d14 = d
         p, v, ba, bg = self.pos, self.vel, self.ba, self.bg
-        p[0] += d[0]
-        p[1] += d[1]
-        p[2] += d[2]
-        v[0] += d[3]
-        v[1] += d[4]
-        v[2] += d[5]
-        ba[0] += d[9]
-        ba[1] += d[10]
-        ba[2] += d[11]
-        bg[0] += d[12]
-        bg[1] += d[13]
-        bg[2] += d[14]
-        rx, ry, rz = d[6], d[7], d[8]
+        self.pos = [p[0] + d0, p[1] + d1, p[2] + d2]
+        self.vel = [v[0] + d3, v[1] + d4, v[2] + d5]
+        self.ba = [ba[0] + d9, ba[1] + d10, ba[2] + d11]
+        self.bg = [bg[0] + d12, bg[1] + d13, bg[2] + d14]
         a = math.sqrt(rx * rx + ry * ry + rz * rz)
         if a < 1e-9:
             aw, ax, ay, az = 1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz
@@ -493,11 +445,12 @@ class Ekf:
 
 
 def _rot9(q: tuple[float, ...]) -> tuple[float, ...]:
-    """rot(q) flat, row-major (the same expressions)."""
+    """R(q) (FLU -> ENU) flat, row-major: R[i][j] = _rot9(q)[3 i + j]."""
     w, x, y, z = q
-    return (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
+    xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
+    return (1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy),
+            2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx),
+            2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy))
 
 
 _PACKS: dict[int, Callable[..., bytes]] = {}
@@ -508,4 +461,91 @@ def _pack(n: int) -> Callable[..., bytes]:
     f = _PACKS.get(n)
     if f is None:
         f = _PACKS[n] = struct.Struct(f"{n}d").pack
+    return f
+
+
+def _recursion(M: list[list[float]], rows: list[tuple[Row, float, float]],
+               gate2: float) -> tuple[list[float], list[float]]:
+    """The sequential recursion of ``Ekf.fuse`` on M = H P H^T, any rows rejected: the test ratios
+    and [A | d] row-major (empty when every row was rejected)."""
+    m = len(rows)
+    A = [[0.0] * m for _ in range(m)]
+    d = [0.0] * m
+    c = [0.0] * m
+    ratios = []
+    done: list[int] = []       # accepted rows so far (A, d and c are zero elsewhere)
+    for j in range(m):
+        _h, y, r = rows[j]
+        Mj = M[j]
+        s = Mj[j] + r
+        for a in done:         # c = e_j - A M_j, s = M_j . c + r, y' = y - M_j . d
+            Aa = A[a]
+            acc = 0.0
+            for b in done:
+                acc += Aa[b] * Mj[b]
+            c[a] = -acc
+            s -= Mj[a] * acc
+            y -= Mj[a] * d[a]
+        ratio = y * y / (gate2 * s) if s > 0.0 else math.inf
+        ratios.append(ratio)
+        if not ratio <= 1.0:   # rejected (also a NaN ratio)
+            continue
+        c[j] = 1.0
+        done.append(j)
+        inv = 1.0 / s
+        g = y * inv
+        for a in done:         # A += c c^T / s, d += c y' / s
+            ca = c[a]
+            cs = ca * inv
+            Aa = A[a]
+            for b in done:
+                Aa[b] += cs * c[b]
+            d[a] += ca * g
+    Ad: list[float] = []
+    if done:
+        for a in range(m):
+            Ad += A[a]
+            Ad.append(d[a])
+    return ratios, Ad
+
+
+def _straight_source(m: int) -> str:
+    """Python source of ``_recursion`` for m rows while every row is accepted, unrolled: the same
+    float operations in the same order (A[a][b] is the local A<a>_<b>, each sum starts at 0.0 as
+    the loop's), none of the loop's indexing; it returns None at the first rejected row."""
+    out = [f"def straight{m}(M, rows, gate2):",
+           f"    {''.join(f'M{j}, ' for j in range(m))}= M",
+           f"    {''.join(f'(_h{j}, y{j}, r{j}), ' for j in range(m))}= rows"]
+    for j in range(m):
+        out += [f"    s = M{j}[{j}] + r{j}", f"    y = y{j}"]
+        for a in range(j):
+            out += [f"    acc = 0.0{''.join(f' + A{a}_{b} * M{j}[{b}]' for b in range(j))}",
+                    f"    c{a} = -acc", f"    s -= M{j}[{a}] * acc", f"    y -= M{j}[{a}] * d{a}"]
+        out += [f"    q{j} = y * y / (gate2 * s) if s > 0.0 else math.inf",
+                f"    if not q{j} <= 1.0:", "        return None",
+                f"    c{j} = 1.0", "    inv = 1.0 / s", "    g = y * inv"]
+        for a in range(j + 1):
+            out.append(f"    cs = c{a} * inv")
+            out += [f"    A{a}_{b} = {'0.0' if j in (a, b) else f'A{a}_{b}'} + cs * c{b}" for b in range(j + 1)]
+            out.append(f"    d{a} = {'0.0' if a == j else f'd{a}'} + c{a} * g")
+    ad = ", ".join(", ".join([f"A{a}_{b}" for b in range(m)] + [f"d{a}"]) for a in range(m))
+    out.append(f"    return [{', '.join(f'q{j}' for j in range(m))}], [{ad}]")
+    return "\n".join(out) + "\n"
+
+
+_STRAIGHT: dict[int, Callable[..., tuple[list[float], list[float]] | None]] = {}
+_STRAIGHT_MAX_ROWS = 8   # the unrolled source grows as m^3
+
+
+def _straight_recursion(m: int) -> Callable[..., tuple[list[float], list[float]] | None] | None:
+    """The unrolled recursion for m rows (compiled once), None for sets larger than it is made for.
+
+    A Python loop costs its iteration and indexing, ~3x the arithmetic here: a VIO frame's five
+    rows take ~11 us through ``_recursion`` and ~5 us unrolled (tests/unit/test_ekf.py checks the
+    two equal, bit for bit)."""
+    f = _STRAIGHT.get(m)
+    if f is None and 0 < m <= _STRAIGHT_MAX_ROWS:
+        namespace: dict[str, object] = {"math": math}
+        exec(compile(_straight_source(m), f"<ekf straight recursion, {m} rows>", "exec"), namespace)
+        f = _STRAIGHT[m] = namespace[f"straight{m}"]   # type: ignore[assignment]
     return f

@@ -159,7 +159,8 @@ class NavigationSource:
         self._last_vision_rx_us = self._t_us
         x_e, y_n = float(msg.y), float(msg.x)
         vx_e, vy_n = float(msg.vy), float(msg.vx)
-        if int(msg.quality) == 0 or not all(math.isfinite(v) for v in (x_e, y_n, vx_e, vy_n)):
+        # one test for the four (a NaN or inf in any makes the sum non-finite, as in on_imu)
+        if int(msg.quality) == 0 or not math.isfinite(x_e + y_n + vx_e + vy_n):
             c.vision_no_fix += 1
             return
         roll, pitch, yaw_ned = euler_zyx_from_quat(*msg.q)

@@ -9,7 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from autopilot.estimation.ekf import ITH, Ekf, EkfParams
+from autopilot.estimation.ekf import ITH, Ekf, EkfParams, _recursion, _straight_recursion
 from autopilot.estimation.navigation import NavConfig, NavigationSource
 from sitl.nav_sensors import NavSensorConfig
 from sitl.plant import hover_state
@@ -62,6 +62,41 @@ def test_a_fused_set_equals_the_sequential_scalar_updates_with_its_gating():
     assert np.allclose([p - q for p, q in zip(ekf.pos, pos0, strict=True)], dx[0:3], atol=1e-12)
     assert np.allclose([p - q for p, q in zip(ekf.vel, vel0, strict=True)], dx[3:6], atol=1e-12)
     assert np.allclose([p - q for p, q in zip(ekf.ba, ba0, strict=True)], dx[9:12], atol=1e-12)
+
+
+def test_the_unrolled_recursion_equals_the_loop_bit_for_bit():
+    """Ekf.fuse runs a set through the unrolled recursion while every row is accepted and through
+    the loop otherwise: the two must give the same floats (and the unrolled one None at a rejection)."""
+    rng = np.random.default_rng(3)
+    unrolled = rejected = 0
+    for _ in range(400):
+        m = int(rng.integers(1, 7))
+        a = rng.standard_normal((m, m + 2)) * 0.1
+        M = (a @ a.T).tolist()
+        rows = [((), float(rng.standard_normal() * (0.5 if rng.random() < 0.3 else 0.02)),
+                 float(rng.random() * 1e-2 + 1e-4)) for _ in range(m)]
+        loop = _recursion(M, rows, 25.0)
+        straight = _straight_recursion(m)(M, rows, 25.0)
+        if straight is None:
+            rejected += 1
+            assert any(not r <= 1.0 for r in loop[0])
+        else:
+            unrolled += 1
+            assert straight == loop
+    assert unrolled > 100 and rejected > 20
+
+
+def test_a_copy_of_the_filter_evolves_as_the_filter():
+    """The filter keeps views (F's entries, P's diagonal) and caches: a deep copy must rebuild them."""
+    import copy
+
+    ekf = _filter()
+    twin = copy.deepcopy(ekf)
+    for e in (ekf, twin):
+        for k in range(1, 30):
+            e.predict(k * 4000, (0.1, -0.2, 3.8), (0.01, 0.02, -0.03))
+        e.fuse([(((0, 1.0),), 0.01, 1e-4), (e.yaw_row(), 0.002, 2.5e-5)])
+    assert np.array_equal(ekf.P, twin.P) and ekf.pos == twin.pos and ekf.q == twin.q
 
 
 def _fly(cov_period_s: float, read_every_step: bool = False) -> Ekf:
