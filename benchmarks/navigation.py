@@ -7,7 +7,10 @@ RMS / max estimation errors (horizontal, vertical, velocity, roll/pitch, yaw) ov
 Then the estimator's cost per control step: a recorded sensor stream (HIL_SENSOR every step,
 DISTANCE_SENSOR 50 Hz, VIO 30 Hz) replayed through a fresh estimator, CPU time, the minimum of
 interleaved replays timed beside FlatnessController.update on the same run's states (the ratio is
-what transfers between machines), and its split by message type (README "Navigation").
+what transfers between machines), and its split by message type (README "Navigation"); and the
+estimation error of that replay against the flight's truth (open loop: the estimate does not fly).
+``--baseline TREE`` interleaves another tree's estimator with this one and the controller, and
+says at how many steps the two trees' estimates are equal.
 The demo mission needs the navigator in process (in-process missions: another branch); its
 figures come from ``marscoax demo --json`` (est_pos_rms_m, est_att_rms_deg).
 Usage: python benchmarks/navigation.py [--seeds 0,1,2] [--refs h3,h5] [--ideal] [--repeats 5] [--cost-only]
@@ -24,6 +27,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot.control.controller import ControllerConfig, FlatnessController
+from autopilot.estimation.est_error import EstimationError
 from autopilot.estimation.navigation import NavConfig, NavigationSource
 from autopilot.guidance.reference import CircleReference, H3Reference
 from gcs_tools.research.cosim import CosimConfig, run_cosim
@@ -126,6 +130,32 @@ def _split(stream: list) -> dict[str, float]:
     return {key: v / len(stream) for key, v in out.items()}
 
 
+def _controller_s(ref, states: list) -> float:  # noqa: ANN001
+    """CPU seconds of FlatnessController.update over the flight's states (the cost's yardstick)."""
+    ctrl = FlatnessController(ControllerConfig())
+    ctrl.reset(states[0])
+    t0 = time.process_time()
+    for k, vs in enumerate(states):
+        ctrl.update(vs, ref.sample(k * 0.004), 0.004)
+    return time.process_time() - t0
+
+
+def open_loop(stream: list, states: list, make=None) -> tuple[dict[str, float | None], list]:  # noqa: ANN001
+    """The estimate replayed open loop on the truth-fed flight's stream, scored against its truth
+    (``states``: the wire-decoded truth of each step; est_error's figures), and the estimates."""
+    nav = make() if make is not None else NavigationSource(NavConfig())
+    err = EstimationError()
+    out = []
+    for k, msgs in enumerate(stream):
+        for m in msgs:
+            nav.on_message(m)
+        est = nav.estimate(k * 0.004)
+        out.append(est)
+        if est is not None:
+            err.add(est, states[k])
+    return err.summary(), out
+
+
 def cost_per_step(sensors: NavSensorConfig, seed: int, repeats: int = 5) -> tuple[float, float, int, dict[str, float]]:
     """(estimator us/step, controller us/step, steps, split) on the truth-fed H.3 flight's sensor
     stream: CPU time (time.process_time, so other processes' load counts less), the minimum over
@@ -137,16 +167,16 @@ def cost_per_step(sensors: NavSensorConfig, seed: int, repeats: int = 5) -> tupl
     split: dict[str, float] = {}
     for _ in range(repeats):
         est_s = min(est_s, _replay(stream))
-        ctrl = FlatnessController(ControllerConfig())
-        ctrl.reset(states[0])
-        t0 = time.process_time()
-        for k, vs in enumerate(states):
-            ctrl.update(vs, ref.sample(k * 0.004), 0.004)
-        ctrl_s = min(ctrl_s, time.process_time() - t0)
+        ctrl_s = min(ctrl_s, _controller_s(ref, states))
         sp = _split(stream)
         split = sp if not split else {key: min(v, sp[key]) for key, v in split.items()}
     n = len(stream)
     return est_s / n * 1e6, ctrl_s / n * 1e6, n, {key: v / 1000 for key, v in split.items()}
+
+
+def _open_loop_line(summary: dict[str, float | None]) -> str:
+    return (f"horiz RMS {summary['est_horiz_rms_m']:.4f} m, vert RMS {summary['est_vert_rms_m']:.4f} m, "
+            f"roll/pitch RMS {summary['est_roll_pitch_rms_deg']:.3f} deg, yaw RMS {summary['est_yaw_rms_deg']:.3f} deg")
 
 
 def main() -> None:
@@ -176,15 +206,22 @@ def main() -> None:
             figures = "  ".join(f"{k} {v:.4g}" for k, v in e.items()) if ok else "diverged (vehicle lost)"
             print(f"  seed {seed}: IAE on estimate {est.iae_m_s:.4g} m*s (x{ratio:.3f})  {figures}", flush=True)
     if args.baseline:
-        _ref, stream, _states = _stream(sensors, 0)
+        ref, stream, states = _stream(sensors, 0)
         make = _baseline(args.baseline)
-        ours = base = math.inf
+        ours = base = ctrl = math.inf
         for _ in range(args.repeats):   # interleaved, the minimum of each
             base = min(base, _replay(stream, make))
             ours = min(ours, _replay(stream))
+            ctrl = min(ctrl, _controller_s(ref, states))
         n = len(stream)
         print(f"baseline {args.baseline}: {base / n * 1e6:.1f} us CPU per control step; this tree "
-              f"{ours / n * 1e6:.1f} us; baseline / this {base / ours:.2f} (min of {args.repeats} interleaved replays)")
+              f"{ours / n * 1e6:.1f} us; baseline / this {base / ours:.2f}; controller {ctrl / n * 1e6:.1f} us: "
+              f"estimator / controller {base / ctrl:.2f} (baseline), {ours / ctrl:.2f} (this) "
+              f"(min of {args.repeats} interleaved replays)")
+        (eb, sb), (eo, so) = open_loop(stream, states, make), open_loop(stream, states)
+        same = sum(a == b for a, b in zip(sb, so, strict=True))
+        print(f"  open loop on the truth-fed H.3 stream: baseline {_open_loop_line(eb)}; this {_open_loop_line(eo)}; "
+              f"estimates equal at {same} of {n} steps")
         return
     est_us, ctrl_us, n, split = cost_per_step(sensors, 0, args.repeats)
     print(f"estimator cost: {est_us:.1f} us CPU per control step (IMU propagation + laser/VIO updates, {n} "
@@ -192,6 +229,8 @@ def main() -> None:
     props = split.pop("covariance propagations")
     print("  per step by message (us): " + ", ".join(f"{k} {v:.1f}" for k, v in split.items())
           + f"; covariance propagations per step {props:.2f}")
+    _ref, stream, states = _stream(sensors, 0)
+    print(f"  open loop on the truth-fed H.3 stream: {_open_loop_line(open_loop(stream, states)[0])}")
 
 
 if __name__ == "__main__":

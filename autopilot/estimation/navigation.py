@@ -21,6 +21,8 @@ from marscoax_base.frames import wrap_pi
 
 MAV_ESTIMATOR_TYPE_VIO = 3
 _TILT_INIT_SAMPLES = 50  # accelerometer samples averaged for the initial roll/pitch
+# the visual position and velocity rows (error-state index, coefficient)
+_ROW_PX, _ROW_PY, _ROW_VX, _ROW_VY = ((IP, 1.0),), ((IP + 1, 1.0),), ((IV, 1.0),), ((IV + 1, 1.0),)
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,6 +59,11 @@ class NavigationSource:
     def __init__(self, cfg: NavConfig) -> None:
         self.cfg = cfg
         self._cos_max_tilt = math.cos(cfg.range_max_tilt_rad)
+        pe = cfg.ekf   # squares of the noise figures, once (the same floats as squaring them per message)
+        self._range_var = pe.range_noise_m ** 2
+        self._floor_var = (pe.vision_pos_noise_floor_m ** 2, pe.vision_vel_noise_floor_mps ** 2,
+                           pe.vision_yaw_noise_floor_rad ** 2)
+        self._reanchor_us = cfg.reanchor_after_s * 1e6
         self.reset()
 
     def reset(self) -> None:
@@ -139,7 +146,7 @@ class NavigationSource:
             h, predicted = ekf.range_row()    # flat-ground assumption (MAVeN's)
             y = self.range_m - predicted
             self.innovations["hgt"] = y * ekf.R9[8]
-            r = ekf.update_row(h, y, self.cfg.ekf.range_noise_m ** 2)
+            r = ekf.update_row(h, y, self._range_var)
             self.ratios["hgt"] = r
             if r > 1.0:
                 self.counters.range_rejected += 1
@@ -148,7 +155,7 @@ class NavigationSource:
         ekf = self.ekf
         y = height_m - ekf.pos[2]
         self.innovations["hgt"] = y
-        r = ekf.update(IP + 2, y, self.cfg.ekf.range_noise_m ** 2)
+        r = ekf.update(IP + 2, y, self._range_var)
         self.ratios["hgt"] = r
         if r > 1.0:
             self.counters.range_rejected += 1
@@ -167,9 +174,10 @@ class NavigationSource:
         psi = wrap_pi(0.5 * math.pi - yaw_ned)
         pc, vc = msg.pose_covariance, msg.velocity_covariance
         pe = self.cfg.ekf
-        pos_var = max(float(pc[0]), float(pc[6]), pe.vision_pos_noise_floor_m ** 2)
-        vel_var = max(float(vc[0]), float(vc[6]), pe.vision_vel_noise_floor_mps ** 2)
-        yaw_var = max(float(pc[20]), pe.vision_yaw_noise_floor_rad ** 2)
+        fp, fv, fy = self._floor_var
+        pos_var = max(float(pc[0]), float(pc[6]), fp)
+        vel_var = max(float(vc[0]), float(vc[6]), fv)
+        yaw_var = max(float(pc[20]), fy)
         ekf = self.ekf
         stamp = int(msg.time_usec)
         reset = int(msg.reset_counter)
@@ -179,7 +187,7 @@ class NavigationSource:
             self._last_vision_us = self._t_us
             return
         # a frame with a fix after more than reanchor_after_s without one (see the gap below)
-        gap = self._last_fix_rx_us is not None and self._t_us - self._last_fix_rx_us > self.cfg.reanchor_after_s * 1e6
+        gap = self._last_fix_rx_us is not None and self._t_us - self._last_fix_rx_us > self._reanchor_us
         self._last_fix_rx_us = self._t_us
         past = ekf.at(stamp)
         if past is None:
@@ -214,14 +222,14 @@ class NavigationSource:
             if ipsi * ipsi / (P[ITH + 2, ITH + 2] + yaw_var) > gate2:
                 self._vio_offset = (self._vio_offset[0], self._vio_offset[1], wrap_pi(psi - past[6]))
                 ipsi = 0.0
-        ins["pos_x"], ins["pos_y"], ins["yaw"] = ix, iy, ipsi
-        ins["vel_x"], ins["vel_y"] = vx_e - past[3], vy_n - past[4]
+        ivx, ivy = vx_e - past[3], vy_n - past[4]
+        ins["pos_x"], ins["pos_y"], ins["yaw"], ins["vel_x"], ins["vel_y"] = ix, iy, ipsi, ivx, ivy
         # one set: sequential scalar updates, one injection (autopilot.estimation.ekf)
-        r = ekf.fuse([(((IP, 1.0),), ix, pos_var), (((IP + 1, 1.0),), iy, pos_var),
-                      (((IV, 1.0),), ins["vel_x"], vel_var), (((IV + 1, 1.0),), ins["vel_y"], vel_var),
-                      (ekf.yaw_row(), ipsi, yaw_var)])
+        r = ekf.fuse([(_ROW_PX, ix, pos_var), (_ROW_PY, iy, pos_var), (_ROW_VX, ivx, vel_var),
+                      (_ROW_VY, ivy, vel_var), (ekf.yaw_row(), ipsi, yaw_var)])
         rp, rv, ry = max(r[0], r[1]), max(r[2], r[3]), r[4]
-        self.ratios.update(pos=rp, vel=rv, yaw=ry)
+        ratios = self.ratios
+        ratios["pos"], ratios["vel"], ratios["yaw"] = rp, rv, ry
         if rp > 1.0:
             c.vision_rejected += 1
             self._note_rejection()
