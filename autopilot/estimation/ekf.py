@@ -212,8 +212,9 @@ class Ekf:
         if a < 1e-9:
             bw, bx, by, bz = 1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz
         else:
-            s = math.sin(0.5 * a) / a
-            bw, bx, by, bz = math.cos(0.5 * a), rx * s, ry * s, rz * s
+            ha = 0.5 * a
+            s = math.sin(ha) / a
+            bw, bx, by, bz = math.cos(ha), rx * s, ry * s, rz * s
         aw, ax_, ay_, az_ = self.q
         qw = aw * bw - ax_ * bx - ay_ * by - az_ * bz
         qx = aw * bx + ax_ * bw + ay_ * bz - az_ * by
@@ -236,20 +237,22 @@ class Ekf:
         az = 0.5 * ((r20 + s20) * fx + (r21 + s21) * fy + (r22 + s22) * fz)
         px, py, pz = self.pos
         vx, vy, vz = self.vel
-        h = 0.5 * dt * dt
+        dt2 = dt * dt
+        h = 0.5 * dt2   # = 0.5 * dt * dt to the bit (a power of two)
         azg = az - self._g
+        axt, ayt = ax * dt, ay * dt
         px += vx * dt + ax * h
         py += vy * dt + ay * h
         pz += vz * dt + azg * h
-        vx += ax * dt
-        vy += ay * dt
+        vx += axt
+        vy += ayt
         vz += azg * dt
         self.pos = [px, py, pz]
         self.vel = [vx, vy, vz]
         # the covariance's accumulators: T, sum dt^2, dV = sum a dt, C = sum R_start dt
         T, T2, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11, c12, c13 = self._acc
         T += dt
-        self._acc = (T, T2 + dt * dt, c2 + ax * dt, c3 + ay * dt, c4 + az * dt,
+        self._acc = (T, T2 + dt2, c2 + axt, c3 + ayt, c4 + az * dt,
                      c5 + r00 * dt, c6 + r01 * dt, c7 + r02 * dt, c8 + r10 * dt, c9 + r11 * dt,
                      c10 + r12 * dt, c11 + r20 * dt, c12 + r21 * dt, c13 + r22 * dt)
         if T >= self._cov_period_s:
@@ -264,23 +267,25 @@ class Ekf:
     def _propagate_cov(self) -> None:
         """P <- F P F^T + Q over the accumulated samples (module docstring), then restart them.
 
-        F's 57 varying entries go in as one packed buffer (converting a tuple of floats costs
+        F's 51 varying entries go in as one packed buffer (converting a tuple of floats costs
         ~65 ns a float, packing ~15), F P F^T into preallocated arrays, Q's diagonal from a cache
         (T and sum dt^2 take few values): the same floats as F @ P @ F.T + diag(Q)."""
         T, T2, dvx, dvy, dvz, c00, c01, c02, c10, c11, c12, c20, c21, c22 = self._acc
         self._acc = _ZERO_ACC
         ht = 0.5 * T
+        n00, n01, n02, n10, n11, n12, n20, n21, n22 = -c00, -c01, -c02, -c10, -c11, -c12, -c20, -c21, -c22
+        mx, my, mz = -dvx, -dvy, -dvz   # (-a * b is (-a) * b: the same floats as writing it out)
         # S = [dV]x; the second-order terms: dp/dtheta = -S T/2, dp/db_a = -C T/2, dv/db_g = S C/2
         self._Fflat[_F_IDX] = np.frombuffer(_F_PACK(
             T, T, T,
-            dvz * ht, -dvy * ht, -dvz * ht, dvx * ht, dvy * ht, -dvx * ht,
-            -c00 * ht, -c01 * ht, -c02 * ht, -c10 * ht, -c11 * ht, -c12 * ht, -c20 * ht, -c21 * ht, -c22 * ht,
-            dvz, -dvy, -dvz, dvx, dvy, -dvx,
-            -c00, -c01, -c02, -c10, -c11, -c12, -c20, -c21, -c22,
-            0.5 * (-dvz * c10 + dvy * c20), 0.5 * (-dvz * c11 + dvy * c21), 0.5 * (-dvz * c12 + dvy * c22),
-            0.5 * (dvz * c00 - dvx * c20), 0.5 * (dvz * c01 - dvx * c21), 0.5 * (dvz * c02 - dvx * c22),
-            0.5 * (-dvy * c00 + dvx * c10), 0.5 * (-dvy * c01 + dvx * c11), 0.5 * (-dvy * c02 + dvx * c12),
-            -c00, -c01, -c02, -c10, -c11, -c12, -c20, -c21, -c22))
+            dvz * ht, my * ht, mz * ht, dvx * ht, dvy * ht, mx * ht,
+            n00 * ht, n01 * ht, n02 * ht, n10 * ht, n11 * ht, n12 * ht, n20 * ht, n21 * ht, n22 * ht,
+            dvz, my, mz, dvx, dvy, mx,
+            n00, n01, n02, n10, n11, n12, n20, n21, n22,
+            0.5 * (mz * c10 + dvy * c20), 0.5 * (mz * c11 + dvy * c21), 0.5 * (mz * c12 + dvy * c22),
+            0.5 * (dvz * c00 + mx * c20), 0.5 * (dvz * c01 + mx * c21), 0.5 * (dvz * c02 + mx * c22),
+            0.5 * (my * c00 + dvx * c10), 0.5 * (my * c01 + dvx * c11), 0.5 * (my * c02 + dvx * c12),
+            n00, n01, n02, n10, n11, n12, n20, n21, n22))
         P = self._P
         np.dot(self._F, P, out=self._FP)
         np.dot(self._FP, self._Ft, out=P)

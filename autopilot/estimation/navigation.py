@@ -11,7 +11,7 @@ for the preflight check.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from autopilot.estimation.ekf import IBA, IP, ITH, IV, Ekf, EkfParams
@@ -21,6 +21,13 @@ from marscoax_base.frames import wrap_pi
 
 MAV_ESTIMATOR_TYPE_VIO = 3
 _TILT_INIT_SAMPLES = 50  # accelerometer samples averaged for the initial roll/pitch
+# VehicleState (frozen, slots) built as its dataclass __init__ builds it, field by field through
+# its slots, without the __init__ call: ~0.7 us of the ~2.5 us estimate() costs every control step
+# (tests/unit/test_navigation.py checks it equals the constructor's result)
+assert not hasattr(VehicleState, "__post_init__")
+_NEW_STATE = object.__new__
+_SET_T, _SET_POS, _SET_VEL, _SET_EULER, _SET_RATES = (VehicleState.__dict__[f.name].__set__
+                                                      for f in fields(VehicleState))
 # the visual position and velocity rows (error-state index, coefficient)
 _ROW_PX, _ROW_PY, _ROW_VX, _ROW_VY = ((IP, 1.0),), ((IP + 1, 1.0),), ((IV, 1.0),), ((IV + 1, 1.0),)
 
@@ -274,9 +281,13 @@ class NavigationSource:
         sphi, cphi = math.sin(phi), math.cos(phi)
         t = q * sphi + r * cphi
         pos, vel = ekf.pos, ekf.vel
-        return VehicleState(t_s, (pos[0], pos[1], pos[2]), (vel[0], vel[1], vel[2]),
-                            (phi, theta, math.atan2(r10, r00)),
-                            (p + t * math.tan(theta), q * cphi - r * sphi, t / math.cos(theta)))
+        state = _NEW_STATE(VehicleState)
+        _SET_T(state, t_s)
+        _SET_POS(state, (pos[0], pos[1], pos[2]))
+        _SET_VEL(state, (vel[0], vel[1], vel[2]))
+        _SET_EULER(state, (phi, theta, math.atan2(r10, r00)))
+        _SET_RATES(state, (p + t * math.tan(theta), q * cphi - r * sphi, t / math.cos(theta)))
+        return state
 
     def _fresh(self, last_us: int | None, timeout_s: float) -> bool:
         return last_us is not None and self._t_us - last_us <= timeout_s * 1e6

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
+import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot.estimation.navigation import NavConfig, NavigationSource
+from autopilot.records import VehicleState
 from sitl.nav_sensors import NavSensorConfig, NavSensors
 from sitl.plant import hover_state
 from sitl.sensors import SensorParams
@@ -74,6 +77,11 @@ def test_estimator_aligns_on_the_ground_and_rejects_stale_vision_stamps():
     assert abs(est.pos_enu_m[2]) < 0.05
     assert max(abs(est.euler_rad[0]), abs(est.euler_rad[1])) < math.radians(1.0)
     assert nav.not_converged() is None
+    # estimate() builds its VehicleState through the slots (no __init__ call): the same record
+    assert type(est) is VehicleState and est == VehicleState(est.t_s, est.pos_enu_m, est.vel_enu_mps,
+                                                             est.euler_rad, est.euler_rate_radps)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        est.t_s = 0.0   # type: ignore[misc]
     vio = next(m for m in stream[-1] + stream[-2] + stream[-3] + stream[-4] + stream[-5] + stream[-6]
                + stream[-7] + stream[-8] + stream[-9] if m.get_type() == "ODOMETRY")
     vio.time_usec -= 500_000      # flight 53: half a second off the IMU clock
