@@ -31,6 +31,14 @@ updates (numpy on 15 x 15 costs its call overhead, so few, whole-matrix operatio
 state and the accumulators are plain floats. ``P`` between two propagations is the covariance as
 of the last one (at most ``cov_period_s`` old): reading it never propagates it, so what the
 ground side reads cannot change the filter's numbers.
+
+Cost (design §10; every control step runs ``predict`` and the state handed to the controller):
+the per-sample path keeps everything in locals and writes one tuple or list per quantity (R flat
+as ``R9``, the accumulators and the history as tuples); F's varying entries enter as one packed
+buffer and F P F^T goes into preallocated arrays; a row on one state (the laser's height) is
+fused in closed form; a set's recursion runs unrolled. Each of these computes the same floats
+as the plain form it replaced (benchmarks/navigation.py --baseline compares the estimates step
+by step).
 """
 
 from __future__ import annotations
@@ -390,6 +398,10 @@ class Ekf:
 
     def update_row(self, h: Row, innovation: float, var: float) -> float:
         """Scalar update with a measurement row ``h`` ((index, coefficient) pairs); the test ratio."""
+        if len(h) == 1:   # the laser's height: fuse's closed form, without building a set
+            self.flush()
+            ((i, a),) = h
+            return self._fuse_one(i, a, innovation, var)
         return self.fuse([(h, innovation, var)])[0]
 
     def yaw_row(self) -> Row:
