@@ -101,14 +101,24 @@ def _baseline(tree: str):  # noqa: ANN202
     return lambda: mods["navigation"].NavigationSource(mods["navigation"].NavConfig())
 
 
-def _replay(stream: list, make=None) -> float:  # noqa: ANN001
-    """CPU seconds (this process) of one fresh estimator over the whole stream."""
+def _replay(stream: list, make=None, app: bool = False) -> float:  # noqa: ANN001
+    """CPU seconds (this process) of one fresh estimator over the whole stream; ``app``: with what
+    the autopilot asks it every control step when flying on it besides estimate() (autopilot.app:
+    not_converged() for the preflight status, the failsafe's vision_lost_s, range_lost_s, diverged)."""
     nav = make() if make is not None else NavigationSource(NavConfig())
     t0 = time.process_time()
-    for k, msgs in enumerate(stream):
-        for m in msgs:
-            nav.on_message(m)
-        nav.estimate(k * 0.004)
+    if app:
+        for k, msgs in enumerate(stream):
+            for m in msgs:
+                nav.on_message(m)
+            nav.estimate(k * 0.004)
+            nav.not_converged()
+            nav.vision_lost_s, nav.range_lost_s, nav.diverged  # noqa: B018
+    else:
+        for k, msgs in enumerate(stream):
+            for m in msgs:
+                nav.on_message(m)
+            nav.estimate(k * 0.004)
     return time.process_time() - t0
 
 
@@ -156,22 +166,25 @@ def open_loop(stream: list, states: list, make=None) -> tuple[dict[str, float | 
     return err.summary(), out
 
 
-def cost_per_step(sensors: NavSensorConfig, seed: int, repeats: int = 5) -> tuple[float, float, int, dict[str, float]]:
-    """(estimator us/step, controller us/step, steps, split) on the truth-fed H.3 flight's sensor
-    stream: CPU time (time.process_time, so other processes' load counts less), the minimum over
-    ``repeats`` interleaved replays of the estimator and runs of FlatnessController.update on the
-    same flight's states; the split (us per step by message type) is the per-key minimum of as
-    many replays timed message by message (its sum exceeds the plain replay by the timers' cost)."""
+def cost_per_step(sensors: NavSensorConfig, seed: int,
+                  repeats: int = 5) -> tuple[float, float, float, int, dict[str, float]]:
+    """(estimator us/step, the same with the app's per-step queries, controller us/step, steps,
+    split) on the truth-fed H.3 flight's sensor stream: CPU time (time.process_time, so other
+    processes' load counts less), the minimum over ``repeats`` interleaved replays of the
+    estimator and runs of FlatnessController.update on the same flight's states; the split (us
+    per step by message type) is the per-key minimum of as many replays timed message by message
+    (its sum exceeds the plain replay by the timers' cost)."""
     ref, stream, states = _stream(sensors, seed)
-    est_s = ctrl_s = math.inf
+    est_s = app_s = ctrl_s = math.inf
     split: dict[str, float] = {}
     for _ in range(repeats):
         est_s = min(est_s, _replay(stream))
+        app_s = min(app_s, _replay(stream, app=True))
         ctrl_s = min(ctrl_s, _controller_s(ref, states))
         sp = _split(stream)
         split = sp if not split else {key: min(v, sp[key]) for key, v in split.items()}
     n = len(stream)
-    return est_s / n * 1e6, ctrl_s / n * 1e6, n, {key: v / 1000 for key, v in split.items()}
+    return est_s / n * 1e6, app_s / n * 1e6, ctrl_s / n * 1e6, n, {key: v / 1000 for key, v in split.items()}
 
 
 def _open_loop_line(summary: dict[str, float | None]) -> str:
@@ -208,24 +221,32 @@ def main() -> None:
     if args.baseline:
         ref, stream, states = _stream(sensors, 0)
         make = _baseline(args.baseline)
-        ours = base = ctrl = math.inf
+        ours = base = ours_app = base_app = ctrl = math.inf
         for _ in range(args.repeats):   # interleaved, the minimum of each
             base = min(base, _replay(stream, make))
             ours = min(ours, _replay(stream))
+            base_app = min(base_app, _replay(stream, make, app=True))
+            ours_app = min(ours_app, _replay(stream, app=True))
             ctrl = min(ctrl, _controller_s(ref, states))
         n = len(stream)
         print(f"baseline {args.baseline}: {base / n * 1e6:.1f} us CPU per control step; this tree "
               f"{ours / n * 1e6:.1f} us; baseline / this {base / ours:.2f}; controller {ctrl / n * 1e6:.1f} us: "
               f"estimator / controller {base / ctrl:.2f} (baseline), {ours / ctrl:.2f} (this) "
               f"(min of {args.repeats} interleaved replays)")
+        print(f"  with the app's per-step queries: baseline {base_app / n * 1e6:.1f} us, "
+              f"this {ours_app / n * 1e6:.1f} us; "
+              f"baseline / this {base_app / ours_app:.2f}; estimator / controller {base_app / ctrl:.2f} (baseline), "
+              f"{ours_app / ctrl:.2f} (this)")
         (eb, sb), (eo, so) = open_loop(stream, states, make), open_loop(stream, states)
         same = sum(a == b for a, b in zip(sb, so, strict=True))
         print(f"  open loop on the truth-fed H.3 stream: baseline {_open_loop_line(eb)}; this {_open_loop_line(eo)}; "
               f"estimates equal at {same} of {n} steps")
         return
-    est_us, ctrl_us, n, split = cost_per_step(sensors, 0, args.repeats)
+    est_us, app_us, ctrl_us, n, split = cost_per_step(sensors, 0, args.repeats)
     print(f"estimator cost: {est_us:.1f} us CPU per control step (IMU propagation + laser/VIO updates, {n} "
-          f"steps, min of {args.repeats} replays); controller update {ctrl_us:.1f} us; ratio {est_us / ctrl_us:.2f}")
+          f"steps, min of {args.repeats} replays); controller update {ctrl_us:.1f} us; ratio {est_us / ctrl_us:.2f}; "
+          f"with the app's per-step queries (preflight status, failsafe inputs) {app_us:.1f} us, "
+          f"ratio {app_us / ctrl_us:.2f}")
     props = split.pop("covariance propagations")
     print("  per step by message (us): " + ", ".join(f"{k} {v:.1f}" for k, v in split.items())
           + f"; covariance propagations per step {props:.2f}")

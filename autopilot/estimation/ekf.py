@@ -112,7 +112,8 @@ class Ekf:
     (``update`` / ``update_row`` for one scalar, ``fuse`` for a set fused together).
 
     ``R9`` is the attitude matrix flat, row-major (R[i][j] = R9[3 i + j]); ``R`` the nested view.
-    ``P`` is always one C-contiguous 15 x 15 array, updated in place (assigning it copies)."""
+    ``P`` is always one C-contiguous 15 x 15 array, updated in place (assigning it copies);
+    ``p_version`` counts its changes (a reader may keep what it computed from it until it moves)."""
 
     def __init__(self, params: EkfParams) -> None:
         self.p = params
@@ -152,6 +153,7 @@ class Ekf:
 
     @P.setter
     def P(self, value: np.ndarray) -> None:
+        self.p_version = getattr(self, "p_version", 0) + 1
         self._P = np.array(value, dtype=np.float64, order="C")
         self._P_noise = self._P.reshape(225)[16 * (15 - _Q_COUNT)::16]   # a view: Q's diagonal entries
 
@@ -306,6 +308,7 @@ class Ekf:
                 self._q_noise[key] = q
         self._P_noise += q
         self.cov_propagations += 1
+        self.p_version += 1
 
     def flush(self) -> None:
         """Propagate the covariance to the nominal state's time (done before every update)."""
@@ -375,6 +378,7 @@ class Ekf:
         if Ad:                     # [A | d] in one array: one product gives U A and U d
             W = np.dot(U, np.frombuffer(_pack(m * (m + 1))(*Ad)).reshape(m, m + 1))
             P -= np.dot(W[:, :m], U.T)
+            self.p_version += 1
             self._inject(W[:, m].tolist())
         return ratios
 
@@ -388,6 +392,7 @@ class Ekf:
         if ratio <= 1.0:
             inv = 1.0 / s
             P -= np.multiply.outer(U * inv, U)
+            self.p_version += 1
             self._inject((U * (y * inv)).tolist())
         return ratio
 

@@ -71,10 +71,18 @@ class NavigationSource:
         self._floor_var = (pe.vision_pos_noise_floor_m ** 2, pe.vision_vel_noise_floor_mps ** 2,
                            pe.vision_yaw_noise_floor_rad ** 2)
         self._reanchor_us = cfg.reanchor_after_s * 1e6
+        # the timeouts in microseconds (asked every control step: the same products, once)
+        self._imu_timeout_us = cfg.imu_timeout_s * 1e6
+        self._range_timeout_us = cfg.range_timeout_s * 1e6
+        self._vision_timeout_us = cfg.vision_timeout_s * 1e6
+        self._divergence_us = cfg.divergence_s * 1e6
+        self._converge_min_us = cfg.converge_min_s * 1e6
         self.reset()
 
     def reset(self) -> None:
         self.ekf = Ekf(self.cfg.ekf)
+        self._sd_version = -1          # ekf.p_version of the convergence test below
+        self._sd_unconverged = True
         self.counters = NavCounters()
         self._accel_sum = [0.0, 0.0, 0.0]
         self._accel_n = 0
@@ -289,20 +297,20 @@ class NavigationSource:
         _SET_RATES(state, (p + t * math.tan(theta), q * cphi - r * sphi, t / math.cos(theta)))
         return state
 
-    def _fresh(self, last_us: int | None, timeout_s: float) -> bool:
-        return last_us is not None and self._t_us - last_us <= timeout_s * 1e6
-
     @property
     def imu_ok(self) -> bool:
-        return self._fresh(self._last_imu_us, self.cfg.imu_timeout_s) or self._last_imu_us == self._t_us
+        last = self._last_imu_us
+        return (last is not None and self._t_us - last <= self._imu_timeout_us) or last == self._t_us
 
     @property
     def range_ok(self) -> bool:
-        return self._fresh(self._last_range_us, self.cfg.range_timeout_s)
+        last = self._last_range_us
+        return last is not None and self._t_us - last <= self._range_timeout_us
 
     @property
     def vision_ok(self) -> bool:
-        return self._fresh(self._last_vision_us, self.cfg.vision_timeout_s)
+        last = self._last_vision_us
+        return last is not None and self._t_us - last <= self._vision_timeout_us
 
     @property
     def vision_lost_s(self) -> float:
@@ -320,8 +328,8 @@ class NavigationSource:
     def diverged(self) -> bool:
         s = self._reject_since_us
         return (s is not None and self.vision_ok is False and self._last_vision_rx_us is not None
-                and self._t_us - self._last_vision_rx_us < 1e6 * self.cfg.vision_timeout_s
-                and self._t_us - s >= self.cfg.divergence_s * 1e6)
+                and self._t_us - self._last_vision_rx_us < self._vision_timeout_us
+                and self._t_us - s >= self._divergence_us)
 
     def not_converged(self) -> str | None:
         """Why the estimate may not be trusted for take-off (None: converged)."""
@@ -329,14 +337,21 @@ class NavigationSource:
         c = self.cfg
         if not ekf.initialised:
             return "estimator not aligned (no visual fix yet)"
-        sd = ekf.sd()
         if not self.vision_ok:
             return "no visual fix (featureless terrain?)"
         if not self.range_ok:
             return "no rangefinder"
-        if max(sd[ITH], sd[ITH + 1]) > c.converge_tilt_sd_rad or max(sd[IP], sd[IP + 1]) > c.converge_pos_sd_m:
+        # the app asks this every control step on the estimate: the covariance test is redone only
+        # when P has changed (ekf.p_version), on the standard deviations as ekf.sd() gives them
+        # (sqrt of the diagonal, at least 0), in floats (sd()'s numpy calls cost ~5 us)
+        if ekf.p_version != self._sd_version:
+            self._sd_version = ekf.p_version
+            P = ekf.P
+            self._sd_unconverged = (max(_sd(P, ITH), _sd(P, ITH + 1)) > c.converge_tilt_sd_rad
+                                    or max(_sd(P, IP), _sd(P, IP + 1)) > c.converge_pos_sd_m)
+        if self._sd_unconverged:
             return "estimate not converged"
-        if self._init_us is not None and self._t_us - self._init_us < c.converge_min_s * 1e6:
+        if self._init_us is not None and self._t_us - self._init_us < self._converge_min_us:
             return "estimator aligning"
         return None
 
@@ -354,15 +369,20 @@ class NavigationSource:
         return f
 
     def covariance_diag(self) -> list[float]:
-        return [float(v) for v in self.ekf.P.diagonal()]
+        return self.ekf.P.diagonal().tolist()
 
     def accuracies(self) -> tuple[float, float]:
         """(horizontal, vertical) position 1-sigma, m (ESTIMATOR_STATUS pos_horiz_accuracy/vert)."""
-        sd = self.ekf.sd()
-        return (float(math.hypot(sd[IP], sd[IP + 1])), float(sd[IP + 2]))
+        P = self.ekf.P
+        return (math.hypot(_sd(P, IP), _sd(P, IP + 1)), _sd(P, IP + 2))
 
     def biases(self) -> tuple[list[float], list[float]]:
         return list(self.ekf.ba), list(self.ekf.bg)
+
+
+def _sd(P: Any, i: int) -> float:
+    """Standard deviation of error state ``i`` as Ekf.sd() has it: sqrt(max(P_ii, 0)) (NaN stays NaN)."""
+    return math.sqrt(max(P.item(i, i), 0.0))
 
 
 __all__ = ["IBA", "NavConfig", "NavCounters", "NavigationSource"]

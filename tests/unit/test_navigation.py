@@ -64,13 +64,34 @@ def test_flight6_timestamp_fault_loses_one_frame_then_stamps_one_frame_old():
     assert after and set(after) == {33_333}   # every later stamp is one frame period (1/30 s) old
 
 
+def _not_converged_fresh(nav: NavigationSource) -> str | None:
+    """NavigationSource.not_converged recomputed from ekf.sd() (it caches its covariance test)."""
+    c = nav.cfg
+    if not nav.ekf.initialised:
+        return "estimator not aligned (no visual fix yet)"
+    sd = nav.ekf.sd()
+    if not nav.vision_ok:
+        return "no visual fix (featureless terrain?)"
+    if not nav.range_ok:
+        return "no rangefinder"
+    if max(sd[6], sd[7]) > c.converge_tilt_sd_rad or max(sd[0], sd[1]) > c.converge_pos_sd_m:
+        return "estimate not converged"
+    if nav._init_us is not None and nav._t_us - nav._init_us < c.converge_min_s * 1e6:
+        return "estimator aligning"
+    return None
+
+
 def test_estimator_aligns_on_the_ground_and_rejects_stale_vision_stamps():
     state = hover_state((1.0, 2.0, 0.0))
-    nav = NavigationSource(NavConfig())
+    nav = NavigationSource(NavConfig(converge_pos_sd_m=0.045))   # a bound P crosses while aligning
     stream = _stream(3, 500, state)
+    answers = set()
     for msgs in stream:
         for m in msgs:
             nav.on_message(m)
+        answers.add(nav.not_converged())
+        assert nav.not_converged() == _not_converged_fresh(nav)
+    assert {"estimate not converged", None} <= answers
     est = nav.estimate(2.0)
     assert est is not None
     assert math.hypot(est.pos_enu_m[0] - 1.0, est.pos_enu_m[1] - 2.0) < 0.05
