@@ -11,7 +11,7 @@ for the preflight check.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from autopilot.estimation.ekf import IBA, IP, ITH, IV, Ekf, EkfParams
@@ -21,6 +21,15 @@ from marscoax_base.frames import wrap_pi
 
 MAV_ESTIMATOR_TYPE_VIO = 3
 _TILT_INIT_SAMPLES = 50  # accelerometer samples averaged for the initial roll/pitch
+# VehicleState (frozen, slots) built as its dataclass __init__ builds it, field by field through
+# its slots, without the __init__ call: ~0.7 us of the ~2.5 us estimate() costs every control step
+# (tests/unit/test_navigation.py checks it equals the constructor's result)
+assert not hasattr(VehicleState, "__post_init__")
+_NEW_STATE = object.__new__
+_SET_T, _SET_POS, _SET_VEL, _SET_EULER, _SET_RATES = (VehicleState.__dict__[f.name].__set__
+                                                      for f in fields(VehicleState))
+# the visual position and velocity rows (error-state index, coefficient)
+_ROW_PX, _ROW_PY, _ROW_VX, _ROW_VY = ((IP, 1.0),), ((IP + 1, 1.0),), ((IV, 1.0),), ((IV + 1, 1.0),)
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,10 +66,23 @@ class NavigationSource:
     def __init__(self, cfg: NavConfig) -> None:
         self.cfg = cfg
         self._cos_max_tilt = math.cos(cfg.range_max_tilt_rad)
+        pe = cfg.ekf   # squares of the noise figures, once (the same floats as squaring them per message)
+        self._range_var = pe.range_noise_m ** 2
+        self._floor_var = (pe.vision_pos_noise_floor_m ** 2, pe.vision_vel_noise_floor_mps ** 2,
+                           pe.vision_yaw_noise_floor_rad ** 2)
+        self._reanchor_us = cfg.reanchor_after_s * 1e6
+        # the timeouts in microseconds (asked every control step: the same products, once)
+        self._imu_timeout_us = cfg.imu_timeout_s * 1e6
+        self._range_timeout_us = cfg.range_timeout_s * 1e6
+        self._vision_timeout_us = cfg.vision_timeout_s * 1e6
+        self._divergence_us = cfg.divergence_s * 1e6
+        self._converge_min_us = cfg.converge_min_s * 1e6
         self.reset()
 
     def reset(self) -> None:
         self.ekf = Ekf(self.cfg.ekf)
+        self._sd_version = -1          # ekf.p_version of the convergence test below
+        self._sd_unconverged = True
         self.counters = NavCounters()
         self._accel_sum = [0.0, 0.0, 0.0]
         self._accel_n = 0
@@ -93,8 +115,9 @@ class NavigationSource:
             self.on_vision(msg)
 
     def on_imu(self, msg: Any) -> None:
-        f = (float(msg.xacc), -float(msg.yacc), -float(msg.zacc))   # FRD -> FLU
-        w = (float(msg.xgyro), -float(msg.ygyro), -float(msg.zgyro))
+        # the fields are floats as pymavlink unpacks them (float32 widened); FRD -> FLU
+        f = (msg.xacc, -msg.yacc, -msg.zacc)
+        w = (msg.xgyro, -msg.ygyro, -msg.zgyro)
         # one test for all six: a NaN or inf in any makes the sum non-finite, and float32 fields
         # cannot overflow a double sum
         if not math.isfinite(f[0] + f[1] + f[2] + w[0] + w[1] + w[2]):
@@ -102,11 +125,12 @@ class NavigationSource:
         t_us = int(msg.time_usec)
         self.counters.imu += 1
         self._last_imu_us = self._t_us = t_us
-        self._last_f = f
-        if self.ekf.initialised:
-            self.ekf.predict(t_us, f, w)
+        ekf = self.ekf
+        if ekf.initialised:
+            ekf.predict(t_us, f, w)
             return
-        self.ekf.last_gyro_flu = w
+        self._last_f = f
+        ekf.last_gyro_flu = w
         if self._accel_n >= _TILT_INIT_SAMPLES:  # moving average of the latest samples
             self._accel_sum = [s * (1.0 - 1.0 / self._accel_n) for s in self._accel_sum]
             self._accel_n -= 1
@@ -133,11 +157,11 @@ class NavigationSource:
             return
         self.range_m = d_cm / 100.0
         self._last_range_us = self._t_us
-        if ekf.initialised and ekf.R[2][2] >= self._cos_max_tilt:
+        if ekf.initialised and ekf.R9[8] >= self._cos_max_tilt:
             h, predicted = ekf.range_row()    # flat-ground assumption (MAVeN's)
             y = self.range_m - predicted
-            self.innovations["hgt"] = y * ekf.R[2][2]
-            r = ekf.update_row(h, y, self.cfg.ekf.range_noise_m ** 2)
+            self.innovations["hgt"] = y * ekf.R9[8]
+            r = ekf.update_row(h, y, self._range_var)
             self.ratios["hgt"] = r
             if r > 1.0:
                 self.counters.range_rejected += 1
@@ -146,7 +170,7 @@ class NavigationSource:
         ekf = self.ekf
         y = height_m - ekf.pos[2]
         self.innovations["hgt"] = y
-        r = ekf.update(IP + 2, y, self.cfg.ekf.range_noise_m ** 2)
+        r = ekf.update(IP + 2, y, self._range_var)
         self.ratios["hgt"] = r
         if r > 1.0:
             self.counters.range_rejected += 1
@@ -157,16 +181,18 @@ class NavigationSource:
         self._last_vision_rx_us = self._t_us
         x_e, y_n = float(msg.y), float(msg.x)
         vx_e, vy_n = float(msg.vy), float(msg.vx)
-        if int(msg.quality) == 0 or not all(math.isfinite(v) for v in (x_e, y_n, vx_e, vy_n)):
+        # one test for the four (a NaN or inf in any makes the sum non-finite, as in on_imu)
+        if int(msg.quality) == 0 or not math.isfinite(x_e + y_n + vx_e + vy_n):
             c.vision_no_fix += 1
             return
         roll, pitch, yaw_ned = euler_zyx_from_quat(*msg.q)
         psi = wrap_pi(0.5 * math.pi - yaw_ned)
         pc, vc = msg.pose_covariance, msg.velocity_covariance
         pe = self.cfg.ekf
-        pos_var = max(float(pc[0]), float(pc[6]), pe.vision_pos_noise_floor_m ** 2)
-        vel_var = max(float(vc[0]), float(vc[6]), pe.vision_vel_noise_floor_mps ** 2)
-        yaw_var = max(float(pc[20]), pe.vision_yaw_noise_floor_rad ** 2)
+        fp, fv, fy = self._floor_var
+        pos_var = max(float(pc[0]), float(pc[6]), fp)
+        vel_var = max(float(vc[0]), float(vc[6]), fv)
+        yaw_var = max(float(pc[20]), fy)
         ekf = self.ekf
         stamp = int(msg.time_usec)
         reset = int(msg.reset_counter)
@@ -176,7 +202,7 @@ class NavigationSource:
             self._last_vision_us = self._t_us
             return
         # a frame with a fix after more than reanchor_after_s without one (see the gap below)
-        gap = self._last_fix_rx_us is not None and self._t_us - self._last_fix_rx_us > self.cfg.reanchor_after_s * 1e6
+        gap = self._last_fix_rx_us is not None and self._t_us - self._last_fix_rx_us > self._reanchor_us
         self._last_fix_rx_us = self._t_us
         past = ekf.at(stamp)
         if past is None:
@@ -211,14 +237,14 @@ class NavigationSource:
             if ipsi * ipsi / (P[ITH + 2, ITH + 2] + yaw_var) > gate2:
                 self._vio_offset = (self._vio_offset[0], self._vio_offset[1], wrap_pi(psi - past[6]))
                 ipsi = 0.0
-        ins["pos_x"], ins["pos_y"], ins["yaw"] = ix, iy, ipsi
-        ins["vel_x"], ins["vel_y"] = vx_e - past[3], vy_n - past[4]
+        ivx, ivy = vx_e - past[3], vy_n - past[4]
+        ins["pos_x"], ins["pos_y"], ins["yaw"], ins["vel_x"], ins["vel_y"] = ix, iy, ipsi, ivx, ivy
         # one set: sequential scalar updates, one injection (autopilot.estimation.ekf)
-        r = ekf.fuse([(((IP, 1.0),), ix, pos_var), (((IP + 1, 1.0),), iy, pos_var),
-                      (((IV, 1.0),), ins["vel_x"], vel_var), (((IV + 1, 1.0),), ins["vel_y"], vel_var),
-                      (ekf.yaw_row(), ipsi, yaw_var)])
+        r = ekf.fuse([(_ROW_PX, ix, pos_var), (_ROW_PY, iy, pos_var), (_ROW_VX, ivx, vel_var),
+                      (_ROW_VY, ivy, vel_var), (ekf.yaw_row(), ipsi, yaw_var)])
         rp, rv, ry = max(r[0], r[1]), max(r[2], r[3]), r[4]
-        self.ratios.update(pos=rp, vel=rv, yaw=ry)
+        ratios = self.ratios
+        ratios["pos"], ratios["vel"], ratios["yaw"] = rp, rv, ry
         if rp > 1.0:
             c.vision_rejected += 1
             self._note_rejection()
@@ -252,34 +278,39 @@ class NavigationSource:
         if not ekf.initialised:
             return None
         # ekf.euler() and euler_rates_from_body(phi, theta, *ekf.body_rates_flu()) inlined (the
-        # same expressions, so the same floats): this runs every control step
-        R = ekf.R
-        r2 = R[2]
-        phi = math.atan2(r2[1], r2[2])
-        theta = -math.asin(max(-1.0, min(1.0, r2[0])))
+        # same expressions, so the same floats; the clamp of asin's argument as max(-1, min(1, .))
+        # would do it, NaN included): this runs every control step
+        r00, _, _, r10, _, _, r20, r21, r22 = ekf.R9
+        phi = math.atan2(r21, r22)
+        s = r20 if r20 < 1.0 else 1.0
+        theta = -math.asin(s if s > -1.0 else -1.0)
         w, bg = ekf.last_gyro_flu, ekf.bg
         p, q, r = w[0] - bg[0], w[1] - bg[1], w[2] - bg[2]
         sphi, cphi = math.sin(phi), math.cos(phi)
         t = q * sphi + r * cphi
         pos, vel = ekf.pos, ekf.vel
-        return VehicleState(t_s, (pos[0], pos[1], pos[2]), (vel[0], vel[1], vel[2]),
-                            (phi, theta, math.atan2(R[1][0], R[0][0])),
-                            (p + t * math.tan(theta), q * cphi - r * sphi, t / math.cos(theta)))
-
-    def _fresh(self, last_us: int | None, timeout_s: float) -> bool:
-        return last_us is not None and self._t_us - last_us <= timeout_s * 1e6
+        state = _NEW_STATE(VehicleState)
+        _SET_T(state, t_s)
+        _SET_POS(state, (pos[0], pos[1], pos[2]))
+        _SET_VEL(state, (vel[0], vel[1], vel[2]))
+        _SET_EULER(state, (phi, theta, math.atan2(r10, r00)))
+        _SET_RATES(state, (p + t * math.tan(theta), q * cphi - r * sphi, t / math.cos(theta)))
+        return state
 
     @property
     def imu_ok(self) -> bool:
-        return self._fresh(self._last_imu_us, self.cfg.imu_timeout_s) or self._last_imu_us == self._t_us
+        last = self._last_imu_us
+        return (last is not None and self._t_us - last <= self._imu_timeout_us) or last == self._t_us
 
     @property
     def range_ok(self) -> bool:
-        return self._fresh(self._last_range_us, self.cfg.range_timeout_s)
+        last = self._last_range_us
+        return last is not None and self._t_us - last <= self._range_timeout_us
 
     @property
     def vision_ok(self) -> bool:
-        return self._fresh(self._last_vision_us, self.cfg.vision_timeout_s)
+        last = self._last_vision_us
+        return last is not None and self._t_us - last <= self._vision_timeout_us
 
     @property
     def vision_lost_s(self) -> float:
@@ -297,8 +328,8 @@ class NavigationSource:
     def diverged(self) -> bool:
         s = self._reject_since_us
         return (s is not None and self.vision_ok is False and self._last_vision_rx_us is not None
-                and self._t_us - self._last_vision_rx_us < 1e6 * self.cfg.vision_timeout_s
-                and self._t_us - s >= self.cfg.divergence_s * 1e6)
+                and self._t_us - self._last_vision_rx_us < self._vision_timeout_us
+                and self._t_us - s >= self._divergence_us)
 
     def not_converged(self) -> str | None:
         """Why the estimate may not be trusted for take-off (None: converged)."""
@@ -306,14 +337,21 @@ class NavigationSource:
         c = self.cfg
         if not ekf.initialised:
             return "estimator not aligned (no visual fix yet)"
-        sd = ekf.sd()
         if not self.vision_ok:
             return "no visual fix (featureless terrain?)"
         if not self.range_ok:
             return "no rangefinder"
-        if max(sd[ITH], sd[ITH + 1]) > c.converge_tilt_sd_rad or max(sd[IP], sd[IP + 1]) > c.converge_pos_sd_m:
+        # the app asks this every control step on the estimate: the covariance test is redone only
+        # when P has changed (ekf.p_version), on the standard deviations as ekf.sd() gives them
+        # (sqrt of the diagonal, at least 0), in floats (sd()'s numpy calls cost ~5 us)
+        if ekf.p_version != self._sd_version:
+            self._sd_version = ekf.p_version
+            P = ekf.P
+            self._sd_unconverged = (max(_sd(P, ITH), _sd(P, ITH + 1)) > c.converge_tilt_sd_rad
+                                    or max(_sd(P, IP), _sd(P, IP + 1)) > c.converge_pos_sd_m)
+        if self._sd_unconverged:
             return "estimate not converged"
-        if self._init_us is not None and self._t_us - self._init_us < c.converge_min_s * 1e6:
+        if self._init_us is not None and self._t_us - self._init_us < self._converge_min_us:
             return "estimator aligning"
         return None
 
@@ -331,15 +369,20 @@ class NavigationSource:
         return f
 
     def covariance_diag(self) -> list[float]:
-        return [float(v) for v in self.ekf.P.diagonal()]
+        return self.ekf.P.diagonal().tolist()
 
     def accuracies(self) -> tuple[float, float]:
         """(horizontal, vertical) position 1-sigma, m (ESTIMATOR_STATUS pos_horiz_accuracy/vert)."""
-        sd = self.ekf.sd()
-        return (float(math.hypot(sd[IP], sd[IP + 1])), float(sd[IP + 2]))
+        P = self.ekf.P
+        return (math.hypot(_sd(P, IP), _sd(P, IP + 1)), _sd(P, IP + 2))
 
     def biases(self) -> tuple[list[float], list[float]]:
         return list(self.ekf.ba), list(self.ekf.bg)
+
+
+def _sd(P: Any, i: int) -> float:
+    """Standard deviation of error state ``i`` as Ekf.sd() has it: sqrt(max(P_ii, 0)) (NaN stays NaN)."""
+    return math.sqrt(max(P.item(i, i), 0.0))
 
 
 __all__ = ["IBA", "NavConfig", "NavCounters", "NavigationSource"]

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
+import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot.estimation.navigation import NavConfig, NavigationSource
+from autopilot.records import VehicleState
 from sitl.nav_sensors import NavSensorConfig, NavSensors
 from sitl.plant import hover_state
 from sitl.sensors import SensorParams
@@ -61,19 +64,45 @@ def test_flight6_timestamp_fault_loses_one_frame_then_stamps_one_frame_old():
     assert after and set(after) == {33_333}   # every later stamp is one frame period (1/30 s) old
 
 
+def _not_converged_fresh(nav: NavigationSource) -> str | None:
+    """NavigationSource.not_converged recomputed from ekf.sd() (it caches its covariance test)."""
+    c = nav.cfg
+    if not nav.ekf.initialised:
+        return "estimator not aligned (no visual fix yet)"
+    sd = nav.ekf.sd()
+    if not nav.vision_ok:
+        return "no visual fix (featureless terrain?)"
+    if not nav.range_ok:
+        return "no rangefinder"
+    if max(sd[6], sd[7]) > c.converge_tilt_sd_rad or max(sd[0], sd[1]) > c.converge_pos_sd_m:
+        return "estimate not converged"
+    if nav._init_us is not None and nav._t_us - nav._init_us < c.converge_min_s * 1e6:
+        return "estimator aligning"
+    return None
+
+
 def test_estimator_aligns_on_the_ground_and_rejects_stale_vision_stamps():
     state = hover_state((1.0, 2.0, 0.0))
-    nav = NavigationSource(NavConfig())
+    nav = NavigationSource(NavConfig(converge_pos_sd_m=0.045))   # a bound P crosses while aligning
     stream = _stream(3, 500, state)
+    answers = set()
     for msgs in stream:
         for m in msgs:
             nav.on_message(m)
+        answers.add(nav.not_converged())
+        assert nav.not_converged() == _not_converged_fresh(nav)
+    assert {"estimate not converged", None} <= answers
     est = nav.estimate(2.0)
     assert est is not None
     assert math.hypot(est.pos_enu_m[0] - 1.0, est.pos_enu_m[1] - 2.0) < 0.05
     assert abs(est.pos_enu_m[2]) < 0.05
     assert max(abs(est.euler_rad[0]), abs(est.euler_rad[1])) < math.radians(1.0)
     assert nav.not_converged() is None
+    # estimate() builds its VehicleState through the slots (no __init__ call): the same record
+    assert type(est) is VehicleState and est == VehicleState(est.t_s, est.pos_enu_m, est.vel_enu_mps,
+                                                             est.euler_rad, est.euler_rate_radps)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        est.t_s = 0.0   # type: ignore[misc]
     vio = next(m for m in stream[-1] + stream[-2] + stream[-3] + stream[-4] + stream[-5] + stream[-6]
                + stream[-7] + stream[-8] + stream[-9] if m.get_type() == "ODOMETRY")
     vio.time_usec -= 500_000      # flight 53: half a second off the IMU clock
