@@ -154,6 +154,17 @@ class NavigationSource:
             if ekf.initialised and d_cm < lo and not self.in_air and ekf.pos[2] < self.cfg.ground_height_m:
                 self._fuse_height(0.0)
                 self._last_range_us = self._t_us
+            elif ekf.initialised and d_cm < lo and ekf.pos[2] > lo / 100.0 and ekf.R9[8] >= self._cos_max_tilt:
+                # in the air, closer than the minimum while the estimate is above it: the reading
+                # is an inequality (height in [0, min]) the estimate breaks, so it is fused as
+                # min/2 with that interval's uniform variance (min^2 / 12); an estimate already
+                # inside [0, min] (a take-off's first centimetres) agrees with it and is left
+                # alone. Not fused at all, a landing's touchdown went unseen: the estimate, on
+                # the IMU alone from 0.13 m, climbed to 8 m over 40 s with the vehicle on the
+                # ground (10 cm ripples, 30 % dropouts: test_nav_faults)
+                lo_m = lo / 100.0
+                self._fuse_height(0.5 * lo_m, lo_m * lo_m / 12.0)
+                self._last_range_us = self._t_us
             return
         self.range_m = d_cm / 100.0
         self._last_range_us = self._t_us
@@ -166,11 +177,11 @@ class NavigationSource:
             if r > 1.0:
                 self.counters.range_rejected += 1
 
-    def _fuse_height(self, height_m: float) -> None:
+    def _fuse_height(self, height_m: float, var_m2: float | None = None) -> None:
         ekf = self.ekf
         y = height_m - ekf.pos[2]
         self.innovations["hgt"] = y
-        r = ekf.update(IP + 2, y, self._range_var)
+        r = ekf.update(IP + 2, y, self._range_var if var_m2 is None else var_m2)
         self.ratios["hgt"] = r
         if r > 1.0:
             self.counters.range_rejected += 1
