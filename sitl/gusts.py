@@ -92,12 +92,28 @@ class StochasticMarsGust:
         self._phase = rng.uniform(0.0, 2.0 * math.pi, size=(3, self.n_modes))
         self._chunks = {}
 
-    def _chunk_values(self, index: int) -> list[np.ndarray]:
-        """The three axes' values on chunk ``index``'s grid points (chunk_len + 1 of them)."""
+    def _chunk_values(self, index: int, n_points: int | None = None) -> list[np.ndarray]:
+        """The three axes' values on chunk ``index``'s grid points (chunk_len + 1 of them).
+
+        ``n_points``: only the first ``n_points`` values are computed (the rest are NaN), each the
+        same bits as in the whole chunk: the sines are elementwise, and the matrix-vector product
+        keeps the whole chunk's shape (the other rows zero), so every row goes through the same
+        BLAS kernel path as when the chunk is computed whole (tests/unit/test_gusts.py).
+        """
         k = np.arange(index * self.chunk_len, (index + 1) * self.chunk_len + 1, dtype=float)
         t = k * self.grid_dt_s
         arg = np.outer(t, self._freq)  # (n_t, n_modes)
-        return [np.sin(arg + self._phase[a]) @ self._amp[a] for a in range(3)]
+        if n_points is None or n_points >= len(t):
+            return [np.sin(arg + self._phase[a]) @ self._amp[a] for a in range(3)]
+        n = max(n_points, 0)
+        s = np.zeros_like(arg)
+        out = []
+        for a in range(3):
+            s[:n] = np.sin(arg[:n] + self._phase[a])
+            v = s @ self._amp[a]
+            v[n:] = math.nan  # never read: a read would make the flight non-finite, not wrong
+            out.append(v)
+        return out
 
     def _chunk(self, index: int) -> tuple[list[float], list[float], list[float]]:
         got = self._chunks.get(index)
@@ -116,9 +132,11 @@ class StochasticMarsGust:
 
     def table(self, duration_s: float) -> np.ndarray:
         """The chunks covering [0, duration_s] (and the grid point after it) as one array
-        (chunk, axis, point): what ``grid_point`` indexes (the campaign's compiled flight)."""
-        last = grid_point(duration_s + self.grid_dt_s, self.grid_dt_s, self.chunk_len)[0]
-        return np.asarray([self._chunk_values(i) for i in range(last + 1)], dtype=float)
+        (chunk, axis, point): what ``grid_point`` indexes (the campaign's compiled flight). The
+        last chunk's points past the one after ``duration_s`` are NaN, not computed (a 50 s flight
+        needs 61 % of its two chunks' sines); the others are ``_chunk``'s values to the bit."""
+        last, j, _ = grid_point(duration_s + self.grid_dt_s, self.grid_dt_s, self.chunk_len)
+        return np.asarray([self._chunk_values(i, None if i < last else j + 2) for i in range(last + 1)], dtype=float)
 
 
 def grid_point(t_s: float, grid_dt_s: float, chunk_len: int) -> tuple[int, int, float]:

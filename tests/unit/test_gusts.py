@@ -40,3 +40,19 @@ def test_stochastic_statistics_and_continuity() -> None:
     # low-pass: successive 1 ms samples change by far less than sigma
     dv = np.diff(np.array([g.accel_enu_mps2(5.0 + 1e-3 * i) for i in range(1000)]), axis=0)
     assert np.max(np.abs(dv)) < 0.05
+
+
+def test_table_computes_only_the_points_it_needs_to_the_bit() -> None:
+    """StochasticMarsGust.table (the compiled flight's) leaves the last chunk's unneeded points out
+    (NaN); every point it has is the Python path's (``_chunk``) value to the bit."""
+    for seed, duration in ((0, 51.0), (3, 13.0), (11, 40.95)):
+        g = StochasticMarsGust(seed=seed)
+        tab = g.table(duration)
+        need = round(duration / g.grid_dt_s) + 1  # grid points 0..need are read for t <= duration
+        flat = np.concatenate([tab[c, :, :g.chunk_len] for c in range(tab.shape[0])], axis=1)
+        assert np.isnan(flat[:, need + 2:]).all() or flat.shape[1] <= need + 2
+        for c in range(tab.shape[0]):
+            lists = g._chunk(c)
+            n = min(g.chunk_len + 1, need + 2 - c * g.chunk_len)
+            for a in range(3):
+                assert np.array_equal(tab[c, a, :n], np.asarray(lists[a][:n]))

@@ -6,7 +6,10 @@ flights run on that cluster (``dask scheduler`` + ``dask worker tcp://HOST:8786`
 or dask-kubernetes start such workers on HPC or Kubernetes). A flight is a pure function of its
 row, so a row's result does not depend on the worker that flew it (rows whose settings differ
 only in an irrelevant seed share one flight: ``flight.effective_key``); each task has retries, so a
-worker killed mid-flight costs that flight a retry, not the campaign.
+worker killed mid-flight costs that flight's task a retry, not the campaign. A task is a chunk of
+up to ``CHUNK_MAX`` flights (``task.fly_chunk``): Dask's own cost per task (scheduler, client and
+worker bookkeeping, ~5 ms of the parent's CPU per task, measured) is paid per chunk, while at
+least ``CHUNKS_PER_SLOT`` tasks per worker thread keep the tail balanced (docs/campaigns.md, Speed).
 
 Output: ``DIR/parts/part-NNNNNN.parquet`` files, each written to a temporary name and renamed, so
 a kill -9 leaves only complete parts; a rerun reads them and flies only the missing rows
@@ -29,12 +32,14 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from gcs_tools.research.campaign.flight import RESULT_FIELDS, effective_key, fly_row, judge
+from gcs_tools.research.campaign.flight import RESULT_FIELDS, effective_key, judge
 from gcs_tools.research.campaign.spec import AXES, CampaignSpec, SpecError
 
 PART_FLUSH_S = 1.0     # write a part at least this often while flights finish
 PART_MAX_ROWS = 200
 TASK_RETRIES = 2
+CHUNK_MAX = 16         # flights per Dask task at most
+CHUNKS_PER_SLOT = 4    # tasks per worker thread at least (when there are flights enough)
 WORKER_MALLOC_TRIM = 256 * 2**20  # bytes (glibc M_TRIM_THRESHOLD) in embedded workers
 WORKER_MALLOC_MMAP = 64 * 2**20   # bytes (glibc M_MMAP_THRESHOLD): a flight's arrays come from the heap
 SETTING_COLUMNS = ("row_id", "experiment", *AXES)
@@ -55,15 +60,10 @@ def _schema() -> pa.Schema:
     return pa.schema([(c, types.get(c, pa.float64())) for c in _columns()])
 
 
-def _flight_task(row: dict[str, Any]) -> dict[str, Any]:
-    """What a worker runs: the flight plus the worker's name (for the table, never for the result)."""
-    res = fly_row(row)
-    try:
-        from distributed import get_worker
-        res["worker"] = str(get_worker().name)
-    except (ImportError, ValueError):
-        res["worker"] = f"pid{os.getpid()}"
-    return res
+def chunk_size(n_flights: int, slots: int) -> int:
+    """Flights per task: as many as ``CHUNK_MAX`` while every worker thread still gets
+    ``CHUNKS_PER_SLOT`` tasks (a small campaign flies one flight per task)."""
+    return max(1, min(CHUNK_MAX, n_flights // (max(slots, 1) * CHUNKS_PER_SLOT)))
 
 
 @dataclass
@@ -166,24 +166,29 @@ def run_campaign(spec: CampaignSpec, spec_path: Path, out_dir: Path, *, schedule
     if todo:
         client, cluster = _make_client(scheduler, workers)
         try:
+            from gcs_tools.research.campaign.task import fly_chunk
+
             groups: dict[tuple[tuple[str, Any], ...], list[dict[str, Any]]] = {}
             for r in todo:
                 groups.setdefault(effective_key(r), []).append(r)
-            futures = [client.submit(_flight_task, rs[0], key=f"flight-{spec.name}-{rs[0]['row_id']}", pure=False,
-                                     retries=TASK_RETRIES) for rs in groups.values()]
-            by_key = {f.key: rs for f, rs in zip(futures, groups.values(), strict=True)}
+            flights = list(groups.values())
+            size = chunk_size(len(flights), sum(client.nthreads().values()))  # worker threads now
+            chunks = [flights[i:i + size] for i in range(0, len(flights), size)]
+            futures = [client.submit(fly_chunk, [rs[0] for rs in ch], key=f"flights-{spec.name}-{ch[0][0]['row_id']}",
+                                     pure=False, retries=TASK_RETRIES) for ch in chunks]
+            by_key = {f.key: ch for f, ch in zip(futures, chunks, strict=True)}
             buf: list[dict[str, Any]] = []
             last_flush = time.monotonic()
             for fut in as_completed(futures):
-                res = fut.result()
-                ok, reason = judge(res, spec.criteria)
-                for row in by_key[fut.key]:
-                    rec = {**{c: row.get(c) for c in SETTING_COLUMNS}, **res, "passed": ok, "reason": reason}
-                    buf.append(rec)
-                    n_done += 1
-                    failed += not ok
-                    if on_row is not None:
-                        on_row(rec)
+                for res, rows_ in zip(fut.result(), by_key[fut.key], strict=True):
+                    ok, reason = judge(res, spec.criteria)
+                    for row in rows_:
+                        rec = {**{c: row.get(c) for c in SETTING_COLUMNS}, **res, "passed": ok, "reason": reason}
+                        buf.append(rec)
+                        n_done += 1
+                        failed += not ok
+                        if on_row is not None:
+                            on_row(rec)
                 prog.update(n_done, failed)
                 if len(buf) >= PART_MAX_ROWS or time.monotonic() - last_flush >= PART_FLUSH_S:
                     _write_part(parts, next_part, buf)
