@@ -67,6 +67,8 @@ def flight_loop(s: tuple[float, ...], n_steps: int, n_sub: int, pr: int, cr: int
     faults = 0
     sat = 0
     max_tilt = 0.0
+    last_t = -1.0  # the time of last_d (none yet: every t here is >= 0)
+    last_d = (0.0, 0.0, 0.0)
     for k in range(n_steps):
         t = k / cr
         pos, vel, eul, rates = wire_state_values(s)
@@ -94,16 +96,20 @@ def flight_loop(s: tuple[float, ...], n_steps: int, n_sub: int, pr: int, cr: int
             out_state[k, i] = s[i]
         for i in range(4):
             out_u[k, i] = u[i]
-        gk = gust_at(gust_kind, amp, freq, table, grid_dt_s, chunk_len, t)
+        # the gust is a function of t alone: a time asked for again (t_k is substep 0's start, and
+        # a substep's end is often the next one's start, bit for bit) takes the value already had
+        gk = last_d if t == last_t else gust_at(gust_kind, amp, freq, table, grid_dt_s, chunk_len, t)
         out_gust[k, 0] = gk[0]
         out_gust[k, 1] = gk[1]
         out_gust[k, 2] = gk[2]
+        last_t, last_d = t, gk
         max_tilt = max(max_tilt, tilt_rad(s[6], s[7]))
         for j in range(n_sub):
             ts = (k * n_sub + j) / pr
-            d0 = gust_at(gust_kind, amp, freq, table, grid_dt_s, chunk_len, ts)
+            d0 = last_d if ts == last_t else gust_at(gust_kind, amp, freq, table, grid_dt_s, chunk_len, ts)
             dm = gust_at(gust_kind, amp, freq, table, grid_dt_s, chunk_len, ts + 0.5 * h)
-            d1 = gust_at(gust_kind, amp, freq, table, grid_dt_s, chunk_len, ts + h)
+            last_t = ts + h
+            d1 = last_d = gust_at(gust_kind, amp, freq, table, grid_dt_s, chunk_len, last_t)
             s = rk4_core(s, u[0], u[1], u[2], u[3], d0[0], d0[1], d0[2], dm[0], dm[1], dm[2], d1[0], d1[1], d1[2],
                          h, g, k_x, k_y, k_z, k_phi, k_theta, k_psi)
         for v in s:
@@ -171,7 +177,7 @@ def run_compiled(config: CosimConfig, reference: ReferenceLike,
         freq = tuple(float(v) for v in gust.freq_enu_radps)  # type: ignore[assignment]
     elif isinstance(gust, StochasticMarsGust):
         kind = GUST_TABLE
-        table = gust.table(n_steps / cr + 1.0)
+        table = gust.table(n_steps / cr)  # what the loop reads: t in [0, n_steps / cr]
         grid_dt, chunk_len = float(gust.grid_dt_s), int(gust.chunk_len)
     else:
         kind = GUST_NONE
