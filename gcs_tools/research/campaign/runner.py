@@ -138,7 +138,13 @@ def _make_client(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
     # the GIL with the flights' Python parts (measured up to 4x slower flights), and a heap that keeps
     # its memory: distributed's MALLOC_TRIM_THRESHOLD_=65536 sends every flight's arrays to fresh
     # mmap'd pages (25 ms of page faults per flight, measured; docs/campaigns.md "Speed")
+    # and the housekeeping of a cluster nobody watches at 1-5 s instead of 20-500 ms (the event loop's
+    # tick watchdog, the dashboard's system monitor, the memory-limit check): idle, that was 9 % of a
+    # core between the parent and two workers, measured
     with dask.config.set({"distributed.worker.profile.enabled": False,
+                          "distributed.admin.tick.interval": "1s",
+                          "distributed.admin.system-monitor.interval": "5s",
+                          "distributed.worker.memory.monitor-interval": "1s",
                           "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": str(WORKER_MALLOC_TRIM),
                           "distributed.nanny.pre-spawn-environ.MALLOC_MMAP_THRESHOLD_": str(WORKER_MALLOC_MMAP)}):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
