@@ -9,17 +9,23 @@ Prints, measured in this run (quote them as ratios: the machine is shared):
 - flights/s of the embedded LocalCluster (2 workers) for N = 10, 100 (and 1,000 with --full) flights,
   cluster start included, so the fixed start-up cost and the per-flight cost separate;
 - the scaling from 1 to 2 workers on the same 100 flights;
+- for every campaign run the CPU it cost (the workers', reaped children, and this process's: the
+  scheduler, the client and the Parquet writer), and the median flight's wall time inside a worker,
+  so a run slowed by other load on the machine shows as wall time well above CPU / 2;
 - where the workers import gcs_tools from (run with PYTHONPATH set to the tree you mean to measure).
 
-    python benchmarks/campaign.py            # ~3 x 100 flights
-    python benchmarks/campaign.py --full     # adds the 1,000-flight run of the issue's target
+    python benchmarks/campaign.py                 # ~3 x 100 flights
+    python benchmarks/campaign.py --full          # adds the 1,000-flight run of the issue's target
+    python benchmarks/campaign.py --full --repeat 3   # each campaign size 3 times: best and median
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -54,6 +60,20 @@ def _first_flight_s(cache: str | None = None) -> float:
     return float(out.stdout.strip().splitlines()[-1])
 
 
+def _campaign(spec: object, path: Path, out: Path, workers: int) -> dict:
+    """run_campaign plus its CPU (workers = reaped children; this process) and the median in-worker flight."""
+    import pyarrow.parquet as pq
+
+    r0, c0 = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    s = run_campaign(spec, path, out, workers=workers, progress=False)  # type: ignore[arg-type]
+    r1, c1 = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    s["cpu_parent_s"] = r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime
+    s["cpu_workers_s"] = c1.ru_utime + c1.ru_stime - c0.ru_utime - c0.ru_stime
+    s["flight_wall_p50_s"] = statistics.median(pq.read_table(out / "flights.parquet").column("wall_s").to_pylist())
+    shutil.rmtree(out, ignore_errors=True)
+    return s
+
+
 def _worker_import_path() -> str:
     from distributed import Client, LocalCluster
 
@@ -70,6 +90,7 @@ def main() -> int:
     ap.add_argument("--full", action="store_true", help="also fly 1,000 flights")
     ap.add_argument("--serial", type=int, default=3, help="flights of each kind for the one-core cost")
     ap.add_argument("--cold", action="store_true", help="also time a cold compile (fresh numba cache)")
+    ap.add_argument("--repeat", type=int, default=1, help="fly each campaign size this many times (best, median)")
     args = ap.parse_args()
     os.environ["MARSCOAX_JIT"] = "1"  # the workers inherit it
     tmp = Path(tempfile.mkdtemp(prefix="marscoax-campaign-bench-"))
@@ -97,12 +118,21 @@ def main() -> int:
         sizes = [10, 100] + ([1000] if args.full else [])
         for n in sizes:
             path, sp = _spec_file(tmp, n)
-            s = run_campaign(sp, path, tmp / f"out{n}", workers=2, progress=False)  # type: ignore[arg-type]
-            results[n] = s
-            print(f"{n:5d} flights, 2 workers: {s['wall_s']:7.1f} s wall (cluster start included) = "
-                  f"{s['flights_per_s']:.2f} flights/s = {s['flights_per_s'] * j:.2f}x one core's compiled rate")
+            runs = []
+            for _ in range(args.repeat):
+                s = _campaign(sp, path, tmp / f"out{n}", 2)
+                runs.append(s)
+                print(f"{n:5d} flights, 2 workers: {s['wall_s']:7.1f} s wall (cluster start included) = "
+                      f"{s['flights_per_s']:.2f} flights/s = {s['flights_per_s'] * j:.2f}x one core's compiled rate; "
+                      f"CPU workers {s['cpu_workers_s']:.1f} s + parent {s['cpu_parent_s']:.1f} s; "
+                      f"flight in a worker p50 {s['flight_wall_p50_s'] * 1e3:.0f} ms", flush=True)
+            walls = sorted(r["wall_s"] for r in runs)
+            results[n] = min(runs, key=lambda r: r["wall_s"])
+            if args.repeat > 1:
+                print(f"{n:5d} flights, {args.repeat} runs: best {walls[0]:.1f} s, "
+                      f"median {statistics.median(walls):.1f} s wall", flush=True)
         path, sp = _spec_file(tmp, 100)
-        one = run_campaign(sp, path, tmp / "out100-1w", workers=1, progress=False)  # type: ignore[arg-type]
+        one = _campaign(sp, path, tmp / "out100-1w", 1)
         two = results[100]
         print(f"scaling 1 -> 2 workers on 100 flights: {one['flights_per_s']:.2f} -> {two['flights_per_s']:.2f} "
               f"flights/s = {two['flights_per_s'] / one['flights_per_s']:.2f}x")

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import fields
 from functools import lru_cache
 from typing import Any
 
@@ -137,6 +138,23 @@ def unsupported(config: CosimConfig, reference: Any) -> str | None:
     return None
 
 
+_GUST_TABLES: dict[tuple[Any, ...], np.ndarray] = {}
+GUST_TABLES_KEPT = 8
+
+
+def gust_table(gust: StochasticMarsGust, duration_s: float) -> np.ndarray:
+    """``gust.table(duration_s)``, kept for this process's next flights with the same gust (a gust is
+    a function of its fields alone): a campaign that flies one gust seed under several presets or
+    gain scales computes its table once per worker (the runner puts such flights side by side)."""
+    key = (*(getattr(gust, f.name) for f in fields(gust) if f.init), duration_s)
+    got = _GUST_TABLES.get(key)
+    if got is None:
+        if len(_GUST_TABLES) >= GUST_TABLES_KEPT:
+            del _GUST_TABLES[next(iter(_GUST_TABLES))]
+        got = _GUST_TABLES[key] = gust.table(duration_s)  # (the loop only reads it)
+    return got
+
+
 @lru_cache(maxsize=16)
 def _reference_table(reference: Any, n_steps: int, cr: int) -> np.ndarray:
     """reference.sample(t_k) for every control step, one row (x 0..4, y 0..4, z 0..2, psi 0..2) each."""
@@ -177,7 +195,7 @@ def run_compiled(config: CosimConfig, reference: ReferenceLike,
         freq = tuple(float(v) for v in gust.freq_enu_radps)  # type: ignore[assignment]
     elif isinstance(gust, StochasticMarsGust):
         kind = GUST_TABLE
-        table = gust.table(n_steps / cr)  # what the loop reads: t in [0, n_steps / cr]
+        table = gust_table(gust, n_steps / cr)  # what the loop reads: t in [0, n_steps / cr]
         grid_dt, chunk_len = float(gust.grid_dt_s), int(gust.chunk_len)
     else:
         kind = GUST_NONE

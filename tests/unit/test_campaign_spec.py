@@ -130,3 +130,20 @@ def test_rows_differing_only_in_an_irrelevant_seed_share_one_flight() -> None:
     rows = spec.rows()
     keys = {effective_key(r) for r in rows}
     assert len(rows) == 150 and len(keys) == 25 + 75
+
+
+def test_tasks_are_chunks_and_one_gust_table_serves_its_flights() -> None:
+    """Dask tasks carry up to CHUNK_MAX flights, at least CHUNKS_PER_SLOT per worker thread; a
+    worker computes a stochastic gust's table once for the flights under that gust."""
+    import numpy as np
+
+    from gcs_tools.research.campaign.runner import CHUNK_MAX, chunk_size
+    from gcs_tools.research.cosim_compiled import gust_table
+    from sitl.gusts import StochasticMarsGust
+
+    assert chunk_size(10, 2) == 1 and chunk_size(100, 2) == 12 and chunk_size(1000, 2) == CHUNK_MAX
+    assert chunk_size(1000, 0) == CHUNK_MAX and chunk_size(3, 8) == 1
+    a = gust_table(StochasticMarsGust(seed=3), 2.0)
+    assert gust_table(StochasticMarsGust(seed=3), 2.0) is a
+    b = gust_table(StochasticMarsGust(seed=4), 2.0)
+    assert b is not a and np.array_equal(a, StochasticMarsGust(seed=3).table(2.0), equal_nan=True)

@@ -60,6 +60,12 @@ def _schema() -> pa.Schema:
     return pa.schema([(c, types.get(c, pa.float64())) for c in _columns()])
 
 
+def _gust_order(rows: list[dict[str, Any]]) -> tuple[Any, ...]:
+    r = rows[0]
+    return (r.get("gust") != "stochastic", r.get("seed") or 0, r.get("gust_sigma_scale") or 0.0,
+            r.get("duration_s") or 0.0)
+
+
 def chunk_size(n_flights: int, slots: int) -> int:
     """Flights per task: as many as ``CHUNK_MAX`` while every worker thread still gets
     ``CHUNKS_PER_SLOT`` tasks (a small campaign flies one flight per task)."""
@@ -177,7 +183,9 @@ def run_campaign(spec: CampaignSpec, spec_path: Path, out_dir: Path, *, schedule
             groups: dict[tuple[tuple[str, Any], ...], list[dict[str, Any]]] = {}
             for r in todo:
                 groups.setdefault(effective_key(r), []).append(r)
-            flights = list(groups.values())
+            # flights under one gust side by side: a worker then computes that gust's table once
+            # (cosim_compiled.gust_table), e.g. for the paper and tuned presets of one seed
+            flights = sorted(groups.values(), key=_gust_order)
             size = chunk_size(len(flights), sum(client.nthreads().values()))  # worker threads now
             chunks = [flights[i:i + size] for i in range(0, len(flights), size)]
             futures = [client.submit(fly_chunk, [rs[0] for rs in ch], key=f"flights-{spec.name}-{ch[0][0]['row_id']}",
