@@ -246,7 +246,7 @@ def test_sand_ripples_and_laser_dropouts_keep_the_altitude_error_bounded(tmp_pat
     ripple amplitude: the flat-ground model alone can be off by one amplitude), no rangefinder
     failsafe (the gaps are far shorter than FS_NAV_RNG_S), the mission lands within 0.3 m of its
     point, and the tilt stays inside the envelope (MAX_TILT_DEG 65). Measured: vertical error up
-    to 0.138 m, and the paper's controller chasing the ripples' height tilts the vehicle up to 63
+    to 0.133 m, and the paper's controller chasing the ripples' height tilts the vehicle up to 53
     deg (2-4 deg on the same leg over 2 cm ripples): the flight-9 oscillation, README "Limits".
     Before the laser's below-minimum readings were fused in the air, a variant of this flight (the
     tilt barrier's fix) touched down unseen and its estimate climbed to 8.9 m on the ground."""
@@ -269,9 +269,8 @@ def test_laser_outage_in_a_hover_lands_vertically_on_the_imu_height(tmp_path):
     """Hover at 2 m in calm air; the laser answers nothing from sim t = 10 s on: FS_NAV_RNG_S
     (1 s) later CRITICAL and a vertical landing whose height is the IMU's and the filter's alone
     (vision still fused horizontally). Stated bounds: touchdown slower than 0.6 m/s, within 0.3 m
-    of the take-off point by the truth, tilt below 20 deg. Measured: 0.16 m/s (0.45 m/s before the
-    take-off's below-minimum laser readings were fused: the estimate then ended ~3 cm low, so the
-    landing detector cut the thrust that far above the ground and it dropped)."""
+    of the take-off point by the truth, tilt below 20 deg. Measured: 0.45 m/s, the estimate ends
+    ~3 cm low, so the landing detector cuts the thrust that far above the ground and it drops."""
     sim, summary, texts = _flight(tmp_path, ["--range-outage", "10,1000", "--duration-s", "60"], _takeoff(2.0))
     print("laser", sim, {k: summary[k] for k in ("max_tilt_deg", "est_vert_max_m")})
     assert any("failsafe: rangefinder lost" in t for t in texts), texts
