@@ -98,14 +98,14 @@ def test_sigkill_mid_run_then_resume_equals_an_uninterrupted_run(tmp_path: Path)
     proc.kill()
     proc.wait()
     partial = pq.read_table(next((out / "parts").glob("part-*.parquet"))).num_rows
-    assert 0 < partial < 40
+    assert 0 < partial < 40, partial
     time.sleep(2.0)
     alive = [c for c in children if Path(f"/proc/{c}").exists()]
     assert not alive, f"workers outlived the killed campaign: {alive}"
     resumed = _campaign("run", str(spec), "--out", str(out), "--workers", "2")
-    assert resumed["flights"] == 40 and resumed["flown_now"] <= 40 - partial
+    assert resumed["flights"] == 40 and resumed["flown_now"] <= 40 - partial, (resumed, partial)
     clean = _campaign("run", str(spec), "--out", str(tmp_path / "clean"), "--workers", "2")
-    assert clean["flown_now"] == 40
+    assert clean["flown_now"] == 40, clean
     assert _rows(out) == _rows(tmp_path / "clean")
 
 
