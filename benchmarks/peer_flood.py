@@ -100,7 +100,9 @@ def fly(procs: Procs, inst: int, tag: str, *, realtime: bool, flood_hz: float, s
         key = procs.workdir / "key.txt"
         key.write_text(PASSPHRASE)
         ap_args += ["--signing-key", str(key)]
-    sim = procs.start(f"sitl-{tag}", sim_args)
+    # the autopilot first, then the ground station and the flood, then the sim: a lockstep
+    # flight lasts about a wall second, and started first it was mostly over before a ground
+    # station could connect and the flood begin (CI: 237 datagrams sent in all)
     ap = procs.start(f"autopilot-{tag}", ap_args)
     if before_flood is not None:
         before_flood()
@@ -108,6 +110,7 @@ def fly(procs: Procs, inst: int, tag: str, *, realtime: bool, flood_hz: float, s
     t0 = time.monotonic()
     if flooder is not None:
         flooder.__enter__()
+    sim = procs.start(f"sitl-{tag}", sim_args)
     try:
         while sim.poll() is None and time.monotonic() - t0 < timeout_s:
             time.sleep(0.05)

@@ -104,6 +104,7 @@ def test_lockstep_flood_of_fresh_ports_changes_nothing(tmp_path, inst, signing):
         watcher.stop.set()
         watcher.join(5.0)
     s0, s1 = clean["summary"], flood["summary"]
+    print(f"flood: sent {flood['flood_sent']} over {flood['wall_s']:.2f} s wall, peers {s1.get('ground_peers')}")
     for key in ("iae_m_s", "iae_x_m_s", "iae_y_m_s", "iae_z_m_s", "max_tilt_deg", "flight_steps"):
         assert s1[key] == s0[key], key
     assert s1["controller_faults"] == 0 and s1["step_errors"] == 0
