@@ -31,7 +31,7 @@ Channel metadata ``zenoh_key`` gives the key suffix (after ``marscoax/<sysid>/``
 from, so ``marscoax log replay`` republishes on the original keys.
 
 Crash safety: the mcap writer keeps the open chunk in memory, so a kill -9 loses it. Chunks are
-small (``chunk_size``) and ``tick()`` (called on every write and by the logger's loop) closes
+small (``chunk_size``) and ``tick()`` (called on every 32nd write and by the logger's loop) closes
 the chunk and flushes the file at least every ``flush_period_s``; a kill loses at most that.
 ``recover()`` stream-reads every complete record of a truncated file into a new indexed file.
 """
@@ -56,6 +56,7 @@ from marscoax_base.json_safe import dumps as _dumps
 from marscoax_base.json_safe import finite as _finite
 
 _NO_T = object()  # write_mavlink: "the message had no t_us field"
+_T_NS_END = 2**64
 
 _TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
 _VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
@@ -181,6 +182,7 @@ class FlightLogWriter:
         self._clock = clock
         self._flush_period_s = flush_period_s
         self._last_flush = clock()
+        self._writes = 0
         self._pose_period_us = int(1e6 / pose_rate_hz)
         self._last_pose_us = -(10**18)
         self._home = home
@@ -213,14 +215,18 @@ class FlightLogWriter:
         return ch
 
     def _write(self, ch: _Chan, t_us: int, data: bytes) -> None:
-        t_ns = max(0, int(t_us)) * 1000
-        if t_ns >= 2**64:  # MCAP times are u64 ns: refuse before the writer packs it
+        t_ns = int(t_us) * 1000
+        if t_ns < 0:
+            t_ns = 0
+        elif t_ns >= _T_NS_END:  # MCAP times are u64 ns: refuse before the writer packs it
             raise ValueError(f"t_us {t_us} beyond the MCAP time range")
         ch.file.log(data, t_ns)
         ch.count += 1
         if ch.live is not None:
             ch.live.log(data, t_ns)
-        self.tick()
+        self._writes += 1
+        if not self._writes & 31:  # the clock every 32nd write (the logger's loop ticks too)
+            self.tick()
 
     @property
     def counts(self) -> dict[str, int]:
