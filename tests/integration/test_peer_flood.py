@@ -127,6 +127,9 @@ def test_lockstep_flood_of_fresh_ports_changes_nothing(tmp_path, inst, signing):
     # ATTITUDE (paced on the wall clock) never stopped for it, up to the end of the flight
     att = watcher.attitude_t_s
     assert len(att) > 5 and att[-1] > DURATION_S - 2.0, (len(att), att[-1:])
-    wall = [watcher.connected_at, *watcher.attitude_wall]
+    # (from the first one: the sim starts after the ground station connected and the flood began,
+    # so the first ATTITUDE waits for its start-up, which a loaded machine makes long)
+    wall = watcher.attitude_wall
+    assert wall[0] - watcher.connected_at < 15.0, wall[0] - watcher.connected_at
     att_gaps = [b - a for a, b in zip(wall, wall[1:], strict=False)]
     assert max(att_gaps) < 1.0, att_gaps
