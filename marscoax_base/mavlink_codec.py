@@ -21,7 +21,7 @@ import binascii
 import functools
 import struct
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 from pymavlink.dialects.v20 import common as _mavlink2
 from pymavlink.generator import mavcrc as _mavcrc
@@ -97,15 +97,22 @@ def _compile(name: str, source: str, env: dict[str, Any]) -> Callable[..., Any]:
     return ns[name]
 
 
+class _Plan(NamedTuple):
+    """How one message class decodes (built once per class from pymavlink's tables)."""
+
+    name: str
+    unpacker: struct.Struct
+    crc_extra: bytes
+    # wire tuple -> the values in declaration order (char arrays cut at their NULs), for the class
+    values: Callable[[tuple[Any, ...]], list[Any]]
+    # wire tuple -> the ``to_dict()`` dict
+    as_dict: Callable[[tuple[Any, ...]], dict[str, Any]]
+
+
 @functools.cache
-def _plan(cls: Any) -> tuple[Any, ...]:
-    """(name, unpacker, crc_extra byte, field names, (index, text rule) of the char fields,
-    wire tuple -> values in declaration order with char arrays cut at their trailing NULs,
-    wire tuple -> the ``to_dict()`` dict)."""
+def _plan(cls: Any) -> _Plan:
     rules = _string_rules(cls)
-    picks = _wire_picks(cls)
-    texts = tuple((i, r) for i, r in enumerate(rules) if r is not None)
-    raw = [f"{e}.rstrip(NUL)" if rules[k] is not None else e for k, e in enumerate(picks)]
+    raw = [f"{e}.rstrip(NUL)" if rules[k] is not None else e for k, e in enumerate(_wire_picks(cls))]
     values = _compile("values", "[" + ", ".join(raw) + "]", {"NUL": b"\x00"})
     env: dict[str, Any] = {"NUL": b"\x00", "NAME": cls.msgname}
     items = ['"mavpackettype": NAME']
@@ -115,21 +122,21 @@ def _plan(cls: Any) -> tuple[Any, ...]:
             e = f"R{k}({e})"
         items.append(f"{field!r}: {e}")
     as_dict = _compile("as_dict", "{" + ", ".join(items) + "}", env)
-    return cls.msgname, cls.unpacker, bytes((cls.crc_extra,)), tuple(cls.fieldnames), texts, values, as_dict
+    return _Plan(cls.msgname, cls.unpacker, bytes((cls.crc_extra,)), values, as_dict)
 
 
 @functools.cache
-def _class_and_plan(msgid: int) -> tuple[Any, tuple[Any, ...]] | None:
+def _class_and_plan(msgid: int) -> tuple[Any, _Plan] | None:
     """The common dialect's class of ``msgid`` and its decode plan (None: unknown id)."""
     cls = _mavlink2.mavlink_map.get(msgid)
     return None if cls is None else (cls, _plan(cls))
 
 
-def _checked_payload(frame: bytes, head: int, plen: int, plan: tuple[Any, ...]) -> tuple[int, tuple[Any, ...]] | None:
+def _checked_payload(frame: bytes, head: int, plen: int, plan: _Plan) -> tuple[int, tuple[Any, ...]] | None:
     """(CRC, the unpacked wire tuple) of a frame whose length byte is checked, or None when its
     CRC is wrong. The payload is padded to the struct's size (MAVLink 2 trims trailing zeros)
     and cut to it (newer extension fields)."""
-    unpacker, crc_extra = plan[1], plan[2]
+    unpacker, crc_extra = plan.unpacker, plan.crc_extra
     end = head + plen
     crc = frame[end] | (frame[end + 1] << 8)
     if crc != x25_crc(frame[1:end] + crc_extra):
@@ -177,7 +184,7 @@ class FrameDecoder:
         checked = _checked_payload(frame, head, plen, plan)
         if checked is None:
             raise DecodeError(f"invalid CRC in msgid {msgid}")
-        return msgid, plan[0], plan[6](checked[1])
+        return msgid, plan.name, plan.as_dict(checked[1])
 
 
 _V2_HEADER = struct.Struct("<BBBBBBBHB")
@@ -219,7 +226,7 @@ class FastMAVLink(_mavlink2.MAVLink):
         if checked is None:
             return super().decode(msgbuf)  # raises pymavlink's CRC error
         crc, wire = checked
-        m = cls(*plan[5](wire))
+        m = cls(*plan.values(wire))
         m._signed = False
         m._msgbuf = msgbuf
         m._payload = msgbuf[6:10 + plen]
@@ -233,7 +240,8 @@ class FastMAVLink(_mavlink2.MAVLink):
             return bytes(msg.pack(self))
         cls: Any = type(msg)
         msgid = cls.id  # not msg.id: some messages have a field named "id"
-        unpacker, crc_extra = _plan(cls)[1:3]
+        plan = _plan(cls)
+        unpacker, crc_extra = plan.unpacker, plan.crc_extra
         values: list[Any] = []
         for attr, count in _pack_plan(cls):
             v = getattr(msg, attr)

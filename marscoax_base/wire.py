@@ -16,8 +16,7 @@ GROUND_BASE_PORT = 18570      # the autopilot binds UDP 127.0.0.1:18570+N (groun
 API_BASE_PORT = 14540         # the autopilot also sends to 14540+N (MAVSDK / API clients)
 GCS_PORT = 14550              # ... and to 14550 (QGC, MAVProxy)
 ZENOH_BASE_PORT = 7450        # the autopilot's Zenoh peer listens on tcp/127.0.0.1:7450+N
-MAX_INSTANCE = 99             # instances 0..99 keep every port family apart, but for one clash:
-SHARED_API_INSTANCE = GCS_PORT - API_BASE_PORT  # instance 10's API port is the GCS port 14550
+MAX_INSTANCE = 99             # instances 0..99 keep every port family apart but one (shared_api_port_warning)
 
 AUTOPILOT_COMPONENT_ID = 1    # MAV_COMP_ID_AUTOPILOT1
 SIM_COMPONENT_ID = 200        # the simulator is its own component of the vehicle's system

@@ -151,10 +151,11 @@ class NavigationSource:
             # (height 0). In the air (a take-off's first centimetres, a landing's last) a reading
             # below the minimum says only "lower than min": fusing 0 there would pull the height,
             # and through its correlation the vertical velocity, down while the vehicle climbs
+            lo_m = lo / 100.0
             if ekf.initialised and d_cm < lo and not self.in_air and ekf.pos[2] < self.cfg.ground_height_m:
                 self._fuse_height(0.0)
                 self._last_range_us = self._t_us
-            elif ekf.initialised and d_cm < lo and ekf.pos[2] > lo / 100.0 and ekf.R9[8] >= self._cos_max_tilt:
+            elif ekf.initialised and d_cm < lo and ekf.pos[2] > lo_m and ekf.R9[8] >= self._cos_max_tilt:
                 # in the air, closer than the minimum while the estimate is above it: the reading
                 # is an inequality (height in [0, min]) the estimate breaks, so it is fused as
                 # min/2 with that interval's uniform variance (min^2 / 12); an estimate already
@@ -162,7 +163,6 @@ class NavigationSource:
                 # alone. Not fused at all, a landing's touchdown went unseen: the estimate, on
                 # the IMU alone from 0.13 m, climbed to 8 m over 40 s with the vehicle on the
                 # ground (10 cm ripples, 30 % dropouts: test_nav_faults)
-                lo_m = lo / 100.0
                 self._fuse_height(0.5 * lo_m, lo_m * lo_m / 12.0)
                 self._last_range_us = self._t_us
             return

@@ -94,12 +94,13 @@ def busy_ports(instance: int) -> str | None:
     """Which of instance ``instance``'s ports another process holds (None when all are free)."""
     from marscoax_base import wire
 
+    # instance 10's API port is the shared GCS port: a ground station listening there is expected
+    api = [] if wire.shared_api_port_warning(instance) is not None else [
+        (socket.SOCK_DGRAM, wire.api_port(instance), "API")]
     checks = [(socket.SOCK_DGRAM, wire.hil_port(instance), "HIL"),
               (socket.SOCK_DGRAM, wire.ground_port(instance), "ground link"),
-              (socket.SOCK_DGRAM, wire.api_port(instance), "API"),
+              *api,
               (socket.SOCK_STREAM, wire.zenoh_port(instance), "Zenoh")]
-    if wire.shared_api_port_warning(instance) is not None:
-        del checks[2]  # the shared GCS port: a ground station listening there is expected, not a clash
     for kind, port, what in checks:
         s = socket.socket(socket.AF_INET, kind)
         if kind == socket.SOCK_STREAM:

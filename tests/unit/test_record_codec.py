@@ -10,8 +10,10 @@ import struct
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from mcap.reader import make_reader
 from mcap.writer import Writer
 
+from gcs_tools.flightlog.flight_log import FlightLogWriter
 from gcs_tools.flightlog.log_tools import controller_series
 from gcs_tools.flightlog.record_codec import (
     decode_record,
@@ -21,6 +23,7 @@ from gcs_tools.flightlog.record_codec import (
     ros2msg_schema,
     unpack_doubles,
 )
+from marscoax_base.controller_record import CONTROLLER_FIELDS, TOPIC
 from marscoax_base.zenoh_batch import (
     BatchFormatError,
     decode_record_batch,
@@ -106,9 +109,6 @@ def test_raw_record_path_gives_the_same_values_and_cdr_bytes(t_us, recs):
 
 def test_writer_stores_raw_and_unpacked_records_alike(tmp_path):
     """FlightLogWriter.write_record_raw writes what write_record writes (and derives /pose)."""
-    from gcs_tools.flightlog.flight_log import FlightLogWriter
-    from marscoax_base.controller_record import CONTROLLER_FIELDS, TOPIC
-
     n = len(CONTROLLER_FIELDS)
     outs = []
     for raw in (False, True):
@@ -124,7 +124,6 @@ def test_writer_stores_raw_and_unpacked_records_alike(tmp_path):
             with pytest.raises(ValueError):
                 w.write_record_raw(TOPIC, 0, CONTROLLER_FIELDS, b"\x00" * 8)
             w.close()
-        from mcap.reader import make_reader
         with open(path, "rb") as f:
             outs.append([(c.topic, m.log_time, bytes(m.data)) for _, c, m in make_reader(f).iter_messages()])
     assert outs[0] == outs[1]

@@ -36,7 +36,7 @@ def test_instance_10_whose_api_port_is_the_gcs_port_is_told_and_reached_on_its_o
     from gcs_tools.client.connection import instance_url
 
     shared = [n for n in range(wire.MAX_INSTANCE + 1) if wire.shared_api_port_warning(n) is not None]
-    assert shared == [wire.SHARED_API_INSTANCE] == [10]
+    assert shared == [wire.GCS_PORT - wire.API_BASE_PORT] == [10]
     assert "14550" in wire.shared_api_port_warning(10) and "system 11" in wire.shared_api_port_warning(10)
     assert AutopilotConfig(instance=10).targets == (("127.0.0.1", wire.GCS_PORT),)   # sent there once
     # the ground tools' default link to it is its own ground port, not the port every vehicle reaches
