@@ -376,7 +376,7 @@ class Autopilot:
         else:
             if self.state_kind == "estimate":
                 nav = self.nav
-                self.sup.nav_failsafe(nav.vision_lost_s, nav.range_lost_s, nav.diverged)
+                self.sup.nav_failsafe(nav.vision_lost_s, nav.range_lost_s, nav.diverged, nav.vision_desync)
             phase = self.sup.step(state, self.last_u[0])
             ref = phase.reference if phase.flying else None
         if ref is None:

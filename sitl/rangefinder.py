@@ -2,9 +2,13 @@
 
 Ingenuity flew a Garmin LIDAR-Lite v3: 0.05-40 m, +-2.5 cm accuracy above 1 m (datasheet).
 Model: the beam points along the body's -z (FLU), so the range is measured along the tilted
-axis to the terrain (sitl.terrain); reading = true range + N(0, sigma^2); outside
-[min, max] the sensor reports max + 1 cm (too far) or min - 1 cm (too close, e.g. on the ground:
-the body's reference point rests at the ground); MAVLink readers treat both as invalid. Dropouts are seeded
+axis to the terrain (sitl.terrain), from the sensor, which sits ``clearance_m`` above the body's
+reference point along the body's up axis: with the vehicle resting on its legs (reference point
+at the ground) it reads the clearance, so the laser sees the height from the ground up (0.13 m:
+an assumption, the fuselage's underside on Ingenuity's legs; PX4 calls the same figure
+EKF2_MIN_RNG). Reading = true range + N(0, sigma^2); outside [min, max] the sensor reports
+max + 1 cm (too far) or min - 1 cm (too close: only with a clearance below the minimum, or
+above a rock); MAVLink readers treat both as invalid. Dropouts are seeded
 independent losses (probability per sample) and scheduled outage windows (no message).
 The rate (50 Hz) is this stack's choice.
 """
@@ -31,6 +35,7 @@ class RangefinderParams:
     dropout_prob: float = 0.0          # per sample, seeded
     outages_s: tuple[tuple[float, float], ...] = ()   # (start, duration) windows with no message
     seed: int = 0
+    clearance_m: float = 0.13          # sensor above the legs' feet, resting (module docstring)
 
 
 class Rangefinder:
@@ -46,7 +51,9 @@ class Rangefinder:
         n, u = self._rng.standard_normal(), self._rng.random()  # always drawn: streams stay aligned
         if u < p.dropout_prob or any(t0 <= t_s < t0 + d for t0, d in p.outages_s):
             return None
-        r = self.terrain.ray_range_m(pos_enu_m, down_enu)
+        c = p.clearance_m
+        r = self.terrain.ray_range_m((pos_enu_m[0] - c * down_enu[0], pos_enu_m[1] - c * down_enu[1],
+                                      pos_enu_m[2] - c * down_enu[2]), down_enu)
         if not math.isfinite(r) or r > p.max_m:
             return p.max_m + 0.01
         if r < p.min_m:

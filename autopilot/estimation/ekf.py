@@ -92,6 +92,7 @@ class EkfParams:
     init_yaw_sd_rad: float = 0.02
     init_accel_bias_sd: float = 0.05
     init_gyro_bias_sd: float = 0.005
+    range_clearance_m: float = 0.13       # the laser's reading with the vehicle on its legs (sitl.rangefinder)
     range_noise_m: float = 0.03           # sensor noise plus unmodelled terrain
     vision_pos_noise_floor_m: float = 0.005
     vision_vel_noise_floor_mps: float = 0.02
@@ -419,7 +420,8 @@ class Ekf:
         return ((ITH, a1 * r01 + a2 * r02), (ITH + 1, a1 * r11 + a2 * r12), (ITH + 2, a1 * r21 + a2 * r22))
 
     def range_row(self) -> tuple[Row, float]:
-        """Laser range over flat ground, range = p_z / R22, m, and its row: p_z only (1 / R22).
+        """Laser range over flat ground, range = p_z / R22 + the sensor's clearance, m (the sensor
+        sits that far above the reference point along the body axis), and its row: p_z only (1 / R22).
 
         The tilt dependence is taken from the estimate and not fused into the attitude (PX4's
         EKF2 likewise fuses the range as a height, range x R22, with its tilt estimate): with
@@ -428,7 +430,7 @@ class Ekf:
         position; over 2 cm ripples a dead-reckoned hover at 3 m went unstable after ~7 s (a
         58 deg tilt; design §10, tests/integration/test_nav_faults.py)."""
         c = max(self.R9[8], 0.05)
-        return ((IP + 2, 1.0 / c),), self.pos[2] / c
+        return ((IP + 2, 1.0 / c),), self.pos[2] / c + self.p.range_clearance_m
 
     def _inject(self, d: list[float]) -> None:
         """Add the error state ``d`` (15, module docstring) to the nominal state: q <- exp(dtheta) (x) q

@@ -41,10 +41,16 @@ class NavConfig:
     converge_tilt_sd_rad: float = math.radians(2.0)
     converge_pos_sd_m: float = 0.2
     converge_min_s: float = 1.0         # aligned for at least this long before arming
-    range_max_tilt_rad: float = math.radians(30.0)  # the laser is not fused beyond this tilt (EKF2: range_cos_max_tilt)
+    # the laser is not fused beyond this tilt: past the envelope's 65 deg (docs/envelope.md), so it
+    # is fused wherever the controller flies; the tilt's uncertainty enters its variance (on_range)
+    range_max_tilt_rad: float = math.radians(70.0)
     ground_height_m: float = 0.3        # laser below its minimum and estimate below this: on the ground
     divergence_s: float = 1.0           # all visual position innovations rejected this long = diverged
     reanchor_after_s: float = 1.0       # a fix after this long without one starts a new visual frame
+    # this many visual frames in a row stamped outside the filter's memory (from the future, or
+    # older than it keeps) while frames keep arriving: the camera is out of sync with the IMU
+    # (Ingenuity flight 53), not merely lost; ~0.17 s at 30 Hz
+    desync_frames: int = 5
 
 
 @dataclass(slots=True)
@@ -96,6 +102,7 @@ class NavigationSource:
         self._last_vision_rx_us: int | None = None
         self._last_fix_rx_us: int | None = None   # the last frame that had a fix (accepted or not)
         self._reject_since_us: int | None = None
+        self._stamp_reject_run = 0     # visual frames in a row whose stamp the filter could not place
         self._vio_reset: int | None = None
         self._vio_offset = (0.0, 0.0, 0.0)   # VIO frame minus our frame (x, y, yaw), re-anchored at resets
         self.range_m: float | None = None
@@ -168,11 +175,18 @@ class NavigationSource:
             return
         self.range_m = d_cm / 100.0
         self._last_range_us = self._t_us
-        if ekf.initialised and ekf.R9[8] >= self._cos_max_tilt:
+        c = ekf.R9[8]
+        if ekf.initialised and c >= self._cos_max_tilt:
             h, predicted = ekf.range_row()    # flat-ground assumption (MAVeN's)
             y = self.range_m - predicted
-            self.innovations["hgt"] = y * ekf.R9[8]
-            r = ekf.update_row(h, y, self._range_var)
+            self.innovations["hgt"] = y * c
+            # the row leaves the tilt out (ekf.range_row), so the tilt's uncertainty is the
+            # reading's: d(range)/d(tilt) = p_z sin(tilt) / cos^2(tilt), times the larger of the
+            # roll and pitch variances (0 when level; 7 m/rad at 2 m and 60 deg)
+            P = ekf.P
+            k = max(ekf.pos[2], 0.0) * math.sqrt(max(0.0, 1.0 - c * c)) / (c * c)
+            var = self._range_var + k * k * max(P[ITH, ITH], P[ITH + 1, ITH + 1])
+            r = ekf.update_row(h, y, var)
             self.ratios["hgt"] = r
             if r > 1.0:
                 self.counters.range_rejected += 1
@@ -218,8 +232,10 @@ class NavigationSource:
         past = ekf.at(stamp)
         if past is None:
             c.vision_stamp_rejected += 1   # from the future or older than the filter remembers
+            self._stamp_reject_run += 1
             self._note_rejection()
             return
+        self._stamp_reject_run = 0
         ox, oy, opsi = self._vio_offset
         ins = self.innovations
         ix, iy, ipsi = x_e - ox - past[0], y_n - oy - past[1], wrap_pi(psi - opsi - past[6])
@@ -278,7 +294,7 @@ class NavigationSource:
         at_rest = abs(math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) - g) < 0.2 * g
         phi, theta = Ekf.tilt_from_accel(f) if at_rest else (0.0, 0.0)
         c = math.cos(phi) * math.cos(theta)
-        z = self.range_m * c if self.range_m is not None else 0.0
+        z = (self.range_m - self.cfg.ekf.range_clearance_m) * c if self.range_m is not None else 0.0
         self.ekf.initialise(self._t_us, (x, y, z), (vx, vy, 0.0), (phi, theta, psi), self._last_f or f)
         self._init_us = self._t_us
 
@@ -342,12 +358,22 @@ class NavigationSource:
                 and self._t_us - self._last_vision_rx_us < self._vision_timeout_us
                 and self._t_us - s >= self._divergence_us)
 
+    @property
+    def vision_desync(self) -> bool:
+        """The camera's frames keep arriving but their stamps are off the IMU clock: the last
+        ``desync_frames`` frames with a fix were all stamped outside the filter's memory (Ingenuity
+        flight 53; flight 6's one-frame shift stays inside it and is fused)."""
+        return (self._stamp_reject_run >= self.cfg.desync_frames and self._last_vision_rx_us is not None
+                and self._t_us - self._last_vision_rx_us < self._vision_timeout_us)
+
     def not_converged(self) -> str | None:
         """Why the estimate may not be trusted for take-off (None: converged)."""
         ekf = self.ekf
         c = self.cfg
         if not ekf.initialised:
             return "estimator not aligned (no visual fix yet)"
+        if self.vision_desync:
+            return "visual odometry out of sync with the IMU"
         if not self.vision_ok:
             return "no visual fix (featureless terrain?)"
         if not self.range_ok:

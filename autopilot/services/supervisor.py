@@ -439,11 +439,14 @@ class Supervisor:
         self._sync_mode()
         self._fault_land_at_s = t + FAULT_HOLD_S
 
-    def nav_failsafe(self, vision_lost_s: float, range_lost_s: float, diverged: bool) -> None:
+    def nav_failsafe(self, vision_lost_s: float, range_lost_s: float, diverged: bool,
+                     desync: bool = False) -> None:
         """Flying on the estimate (design §10), every control step: vision lost -> dead-reckon
         (WARNING) for at most FS_NAV_NOAID_S, then land vertically where the estimate is; no laser
         reading for FS_NAV_RNG_S -> land; the estimator diverged (its visual position test ratios
-        above 1 for NavConfig.divergence_s, like ArduPilot's FS_EKF_THRESH) -> land. CRITICAL
+        above 1 for NavConfig.divergence_s, like ArduPilot's FS_EKF_THRESH) -> land; the camera out
+        of sync with the IMU (``desync``, Ingenuity flight 53) -> land at once, without waiting for
+        FS_NAV_NOAID_S: its frames cannot be placed in time, so none will be fused again. CRITICAL
         STATUSTEXT when the failsafe acts; once per flight."""
         st = self.status
         nav = self.navigator
@@ -457,7 +460,9 @@ class Supervisor:
                       "without a fix", mavlink2.MAV_SEVERITY_WARNING)
         elif vision_lost_s <= _VISION_LOST_WARN_S:
             self._nav_dead_reckoning = False
-        if diverged:
+        if desync:
+            reason = "visual odometry out of sync with the IMU"
+        elif diverged:
             reason = "estimator diverged"
         elif vision_lost_s > cfg.nav_noaid_s:
             reason = f"no visual fix for {vision_lost_s:.1f}s"

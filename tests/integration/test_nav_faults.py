@@ -239,6 +239,29 @@ def test_ten_second_vision_outage_at_3m_dead_reckons_then_lands_slowly(tmp_path)
 
 
 @pytest.mark.slow
+def test_flight53_vision_out_of_sync_lands_at_once(tmp_path):
+    """Ingenuity flight 53: hover at 3 m in calm air; from sim t = 12 s every camera frame is
+    stamped 0.5 s off the IMU clock (outside the filter's 0.25 s memory). The estimator tells it
+    from a lost camera after NavConfig.desync_frames frames in a row (~0.2 s) and the vehicle lands
+    vertically at once, CRITICAL, without FS_NAV_NOAID_S (5 s) of dead-reckoning first. Stated
+    bounds: that failsafe and no other, the sim stops (disarmed) within 13 s of the fault (the 3 m
+    descent plus LND_DISARM_S; waiting for FS_NAV_NOAID_S would add 5 s), touchdown slower than
+    0.6 m/s, within 0.5 m of the take-off point by the truth, tilt below 20 deg."""
+    sim, summary, texts = _flight(tmp_path, ["--vio-desync", "12", "--duration-s", "60"], _takeoff(3.0))
+    print("flight53", sim, {k: summary[k] for k in ("max_tilt_deg", "est_horiz_max_m", "est_vert_max_m")},
+          summary["nav"]["counters"])
+    fails = [t for t in texts if "failsafe" in t]
+    assert len(fails) == 1 and "visual odometry out of sync with the IMU" in fails[0], texts
+    assert summary["nav"]["counters"]["vision_stamp_rejected"] >= 5
+    assert summary["touchdowns"] == 1
+    assert sim["t_s"] < 12.0 + 13.0, sim
+    assert sim["max_touchdown_mps"] < 0.6, sim
+    east, north, _up = sim["truth_enu_m"]
+    assert math.hypot(east, north) < 0.5, sim
+    assert summary["max_tilt_deg"] < 20.0, summary["max_tilt_deg"]
+
+
+@pytest.mark.slow
 def test_sand_ripples_and_laser_dropouts_keep_the_altitude_error_bounded(tmp_path):
     """Ingenuity flight 9: a leg over sand ripples (10 cm amplitude, 1.5 m wavelength) that the
     filter's flat-ground laser model reads as height changes, with 30 % of the laser samples lost

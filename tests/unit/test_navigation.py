@@ -40,7 +40,24 @@ def test_sensor_suite_is_seeded_and_sends_imu_every_step_laser_50hz_vio_30hz():
     assert 29 <= kinds.count("ODOMETRY") <= 31
     rng = next(m for s in a for m in s if m.get_type() == "DISTANCE_SENSOR")
     assert rng.orientation == mavlink2.MAV_SENSOR_ROTATION_PITCH_270
-    assert rng.current_distance < rng.min_distance   # on the ground: below the laser's minimum
+    # on its legs the laser reads its clearance (0.13 m, inside its 0.1 m minimum) within its noise
+    assert rng.min_distance <= rng.current_distance <= 19, rng.current_distance
+
+
+def test_laser_reads_height_plus_clearance_along_the_tilted_axis():
+    from sitl.rangefinder import Rangefinder, RangefinderParams
+
+    flat = Terrain(TerrainParams(ripple_amplitude_m=0.0))
+    tilt = math.radians(40.0)
+    down = (math.sin(tilt), 0.0, -math.cos(tilt))
+    for c in (0.0, 0.13):
+        laser = Rangefinder(RangefinderParams(noise_m=0.0, clearance_m=c), flat)
+        r = laser.measure(0.0, (0.0, 0.0, 2.0), down)
+        assert abs(r - (2.0 / math.cos(tilt) + c)) < 1e-12, (c, r)
+    on_legs = Rangefinder(RangefinderParams(noise_m=0.0), flat).measure(0.0, (0.0, 0.0, 0.0), (0.0, 0.0, -1.0))
+    assert abs(on_legs - 0.13) < 1e-12
+    flush = Rangefinder(RangefinderParams(noise_m=0.0, clearance_m=0.0), flat)
+    assert flush.measure(0.0, (0.0, 0.0, 0.0), (0.0, 0.0, -1.0)) < 0.1   # below the minimum: min - 1 cm
 
 
 def test_laser_ray_over_flat_ground_is_height_over_cosine_of_tilt():
@@ -109,6 +126,28 @@ def test_estimator_aligns_on_the_ground_and_rejects_stale_vision_stamps():
     before = nav.counters.vision_stamp_rejected
     nav.on_message(vio)
     assert nav.counters.vision_stamp_rejected == before + 1
+    assert not nav.vision_desync   # one frame is not a desync
+
+
+def test_vision_out_of_sync_is_told_from_one_bad_frame_and_from_flight6():
+    """Flight 53: every frame from t = 1 s stamped 0.5 s early: desync after NavConfig.desync_frames
+    frames in a row (and the preflight check says so); a one-frame shift (flight 6) never is."""
+    state = hover_state((0.0, 0.0, 0.0))
+    for fault, expect in ((VioParams(desync_s_at=1.0), True), (VioParams(timestamp_fault_s=1.0), False)):
+        cfg = NavSensorConfig(vio=fault)
+        nav = NavigationSource(NavConfig())
+        seen, first = [], None
+        for k, msgs in enumerate(_stream(5, 500, state, cfg)):
+            for m in msgs:
+                nav.on_message(m)
+            seen.append(nav.vision_desync)
+            if nav.vision_desync and first is None:
+                first = k * 0.004
+        assert any(seen) is expect, fault
+        if expect:
+            assert 1.0 < first < 1.0 + 0.04 + 6 / 30, first   # latency + desync_frames frames
+            assert all(seen[int(first / 0.004):]) and not any(seen[:250])
+            assert nav.not_converged() == "visual odometry out of sync with the IMU"
 
 
 def test_imu_truth_is_the_interval_mean_and_keeps_the_ground_contact_impulse():
@@ -135,12 +174,16 @@ def test_imu_truth_is_the_interval_mean_and_keeps_the_ground_contact_impulse():
 
 
 def test_laser_below_minimum_pins_the_height_only_on_the_ground():
-    """A reading below the laser's minimum means "on the ground" only when not flying: in a
-    take-off's first centimetres it must not pull the height (and vertical velocity) to 0."""
+    """A laser flush with the legs (clearance 0: below its minimum on the ground): a reading below
+    the minimum means "on the ground" only when not flying: in a take-off's first centimetres it
+    must not pull the height (and vertical velocity) to 0."""
+    from autopilot.estimation.ekf import EkfParams
+    from sitl.rangefinder import RangefinderParams
+
     state = hover_state((0.0, 0.0, 0.0))
-    stream = _stream(4, 400, state)
+    stream = _stream(4, 400, state, NavSensorConfig(rangefinder=RangefinderParams(clearance_m=0.0)))
     for in_air in (False, True):
-        nav = NavigationSource(NavConfig())
+        nav = NavigationSource(NavConfig(ekf=EkfParams(range_clearance_m=0.0)))
         for msgs in stream[:300]:
             for m in msgs:
                 nav.on_message(m)
@@ -151,6 +194,24 @@ def test_laser_below_minimum_pins_the_height_only_on_the_ground():
                 nav.on_message(m)
         z = nav.ekf.pos[2]
         assert (abs(z) < 0.01) if not in_air else (z > 0.03), (in_air, z)
+
+
+def test_laser_on_its_legs_pins_the_height_in_the_air_or_not():
+    """With the default clearance the laser reads the height from the ground up: 5 cm of height
+    error on the ground is corrected whether or not the vehicle is flying (a take-off's hops)."""
+    state = hover_state((0.0, 0.0, 0.0))
+    stream = _stream(4, 400, state)
+    for in_air in (False, True):
+        nav = NavigationSource(NavConfig())
+        for msgs in stream[:300]:
+            for m in msgs:
+                nav.on_message(m)
+        nav.in_air = in_air
+        nav.ekf.pos[2] = 0.05
+        for msgs in stream[300:]:
+            for m in msgs:
+                nav.on_message(m)
+        assert abs(nav.ekf.pos[2]) < 0.015, (in_air, nav.ekf.pos[2])
 
 
 def test_ground_side_reports_the_estimator_as_px4_does():

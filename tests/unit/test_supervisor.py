@@ -374,7 +374,8 @@ def test_vision_lost_dead_reckons_for_fs_nav_noaid_s_then_lands_vertically():
 
 
 def test_rangefinder_loss_and_divergence_land():
-    for args, text in (((0.0, 1.5, False), "rangefinder lost"), ((0.0, 0.0, True), "estimator diverged")):
+    for args, text in (((0.0, 1.5, False), "rangefinder lost"), ((0.0, 0.0, True), "estimator diverged"),
+                       ((0.2, 0.0, False, True), "out of sync with the IMU")):
         v = _airborne_at_2m()
         v.sup.nav_failsafe(*args)
         v.run(DT)
