@@ -100,6 +100,10 @@ class EkfParams:
     gate_sigma: float = 5.0               # innovation gate (EKF2's EKF2_EV_POS_GATE is 5)
     history_s: float = 0.25               # delayed measurements older than this are rejected
     cov_period_s: float = 0.02            # covariance propagated once this much IMU time accumulated, s
+    # the output predictor (PX4's EKF2_TAU_POS / EKF2_TAU_VEL, ArduPilot EKF3's output observer):
+    # the position and velocity handed to the controller take each update's correction over this
+    # time constant instead of as a step; 0 hands over the filter's state itself
+    output_tau_s: float = 0.25
 
 
 def euler_from_rot(r: tuple[tuple[float, float, float], ...]) -> Vec3:
@@ -138,6 +142,11 @@ class Ekf:
         self.R9 = _rot9(self.q)
         # the delayed-measurement memory: (t_us, x, y, z, vx, vy, vz, R10, R00) per sample
         self.history: deque[tuple[float, ...]] = deque()
+        # the output predictor's lag behind the filter (x, y, z, vx, vy, vz): the corrections not
+        # yet handed over; decays by exp(-dt / output_tau_s) every sample (output_pos_vel)
+        self.out_lag = [0.0] * 6
+        self._out_dt = -1.0
+        self._out_k = 0.0
         self.last_gyro_flu: Vec3 = (0.0, 0.0, 0.0)
         self._keep_us = int(params.history_s * 1e6)
         self._g = params.g_mps2
@@ -194,6 +203,7 @@ class Ekf:
         self._acc = _ZERO_ACC
         self.history.clear()
         self._remember()
+        self.out_lag = [0.0] * 6
         self.initialised = True
 
     @staticmethod
@@ -260,6 +270,13 @@ class Ekf:
         vz += azg * dt
         self.pos = [px, py, pz]
         self.vel = [vx, vy, vz]
+        o = self.out_lag
+        if o[0] or o[1] or o[2] or o[3] or o[4] or o[5]:
+            if dt != self._out_dt:
+                tau = self.p.output_tau_s
+                self._out_dt, self._out_k = dt, (math.exp(-dt / tau) if tau > 0.0 else 0.0)
+            k = self._out_k
+            self.out_lag = [o[0] * k, o[1] * k, o[2] * k, o[3] * k, o[4] * k, o[5] * k]
         # the covariance's accumulators: T, sum dt^2, dV = sum a dt, C = sum R_start dt
         T, T2, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11, c12, c13 = self._acc
         T += dt
@@ -419,6 +436,12 @@ class Ekf:
         a1, a2 = math.sin(phi) / ct, math.cos(phi) / ct
         return ((ITH, a1 * r01 + a2 * r02), (ITH + 1, a1 * r11 + a2 * r12), (ITH + 2, a1 * r21 + a2 * r22))
 
+    def output_pos_vel(self) -> tuple[Vec3, Vec3]:
+        """The controller's position and velocity: the filter's, less the corrections not yet
+        handed over (``out_lag``, EkfParams.output_tau_s)."""
+        p, v, o = self.pos, self.vel, self.out_lag
+        return ((p[0] - o[0], p[1] - o[1], p[2] - o[2]), (v[0] - o[3], v[1] - o[4], v[2] - o[5]))
+
     def range_row(self) -> tuple[Row, float]:
         """Laser range over flat ground, range = p_z / R22 + the sensor's clearance, m (the sensor
         sits that far above the reference point along the body axis), and its row: p_z only (1 / R22).
@@ -437,6 +460,9 @@ class Ekf:
         (the quaternion exponential, product and rotation matrix inlined)."""
         d0, d1, d2, d3, d4, d5, rx, ry, rz, d9, d10, d11, d12, d13, d14 = d
         p, v, ba, bg = self.pos, self.vel, self.ba, self.bg
+        if self.p.output_tau_s > 0.0:   # the output predictor hands this correction over smoothly
+            o = self.out_lag
+            self.out_lag = [o[0] + d0, o[1] + d1, o[2] + d2, o[3] + d3, o[4] + d4, o[5] + d5]
         self.pos = [p[0] + d0, p[1] + d1, p[2] + d2]
         self.vel = [v[0] + d3, v[1] + d4, v[2] + d5]
         self.ba = [ba[0] + d9, ba[1] + d10, ba[2] + d11]

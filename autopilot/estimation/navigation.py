@@ -315,11 +315,11 @@ class NavigationSource:
         p, q, r = w[0] - bg[0], w[1] - bg[1], w[2] - bg[2]
         sphi, cphi = math.sin(phi), math.cos(phi)
         t = q * sphi + r * cphi
-        pos, vel = ekf.pos, ekf.vel
+        pos, vel, o = ekf.pos, ekf.vel, ekf.out_lag   # ekf.output_pos_vel() inlined
         state = _NEW_STATE(VehicleState)
         _SET_T(state, t_s)
-        _SET_POS(state, (pos[0], pos[1], pos[2]))
-        _SET_VEL(state, (vel[0], vel[1], vel[2]))
+        _SET_POS(state, (pos[0] - o[0], pos[1] - o[1], pos[2] - o[2]))
+        _SET_VEL(state, (vel[0] - o[3], vel[1] - o[4], vel[2] - o[5]))
         _SET_EULER(state, (phi, theta, math.atan2(r10, r00)))
         _SET_RATES(state, (p + t * math.tan(theta), q * cphi - r * sphi, t / math.cos(theta)))
         return state

@@ -203,8 +203,9 @@ def test_flight6_wrong_timestamps_on_a_leg_stay_level_and_land_on_target(tmp_pat
     stamp one frame (33 ms) old. The filter fuses each frame against the state at its (wrong)
     stamp; the error that makes is the velocity times 33 ms (3 cm at 1 m/s, inside the gate).
     Calm air. Stated bounds: tilt below 20 deg (the flight-6 swings exceeded it), touchdown within
-    0.3 m of the planned point by the truth and slower than 0.6 m/s, no failsafe. Measured: 15.6
-    deg (16.0 on the same leg without the fault: the braking at the waypoint), 0.03 m."""
+    0.3 m of the planned point by the truth and slower than 0.6 m/s, no failsafe. Measured: 15.5
+    deg (the braking at the waypoint: 16.0 on the same leg without the fault in an earlier
+    session), 0.03 m."""
     sim, summary, texts = _flight(tmp_path, ["--vio-timestamp-fault", "7", "--duration-s", "60"],
                                   _mission(_leg(5.0, 2.0)))
     print("flight6", sim, {k: summary[k] for k in ("max_tilt_deg", "est_horiz_max_m", "est_vert_max_m")})
@@ -223,7 +224,7 @@ def test_ten_second_vision_outage_at_3m_dead_reckons_then_lands_slowly(tmp_path)
     the laser's height; vision returns 2-3 s before the touchdown and re-anchors the visual frame
     on the estimate (design §10). Stated bounds: touchdown no faster than 0.6 m/s (1.5 x
     MIS_DESC_SPD), within 0.5 m of the take-off point by the truth (the dead-reckoned drift stays:
-    measured 0.38 m), tilt below 20 deg. Before the two fixes of design §10 this flight tilted to
+    measured 0.39 m), tilt below 20 deg (measured 13.2). Before the two fixes of design §10 this flight tilted to
     58 deg: the laser's tilt terms went unstable in dead-reckoning, then the drift was fused as
     one 0.35 m step when vision returned."""
     sim, summary, texts = _flight(tmp_path, ["--vio-featureless", "12,10", "--duration-s", "60"], _takeoff(3.0))
@@ -246,7 +247,8 @@ def test_flight53_vision_out_of_sync_lands_at_once(tmp_path):
     vertically at once, CRITICAL, without FS_NAV_NOAID_S (5 s) of dead-reckoning first. Stated
     bounds: that failsafe and no other, the sim stops (disarmed) within 13 s of the fault (the 3 m
     descent plus LND_DISARM_S; waiting for FS_NAV_NOAID_S would add 5 s), touchdown slower than
-    0.6 m/s, within 0.5 m of the take-off point by the truth, tilt below 20 deg."""
+    0.6 m/s, within 0.5 m of the take-off point by the truth, tilt below 20 deg. Measured: disarmed
+    at sim t = 23.5 s, 0.01 m/s, 0.30 m (the dead-reckoned descent), 3.7 deg."""
     sim, summary, texts = _flight(tmp_path, ["--vio-desync", "12", "--duration-s", "60"], _takeoff(3.0))
     print("flight53", sim, {k: summary[k] for k in ("max_tilt_deg", "est_horiz_max_m", "est_vert_max_m")},
           summary["nav"]["counters"])
@@ -269,8 +271,10 @@ def test_sand_ripples_and_laser_dropouts_keep_the_altitude_error_bounded(tmp_pat
     ripple amplitude: the flat-ground model alone can be off by one amplitude), no rangefinder
     failsafe (the gaps are far shorter than FS_NAV_RNG_S), the mission lands within 0.3 m of its
     point, and the tilt stays inside the envelope (MAX_TILT_DEG 65). Measured: vertical error up
-    to 0.133 m, and the paper's controller chasing the ripples' height tilts the vehicle up to 53
-    deg (2-4 deg on the same leg over 2 cm ripples): the flight-9 oscillation, README "Limits".
+    to 0.123 m, tilt 14.8 deg. Without the output predictor (EkfParams.output_tau_s) each laser
+    update's ripple-height correction reached the controller as a step and the paper's controller,
+    chasing it, tilted to 53 deg (laser ignored beyond 30 deg of tilt) or 64.9 deg (fused up to
+    70): the flight-9 oscillation, README "Navigation".
     Before the laser's below-minimum readings were fused in the air, a variant of this flight (the
     tilt barrier's fix) touched down unseen and its estimate climbed to 8.9 m on the ground."""
     sim, summary, texts = _flight(tmp_path, ["--ripple-amplitude-m", "0.1", "--range-dropout-prob", "0.3",
@@ -292,8 +296,8 @@ def test_laser_outage_in_a_hover_lands_vertically_on_the_imu_height(tmp_path):
     """Hover at 2 m in calm air; the laser answers nothing from sim t = 10 s on: FS_NAV_RNG_S
     (1 s) later CRITICAL and a vertical landing whose height is the IMU's and the filter's alone
     (vision still fused horizontally). Stated bounds: touchdown slower than 0.6 m/s, within 0.3 m
-    of the take-off point by the truth, tilt below 20 deg. Measured: 0.45 m/s, the estimate ends
-    ~3 cm low, so the landing detector cuts the thrust that far above the ground and it drops."""
+    of the take-off point by the truth, tilt below 20 deg. Measured: 0.34 m/s, the estimate ends
+    a few cm low, so the landing detector cuts the thrust that far above the ground and it drops."""
     sim, summary, texts = _flight(tmp_path, ["--range-outage", "10,1000", "--duration-s", "60"], _takeoff(2.0))
     print("laser", sim, {k: summary[k] for k in ("max_tilt_deg", "est_vert_max_m")})
     assert any("failsafe: rangefinder lost" in t for t in texts), texts

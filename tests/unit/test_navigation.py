@@ -196,6 +196,35 @@ def test_laser_below_minimum_pins_the_height_only_on_the_ground():
         assert (abs(z) < 0.01) if not in_air else (z > 0.03), (in_air, z)
 
 
+def test_output_predictor_hands_a_correction_over_with_its_time_constant():
+    """An update's correction reaches the controller's state (estimate()) as 1 - exp(-t / tau),
+    PX4's output predictor, not as a step; output_tau_s 0 hands over the filter's state itself."""
+    from autopilot.estimation.ekf import EkfParams
+
+    state = hover_state((0.0, 0.0, 0.0))
+    stream = _stream(6, 400, state)
+    imu = [[m for m in msgs if m.get_type() == "HIL_SENSOR"] for msgs in stream[300:]]
+    for tau in (0.25, 0.0):
+        nav = NavigationSource(NavConfig(ekf=EkfParams(output_tau_s=tau)))
+        for msgs in stream[:300]:
+            for m in msgs:
+                nav.on_message(m)
+        x_filter = nav.ekf.pos[0]
+        lag0 = nav.ekf.out_lag[0]
+        nav.ekf._inject([0.1] + [0.0] * 14)   # a 0.1 m correction east, as an update makes
+        est = nav.estimate(1.2)
+        assert nav.ekf.pos[0] == x_filter + 0.1
+        if tau == 0.0:
+            assert est.pos_enu_m[0] == nav.ekf.pos[0] and nav.ekf.out_lag == [0.0] * 6
+            continue
+        assert abs(est.pos_enu_m[0] - (x_filter - lag0)) < 1e-12   # nothing handed over yet
+        for msgs in imu[:25]:   # 25 samples, 0.1 s, no update among them
+            for m in msgs:
+                nav.on_message(m)
+        expected = (0.1 + lag0) * math.exp(-0.1 / tau)
+        assert abs(nav.ekf.out_lag[0] - expected) < 1e-9, (nav.ekf.out_lag[0], expected)
+
+
 def test_laser_on_its_legs_pins_the_height_in_the_air_or_not():
     """With the default clearance the laser reads the height from the ground up: 5 cm of height
     error on the ground is corrected whether or not the vehicle is flying (a take-off's hops)."""
