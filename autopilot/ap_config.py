@@ -28,9 +28,9 @@ class StateSourceConfig:
     seed: int = 0
 
     def resolved(self, paper: str | None) -> str:
-        """The source flown. Default 'truth' for missions too: the estimate flies the demo mission but
-        costs ~1.9x per lockstep step and gives ~11x the IAE (README "Navigation"), and it loses
-        H.3/H.5 on the default sensors, so the switch waits for those."""
+        """The source flown. Default 'truth' for missions too: the estimate flies H.3, H.5 and the demo
+        mission, but under the paper's gusts 2 of 18 sensor seeds of the demo run away at take-off
+        and a lockstep step costs ~1.3-1.6x, so the switch waits (README "Navigation")."""
         if self.kind is not None:
             if self.kind not in STATE_SOURCES:
                 raise ValueError(f"state source must be one of {STATE_SOURCES}, got {self.kind!r}")
