@@ -49,6 +49,7 @@ from autopilot.services.vehicle_status import NavStatus
 from marscoax_base.controller_record import CONTROLLER_FIELDS, ControllerRecord, controller_values
 from marscoax_base.controller_record import TOPIC as CONTROLLER_TOPIC
 from marscoax_base.frames import tilt_rad
+from marscoax_base.mavlink_codec import ValuesPacker
 from marscoax_base.wire import (
     ACTUATOR_ARMED_FLAG,
     ACTUATOR_HOLD_FLAG,
@@ -153,6 +154,9 @@ class Autopilot:
                                          frozenset(cfg.allow_unsigned))
             codec, before = self.signing.mav, self.signing.set_sender
         self.hil = HilLink(cfg.sim_addr, self.sysid, AUTOPILOT_COMPONENT_ID, tap_hil, bind=cfg.hil_bind_addr)
+        # the per-step answer packed from its values, without a pymavlink message object (the same
+        # bytes: tests/contract/test_mavlink_codec.py; docs/logging.md §6)
+        self._pack_actuator = ValuesPacker(self.hil.mav, mavlink2.MAVLink_hil_actuator_controls_message).pack
         # announced in our HIL HEARTBEAT's custom_mode: the sim reports a change (a restart)
         self.session_id = secrets.randbits(32)
         self.holding = False           # our answer to the current frame asked the sim to hold it
@@ -414,8 +418,9 @@ class Autopilot:
         controls = [u[0], u[1], u[2], u[3]] + ZERO16[4:]
         flags = (ACTUATOR_LOCKSTEP_FLAG | (ACTUATOR_HOLD_FLAG if self.holding else 0)
                  | (ACTUATOR_NAV_FLAG if self.nav_on else 0))
-        act = self.hil.mav.hil_actuator_controls_encode(t_us, controls, mode, flags)
-        self.last_actuator_raw = self.hil.send(act)
+        raw = self._pack_actuator(t_us, controls, mode, flags)
+        self.hil.resend(raw)
+        self.last_actuator_raw = raw
 
     def waiting_on_ground(self) -> bool:
         """The vehicle waits on the ground for its ground station: disarmed, or armed with nothing
@@ -705,8 +710,15 @@ _NAN_STATE = VehicleState(math.nan, (math.nan,) * 3, (math.nan,) * 3, (math.nan,
 
 
 def _finite_odometry(msg: Any) -> bool:
-    vals = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.rollspeed, msg.pitchspeed, msg.yawspeed, *msg.q)
-    return all(math.isfinite(v) and abs(v) < 1e6 for v in vals)
+    """Every pose and twist value finite and under 1e6 in magnitude (``-1e6 < v < 1e6`` is false
+    for NaN and infinities: one chained comparison per value, no generator per step)."""
+    q = msg.q
+    if len(q) != 4:  # (ODOMETRY.q is float[4] on the wire)
+        return False
+    return (-1e6 < msg.x < 1e6 and -1e6 < msg.y < 1e6 and -1e6 < msg.z < 1e6 and -1e6 < msg.vx < 1e6
+            and -1e6 < msg.vy < 1e6 and -1e6 < msg.vz < 1e6 and -1e6 < msg.rollspeed < 1e6
+            and -1e6 < msg.pitchspeed < 1e6 and -1e6 < msg.yawspeed < 1e6 and -1e6 < q[0] < 1e6
+            and -1e6 < q[1] < 1e6 and -1e6 < q[2] < 1e6 and -1e6 < q[3] < 1e6)
 
 
 def _link_dict(link: Any) -> dict[str, int]:

@@ -268,3 +268,73 @@ class FastMAVLink(_mavlink2.MAVLink):
         msg._msgbuf = bytearray(frame)
         msg._crc = crc
         return frame
+
+
+def _numeric_only(cls: Any) -> bool:
+    return "char" not in cls.fieldtypes
+
+
+class ValuesPacker:
+    """``FastMAVLink.pack(cls(*values))`` of one numeric message type, from the constructor's
+    values alone: the per-step messages of the HIL link (ODOMETRY, HIL_ACTUATOR_CONTROLS) are
+    packed without building a pymavlink message first (docs/logging.md §6). The same bytes, seq
+    and source ids; a signing codec or MAVLink 1 output goes through pymavlink itself.
+    ``tests/contract/test_mavlink_codec.py`` proves it byte for byte over every numeric type."""
+
+    def __init__(self, mav: Any, cls: Any) -> None:
+        if not _numeric_only(cls):
+            raise ValueError(f"{cls.msgname}: char fields are packed by FastMAVLink.pack")
+        self.mav = mav
+        self.cls = cls
+        args = [f"a{k}" for k in range(len(cls.fieldnames))]
+        arg_of = dict(zip(cls.fieldnames, args, strict=True))
+        lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+        wire: list[str] = []
+        for name in cls.ordered_fieldnames:  # the generated pack's order: v[0] .. v[n-1] per array
+            n = lengths[name]
+            wire.extend([f"{arg_of[name]}[{i}]" for i in range(n)] if n else [arg_of[name]])
+        plan = _plan(cls)
+        env: dict[str, Any] = {"S": plan.unpacker.pack, "H": _V2_HEADER.pack, "C": _CRC.pack, "X": x25_crc,
+                               "E": plan.crc_extra, "NUL": b"\x00", "M": mav, "CLS": cls, "V": _mavlink2}
+        a = ", ".join(args)
+        code = (f"def pack({a}):\n"
+                f"    m = M\n"
+                f"    if m.signing.sign_outgoing or V.WIRE_PROTOCOL_VERSION != '2.0':\n"
+                f"        return m.pack(CLS({a}))\n"
+                f"    p = S({', '.join(wire)})\n"
+                f"    p = p.rstrip(NUL) or p[:1]\n"
+                f"    b = H(253, len(p), 0, 0, m.seq, m.srcSystem, m.srcComponent, "
+                f"{cls.id & 0xFFFF}, {cls.id >> 16}) + p\n"
+                f"    return b + C(X(b[1:] + E))\n")
+        ns: dict[str, Any] = dict(env)
+        exec(compile(code, f"<mavlink_codec pack {cls.msgname}>", "exec"), ns)  # noqa: S102 - built from the dialect's tables
+        self.pack: Callable[..., bytes] = ns["pack"]
+
+
+class ValuesUnpacker:
+    """The field values of one numeric message type straight from a datagram that is exactly one
+    unsigned MAVLink 2 frame of that type with a good CRC: ``(seq, srcSystem, srcComponent,
+    values)``, the values in the constructor's order and equal to the attributes of pymavlink's
+    decode (numeric arrays as lists). None for anything else (another type, several frames,
+    signed, MAVLink 1, a bad CRC or length): the caller then takes the full path
+    (``decode_datagram``), so the fast path only ever sees what pymavlink decodes the same way.
+    Proven against pymavlink in ``tests/contract/test_mavlink_codec.py``."""
+
+    def __init__(self, cls: Any) -> None:
+        if not _numeric_only(cls):
+            raise ValueError(f"{cls.msgname}: char fields are decoded by FastMAVLink.decode")
+        self.cls = cls
+        self._plan = _plan(cls)
+        self._id = (cls.id & 0xFF, (cls.id >> 8) & 0xFF, cls.id >> 16)
+
+    def __call__(self, data: bytes) -> tuple[int, int, int, list[Any]] | None:
+        n = len(data)
+        if n < 12 or data[0] != MAGIC_V2 or data[2] & _IFLAG_SIGNED or data[1] != n - 12:
+            return None
+        lo, mid, hi = self._id
+        if data[7] != lo or data[8] != mid or data[9] != hi:
+            return None
+        checked = _checked_payload(data, 10, n - 12, self._plan)
+        if checked is None:
+            return None
+        return data[4], data[5], data[6], self._plan.values(checked[1])

@@ -93,6 +93,17 @@ def odometry_fields(state: list[float], time_usec: int) -> dict[str, object]:
     }
 
 
+_NAN21 = (math.nan,) + (0.0,) * 20  # first element NaN = covariance unknown (MAVLink spec)
+
+
+def odometry_args(state: Sequence[float], time_usec: int) -> tuple[object, ...]:
+    """``odometry_fields`` as the message's constructor arguments, in their order (the sim packs
+    them without a message object: marscoax_base.mavlink_codec.ValuesPacker, docs/logging.md §6)."""
+    x_n, y_n, z_n, vx_n, vy_n, vz_n, qw, qx, qy, qz, p, q, r = odometry_values(state)
+    return (time_usec, MAV_FRAME_LOCAL_NED, MAV_FRAME_LOCAL_NED, x_n, y_n, z_n, (qw, qx, qy, qz),
+            vx_n, vy_n, vz_n, p, q, r, _NAN21, _NAN21, 0, MAV_ESTIMATOR_TYPE_MOCAP, 100)
+
+
 def hil_state_quaternion_fields(state: list[float], accel_enu_mps2: tuple[float, float, float],
                                 time_usec: int, home: GeoPoint) -> dict[str, object]:
     """HIL_STATE_QUATERNION (115): truth in the standard HIL message (scaled ints, as ground stations expect)."""

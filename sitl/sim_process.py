@@ -37,7 +37,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from marscoax_base.airframe import AirframeParams
 from marscoax_base.geo import JEZERO_HOME
-from marscoax_base.mavlink_codec import FastMAVLink
+from marscoax_base.mavlink_codec import FastMAVLink, ValuesPacker, ValuesUnpacker
 from marscoax_base.mavlink_frames import decode_datagram
 from marscoax_base.udp_poll import PollingReceiver
 from marscoax_base.wire import (
@@ -49,7 +49,7 @@ from marscoax_base.wire import (
     SIM_LOCKSTEP_BIT,
 )
 from sitl.gusts import NoGust, SinusoidalGust, StochasticMarsGust
-from sitl.hil_encode import hil_state_quaternion_fields, odometry_fields
+from sitl.hil_encode import hil_state_quaternion_fields, odometry_args
 from sitl.nav_sensors import NavSensors
 from sitl.plant import hover_state
 from sitl.sensors import SensorParams, hil_gps_fields, hil_sensor_fields
@@ -107,6 +107,10 @@ class SimProcess:
         # pymavlink's codec with table-driven pack/decode on the hot path (docs/logging.md §6)
         self.tx = FastMAVLink(None, srcSystem=cfg.sysid, srcComponent=SIM_COMPONENT_ID)
         self.rx = FastMAVLink(None, srcSystem=cfg.sysid, srcComponent=SIM_COMPONENT_ID)
+        # the two per-step messages without a pymavlink message object (same bytes and values,
+        # proven against pymavlink by tests/contract/test_mavlink_codec.py; docs/logging.md §6)
+        self._pack_odometry = ValuesPacker(self.tx, mavlink2.MAVLink_odometry_message).pack
+        self._parse_actuator = ValuesUnpacker(mavlink2.MAVLink_hil_actuator_controls_message)
         params = AirframeParams()
         state = hover_state(cfg.initial_pos_enu_m, cfg.initial_psi_rad)
         self.world = World(state=state, params=params, gust=make_gust(cfg))
@@ -170,7 +174,7 @@ class SimProcess:
         if self._step % self._gps_every == 0:
             parts.append(tx.pack(tx.hil_gps_encode(
                 **hil_gps_fields(w.state, t_us, JEZERO_HOME, self.sensor_params, self.rng))))
-        parts.append(tx.pack(tx.odometry_encode(**odometry_fields(w.state, t_us))))
+        parts.append(self._pack_odometry(*odometry_args(w.state, t_us)))
         return b"".join(parts)
 
     # ------------------------------------------------------------------ input
@@ -183,6 +187,17 @@ class SimProcess:
 
     def handle_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
         """One datagram from ``addr``: counted, filtered, and actuator answers taken."""
+        fast = self._parse_actuator(data)
+        if fast is not None:  # the lockstep answer: one HIL_ACTUATOR_CONTROLS frame, its values
+            _seq, sysid, compid, (time_usec, controls, mode, flags) = fast
+            if sysid != self.cfg.sysid or compid != AUTOPILOT_COMPONENT_ID or addr != self.autopilot_addr:
+                self.counters.rx_foreign += 1  # (the same rules as below, for one message)
+                return
+            if self.peer is None:
+                self._connected(addr)
+            self.counters.rx_messages += 1
+            self._on_actuator(time_usec, controls, mode, flags)
+            return
         msgs, _raws, bad = decode_datagram(self.rx, data)
         self.counters.rx_rejected += bad
         for msg in msgs:
@@ -194,34 +209,39 @@ class SimProcess:
                 self.counters.rx_foreign += 1  # (a connected socket gets none: belt and braces)
                 continue
             if self.peer is None:
-                self.peer = addr
-                print(f"[sitl {self.cfg.instance}] autopilot connected from {addr[0]}:{addr[1]}",
-                      file=self.log, flush=True)
+                self._connected(addr)
             if msg.get_msgId() == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
                 self._on_session(int(msg.custom_mode))
             self.counters.rx_messages += 1
             if msg.get_msgId() == mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
-                self._on_actuator(msg)
+                self._on_actuator(msg.time_usec, msg.controls, msg.mode, msg.flags)
 
-    def _on_actuator(self, msg: Any) -> None:
-        if msg.time_usec < self.world.t_us and self.cfg.lockstep:
+    def _connected(self, addr: tuple[str, int]) -> None:
+        self.peer = addr
+        print(f"[sitl {self.cfg.instance}] autopilot connected from {addr[0]}:{addr[1]}",
+              file=self.log, flush=True)
+
+    def _on_actuator(self, time_usec: int, controls: list[float], mode: int, flags: int) -> None:
+        t_us = self.world.t_us
+        if time_usec < t_us and self.cfg.lockstep:
             self.counters.stale_actuators += 1
             return
-        if msg.time_usec > self.world.t_us:
+        if time_usec > t_us:
             self.counters.invalid_actuators += 1  # from the future: not ours
             return
-        u = tuple(float(c) for c in msg.controls[:4])
-        if not (all(math.isfinite(c) for c in u) and 0.0 <= u[0] <= MAX_U1_MPS2
-                and all(abs(c) <= MAX_U234_RADPS2 for c in u[1:])):
+        u0, u1, u2, u3 = float(controls[0]), float(controls[1]), float(controls[2]), float(controls[3])
+        fin = math.isfinite
+        if not (fin(u0) and fin(u1) and fin(u2) and fin(u3) and 0.0 <= u0 <= MAX_U1_MPS2
+                and abs(u1) <= MAX_U234_RADPS2 and abs(u2) <= MAX_U234_RADPS2 and abs(u3) <= MAX_U234_RADPS2):
             # not a command any controller of ours sends: ignore it and keep waiting for a valid
             # one (lockstep does not advance on it)
             self.counters.invalid_actuators += 1
             return
-        self.u = (u[0], u[1], u[2], u[3])
-        self.armed = bool(msg.mode & ACTUATOR_ARMED_FLAG)
-        self.last_actuator_t_us = msg.time_usec
-        self.held = self.cfg.lockstep and bool(msg.flags & ACTUATOR_HOLD_FLAG)
-        self.nav_wanted = bool(msg.flags & ACTUATOR_NAV_FLAG)
+        self.u = (u0, u1, u2, u3)
+        self.armed = bool(mode & ACTUATOR_ARMED_FLAG)
+        self.last_actuator_t_us = time_usec
+        self.held = self.cfg.lockstep and bool(flags & ACTUATOR_HOLD_FLAG)
+        self.nav_wanted = bool(flags & ACTUATOR_NAV_FLAG)
         self._answer_wall = time.monotonic()
 
     def _on_session(self, session: int) -> None:

@@ -218,3 +218,88 @@ def test_fast_pack_is_pymavlinks_bytes_and_message_state():
     signed.signing.secret_key, signed.signing.sign_outgoing = bytes(32), True
     hb = mavlink2.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3)
     assert len(signed.pack(hb)) == 12 + 9 + 13  # signing goes through pymavlink
+
+
+# ---- ValuesPacker / ValuesUnpacker: the per-step HIL messages without a message object ----------
+def _numeric_classes() -> list[tuple[int, type]]:
+    return [(i, c) for i, c in sorted(mavlink2.mavlink_map.items()) if "char" not in c.fieldtypes]
+
+
+def _values(msg) -> list:
+    return [getattr(msg, name) for name in type(msg).fieldnames]
+
+
+def test_values_packer_is_pymavlinks_bytes():
+    from marscoax_base.mavlink_codec import FastMAVLink, ValuesPacker
+
+    rng = random.Random(16)
+    classes = _numeric_classes()
+    assert len(classes) > 150 and mavlink2.MAVLink_odometry_message in dict(classes).values()
+    for msgid, cls in classes:
+        fast_mav = FastMAVLink(None, 9, 77)
+        packer = ValuesPacker(fast_mav, cls)
+        for k in range(3):
+            msg = _random_message(rng, cls)
+            ref_mav = mavlink2.MAVLink(None, 9, 77)
+            ref_mav.seq = fast_mav.seq = (msgid + 7 * k) % 256
+            assert packer.pack(*_values(msg)) == bytes(msg.pack(ref_mav)), cls.msgname
+    signed = FastMAVLink(None, 9, 77)
+    signed.signing.secret_key, signed.signing.sign_outgoing = bytes(32), True
+    hb = ValuesPacker(signed, mavlink2.MAVLink_heartbeat_message)
+    assert len(hb.pack(2, 12, 0, 0, 4, 3)) == 12 + 9 + 13  # signing goes through pymavlink
+    with pytest.raises(ValueError):
+        ValuesPacker(fast_mav, mavlink2.MAVLink_statustext_message)
+
+
+def _pymavlink_values(frame: bytes):
+    try:
+        m = mavlink2.MAVLink(None, 255, 190).decode(bytearray(frame))
+    except Exception:
+        return None
+    h = m.get_header()
+    return h.seq, h.srcSystem, h.srcComponent, _values(m)
+
+
+def test_values_unpacker_returns_pymavlinks_values_or_none():
+    """Whole unsigned MAVLink 2 frames of the type: exactly pymavlink's values (seq and source
+    too); every other datagram (signed, MAVLink 1, another type, two frames, corrupted): None
+    unless pymavlink decodes it to the same values."""
+    from marscoax_base.mavlink_codec import ValuesUnpacker
+
+    rng = random.Random(61)
+    classes = _numeric_classes()
+    by_id = dict(classes)
+    for msgid, cls in classes:
+        unpack = ValuesUnpacker(cls)
+        for _ in range(3):
+            mav = _packer()
+            mav.seq = rng.randrange(256)
+            frame = bytes(_random_message(rng, cls).pack(mav))
+            got, ref = unpack(frame), _pymavlink_values(frame)
+            assert ref is not None and got is not None
+            assert got[:3] == ref[:3] and all(_same(a, b) for a, b in zip(got[3], ref[3], strict=True)), cls.msgname
+            assert unpack(frame + frame) is None
+            assert unpack(bytes(_random_message(rng, cls).pack(_packer(signed=True)))) is None
+            if msgid < 256:
+                assert unpack(bytes(_random_message(rng, cls).pack(_packer(), force_mavlink1=True))) is None
+    hot = [mavlink2.MAVLink_odometry_message, mavlink2.MAVLink_hil_actuator_controls_message]
+    accepted = 0
+    for _ in range(3000):
+        cls = rng.choice(hot if rng.random() < 0.7 else list(by_id.values()))
+        frame = bytearray(_random_message(rng, cls).pack(_packer()))
+        how = rng.randrange(4)
+        if how == 0:
+            frame[rng.randrange(len(frame))] ^= 1 << rng.randrange(8)
+        elif how == 1:
+            del frame[rng.randrange(len(frame)):]
+        elif how == 2:
+            frame[7] = rng.choice((frame[7], rng.randrange(256)))
+        # how == 3: intact
+        target = rng.choice(hot)
+        got = ValuesUnpacker(target)(bytes(frame))
+        if got is not None:
+            ref = _pymavlink_values(bytes(frame))
+            assert ref is not None and type(mavlink2.MAVLink(None, 1, 1).decode(bytearray(frame))) is target
+            assert got[:3] == ref[:3] and all(_same(a, b) for a, b in zip(got[3], ref[3], strict=True))
+            accepted += 1
+    assert accepted > 300
