@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import binascii
 import functools
+import inspect
+import keyword
 import struct
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -286,7 +288,10 @@ class ValuesPacker:
             raise ValueError(f"{cls.msgname}: char fields are packed by FastMAVLink.pack")
         self.mav = mav
         self.cls = cls
-        args = [f"a{k}" for k in range(len(cls.fieldnames))]
+        # the arguments are the field names (so ``pack(**fields)`` works like ``cls(**fields)``);
+        # the body's own names start with an underscore, which no MAVLink field name does
+        args = [n if n.isidentifier() and not keyword.iskeyword(n) and not n.startswith("_") else f"_a{k}"
+                for k, n in enumerate(cls.fieldnames)]
         arg_of = dict(zip(cls.fieldnames, args, strict=True))
         lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
         wire: list[str] = []
@@ -294,18 +299,28 @@ class ValuesPacker:
             n = lengths[name]
             wire.extend([f"{arg_of[name]}[{i}]" for i in range(n)] if n else [arg_of[name]])
         plan = _plan(cls)
-        env: dict[str, Any] = {"S": plan.unpacker.pack, "H": _V2_HEADER.pack, "C": _CRC.pack, "X": x25_crc,
-                               "E": plan.crc_extra, "NUL": b"\x00", "M": mav, "CLS": cls, "V": _mavlink2}
+        env: dict[str, Any] = {"_S": plan.unpacker.pack, "_H": _V2_HEADER.pack, "_C": _CRC.pack, "_X": x25_crc,
+                               "_E": plan.crc_extra, "_NUL": b"\x00", "_M": mav, "_CLS": cls, "_V": _mavlink2,
+                               "_L": len}
         a = ", ".join(args)
-        code = (f"def pack({a}):\n"
-                f"    m = M\n"
-                f"    if m.signing.sign_outgoing or V.WIRE_PROTOCOL_VERSION != '2.0':\n"
-                f"        return m.pack(CLS({a}))\n"
-                f"    p = S({', '.join(wire)})\n"
-                f"    p = p.rstrip(NUL) or p[:1]\n"
-                f"    b = H(253, len(p), 0, 0, m.seq, m.srcSystem, m.srcComponent, "
-                f"{cls.id & 0xFFFF}, {cls.id >> 16}) + p\n"
-                f"    return b + C(X(b[1:] + E))\n")
+        # the constructor's defaults (MAVLink 2 extension fields), taken from it
+        params = list(inspect.signature(cls.__init__).parameters.values())[1:]
+        sig = []
+        for k, (arg, par) in enumerate(zip(args, params, strict=True)):
+            if par.default is inspect.Parameter.empty:
+                sig.append(arg)
+            else:
+                env[f"_D{k}"] = par.default
+                sig.append(f"{arg}=_D{k}")
+        code = (f"def pack({', '.join(sig)}):\n"
+                f"    _m = _M\n"
+                f"    if _m.signing.sign_outgoing or _V.WIRE_PROTOCOL_VERSION != '2.0':\n"
+                f"        return _m.pack(_CLS({a}))\n"
+                f"    _p = _S({', '.join(wire)})\n"
+                f"    _p = _p.rstrip(_NUL) or _p[:1]\n"
+                f"    _b = _H(253, _L(_p), 0, 0, _m.seq, _m.srcSystem, _m.srcComponent, "
+                f"{cls.id & 0xFFFF}, {cls.id >> 16}) + _p\n"
+                f"    return _b + _C(_X(_b[1:] + _E))\n")
         ns: dict[str, Any] = dict(env)
         exec(compile(code, f"<mavlink_codec pack {cls.msgname}>", "exec"), ns)  # noqa: S102 - built from the dialect's tables
         self.pack: Callable[..., bytes] = ns["pack"]

@@ -110,6 +110,9 @@ class SimProcess:
         # the two per-step messages without a pymavlink message object (same bytes and values,
         # proven against pymavlink by tests/contract/test_mavlink_codec.py; docs/logging.md §6)
         self._pack_odometry = ValuesPacker(self.tx, mavlink2.MAVLink_odometry_message).pack
+        self._pack_hil_sensor = ValuesPacker(self.tx, mavlink2.MAVLink_hil_sensor_message).pack
+        self._pack_hil_state = ValuesPacker(self.tx, mavlink2.MAVLink_hil_state_quaternion_message).pack
+        self._pack_hil_gps = ValuesPacker(self.tx, mavlink2.MAVLink_hil_gps_message).pack
         self._parse_actuator = ValuesUnpacker(mavlink2.MAVLink_hil_actuator_controls_message)
         params = AirframeParams()
         state = hover_state(cfg.initial_pos_enu_m, cfg.initial_psi_rad)
@@ -164,16 +167,13 @@ class SimProcess:
         if self.nav_wanted:
             parts = [tx.pack(m) for m in self.nav.messages(tx, w.state, acc, t_us, self.rng)]
         elif slow:  # nobody reads the IMU model: the ideal HIL_SENSOR keeps the sensor link alive
-            parts = [tx.pack(tx.hil_sensor_encode(
-                **hil_sensor_fields(w.state, acc, t_us, self.sensor_params, self.rng)))]
+            parts = [self._pack_hil_sensor(**hil_sensor_fields(w.state, acc, t_us, self.sensor_params, self.rng))]
         else:
             parts = []
         if slow:
-            parts.append(tx.pack(tx.hil_state_quaternion_encode(
-                **hil_state_quaternion_fields(w.state, acc, t_us, JEZERO_HOME))))
+            parts.append(self._pack_hil_state(**hil_state_quaternion_fields(w.state, acc, t_us, JEZERO_HOME)))
         if self._step % self._gps_every == 0:
-            parts.append(tx.pack(tx.hil_gps_encode(
-                **hil_gps_fields(w.state, t_us, JEZERO_HOME, self.sensor_params, self.rng))))
+            parts.append(self._pack_hil_gps(**hil_gps_fields(w.state, t_us, JEZERO_HOME, self.sensor_params, self.rng)))
         parts.append(self._pack_odometry(*odometry_args(w.state, t_us)))
         return b"".join(parts)
 

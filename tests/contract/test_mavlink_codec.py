@@ -8,6 +8,7 @@ rejects them.
 
 from __future__ import annotations
 
+import inspect
 import json
 import math
 import random
@@ -242,7 +243,21 @@ def test_values_packer_is_pymavlinks_bytes():
             msg = _random_message(rng, cls)
             ref_mav = mavlink2.MAVLink(None, 9, 77)
             ref_mav.seq = fast_mav.seq = (msgid + 7 * k) % 256
-            assert packer.pack(*_values(msg)) == bytes(msg.pack(ref_mav)), cls.msgname
+            ref = bytes(msg.pack(ref_mav))
+            assert packer.pack(*_values(msg)) == ref, cls.msgname
+            assert packer.pack(**dict(zip(cls.fieldnames, _values(msg), strict=True))) == ref, cls.msgname
+        defaults = cls() if all(p.default is not inspect.Parameter.empty for p in
+                                 list(inspect.signature(cls.__init__).parameters.values())[1:]) else None
+        if defaults is not None:
+            ref_mav = mavlink2.MAVLink(None, 9, 77)
+            ref_mav.seq = fast_mav.seq
+            assert packer.pack() == bytes(defaults.pack(ref_mav)), cls.msgname
+    # the extension fields' defaults are the constructor's
+    ext = mavlink2.MAVLink_odometry_message
+    some = _random_message(rng, ext)
+    head = [getattr(some, n) for n in ext.fieldnames[:15]]  # without reset_counter, estimator_type, quality
+    ref_mav, fast_mav = mavlink2.MAVLink(None, 9, 77), FastMAVLink(None, 9, 77)
+    assert ValuesPacker(fast_mav, ext).pack(*head) == bytes(ext(*head).pack(ref_mav))
     signed = FastMAVLink(None, 9, 77)
     signed.signing.secret_key, signed.signing.sign_outgoing = bytes(32), True
     hb = ValuesPacker(signed, mavlink2.MAVLink_heartbeat_message)
