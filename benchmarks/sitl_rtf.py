@@ -1,10 +1,18 @@
 """Real-time factor of the two-process SITL in lockstep, and where a step's time goes.
 
 Runs the 50 s H.3 flight as two real processes (marscoax-sitl + marscoax-autopilot,
-lockstep, default rates: plant 1 kHz, control/HIL 250 Hz), then measures the parts of a
-step in this process with the same code: physics (one control period of RK4 substeps),
-control (FlatnessController.update), MAVLink encode/decode of the per-step messages, and a
-loopback UDP round trip between two processes. Prints figures; asserts nothing.
+lockstep, default rates: plant 1 kHz, control/HIL 250 Hz), then measures in this process with
+the same code:
+
+* the whole step of each process, both driven in one process without sockets (the sim's
+  ``handle_datagram`` + ``advance`` + ``build_frame``, the autopilot's frame decode +
+  ``on_hil_datagram`` + ground service): what is left of the two-process wall time per step is
+  the wire and the scheduling (two one-way UDP latencies, wake-ups, cache effects);
+* the parts of a step: physics (one control period of RK4 substeps), control
+  (FlatnessController.update), MAVLink encode/decode of the per-step messages as the processes
+  do them (docs/logging.md §6), and a loopback UDP round trip between two processes.
+
+Prints figures; asserts nothing.
 
     python benchmarks/sitl_rtf.py
 """
@@ -12,6 +20,7 @@ loopback UDP round trip between two processes. Prints figures; asserts nothing.
 from __future__ import annotations
 
 import json
+import os
 import socket
 import subprocess
 import sys
@@ -28,10 +37,10 @@ from autopilot.control.controller import ControllerConfig, FlatnessController  #
 from autopilot.guidance.reference import H3Reference  # noqa: E402
 from autopilot.mavlink.hil_decode import state_from_odometry  # noqa: E402
 from marscoax_base.airframe import AirframeParams  # noqa: E402
-from marscoax_base.mavlink_codec import FastMAVLink  # noqa: E402
+from marscoax_base.mavlink_codec import FastMAVLink, ValuesPacker, ValuesUnpacker  # noqa: E402
 from marscoax_base.mavlink_frames import decode_datagram  # noqa: E402
 from sitl.gusts import SinusoidalGust  # noqa: E402
-from sitl.hil_encode import odometry_fields  # noqa: E402
+from sitl.hil_encode import odometry_args, odometry_fields  # noqa: E402
 from sitl.plant import hover_state  # noqa: E402
 from sitl.simulator import World  # noqa: E402
 
@@ -56,33 +65,51 @@ def two_process_flight(instance: int = 42) -> dict:
 
 
 def per_step_costs(n: int = 4000, fast: bool = True) -> dict[str, float]:
-    """One step's parts in process; ``fast``: the codec the processes use (FastMAVLink,
-    docs/logging.md §6), else plain pymavlink (what they used before)."""
+    """One step's parts in process; ``fast``: the codec paths the processes use (ValuesPacker for
+    ODOMETRY and HIL_ACTUATOR_CONTROLS, FastMAVLink's decode of ODOMETRY, ValuesUnpacker of the
+    answer: docs/logging.md §6), else plain pymavlink messages (what they used before)."""
     ref = H3Reference()
     world = World(state=hover_state((3.0, 0.0, 1.0)), params=AirframeParams(), gust=SinusoidalGust())
     ctrl = FlatnessController(ControllerConfig.preset("paper"))
     codec = FastMAVLink if fast else mavlink2.MAVLink
     sim_mav = codec(None, 1, 200)
     ap_mav = codec(None, 1, 1)
-    pack = sim_mav.pack if fast else (lambda m: m.pack(sim_mav))
-    ap_pack = ap_mav.pack if fast else (lambda m: m.pack(ap_mav))
-    raw = pack(sim_mav.odometry_encode(**odometry_fields(world.state, 0)))
+    if fast:
+        pack_odometry = ValuesPacker(sim_mav, mavlink2.MAVLink_odometry_message).pack
+        pack_actuator = ValuesPacker(ap_mav, mavlink2.MAVLink_hil_actuator_controls_message).pack
+        parse_actuator = ValuesUnpacker(mavlink2.MAVLink_hil_actuator_controls_message)
+
+        def odometry(state: list[float], t_us: int) -> bytes:
+            return pack_odometry(*odometry_args(state, t_us))
+
+        def actuator(t_us: int, controls: list[float]) -> bytes:
+            return pack_actuator(t_us, controls, 128, 1)
+    else:
+        def odometry(state: list[float], t_us: int) -> bytes:
+            return sim_mav.odometry_encode(**odometry_fields(state, t_us)).pack(sim_mav)
+
+        def actuator(t_us: int, controls: list[float]) -> bytes:
+            return ap_mav.hil_actuator_controls_encode(t_us, controls, 128, 1).pack(ap_mav)
+
+        def parse_actuator(data: bytes) -> object:
+            return decode_datagram(sim_mav, data)
+    raw = odometry(world.state, 0)
     ctrl.reset(state_from_odometry(decode_datagram(ap_mav, raw)[0][0]))
     t_phys = t_ctrl = t_enc = t_dec = 0.0
     u = (3.71, 0.0, 0.0, 0.0)
     pc = time.perf_counter
     for _ in range(n):
         a = pc()
-        raw = pack(sim_mav.odometry_encode(**odometry_fields(world.state, world.t_us)))
+        raw = odometry(world.state, world.t_us)
         b = pc()
         msg = decode_datagram(ap_mav, raw)[0][0]
         vs = state_from_odometry(msg)
         c = pc()
         u = ctrl.update(vs, ref.sample(vs.t_s), 0.004)
         d = pc()
-        act = ap_pack(ap_mav.hil_actuator_controls_encode(world.t_us, list(u) + [0.0] * 12, 128, 1))
+        act = actuator(world.t_us, list(u) + [0.0] * 12)
         e = pc()
-        decode_datagram(sim_mav, act)
+        parse_actuator(act)
         f = pc()
         world.step(u, 4000, 1000)
         g = pc()
@@ -92,6 +119,60 @@ def per_step_costs(n: int = 4000, fast: bool = True) -> dict[str, float]:
         t_phys += g - f
     return {"physics_us": t_phys / n * 1e6, "control_us": t_ctrl / n * 1e6,
             "mavlink_encode_us": t_enc / n * 1e6, "mavlink_decode_us": t_dec / n * 1e6}
+
+
+def process_steps(instance: int = 44) -> dict[str, float]:
+    """The H.3 flight with both processes' step code driven in this process, no sockets: the
+    sim's frame goes to the autopilot's decoder and ``on_hil_datagram``, its answer to the sim's
+    ``handle_datagram`` and ``advance``; µs per step of each side (wall, this process alone)."""
+    import io
+
+    from autopilot.ap_config import AutopilotConfig
+    from autopilot.app import Autopilot
+    from sitl.sim_config import SimConfig
+    from sitl.sim_process import SimProcess
+
+    quiet = io.StringIO()
+    sim = SimProcess(SimConfig(instance=instance, initial_pos_enu_m=(3.0, 0.0, 1.0), gust="paper"), log=quiet)
+    ap = Autopilot(AutopilotConfig(instance=instance, preset="paper", paper="h3", zenoh=False,
+                                   exit_when_done=True), log=quiet)
+    answers: list[bytes] = []
+    ap.hil.send_raw = lambda data, addr=None: answers.append(data)  # type: ignore[method-assign]
+    sim._send = lambda data: None  # type: ignore[method-assign]
+    sim.peer = ap_addr = sim.autopilot_addr
+    sim_addr = ap.hil.sim_addr
+    hil = ap.hil
+    pc = time.perf_counter
+    t_sim = t_ap = 0.0
+    steps = 0
+    try:
+        while not ap.paper_done and steps < 20000:
+            a = pc()
+            sim._heartbeat()
+            frame = sim.build_frame()
+            b = pc()
+            msgs, _raws, _bad = decode_datagram(hil.parser, frame)  # HilLink.recv's work
+            hil.stats.rx_datagrams += 1
+            hil.stats.rx_messages += len(msgs)
+            hil.stats.last_rx_wall_s = time.monotonic()
+            ap.on_hil_datagram(msgs, sim_addr)
+            now = time.monotonic()
+            if now >= ap._next_ground:
+                ap._next_ground = now + 0.005
+                ap.service_ground(now)
+            c = pc()
+            while answers:
+                sim.handle_datagram(answers.pop(0), ap_addr)
+            sim.advance(sim.lockstep_input())
+            d = pc()
+            t_sim += (b - a) + (d - c)
+            t_ap += c - b
+            steps += 1
+    finally:
+        sim.sock.close()
+        ap.hil.close()
+        ap.ground.close()
+    return {"sim_step_us": t_sim / steps * 1e6, "autopilot_step_us": t_ap / steps * 1e6}
 
 
 def udp_round_trip_us(n: int = 5000, spin: bool = True) -> float:
@@ -133,7 +214,9 @@ def udp_round_trip_us(n: int = 5000, spin: bool = True) -> float:
 
 
 def main() -> None:
+    print(f"machine: {os.cpu_count()} cores; load average {os.getloadavg()[0]:.2f} at start")
     flight = two_process_flight()
+    procs = process_steps()
     costs = per_step_costs()
     before = per_step_costs(fast=False)
     rtt = udp_round_trip_us(spin=True)
@@ -141,18 +224,25 @@ def main() -> None:
     steps = flight["control_steps"]
     step_us = flight["wall_s"] / steps * 1e6
     parts = sum(costs.values()) + rtt
+    both = procs["sim_step_us"] + procs["autopilot_step_us"]
     print("two-process H.3 flight, lockstep, plant 1000 Hz / control 250 Hz")
     print(f"  sim time          {flight['sim_s']:.3f} s   wall {flight['wall_s']:.3f} s "
           f"(incl. start-up {flight['wall_incl_startup_s']:.2f} s)")
     print(f"  real-time factor  {flight['rtf']:.1f}x   steps/s {steps / flight['wall_s']:.0f}   "
-          f"wall per step {step_us:.1f} us   IAE {flight['iae_m_s']:.4f} m*s")
-    print("per-step cost split (measured in-process with the same code):")
+          f"wall per step {step_us:.1f} us   IAE {flight['iae_m_s']!r} m*s")
+    print("per-step split, each process's whole step (both driven in this process, no sockets):")
+    print(f"  {'sim step':<20} {procs['sim_step_us']:7.1f} us   (answer, physics, frame)")
+    print(f"  {'autopilot step':<20} {procs['autopilot_step_us']:7.1f} us   (decode, state, control, "
+          f"accounting, answer, ground service)")
+    print(f"  {'wire + scheduling':<20} {step_us - both:7.1f} us   (the two-process wall per step minus both "
+          f"steps: 2 one-way UDP latencies, wake-ups, cache effects)")
+    print("parts of a step (in-process, the same code):")
     for k, v in costs.items():
-        extra = f"   (plain pymavlink: {before[k]:.1f} us)" if k.startswith("mavlink") else ""
+        extra = f"   (plain pymavlink messages: {before[k]:.1f} us)" if k.startswith("mavlink") else ""
         print(f"  {k:<20} {v:7.1f} us{extra}")
     print(f"  {'udp_round_trip_us':<20} {rtt:7.1f} us   (polling; {rtt_sleep:.1f} us when both sides sleep)")
-    print(f"  {'sum of parts':<20} {parts:7.1f} us   (rest = loop/dispatch/telemetry: "
-          f"{step_us - parts:.1f} us)")
+    print(f"  {'sum of parts':<20} {parts:7.1f} us   (rest = glue in the two steps, loop, dispatch, "
+          f"scheduling: {step_us - parts:.1f} us; glue alone: {both - sum(costs.values()):.1f} us)")
     floor = 7.5 + 2 * 2.4 + 2 * 7.0
     print(f"  wire floor (1 RTT + 2 packs + 2 parses, issue's figures) {floor:.1f} us; "
           f"full step is {step_us / floor:.1f}x the floor")
