@@ -70,6 +70,15 @@ GROUND_BUDGET_LOCKSTEP_S = 0.0025
 ZERO16 = [0.0] * 16
 GROUND_PERIOD_S = 0.005  # service the ground link at least this often (wall)
 ZENOH_PERIOD_S = 0.05    # live JSON telemetry on Zenoh (wall)
+# The bridge's batch period (wall): 20 ms in real time (a live view follows within 20 ms); 100 ms
+# in lockstep, where a batch then holds ~1-3 s of sim time: a fifth of the batches, so a fifth of
+# the Zenoh puts, thread wake-ups and logger runs that the lockstep step waits behind on two
+# cores (docs/logging.md §6b)
+TAP_PERIOD_S = 0.02
+TAP_PERIOD_LOCKSTEP_S = 0.1
+# Pacing happens only in lockstep: 5 batches of 100 ms keep the logger at most ~0.5 s of wall
+# time behind, the bound 25 batches of 20 ms gave (autopilot.io.log_pacer)
+LOG_PACE_WINDOW_BATCHES = 5
 NAV_REPORT_EVERY = 25    # control steps between refreshes of the estimator's ground report (10 Hz at 250 Hz)
 HIL_SPIN_S = 0.0005      # poll the HIL socket this long before sleeping (lockstep answers come fast)
 # Layout of the 'estimator' record (MCAP /estimator, design §10): truth (scoring only) beside
@@ -139,7 +148,7 @@ class Autopilot:
             self.logger_alive = self.bridge.watch_token("logger")
             bridge = self.bridge
             if cfg.log_pacing:
-                self.pacer = LogPacer()
+                self.pacer = LogPacer(window_batches=LOG_PACE_WINDOW_BATCHES)
                 self.bridge.on_logger_ack(self.pacer.on_ack)
 
             def tap_hil(direction: str, raw: bytes) -> None:
@@ -286,7 +295,10 @@ class Autopilot:
         elif mid == mavlink2.MAVLINK_MSG_ID_HIL_GPS:
             self.sup.on_hil_sensor(time.monotonic(), gps=True)
         elif mid == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
-            self.sim_lockstep = sim_is_lockstep(msg)
+            lockstep = sim_is_lockstep(msg)
+            if lockstep != self.sim_lockstep and self.bridge is not None:
+                self.bridge.set_period(TAP_PERIOD_LOCKSTEP_S if lockstep else TAP_PERIOD_S)
+            self.sim_lockstep = lockstep
 
     def on_hil_datagram(self, msgs: list[Any], addr: tuple[str, int]) -> None:
         """The messages of one HIL datagram from ``addr``."""

@@ -3,8 +3,9 @@
 Why it looks like this: the autopilot must not pay for logging inside its control loop (the
 lockstep step is ~100-200 us; logging may add at most ~10 %). So the hot-path methods only
 append a tuple to a bounded in-memory queue - O(1), no JSON, no struct packing, no Zenoh call -
-and a background thread drains the queues every ``period_s`` (20 ms) and puts *batches* on
-Zenoh. A full queue drops the new item and counts it (``stats()``); the caller never blocks.
+and a background thread drains the queues every ``period_s`` (20 ms; the autopilot sets 100 ms
+while its simulator runs lockstep, docs/logging.md §6b) and puts *batches* on Zenoh. A full
+queue drops the new item and counts it (``stats()``); the caller never blocks.
 Batch puts use congestion control BLOCK (the drain thread waits for a congested link rather
 than Zenoh dropping batches unseen), JSON telemetry DROP.
 
@@ -130,6 +131,12 @@ class ZenohBridge:
             self._dropped["json"] += 1
 
     # ---- setup ----------------------------------------------------------------------------
+    def set_period(self, period_s: float) -> None:
+        """Drain every ``period_s`` from the next drain on (the thread reads it each time)."""
+        if not period_s > 0:
+            raise ValueError("period_s > 0 required")
+        self._period_s = period_s
+
     def declare_record(self, topic: str, field_names: tuple[str, ...]) -> None:
         """Declare the float layout of ``topic`` (once, before ``record``)."""
         if topic == "mavlink":
