@@ -107,8 +107,9 @@ class SimProcess:
         # pymavlink's codec with table-driven pack/decode on the hot path (docs/logging.md §6)
         self.tx = FastMAVLink(None, srcSystem=cfg.sysid, srcComponent=SIM_COMPONENT_ID)
         self.rx = FastMAVLink(None, srcSystem=cfg.sysid, srcComponent=SIM_COMPONENT_ID)
-        # the two per-step messages without a pymavlink message object (same bytes and values,
-        # proven against pymavlink by tests/contract/test_mavlink_codec.py; docs/logging.md §6)
+        # the frame's messages and the answer without pymavlink message objects (same bytes and
+        # values, proven against pymavlink by tests/contract/test_mavlink_codec.py; docs/logging.md
+        # §6a); the navigation sensors' messages still go through FastMAVLink.pack
         self._pack_odometry = ValuesPacker(self.tx, mavlink2.MAVLink_odometry_message).pack
         self._pack_hil_sensor = ValuesPacker(self.tx, mavlink2.MAVLink_hil_sensor_message).pack
         self._pack_hil_state = ValuesPacker(self.tx, mavlink2.MAVLink_hil_state_quaternion_message).pack
