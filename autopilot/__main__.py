@@ -40,12 +40,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--state-latency-steps", type=int, default=0, help="delay the state by N control steps")
     p.add_argument("--state-source", choices=("truth", "estimate"), default=None,
                    help="the controller's state: 'estimate' (the EKF on IMU, laser rangefinder and visual "
-                        "odometry) or 'truth' (the simulator's full state, the paper's assumption; the "
-                        "default: flying on the estimate the paper's controller still loses the vehicle)")
+                        "odometry; the default for missions) or 'truth' (the simulator's full state, the "
+                        "paper's assumption; the default with --paper)")
     p.add_argument("--nav-monitor", action="store_true",
                    help="with --state-source truth: run the estimator anyway and report how far it is from "
                         "the truth (est_* figures, /estimator in the log); off by default, it costs "
-                        "1.3-1.6x the controller's CPU per step (benchmarks/navigation.py)")
+                        "about the controller's CPU per step again (benchmarks/navigation.py)")
     p.add_argument("--seed", type=int, default=0, help="seed for state-source noise")
     p.add_argument("--no-zenoh", action="store_true", help="do not open a Zenoh session")
     p.add_argument("--summary", type=Path, default=None, help="write the flight summary JSON here on exit")

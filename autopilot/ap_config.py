@@ -16,7 +16,7 @@ class StateSourceConfig:
     """Where the controller's state comes from (design §10): ``kind`` 'estimate' = the EKF on the
     simulated IMU, laser and visual odometry (autopilot.estimation.navigation); 'truth' = the
     sim's truth (the paper's full-state assumption), optionally with seeded white noise and a
-    latency in control steps; None = 'truth' (see ``resolved``)."""
+    latency in control steps; None = the default (see ``resolved``)."""
 
     kind: str | None = None
 
@@ -28,14 +28,14 @@ class StateSourceConfig:
     seed: int = 0
 
     def resolved(self, paper: str | None) -> str:
-        """The source flown. Default 'truth' for missions too: the estimate flies H.3, H.5 and the demo
-        mission, but under the paper's gusts 2 of 18 sensor seeds of the demo run away at take-off
-        and a lockstep step costs ~1.3-1.6x, so the switch waits (README "Navigation")."""
+        """The source flown. Default: the estimate for missions, as a flight stack flies on its own
+        navigation; the truth for the paper's references (``paper`` set: --paper h3|h5, reproduce),
+        so the paper's tables stay comparable (design §10, README "Navigation")."""
         if self.kind is not None:
             if self.kind not in STATE_SOURCES:
                 raise ValueError(f"state source must be one of {STATE_SOURCES}, got {self.kind!r}")
             return self.kind
-        return "truth"
+        return "truth" if paper is not None else "estimate"
 
 
 @dataclass(frozen=True, slots=True)

@@ -55,8 +55,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="watch the flight live in Foxglove: the logger serves it over WebSocket "
                              f"(default {DEFAULT_HOST}:{DEFAULT_PORT}; open ws://HOST:PORT in Foxglove)")
     parser.add_argument("--state-source", choices=("truth", "estimate"), default=None,
-                        help="the autopilot's state: the EKF estimate or the sim's truth (default; "
-                             "with --paper it equals `reproduce`)")
+                        help="the autopilot's state: the EKF estimate (the default for missions) or the "
+                             "sim's truth (the default with --paper, which then equals `reproduce`)")
     parser.add_argument("--inprocess", action="store_true",
                         help="fly the mission in one process (the same sim and autopilot code, no UDP, "
                              "no logger): the same IAE as the lockstep two-process flight, bit for bit")
