@@ -18,6 +18,12 @@ from gcs_tools.commands.vehicle_cli import command_long
 from marscoax_base.wire import ground_port
 from tests.integration.harness import free_instances, processes
 
+# The two real-time flights below fly on the truth: their subject is the ground-link failsafe,
+# and a real-time x4 flight on the estimate under the suite's own load once lost its visual fix
+# and landed on "estimator diverged" before the ground link was cut (README "Navigation",
+# Limits: the estimate in real time). The lockstep flights fly the default (the estimate).
+REALTIME_AP = ["--state-source", "truth"]
+
 pytestmark = [pytest.mark.slow, pytest.mark.exclusive]  # wall-clock timing: runs alone (tests/conftest.py)
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -55,7 +61,7 @@ def test_ground_link_loss_holds_then_lands_and_does_not_resume(tmp_path):
     _home, items = load_mission_file(ROOT / "missions" / "takeoff_spiral_cruise_land.plan")
     with processes(tmp_path) as procs:
         procs.start("sitl", ["-m", "sitl", "--instance", str(inst), "--realtime", "--speed", "4"])
-        procs.start("autopilot", ["-m", "autopilot", "--instance", str(inst), "--no-zenoh"])
+        procs.start("autopilot", ["-m", "autopilot", "--instance", str(inst), "--no-zenoh", *REALTIME_AP])
         conn = connect(f"udpout:127.0.0.1:{ground_port(inst)}", 15.0)
         assert _set_param(conn, "FS_GCS_TIMEOUT", 1.0) == pytest.approx(1.0)
         # a bad value is refused: the vehicle answers with the value it keeps
@@ -114,7 +120,7 @@ def test_kill9_of_the_ground_tool_mid_flight_triggers_the_failsafe(tmp_path):
     (inst,) = free_instances(1)
     with processes(tmp_path) as procs:
         procs.start("sitl", ["-m", "sitl", "--instance", str(inst), "--realtime", "--speed", "4"])
-        procs.start("autopilot", ["-m", "autopilot", "--instance", str(inst), "--no-zenoh"])
+        procs.start("autopilot", ["-m", "autopilot", "--instance", str(inst), "--no-zenoh", *REALTIME_AP])
         conn = connect(f"udpout:127.0.0.1:{ground_port(inst)}", 15.0)
         assert _set_param(conn, "FS_GCS_TIMEOUT", 1.0) == pytest.approx(1.0)
         conn.close()
