@@ -45,12 +45,18 @@ PROFILES: dict[str, FaultProfile] = {
 KNOWN_BROKEN: dict[str, str] = {}  # fixed: a frame older than the last step is stale, not a restart
 
 
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+def _free_udp_ports(n: int) -> list[int]:
+    """``n`` distinct free UDP ports: the sockets stay bound until all are taken, so the OS cannot
+    hand the same port out twice (one at a time it did: two sims of one run got the same HIL
+    port, one exited with "Address already in use", CI of c710a5c)."""
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
+    try:
+        for s in socks:
+            s.bind(("127.0.0.1", 0))
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()
 
 
 @pytest.fixture(scope="module")
@@ -59,11 +65,12 @@ def faulty_flights() -> dict[str, dict]:
     insts = free_instances(len(PROFILES))
     out: dict[str, dict] = {}
     proxies: dict[str, FaultProxy] = {}
+    free_ports = _free_udp_ports(2 * len(PROFILES))
     with processes() as procs:
         try:
             aps = {}
             for (name, prof), inst in zip(PROFILES.items(), insts, strict=True):
-                port, from_port = _free_udp_port(), _free_udp_port()
+                port, from_port = free_ports.pop(), free_ports.pop()
                 proxies[name] = FaultProxy(("127.0.0.1", hil_port(inst)), ("127.0.0.1", port), prof,
                                            upstream_bind=("127.0.0.1", from_port)).start()
                 procs.start(f"sitl-{name}", ["-m", "sitl", "--instance", str(inst), "--hil-port", str(port),
