@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from autopilot.control.ground_contact import GroundContactConfig
 from autopilot.estimation.navigation import NavConfig
 from marscoax_base.wire import GCS_PORT, api_port, autopilot_hil_port, ground_port, hil_port, sysid_of
 
@@ -51,6 +52,8 @@ class AutopilotConfig:
     hil_timeout_s: float = 1.0           # start value of FS_HIL_TIMEOUT (wall s without HIL data -> failsafe)
     state_source: StateSourceConfig = field(default_factory=StateSourceConfig)
     nav: NavConfig = field(default_factory=NavConfig)
+    # take-off: the controller starts over while the legs may hold the vehicle (missions only)
+    ground_contact: GroundContactConfig = field(default_factory=GroundContactConfig)
     nav_monitor: bool = False            # run the estimator beside a truth-fed flight (est_* figures)
     zenoh: bool = True
     zenoh_args: object = None            # argparse namespace for autopilot.io.zenoh_config

@@ -33,6 +33,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from autopilot import __version__
 from autopilot.ap_config import AutopilotConfig
 from autopilot.control.controller import ControllerConfig, FlatnessController
+from autopilot.control.ground_contact import TakeoffContact
 from autopilot.estimation.est_error import EstimationError
 from autopilot.estimation.navigation import MAV_ESTIMATOR_TYPE_VIO, NavigationSource
 from autopilot.estimation.state_source import StateSource
@@ -186,6 +187,7 @@ class Autopilot:
         # The estimator runs when it is flown, or beside the truth on request (--nav-monitor): it
         # costs 1.3-1.6x the controller's CPU per step (README Navigation), so truth-fed flights skip it.
         self.nav_on = self.state_kind == "estimate" or cfg.nav_monitor
+        self.takeoff_contact = TakeoffContact(cfg.ground_contact)
         self.truth: VehicleState | None = None   # scoring and logs only (design §10)
         self.t_us = 0
         self.last_step_t_us = -1
@@ -259,6 +261,7 @@ class Autopilot:
             "u1_max_mps2": st.u1_max if st.flight_steps else None,
             "controller_faults": st.faults, "saturated_steps": st.saturated_steps,
             "envelope_steps": self.controller.envelope_steps,
+            "ground_contact_steps": self.takeoff_contact.contact_steps,
             "sim_s": sim_s, "wall_s": wall_s, "rtf": sim_s / wall_s if wall_s > 0 else None,
             "sim_restarts": st.sim_restarts, "hil_losses": st.hil_losses,
             "step_errors": st.step_errors, "service_errors": st.service_errors,
@@ -393,8 +396,11 @@ class Autopilot:
             if self.state_kind == "estimate":
                 nav = self.nav
                 self.sup.nav_failsafe(nav.vision_lost_s, nav.range_lost_s, nav.diverged, nav.vision_desync)
+            on_ground = self.sup.status.landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND
             phase = self.sup.step(state, self.last_u[0])
             ref = phase.reference if phase.flying else None
+            if ref is not None and not self.flying:
+                self.takeoff_contact.start(state.pos_enu_m[2], on_ground)
         if ref is None:
             self.flying = False
         else:
@@ -403,6 +409,8 @@ class Autopilot:
                 # the first step of a flight integrates the observers over one nominal period
                 dt_s = self.period_s if self.period_s is not None else self.sup.config.control_period_s
             self._layer = "control"
+            if self.takeoff_contact.active and self._on_legs(state):
+                self.controller.reset(state)   # no learning the ground's reaction (control/ground_contact.py)
             u = self.controller.update(state, ref, dt_s)
             self._layer = "accounting"
             self.account(state, ref, u, dt_s, truth, est)
@@ -454,6 +462,16 @@ class Autopilot:
         the held frame and the ground commands taken, never on when they came."""
         self.holding = self.waiting_on_ground()
         self._answer(self.last_step_t_us, (0.0, 0.0, 0.0, 0.0))
+
+    def _on_legs(self, state: VehicleState) -> bool:
+        """The take-off's ground-contact test on this step's state (autopilot.control.ground_contact)."""
+        if self.state_kind == "estimate":
+            sd_z, sd_vz = self.nav.vertical_sd()
+        else:
+            sd_z, sd_vz = self.cfg.state_source.pos_noise_m, self.cfg.state_source.vel_noise_mps
+        phi, theta, _psi = state.euler_rad
+        return self.takeoff_contact.on_legs(state.pos_enu_m[2], state.vel_enu_mps[2], phi, theta,
+                                            self.last_u[0], sd_z, sd_vz)
 
     def start_flight(self, state: VehicleState) -> None:
         self.controller.reset(state)

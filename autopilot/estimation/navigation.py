@@ -299,6 +299,11 @@ class NavigationSource:
         self._init_us = self._t_us
 
     # ------------------------------------------------------------ outputs
+    def vertical_sd(self) -> tuple[float, float]:
+        """Standard deviations of the height and the vertical velocity (m, m/s), from the covariance."""
+        P = self.ekf.P
+        return math.sqrt(max(0.0, P[IP + 2, IP + 2])), math.sqrt(max(0.0, P[IV + 2, IV + 2]))
+
     def estimate(self, t_s: float) -> VehicleState | None:
         """The controller's state now (None until the filter is aligned)."""
         ekf = self.ekf

@@ -301,6 +301,7 @@ def run(args: argparse.Namespace) -> int:
         "touchdowns": ap_summary.get("touchdowns"),
         "preset": ap_summary.get("preset"), "saturated_steps": ap_summary.get("saturated_steps"),
         "envelope_steps": ap_summary.get("envelope_steps"),
+        "ground_contact_steps": ap_summary.get("ground_contact_steps"),
         "state_source": ap_summary.get("state_source"),
         "est_pos_rms_m": ap_summary.get("est_pos_rms_m"), "est_att_rms_deg": ap_summary.get("est_att_rms_deg"),
         "sim_s": ap_summary.get("sim_s"), "flight_s": ap_summary.get("flight_steps", 0) / 250.0,

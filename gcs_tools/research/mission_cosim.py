@@ -96,11 +96,13 @@ class MissionCosimResult:
 
 def fly_mission_inprocess(items: list[MissionItem], *, instance: int = 0, preset: str = "mission",
                           gust: str = "paper", seed: int = 0, max_sim_s: float = 1200.0,
-                          state_source: str | None = None) -> MissionCosimResult:
-    """Fly ``items`` as ``marscoax demo`` does (sim defaults: start at rest at home, ``gust``), in process."""
+                          state_source: str | None = None, **autopilot: Any) -> MissionCosimResult:
+    """Fly ``items`` as ``marscoax demo`` does (sim defaults: start at rest at home, ``gust``), in process.
+    ``autopilot``: further AutopilotConfig fields (e.g. ``ground_contact``)."""
     ap = Autopilot(AutopilotConfig(instance=instance, preset=preset, zenoh=False, sim_port=9,
                                    state_source=StateSourceConfig(kind=state_source),
-                                   hil_bind=("127.0.0.1", 0), ground_bind=("127.0.0.1", 0), gcs_targets=()),
+                                   hil_bind=("127.0.0.1", 0), ground_bind=("127.0.0.1", 0), gcs_targets=(),
+                                   **autopilot),
                    log=io.StringIO())
     sim = SimProcess(SimConfig(instance=instance, gust=gust, seed=seed, bind_port=0,
                                autopilot_port=ap.hil.local_addr[1]), log=io.StringIO())
