@@ -30,6 +30,7 @@ from marscoax_base.wire import MAX_INSTANCE, shared_api_port_warning
 
 DEMO_MISSION = "takeoff_spiral_cruise_land.plan"
 PAPER_DURATION_S = 50.0  # H.3 and H.5 references (autopilot.guidance.reference)
+LOGGER_NICE_LOCKSTEP = 19  # the logger's niceness in lockstep flights (see where it starts)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -235,7 +236,12 @@ def run(args: argparse.Namespace) -> int:
             lg_args = ["--instance", str(inst), "--out", str(args.logs), "--republish", "gcs"]
             if args.foxglove is not None:
                 lg_args += ["--foxglove", args.foxglove]
-            lg = stack.start("logger", "gcs_tools.flightlog.logger", lg_args)
+            # In lockstep the logger is waited for (its acks pace the autopilot, so the log is
+            # complete) and needs ~a quarter of a core: at the lowest priority it takes the cores
+            # the lockstep pair leaves, instead of preempting the one that is due (docs/logging.md
+            # §6c). In real time nothing waits for it, so it keeps its priority and its log.
+            lg = stack.start("logger", "gcs_tools.flightlog.logger", lg_args,
+                             nice=None if args.realtime else LOGGER_NICE_LOCKSTEP)
             if args.foxglove is not None:
                 live = stack.wait_for_line(lg, "live in Foxglove at", 20.0)
                 if not args.json:

@@ -28,6 +28,26 @@ class StackError(RuntimeError):
     """A stack process failed to start or died (the message names it and its log)."""
 
 
+def lower_priority(pid: int, nice: int) -> bool:
+    """Give process ``pid`` (just started: its threads are yet to come, and inherit it) the
+    niceness ``nice``, and its autogroup too: every child starts its own session, and where the
+    kernel groups sessions (``sched_autogroup_enabled``) a process's niceness counts only inside
+    its group. False where neither could be set (not Linux, not permitted)."""
+    ok = False
+    try:
+        os.setpriority(os.PRIO_PROCESS, pid, nice)
+        ok = True
+    except (AttributeError, OSError):
+        pass
+    try:
+        with open(f"/proc/{pid}/autogroup", "w") as fh:
+            fh.write(str(nice))
+        ok = True
+    except OSError:
+        pass
+    return ok
+
+
 @dataclass
 class Child:
     name: str
@@ -49,13 +69,16 @@ class Stack:
     run_dir: Path
     children: list[Child] = field(default_factory=list)
 
-    def start(self, name: str, module: str, args: list[str]) -> Child:
+    def start(self, name: str, module: str, args: list[str], nice: int | None = None) -> Child:
+        """Start ``python -m module args``; ``nice``: its scheduling niceness (see ``lower_priority``)."""
         self.run_dir.mkdir(parents=True, exist_ok=True)
         log_path = self.run_dir / f"{name}.log"
         with open(log_path, "wb") as fh:
             proc = subprocess.Popen([sys.executable, "-m", module, *args], stdout=fh, stderr=subprocess.STDOUT,
                                     env=dict(os.environ, PYTHONUNBUFFERED="1"), start_new_session=True,
                                     preexec_fn=parent_death_guard())
+        if nice is not None:
+            lower_priority(proc.pid, nice)
         child = Child(name, proc, log_path)
         self.children.append(child)
         return child
