@@ -59,6 +59,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wait-logger-s", type=float, default=0.0, metavar="S",
                    help="before answering the simulator, wait up to S wall seconds for a marscoax-logger "
                         "to link, so the log starts at t = 0 (0: do not wait)")
+    p.add_argument("--no-jit", dest="jit", action="store_false",
+                   help="keep the controller step in Python (default, in lockstep: its numba-compiled twin, "
+                        "the same numbers to the bit, swapped in once built or loaded from the cache; "
+                        "MARSCOAX_JIT=0 too)")
     from autopilot.io.zenoh_config import add_zenoh_args
 
     add_zenoh_args(p)
@@ -84,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
                           paper_duration_s=args.paper_duration_s,
                           signing_key=args.signing_key, allow_unsigned=tuple(args.allow_unsigned or ()),
                           log_pacing=args.log_pacing == "auto", wait_logger_s=args.wait_logger_s,
-                          nav_monitor=args.nav_monitor)
+                          nav_monitor=args.nav_monitor, jit=args.jit)
     from autopilot.app import Autopilot
     from autopilot.io.links import LinkError
 

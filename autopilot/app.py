@@ -32,7 +32,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from autopilot import __version__
 from autopilot.ap_config import AutopilotConfig
-from autopilot.control.controller import ControllerConfig, FlatnessController
+from autopilot.control.controller import ControllerConfig, FlatnessController, control_step, usable_step
 from autopilot.control.ground_contact import TakeoffContact
 from autopilot.estimation.est_error import EstimationError
 from autopilot.estimation.navigation import MAV_ESTIMATOR_TYPE_VIO, NavigationSource
@@ -50,6 +50,7 @@ from autopilot.services.vehicle_status import NavStatus
 from marscoax_base.controller_record import CONTROLLER_FIELDS, ControllerRecord, controller_values
 from marscoax_base.controller_record import TOPIC as CONTROLLER_TOPIC
 from marscoax_base.frames import tilt_rad
+from marscoax_base.jit import HotPath
 from marscoax_base.mavlink_codec import ValuesPacker
 from marscoax_base.wire import (
     ACTUATOR_ARMED_FLAG,
@@ -178,6 +179,8 @@ class Autopilot:
         self.reject_notices = RejectNotices()
         base = ControllerConfig.preset(cfg.preset)
         self.controller = FlatnessController(base)
+        self.control_jit = HotPath(control_step, usable=usable_step)   # Python until built (lockstep)
+        self.controller.step_fn = self.control_jit
         self.sup = Supervisor(self.sysid, AUTOPILOT_COMPONENT_ID, base, cfg.preset,
                               on_controller_config=self.controller.set_config, say=self._log_line,
                               param_values={"FS_HIL_TIMEOUT": cfg.hil_timeout_s})
@@ -275,6 +278,7 @@ class Autopilot:
             "log_pacing": self.pacer.stats() if self.pacer is not None else None,
             "sim_lockstep": self.sim_lockstep, "held_frames": self.held_frames,
             "signing": self.signing.counters() if self.signing is not None else None,
+            "control_jit": self.control_jit.report(),
         }
 
     # -------------------------------------------------------------- HIL link
@@ -302,6 +306,9 @@ class Autopilot:
             if lockstep != self.sim_lockstep and self.bridge is not None:
                 self.bridge.set_period(TAP_PERIOD_LOCKSTEP_S if lockstep else TAP_PERIOD_S)
             self.sim_lockstep = lockstep
+            if lockstep and self.cfg.jit:
+                # built (or loaded from the cache) beside the flight, swapped in when ready (design §4.1)
+                self.control_jit.start(*self.controller.sample_step_args(self.sup.config.control_period_s))
 
     def on_hil_datagram(self, msgs: list[Any], addr: tuple[str, int]) -> None:
         """The messages of one HIL datagram from ``addr``."""

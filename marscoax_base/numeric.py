@@ -1,4 +1,5 @@
-"""Integer limits and saturating conversions for MAVLink's integer fields (one definition).
+"""Integer limits and saturating conversions for MAVLink's integer fields (one definition), and
+the plane norm the controller's envelope takes.
 
 A value that does not fit is clamped, never wrapped or raised: NaN becomes 0, +-inf the
 nearest limit. ``clamp_i32`` is symmetric (+-(2^31 - 1)), as MAVLink's degE7 / mm users expect.
@@ -29,3 +30,10 @@ def clamp_i16(v: float) -> int:
 def clamp_i32(v: float) -> int:
     """``v`` rounded into +-(2^31 - 1)."""
     return clamp_int(v, -INT32_MAX, INT32_MAX)
+
+
+def norm2(x: float, y: float) -> float:
+    """|(x, y)|: ``math.hypot``. A project function so that compiled code (marscoax_base.jit)
+    takes an exact stand-in for it: CPython's hypot is its own correctly rounded algorithm, and
+    the libm hypot numba would call differs from it in the last bit on ~0.3 % of inputs."""
+    return math.hypot(x, y)

@@ -10,7 +10,7 @@ overhead on 12-element arrays would dominate. No ground contact (the SITL adds i
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from math import cos, sin
 from typing import Protocol
 
@@ -58,15 +58,19 @@ def _deriv(s: Sequence[float], u1: float, u2: float, u3: float, u4: float,
 
 
 def rk4_step(state: Sequence[float], u: Sequence[float], t_s: float, dt_s: float,
-             params: AirframeParams, gust: Gust) -> list[float]:
+             params: AirframeParams, gust: Gust, core: Callable[..., tuple[float, ...]] | None = None
+             ) -> list[float]:
     """One classic RK4 step of (A1) from t_s to t_s + dt_s, u held, gust at the stage times
-    (t_s, t_s + dt_s/2 twice, t_s + dt_s): ``rk4_core`` with the gust sampled there."""
+    (t_s, t_s + dt_s/2 twice, t_s + dt_s): ``rk4_core`` with the gust sampled there.
+
+    ``core``: what computes ``rk4_core`` (the SITL's compiled twin, ``marscoax_base.jit.HotPath``;
+    the same function to the bit); it gets the state as a tuple."""
     k_x, k_y, k_z, k_phi, k_theta, k_psi = params.effective_damping()
     d0x, d0y, d0z = gust.accel_enu_mps2(t_s)
     dmx, dmy, dmz = gust.accel_enu_mps2(t_s + 0.5 * dt_s)
     d1x, d1y, d1z = gust.accel_enu_mps2(t_s + dt_s)
-    return list(rk4_core(state, u[0], u[1], u[2], u[3], d0x, d0y, d0z, dmx, dmy, dmz, d1x, d1y, d1z, dt_s,
-                         params.g_mps2, k_x, k_y, k_z, k_phi, k_theta, k_psi))
+    return list((core or rk4_core)(tuple(state), u[0], u[1], u[2], u[3], d0x, d0y, d0z, dmx, dmy, dmz,
+                                   d1x, d1y, d1z, dt_s, params.g_mps2, k_x, k_y, k_z, k_phi, k_theta, k_psi))
 
 
 def rk4_core(state: Sequence[float], u1: float, u2: float, u3: float, u4: float,

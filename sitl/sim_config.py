@@ -31,6 +31,9 @@ class SimConfig:
     autopilot_host: str = "127.0.0.1"  # the one address the sim accepts HIL from (design §5.1) ...
     autopilot_port: int | None = None  # ... default port 4660 + instance (the autopilot binds it)
     nav: NavSensorConfig = field(default_factory=NavSensorConfig)  # IMU, laser, VIO, terrain (seeded by seed)
+    # lockstep: the plant step's compiled twin once a background thread has it (docs/design.md §4.1;
+    # the same numbers to the bit); real time always runs it in Python (no compile beside a deadline)
+    jit: bool = True
 
     @property
     def hil_port(self) -> int:

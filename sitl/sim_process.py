@@ -37,6 +37,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from marscoax_base.airframe import AirframeParams
 from marscoax_base.geo import JEZERO_HOME
+from marscoax_base.jit import HotPath
 from marscoax_base.mavlink_codec import FastMAVLink, ValuesPacker, ValuesUnpacker
 from marscoax_base.mavlink_frames import decode_datagram
 from marscoax_base.udp_poll import PollingReceiver
@@ -51,10 +52,17 @@ from marscoax_base.wire import (
 from sitl.gusts import NoGust, SinusoidalGust, StochasticMarsGust
 from sitl.hil_encode import hil_state_quaternion_fields, odometry_args
 from sitl.nav_sensors import NavSensors
-from sitl.plant import hover_state
+from sitl.plant import hover_state, rk4_core
 from sitl.sensors import SensorParams, hil_gps_fields, hil_sensor_fields
 from sitl.sim_config import SimConfig
-from sitl.simulator import World
+from sitl.simulator import (
+    World,
+    finite_period,
+    finite_state,
+    sample_core_args,
+    sample_period_args,
+    sine_period,
+)
 
 ZERO_U = (0.0, 0.0, 0.0, 0.0)
 LOCKSTEP_SPIN_S = 0.0005  # poll this long for the actuator answer before sleeping
@@ -118,6 +126,16 @@ class SimProcess:
         params = AirframeParams()
         state = hover_state(cfg.initial_pos_enu_m, cfg.initial_psi_rad)
         self.world = World(state=state, params=params, gust=make_gust(cfg))
+        # the plant's hot path, Python until its compiled twin is built (run; docs/design.md §4.1): a
+        # whole control period per call under the paper's sinusoidal gust, else the RK4 substep
+        if isinstance(self.world.gust, SinusoidalGust):
+            self.plant_jit = HotPath(sine_period, usable=finite_period)
+            self.world.period = self.plant_jit
+            self._plant_sample = sample_period_args
+        else:
+            self.plant_jit = HotPath(rk4_core, usable=finite_state)
+            self.world.core = self.plant_jit
+            self._plant_sample = sample_core_args
         self.sensor_params = SensorParams(
             accel_noise_mps2=0.05 if cfg.sensor_noise else 0.0,
             gyro_noise_radps=0.005 if cfg.sensor_noise else 0.0,
@@ -351,6 +369,9 @@ class SimProcess:
 
     def run(self) -> int:
         cfg = self.cfg
+        if cfg.lockstep and cfg.jit:
+            # built (or loaded from the cache) while the autopilot starts; swapped in when ready
+            self.plant_jit.start(*self._plant_sample(self.world))
         self.wait_for_autopilot()
         wall_start = time.monotonic()
         end_us = None if cfg.duration_s is None else int(round(cfg.duration_s * 1e6))
@@ -377,7 +398,8 @@ class SimProcess:
               f"peer_changes={c.peer_changes} "
               f"autopilot_silences={c.autopilot_silences} hard_landings={self.world.hard_landings} "
               f"max_touchdown_mps={self.world.max_touchdown_mps:.3f} "
-              f"truth_enu={','.join(f'{v:.3f}' for v in self.world.state[:3])}",
+              f"truth_enu={','.join(f'{v:.3f}' for v in self.world.state[:3])} "
+              f"plant_jit={self.plant_jit.brief()}",
               file=self.log, flush=True)
         self.sock.close()
         return 0

@@ -13,6 +13,7 @@ after saturation (anti-windup: the observer never sees a command the plant did n
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -326,6 +327,9 @@ class FlatnessController:
         self._env_fresh = True
         self._env_gains = env.EnvelopeGains()
         self.envelope_steps = 0      # steps on which the envelope shaped the command
+        # what computes control_step: the function, or its compiled twin (marscoax_base.jit.HotPath,
+        # the same numbers to the bit; the autopilot sets it in lockstep, docs/design.md §4.1)
+        self.step_fn: Callable[..., tuple[Any, ...]] = control_step
         self.set_config(c)
 
     @property
@@ -388,6 +392,13 @@ class FlatnessController:
         return (self._obs_x.xhat, self._obs_y.xhat, self._obs_z.xhat, self._tau_f, self._tau_fd, self._cf, self._af,
                 self._env_fresh)
 
+    def sample_step_args(self, dt_s: float) -> tuple[Any, ...]:
+        """Arguments of :func:`control_step` with the types ``update`` passes (vehicle and
+        reference at rest at the origin; to build its compiled twin)."""
+        z5, z3 = (0.0,) * 5, (0.0,) * 3
+        return (self.step_params, *self.step_state(), *(0.0,) * 12, z5, z5, z3, z3, float(dt_s),
+                self.filter_matrix(dt_s))
+
     # -- fault path ---------------------------------------------------------------
     def _safe(self, state: VehicleState, code: int) -> tuple[float, float, float, float]:
         """Safe command: level-attitude hold (PD, 5 rad/s, critically damped) with hover
@@ -443,7 +454,7 @@ class FlatnessController:
         phi, theta, psi = state.euler_rad
         p, q, r = state.euler_rate_radps
         (status, cmd, ox, oy, oz, self._tau_f, self._tau_fd, self._cf, self._af, self._env_fresh, env_step, code,
-         rec) = control_step(self.step_params, self._obs_x.xhat, self._obs_y.xhat, self._obs_z.xhat, self._tau_f,
+         rec) = self.step_fn(self.step_params, self._obs_x.xhat, self._obs_y.xhat, self._obs_z.xhat, self._tau_f,
                              self._tau_fd, self._cf, self._af, self._env_fresh, x, y, z, vx, vy, vz, phi, theta,
                              psi, p, q, r, ref.x_m, ref.y_m, ref.z_m, ref.psi_rad, dt_s,
                              self.filter_matrix(dt_s) if dt_s > 0.0 else _NO_ZOH)
@@ -464,6 +475,14 @@ class FlatnessController:
 _NO_ZOH = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 _NO_CMD = (0.0, 0.0, 0.0, 0.0)
 _NO_REC = (0.0,) * (len(ControllerRecord.FIELDS) - 1)
+
+
+def usable_step(out: tuple[Any, ...]) -> bool:
+    """A :func:`control_step` result without a fault and finite: what the compiled twin's result must
+    be to be kept (else the step is computed again in Python, which decides: where numba gives inf
+    or NaN, CPython's math may raise; marscoax_base.jit.HotPath). Status 0 means the command is
+    finite; the record holds the observers' new estimates, then the carried filter states."""
+    return not out[0] and math.isfinite(sum(out[12]) + out[5] + out[6] + sum(out[7]) + sum(out[8]))
 
 
 def control_step(prm: tuple[Any, ...], xh: tuple[float, ...], yh: tuple[float, ...], zh: tuple[float, ...],

@@ -25,6 +25,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from marscoax_base.numeric import norm2
+
 Vec2 = tuple[float, float]
 
 
@@ -60,7 +62,7 @@ class EnvelopeGains:
 
 
 def _clip_norm(x: float, y: float, r: float) -> tuple[float, float, bool]:
-    n = math.hypot(x, y)
+    n = norm2(x, y)
     if n <= r:
         return x, y, False
     s = r / n if n > 0.0 else 0.0
@@ -103,7 +105,7 @@ def tilt_barrier(a: Vec2, a_d: Vec2, a_dd: Vec2, r_max: float, omega: float,
     """
     ddx, ddy, big = _clip_norm(a_dd[0], a_dd[1], a_dd_max)
     a_dd = (ddx, ddy)
-    r = math.hypot(a[0], a[1])
+    r = norm2(a[0], a[1])
     if r < 1e-9 or not math.isfinite(r_max):
         return a_dd, big
     nx, ny = a[0] / r, a[1] / r
@@ -158,19 +160,19 @@ def command_filter_output(st: tuple[float, ...], rx: tuple[float, ...], ry: tupl
     kp, kv, omega_a, zeta_a, accel_margin, brake_frac, min_brake, v_return = gains
     p0, p1, v0, v1, a0, a1, j0, j1 = st[0], st[1], st[2], st[3], st[4], st[5], st[6], st[7]
     ex, ey = rx[0] - p0, ry[0] - p1
-    e = math.hypot(ex, ey)
+    e = norm2(ex, ey)
     acc = max((1.0 - accel_margin) * r_accel, 0.0)
     k = kp
     if e > 1e-12 and acc < math.inf:
         # brake with what the disturbance leaves of the reachable acceleration
-        brake = max(brake_frac * (acc - math.hypot(w_hat[0], w_hat[1])), min_brake)
+        brake = max(brake_frac * (acc - norm2(w_hat[0], w_hat[1])), min_brake)
         k = min(k, math.sqrt(2.0 * brake / e))
     # the way back is flown no faster than v_return: past it the airframe's + k v drag
     # (design §2.1) eats the margin the disturbance left
     cvx, cvy, _ = _clip_norm(k * ex, k * ey, v_return)
     vdx, vdy = rx[1] + cvx, ry[1] + cvy
     adx, ady = rx[2] + kv * (vdx - v0), ry[2] + kv * (vdy - v1)
-    demand = math.hypot(adx - w_hat[0], ady - w_hat[1])
+    demand = norm2(adx - w_hat[0], ady - w_hat[1])
     cx, cy, clipped = _clip_norm(adx - w_hat[0], ady - w_hat[1], acc)
     if clipped:
         adx, ady = w_hat[0] + cx, w_hat[1] + cy
@@ -199,7 +201,7 @@ def command_filter_advance(st: tuple[float, ...], dt_s: float, delta: Vec2) -> t
 
 def command_filter_offset(st: tuple[float, ...], rx: tuple[float, ...], ry: tuple[float, ...]) -> float:
     """|x_r - x_f| in the plane (the part of the error the envelope accepted)."""
-    return math.hypot(rx[0] - st[0], ry[0] - st[1])
+    return norm2(rx[0] - st[0], ry[0] - st[1])
 
 
 # Altitude command filter for z (2nd order, E4 needs z_r, z_r', z_r''):

@@ -8,6 +8,7 @@ must also agree with each other (determinism).
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -91,3 +92,51 @@ def test_mavlink_h3_on_the_estimate_equals_cosim():
     err = np.linalg.norm(cos.est_pos_enu_m - cos.pos_enu_m, axis=1)
     # the autopilot scores against the float32 truth message, the arrays hold the float64 plant state
     assert flight["est_pos_rms_m"] == pytest.approx(float(np.sqrt(np.mean(err ** 2))), rel=1e-5)
+
+
+def test_mavlink_h3_with_the_compiled_steps_equals_cosim():
+    """The processes' compiled hot path (design §4.1): with MARSCOAX_JIT=1 the SITL swaps in the
+    plant period's numba twin and the autopilot the controller step's once built, mid-flight; the
+    flight is still the co-simulation's to the bit, and the twins did fly it.
+
+    The suite's processes otherwise run in Python (tests/conftest.py sets MARSCOAX_JIT=0); the
+    twins are built here first (for the argument types the processes build them for), so the
+    processes load them from the disk cache within their first steps."""
+    pytest.importorskip("numba")
+    from autopilot.control.controller import ControllerConfig, FlatnessController, control_step, usable_step
+    from marscoax_base.airframe import AirframeParams
+    from marscoax_base.jit import HotPath
+    from sitl.gusts import SinusoidalGust
+    from sitl.plant import hover_state
+    from sitl.simulator import World, finite_period, sample_period_args, sine_period
+
+    plant = HotPath(sine_period, finite_period)
+    ctrl = HotPath(control_step, usable_step)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MARSCOAX_JIT", "1")
+        plant.start(*sample_period_args(World(hover_state((3.0, 0.0, 1.0)), AirframeParams(), SinusoidalGust())))
+        ctrl.start(*FlatnessController(ControllerConfig.preset("paper")).sample_step_args(0.004))
+    assert plant.wait(300) and ctrl.wait(300), (plant.status, ctrl.status)
+    (inst,) = free_instances(1)
+    with processes() as procs:
+        jit = {"MARSCOAX_JIT": "1"}
+        procs.start("sitl-jit", ["-m", "sitl", "--instance", str(inst), "--initial-pos", "3,0,1", "--gust", "paper"],
+                    env=jit)
+        summary = procs.workdir / "summary-jit.json"
+        ap = procs.start("autopilot-jit", ["-m", "autopilot", "--instance", str(inst), "--paper", "h3",
+                                           "--exit-when-done", "--no-zenoh", "--summary", str(summary)], env=jit)
+        assert wait_exit(ap, 180) == 0
+        procs.stop_all()
+        flight = json.loads(summary.read_text())
+        sim_log = procs.log("sitl-jit")
+    cos = run_cosim(CosimConfig(state_codec=wire_state_codec, command_codec=wire_command_codec), H3Reference())
+    assert flight["flight_steps"] == 12500
+    for key, value in (("iae_m_s", cos.iae_m_s), ("iae_x_m_s", cos.iae_x_m_s), ("iae_y_m_s", cos.iae_y_m_s),
+                       ("iae_z_m_s", cos.iae_z_m_s)):
+        assert flight[key] == value, key
+    rep = flight["control_jit"]
+    assert rep["status"] == "compiled" and rep["python_fallbacks"] == 0, rep
+    assert rep["compiled_calls"] > 0.5 * rep["calls"], rep   # the twin flew most of it (loaded from the cache)
+    got = re.search(r"plant_jit=compiled@call(\d+)\(fallbacks=(\d+)", sim_log)
+    assert got is not None, sim_log[-500:]
+    assert int(got.group(1)) < 0.5 * 12500 and got.group(2) == "0"   # (a call per control period)
