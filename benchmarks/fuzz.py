@@ -337,14 +337,18 @@ def injected_actuators(sysid: int, n: int = 10) -> list[bytes]:
 
 
 def fly(procs: Procs, instance: int, tag: str, hostile: dict[str, Hostile] | None = None,
-        timeout_s: float = 120.0, early: list[bytes] | None = None, settle_s: float = 0.0) -> dict[str, Any]:
+        timeout_s: float = 120.0, early: list[bytes] | None = None, settle_s: float = 0.0,
+        max_speed: float | None = None) -> dict[str, Any]:
     """One lockstep H.3 flight (optionally fuzzed). Returns summary, sim counters and send report.
 
     ``early`` datagrams go to the sim before the autopilot starts; ``settle_s`` (wall) delays the
-    fuzzer after "simulator link up" so that replayed time stamps of the first 0.2 s are old.
+    fuzzer after "simulator link up" so that replayed time stamps of the first 0.2 s are old;
+    ``max_speed``: the sim's ``--max-speed`` (the same flight, at least 50 s / max_speed of wall,
+    so a fuzzer paced by the ground port's budget gets everything in on a fast machine too).
     """
+    pace = [] if max_speed is None else ["--max-speed", str(max_speed)]
     sim = procs.start(f"sitl-{tag}", ["-m", "sitl", "--instance", str(instance), "--initial-pos", "3,0,1",
-                                      "--gust", "paper", "--duration-s", "50.004"])
+                                      "--gust", "paper", "--duration-s", "50.004", *pace])
     summary_path = procs.workdir / f"summary-{tag}.json"
     if hostile is not None or early:  # the fuzzer must know every port: start the sim alone first
         _wait_for(procs, f"sitl-{tag}", re.compile("listening on UDP"), 20)

@@ -47,6 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="lockstep: keep the plant step in Python (default: its numba-compiled twin, the same "
                         "numbers to the bit, swapped in once built or loaded from the cache; MARSCOAX_JIT=0 too)")
     p.add_argument("--speed", type=float, default=1.0, help="real-time mode: sim seconds per wall second")
+    p.add_argument("--max-speed", type=float, default=None, metavar="X",
+                   help="lockstep: at most X sim seconds per wall second (default: as fast as the pair goes; "
+                        "the flight's numbers are the same at any pace)")
     p.add_argument("--plant-rate-hz", type=int, default=1000, help="RK4 integration rate")
     p.add_argument("--hil-rate-hz", type=int, default=250, help="state/actuator exchange rate (control rate)")
     p.add_argument("--sensor-rate-hz", type=int, default=50, help="HIL_SENSOR / HIL_STATE_QUATERNION rate")
@@ -103,7 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     cfg = SimConfig(instance=args.instance, plant_rate_hz=args.plant_rate_hz, hil_rate_hz=args.hil_rate_hz,
                     sensor_rate_hz=args.sensor_rate_hz, gps_rate_hz=args.gps_rate_hz, lockstep=args.lockstep,
-                    jit=args.jit, speed=args.speed, duration_s=args.duration_s, initial_pos_enu_m=args.initial_pos,
+                    jit=args.jit, speed=args.speed, max_speed=args.max_speed, duration_s=args.duration_s,
+                    initial_pos_enu_m=args.initial_pos,
                     gust=args.gust, seed=args.seed, sensor_noise=args.sensor_noise,
                     autopilot_timeout_s=args.autopilot_timeout_s, hold_last_command_s=args.hold_last_command_s,
                     bind_port=args.hil_port, nav=nav_config(args),

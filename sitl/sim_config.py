@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from marscoax_base.wire import MAX_INSTANCE, autopilot_hil_port, hil_port, sysid_of
@@ -17,6 +18,9 @@ class SimConfig:
     gps_rate_hz: int = 10
     lockstep: bool = True
     speed: float = 1.0              # real-time mode: sim seconds per wall second
+    # lockstep: at most this many sim seconds per wall second (None: as fast as the pair goes); the
+    # numbers do not depend on it (design §5.2), a ground station or a watcher sees a steady pace
+    max_speed: float | None = None
     duration_s: float | None = None  # stop after this much sim time (None: run until stopped)
     initial_pos_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     initial_psi_rad: float = 0.0
@@ -63,5 +67,9 @@ class SimConfig:
             raise ValueError("hil rate must divide 1 MHz and the plant rate")
         if self.speed <= 0:
             raise ValueError("speed must be > 0")
+        if self.max_speed is not None and not (self.max_speed > 0 and math.isfinite(self.max_speed)):
+            raise ValueError(f"max speed must be a finite number > 0, got {self.max_speed}")
+        if self.max_speed is not None and not self.lockstep:
+            raise ValueError("max speed paces a lockstep sim; real time has --speed")
         if self.gust not in ("none", "paper", "stochastic"):
             raise ValueError(f"unknown gust model {self.gust!r}")

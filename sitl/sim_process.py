@@ -51,6 +51,7 @@ from marscoax_base.wire import (
 )
 from sitl.gusts import NoGust, SinusoidalGust, StochasticMarsGust
 from sitl.hil_encode import hil_state_quaternion_fields, odometry_args
+from sitl.lockstep_pace import LockstepPace
 from sitl.nav_sensors import NavSensors
 from sitl.plant import hover_state, rk4_core
 from sitl.sensors import SensorParams, hil_gps_fields, hil_sensor_fields
@@ -324,6 +325,15 @@ class SimProcess:
                 self.counters.autopilot_silences += 1
                 self.say(f"autopilot silent >{self.cfg.autopilot_timeout_s:g}s; sim time frozen")
 
+    def _pace(self, pace: LockstepPace) -> None:
+        """Lockstep at ``max_speed``: the next frame waits for its wall-clock slot, still serving
+        what arrives (a stranger's datagrams are counted meanwhile as ever)."""
+        while not self.stop:
+            left = pace.claim(time.monotonic())
+            if left <= 0.0:
+                break
+            self._receive(left)
+
     def answered(self) -> bool:
         """Lockstep: the current frame has its answer, and it did not ask to hold."""
         return self.last_actuator_t_us == self.world.t_us and not self.held
@@ -375,9 +385,12 @@ class SimProcess:
         self.wait_for_autopilot()
         wall_start = time.monotonic()
         end_us = None if cfg.duration_s is None else int(round(cfg.duration_s * 1e6))
+        pace = LockstepPace(cfg.step_us / 1e6 / cfg.max_speed) if cfg.lockstep and cfg.max_speed else None
         while not self.stop:
             if end_us is not None and self.world.t_us >= end_us:
                 break
+            if pace is not None:
+                self._pace(pace)
             self._heartbeat()
             frame = self.build_frame()
             self._send(frame)

@@ -3,7 +3,8 @@
 Starts the autopilot (embedded Zenoh peer), the MCAP logger and the simulator as real
 processes, waits until the logger is subscribed, uploads the bundled
 ``takeoff_spiral_cruise_land.plan`` (gcs_tools.commands.missions) over MAVLink, arms, starts it,
-follows it with a progress bar (lockstep by default; ``--realtime`` flies at wall-clock speed so a ground station
+follows it with a progress bar (lockstep by default, as fast as the machine allows or at most ``--speed X``
+times real time, the same flight either way; ``--realtime`` flies at wall-clock speed so a ground station
 can watch), waits for landing and disarm, stops every process it started (also on Ctrl-C or a
 failure), reads the flight log back and prints the summary (design §7; ``--json``: one object).
 ``--paper h3|h5`` flies the paper's exact reference instead of a mission (no upload).
@@ -38,7 +39,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     parser.add_argument("--realtime", action="store_true", help="fly at wall-clock speed (lockstep otherwise)")
     parser.add_argument("--speed", type=float, default=None,
-                        help="with --realtime: sim seconds per wall second (1 when not given)")
+                        help="with --realtime: sim seconds per wall second (1 when not given); in lockstep: "
+                             "at most that many (the same flight to the bit, at a pace a ground station or "
+                             "Foxglove can follow; as fast as the machine allows when not given)")
     parser.add_argument("--paper", choices=("h3", "h5"), default=None,
                         help="fly the paper's reference (H.3 / H.5) instead of the mission")
     parser.add_argument("--mission", default=None,
@@ -71,8 +74,6 @@ def check_args(args: argparse.Namespace) -> str | None:
         return f"--instance {args.instance}: must be in 0..{MAX_INSTANCE}"
     if args.preset is not None and args.preset not in PRESETS:
         return f"--preset {args.preset!r}: must be one of {', '.join(PRESETS)}"
-    if args.speed is not None and not args.realtime:
-        return "--speed needs --realtime (a lockstep flight runs as fast as the machine allows)"
     if args.speed is not None and not (math.isfinite(args.speed) and args.speed > 0):
         return f"--speed {args.speed:g}: must be a positive number"
     if args.paper and args.mission:
@@ -88,6 +89,8 @@ def check_args(args: argparse.Namespace) -> str | None:
             return str(exc)
     if getattr(args, "inprocess", False) and getattr(args, "foxglove", None) is not None:
         return "--foxglove needs the logger: not with --inprocess"
+    if getattr(args, "inprocess", False) and args.speed is not None:
+        return "--speed paces the processes: not with --inprocess (it flies as fast as one core allows)"
     return busy_ports(args.instance)
 
 
@@ -252,6 +255,8 @@ def run(args: argparse.Namespace) -> int:
             sim_args = ["--instance", str(inst), "--gust", "paper"]
             if args.realtime:
                 sim_args += ["--realtime", "--speed", str(args.speed or 1.0)]
+            elif args.speed is not None:
+                sim_args += ["--max-speed", str(args.speed)]
             if args.paper:
                 sim_args += ["--initial-pos", "3,0,1"]
             stack.start("sitl", "sitl", sim_args)

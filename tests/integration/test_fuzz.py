@@ -68,7 +68,9 @@ def test_100k_hostile_datagrams_on_both_links_change_nothing(clean_flight: dict)
     (inst,) = free_instances(1)
     hostile = build_hostile(inst + 1, 100_000, seed=1)
     with processes() as procs:
-        fuzzed = fly(procs, inst, "fuzz", hostile)
+        # at most 8x real time: the ground port takes ~64 datagrams per 5 ms, so its third of the
+        # 100k needs ~2.6 s of flight; unpaced, a fast machine flew H.3 in 2.0 s (the same numbers)
+        fuzzed = fly(procs, inst, "fuzz", hostile, max_speed=8.0)
     rep = fuzzed["send"]
     assert rep is not None and rep.complete, "the flight ended before the fuzzer sent everything"
     assert sum(rep.sent.values()) >= 100_000

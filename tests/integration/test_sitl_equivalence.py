@@ -2,7 +2,7 @@
 
 With the wire codec injected (float32 as MAVLink carries it) the co-simulation sees exactly
 the numbers the autopilot decodes, so the IAE must agree to the last bit; two lockstep runs
-must also agree with each other (determinism).
+must also agree with each other (determinism), the second paced by the sim's ``--max-speed``.
 """
 
 from __future__ import annotations
@@ -26,9 +26,10 @@ from tests.integration.harness import free_instances, processes, wait_exit
 pytestmark = pytest.mark.slow
 
 
-def _fly_h3(procs, instance: int, tag: str) -> dict:
+def _fly_h3(procs, instance: int, tag: str, max_speed: float | None = None) -> dict:
+    pace = [] if max_speed is None else ["--max-speed", str(max_speed)]
     procs.start(f"sitl-{tag}", ["-m", "sitl", "--instance", str(instance), "--initial-pos", "3,0,1",
-                                "--gust", "paper"])
+                                "--gust", "paper", *pace])
     summary = procs.workdir / f"summary-{tag}.json"
     ap = procs.start(f"autopilot-{tag}", ["-m", "autopilot", "--instance", str(instance), "--paper", "h3",
                                           "--exit-when-done", "--no-zenoh", "--summary", str(summary)])
@@ -42,7 +43,7 @@ def test_mavlink_h3_equals_cosim_and_is_deterministic():
         first = _fly_h3(procs, inst, "a")
         procs.stop_all()
         (inst2,) = free_instances(1)
-        second = _fly_h3(procs, inst2, "b")
+        second = _fly_h3(procs, inst2, "b", max_speed=12.0)   # paced lockstep: the same flight
     cos = run_cosim(CosimConfig(state_codec=wire_state_codec, command_codec=wire_command_codec), H3Reference())
     assert first["flight_steps"] == 12500
     assert first["hil_link"]["rx_rejected"] == 0
@@ -51,7 +52,9 @@ def test_mavlink_h3_equals_cosim_and_is_deterministic():
     assert first["iae_x_m_s"] == cos.iae_x_m_s
     assert first["max_abs_phi_deg"] == pytest.approx(cos.max_abs_phi_deg, rel=1e-6)
     assert first["max_abs_theta_deg"] == pytest.approx(cos.max_abs_theta_deg, rel=1e-6)
-    # determinism: bit-identical second run
+    # the paced run kept its pace (50 s of sim took at least ~50/12 s of wall) ...
+    assert second["rtf"] <= 12.0 * 1.02, second["rtf"]
+    # ... and determinism: a bit-identical second run, at any pace
     for key in ("iae_m_s", "iae_x_m_s", "iae_y_m_s", "iae_z_m_s", "max_tilt_deg", "max_abs_phi_deg",
                 "u1_min_mps2", "u1_max_mps2"):
         assert first[key] == second[key], key

@@ -86,12 +86,14 @@ def _demo_args(**kw) -> argparse.Namespace:
 @pytest.mark.parametrize("kw, words", [
     ({"instance": 200}, "0..99"),
     ({"preset": "nope"}, "paper, paper_h1, tuned"),
-    ({"speed": 2.0}, "needs --realtime"),
+    ({"speed": 0.0}, "positive"),
+    ({"speed": float("inf")}, "positive"),
     ({"speed": -1.0, "realtime": True}, "positive"),
     ({"paper": "h3", "mission": "circle"}, "one of --paper, --mission"),
     ({"foxglove": "localhost:port"}, "[HOST:]PORT"),
     ({"foxglove": "99999"}, "out of range"),
     ({"foxglove": "8765", "inprocess": True}, "not with --inprocess"),
+    ({"speed": 2.0, "inprocess": True}, "not with --inprocess"),
 ])
 def test_demo_checks_its_arguments(kw, words):
     problem = demo.check_args(_demo_args(**kw))
