@@ -108,6 +108,54 @@ def test_wrong_length_byte_is_rejected(frame: bytes, new_len: int) -> None:
     assert msgs == [] and bad == 1
 
 
+def _v1_frame(msgid: int, payload: bytes, seq: int = 7, sysid: int = 200, compid: int = 1) -> bytes:
+    """A MAVLink 1 frame built from the spec (header, payload, X.25 CRC with CRC_EXTRA)."""
+    from pymavlink.generator.mavcrc import x25crc
+
+    body = bytes([len(payload), seq, sysid, compid, msgid]) + payload
+    crc = x25crc(body)
+    crc.accumulate(bytes([mavlink2.mavlink_map[msgid].crc_extra]))
+    return bytes([0xFE]) + body + crc.crc.to_bytes(2, "little")
+
+
+def test_mavlink1_frames_of_every_message_decode_at_their_length_only() -> None:
+    """MAVLink 1 has no payload truncation: a frame carries the base fields (the C library also
+    takes the extensions). A shorter one is rejected even with a valid CRC: pymavlink would pad
+    it with zeros, so an 8-byte frame that matched its CRC by chance inside garbage decoded as an
+    all-zero message of any type (test_fuzz, instance 88: a SET_POSITION_TARGET_LOCAL_NED)."""
+    from pymavlink.dialects.v10 import common as v10
+
+    checked = 0
+    for msgid, cls in v10.mavlink_map.items():
+        base, full = cls.unpacker.size, mavlink2.mavlink_map[msgid].unpacker.size
+        for plen, ok in ((base, True), (full, True), (base - 1, False), (0, False), (full + 1, False)):
+            if plen < 0 or (plen == base - 1 and base == 0) or plen > 255:
+                continue
+            msgs, _raws, bad = decode_datagram(_parser(), _v1_frame(msgid, bytes(range(plen))))
+            assert (len(msgs), bad) == ((1, 0) if ok else (0, 1)), (cls.msgname, plen, base, full)
+        checked += 1
+    assert checked > 100
+    # pymavlink's own MAVLink 1 frames decode (it sends the base fields)
+    enc = v10.MAVLink(None, srcSystem=255, srcComponent=190)
+    for msg in (enc.heartbeat_encode(6, 8, 0, 0, 4), enc.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0),
+                enc.manual_control_encode(1, 10, -10, 500, 0, 0), enc.command_ack_encode(400, 0)):
+        msgs, _raws, bad = decode_datagram(_parser(), bytes(msg.pack(enc)))
+        assert bad == 0 and [m.get_type() for m in msgs] == [msg.get_type()]
+
+
+@SETTINGS
+@given(frames())
+def test_mavlink2_frames_with_no_payload_are_rejected(frame: bytes) -> None:
+    """MAVLink 2 never trims the payload's first byte: a frame with length 0 is no sender's."""
+    from pymavlink.generator.mavcrc import x25crc
+
+    body = bytes([0]) + frame[2:10]           # length 0, the same flags, seq, ids and msgid
+    crc = x25crc(body)
+    crc.accumulate(bytes([mavlink2.mavlink_map[int.from_bytes(frame[7:10], "little")].crc_extra]))
+    msgs, _raws, bad = decode_datagram(_parser(), bytes([0xFD]) + body + crc.crc.to_bytes(2, "little"))
+    assert msgs == [] and bad == 1
+
+
 @st.composite
 def mixed_datagrams(draw: st.DrawFn) -> tuple[bytes, list[bytes], int]:
     """Intact frames separated by garbage runs (random bytes, or truncated/corrupted frames)."""
