@@ -61,8 +61,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "to link, so the log starts at t = 0 (0: do not wait)")
     p.add_argument("--no-jit", dest="jit", action="store_false",
                    help="keep the controller step in Python (default, in lockstep: its numba-compiled twin, "
-                        "the same numbers to the bit, swapped in once built or loaded from the cache; "
+                        "the same numbers to the bit, swapped in once loaded from the disk cache; "
                         "MARSCOAX_JIT=0 too)")
+    p.add_argument("--jit-build", action="store_true",
+                   help="lockstep: compile the controller's twin when the cache lacks it (seconds of a core; "
+                        "this flight runs slower meanwhile, later ones load it)")
     from autopilot.io.zenoh_config import add_zenoh_args
 
     add_zenoh_args(p)
@@ -88,7 +91,8 @@ def main(argv: list[str] | None = None) -> int:
                           paper_duration_s=args.paper_duration_s,
                           signing_key=args.signing_key, allow_unsigned=tuple(args.allow_unsigned or ()),
                           log_pacing=args.log_pacing == "auto", wait_logger_s=args.wait_logger_s,
-                          nav_monitor=args.nav_monitor, jit=args.jit)
+                          nav_monitor=args.nav_monitor, jit=args.jit,
+                          jit_build=args.jit_build)
     from autopilot.app import Autopilot
     from autopilot.io.links import LinkError
 

@@ -67,6 +67,7 @@ class AutopilotConfig:
     # lockstep: the controller step's compiled twin once a background thread has it (docs/design.md
     # §4.1; the same numbers to the bit); never built while the sim runs in real time
     jit: bool = True
+    jit_build: bool = False  # compile the twin when the disk cache lacks it (else: load it or stay Python)
 
     @property
     def sysid(self) -> int:

@@ -179,7 +179,8 @@ class Autopilot:
         self.reject_notices = RejectNotices()
         base = ControllerConfig.preset(cfg.preset)
         self.controller = FlatnessController(base)
-        self.control_jit = HotPath(control_step, usable=usable_step)   # Python until built (lockstep)
+        # Python until its twin is loaded (lockstep; built only with cfg.jit_build: docs/design.md §4.1)
+        self.control_jit = HotPath(control_step, usable=usable_step, build=cfg.jit_build)
         self.controller.step_fn = self.control_jit
         self.sup = Supervisor(self.sysid, AUTOPILOT_COMPONENT_ID, base, cfg.preset,
                               on_controller_config=self.controller.set_config, say=self._log_line,
@@ -306,8 +307,8 @@ class Autopilot:
             if lockstep != self.sim_lockstep and self.bridge is not None:
                 self.bridge.set_period(TAP_PERIOD_LOCKSTEP_S if lockstep else TAP_PERIOD_S)
             self.sim_lockstep = lockstep
-            if lockstep and self.cfg.jit:
-                # built (or loaded from the cache) beside the flight, swapped in when ready (design §4.1)
+            if lockstep and self.cfg.jit and self.cfg.jit_build:
+                # built beside the flight, swapped in when ready (design §4.1; a no-op once loaded)
                 self.control_jit.start(*self.controller.sample_step_args(self.sup.config.control_period_s))
 
     def on_hil_datagram(self, msgs: list[Any], addr: tuple[str, int]) -> None:
@@ -696,6 +697,8 @@ class Autopilot:
         if shared is not None:
             self._log_line(f"warning: {shared}")
         hil = self.hil
+        if self.cfg.jit:  # before the loop, where no step waits (design §4.1): only what a build left
+            self.control_jit.load(*self.controller.sample_step_args(self.sup.config.control_period_s))
         if self.bridge is not None and self.cfg.wait_logger_s > 0:
             if self.bridge.wait_for_token("logger", self.cfg.wait_logger_s):
                 self._log_line("logger linked")

@@ -273,6 +273,12 @@ def _compiled_locked(fn: Callable[..., Any]) -> Any:
     return got
 
 
+def built_marker(root: Callable[..., Any]) -> Path:
+    """A file in ``root``'s cache directory saying its twin was built there (a ``HotPath`` that
+    does not build may load it)."""
+    return cache_dir(root) / f"{root.__module__}.{root.__qualname__}.built"
+
+
 class HotPath:
     """``fn``, and its compiled twin once a background thread has it (docs/design.md §4.1).
 
@@ -280,15 +286,21 @@ class HotPath:
     pure ``fn`` with them, result discarded) in a daemon thread; the thread then forbids further
     compiles, so a call with other types never compiles on the caller's thread: it runs ``fn``
     (numba's exact conversions, int to float, still reach the twin).
+    ``build`` False: only load a twin an earlier build left in the disk cache (``built_marker``);
+    without one, ``fn`` serves every call (status 'not built'). A cold compile is seconds of
+    pure Python holding the GIL, so a lockstep flight that builds runs ~4x slower meanwhile
+    (docs/logging.md §6d); the processes build only when asked (``--jit-build``).
     Until the twin is ready every call runs ``fn``. After, a call runs the twin and keeps its
     result when ``usable(result)`` (the caller's test that the result is one ``fn`` returns too:
     numba gives NaN where CPython's math raises); otherwise it runs ``fn`` with the same arguments
     (pure: nothing happened), so the caller sees exactly what ``fn`` does, exceptions included.
     """
 
-    def __init__(self, fn: Callable[..., Any], usable: Callable[[Any], bool]) -> None:
+    def __init__(self, fn: Callable[..., Any], usable: Callable[[Any], bool], build: bool = True) -> None:
         self.fn = fn
         self._usable = usable
+        self.build = build
+        self.not_built = False                  # load only, and nothing was built to load
         self._twin: Callable[..., Any] | None = None
         self.calls = 0               # calls so far
         self.compiled_calls = 0      # calls the twin answered
@@ -301,19 +313,44 @@ class HotPath:
 
     @property
     def status(self) -> str:
-        """'python' (never started), 'off' (MARSCOAX_JIT=0 or no numba), 'building', 'compiled',
-        or 'failed: <why>'."""
+        """'python' (never started), 'off' (MARSCOAX_JIT=0 or no numba), 'not built' (load only,
+        nothing in the cache), 'building', 'compiled', or 'failed: <why>'."""
         if self.off:
             return "off"
+        if self.not_built:
+            return "not built"
         if self.error is not None:
             return f"failed: {self.error}"
         if self._twin is not None:
             return "compiled"
         return "building" if self._thread is not None else "python"
 
+    def load(self, *args: Any) -> bool:
+        """Load the twin for ``args``' types now, on the caller's thread, when an earlier build left
+        it in the disk cache (``built_marker``): ~0.2-0.5 s with numba's import, so a process does it
+        before its loop, where no step waits. Without a marker nothing is imported or compiled
+        (status 'not built'). True when the twin is ready."""
+        if self._twin is not None or self._thread is not None or self.error is not None or self.off:
+            return self._twin is not None
+        if os.environ.get("MARSCOAX_JIT", "1") == "0":
+            self.off = True
+            return False
+        try:
+            if not built_marker(self.fn).exists():
+                self.not_built = True
+                return False
+        except Exception:  # numba not installed (its version is part of the cache's name)
+            self.off = True
+            return False
+        if not available():
+            self.off = True
+            return False
+        self._build(*args)
+        return self._twin is not None
+
     def start(self, *args: Any) -> None:
         """Build the twin for ``args``' types in the background (once; no-op without numba)."""
-        if self._thread is not None or self.error is not None or self.off:
+        if self._twin is not None or self._thread is not None or self.error is not None or self.off:
             return
         if not available():
             self.off = True
@@ -332,9 +369,16 @@ class HotPath:
 
         t0 = time.perf_counter()
         try:
+            marker = built_marker(self.fn)
+            if not self.build and not marker.exists():
+                self.not_built = True
+                return
+            self.not_built = False
             twin = compiled(self.fn)
             twin(*args)
             twin.disable_compile()
+            marker.parent.mkdir(parents=True, exist_ok=True)
+            marker.touch()
         except Exception as exc:  # no twin: fn serves every call (reported in the process's summary)
             self.error = f"{type(exc).__name__}: {str(exc).splitlines()[0][:160] if str(exc) else ''}"
             return

@@ -45,7 +45,10 @@ def build_parser() -> argparse.ArgumentParser:
     mode.add_argument("--realtime", dest="lockstep", action="store_false", help="pace to the wall clock")
     p.add_argument("--no-jit", dest="jit", action="store_false",
                    help="lockstep: keep the plant step in Python (default: its numba-compiled twin, the same "
-                        "numbers to the bit, swapped in once built or loaded from the cache; MARSCOAX_JIT=0 too)")
+                        "numbers to the bit, swapped in once loaded from the disk cache; MARSCOAX_JIT=0 too)")
+    p.add_argument("--jit-build", action="store_true",
+                   help="lockstep: compile the twin when the cache lacks it (seconds of a core; this flight runs "
+                        "slower meanwhile, later ones load it)")
     p.add_argument("--speed", type=float, default=1.0, help="real-time mode: sim seconds per wall second")
     p.add_argument("--max-speed", type=float, default=None, metavar="X",
                    help="lockstep: at most X sim seconds per wall second (default: as fast as the pair goes; "
@@ -106,8 +109,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     cfg = SimConfig(instance=args.instance, plant_rate_hz=args.plant_rate_hz, hil_rate_hz=args.hil_rate_hz,
                     sensor_rate_hz=args.sensor_rate_hz, gps_rate_hz=args.gps_rate_hz, lockstep=args.lockstep,
-                    jit=args.jit, speed=args.speed, max_speed=args.max_speed, duration_s=args.duration_s,
-                    initial_pos_enu_m=args.initial_pos,
+                    jit=args.jit, jit_build=args.jit_build, speed=args.speed, max_speed=args.max_speed,
+                    duration_s=args.duration_s, initial_pos_enu_m=args.initial_pos,
                     gust=args.gust, seed=args.seed, sensor_noise=args.sensor_noise,
                     autopilot_timeout_s=args.autopilot_timeout_s, hold_last_command_s=args.hold_last_command_s,
                     bind_port=args.hil_port, nav=nav_config(args),

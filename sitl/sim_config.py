@@ -38,6 +38,7 @@ class SimConfig:
     # lockstep: the plant step's compiled twin once a background thread has it (docs/design.md §4.1;
     # the same numbers to the bit); real time always runs it in Python (no compile beside a deadline)
     jit: bool = True
+    jit_build: bool = False  # compile the twin when the disk cache lacks it (else: load it or stay Python)
 
     @property
     def hil_port(self) -> int:

@@ -130,11 +130,11 @@ class SimProcess:
         # the plant's hot path, Python until its compiled twin is built (run; docs/design.md §4.1): a
         # whole control period per call under the paper's sinusoidal gust, else the RK4 substep
         if isinstance(self.world.gust, SinusoidalGust):
-            self.plant_jit = HotPath(sine_period, usable=finite_period)
+            self.plant_jit = HotPath(sine_period, usable=finite_period, build=cfg.jit_build)
             self.world.period = self.plant_jit
             self._plant_sample = sample_period_args
         else:
-            self.plant_jit = HotPath(rk4_core, usable=finite_state)
+            self.plant_jit = HotPath(rk4_core, usable=finite_state, build=cfg.jit_build)
             self.world.core = self.plant_jit
             self._plant_sample = sample_core_args
         self.sensor_params = SensorParams(
@@ -379,9 +379,12 @@ class SimProcess:
 
     def run(self) -> int:
         cfg = self.cfg
-        if cfg.lockstep and cfg.jit:
-            # built (or loaded from the cache) while the autopilot starts; swapped in when ready
-            self.plant_jit.start(*self._plant_sample(self.world))
+        if cfg.jit:
+            # loaded from the disk cache before the loop when an earlier build left it there (design
+            # §4.1); with --jit-build, in lockstep, built beside the flight and swapped in when ready
+            self.plant_jit.load(*self._plant_sample(self.world))
+            if cfg.lockstep and cfg.jit_build:
+                self.plant_jit.start(*self._plant_sample(self.world))
         self.wait_for_autopilot()
         wall_start = time.monotonic()
         end_us = None if cfg.duration_s is None else int(round(cfg.duration_s * 1e6))

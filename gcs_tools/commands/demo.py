@@ -61,6 +61,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--state-source", choices=("truth", "estimate"), default=None,
                         help="the autopilot's state: the EKF estimate (the default for missions) or the "
                              "sim's truth (the default with --paper, which then equals `reproduce`)")
+    parser.add_argument("--jit-build", action="store_true",
+                        help="compile the processes' hot path (plant period, controller step) when the disk cache "
+                             "lacks it: seconds of a core once, this flight slower meanwhile, later lockstep "
+                             "flights load it (the same numbers either way; design §4.1)")
     parser.add_argument("--inprocess", action="store_true",
                         help="fly the mission in one process (the same sim and autopilot code, no UDP, "
                              "no logger): the same IAE as the lockstep two-process flight, bit for bit")
@@ -234,6 +238,8 @@ def run(args: argparse.Namespace) -> int:
                 ap_args += ["--paper", args.paper, "--exit-when-done"]
             if args.state_source:
                 ap_args += ["--state-source", args.state_source]
+            if args.jit_build:
+                ap_args += ["--jit-build"]
             ap = stack.start("autopilot", "autopilot", ap_args)
             stack.wait_for_line(ap, "ground link on", 20.0)
             lg_args = ["--instance", str(inst), "--out", str(args.logs), "--republish", "gcs"]
@@ -259,6 +265,8 @@ def run(args: argparse.Namespace) -> int:
                 sim_args += ["--max-speed", str(args.speed)]
             if args.paper:
                 sim_args += ["--initial-pos", "3,0,1"]
+            if args.jit_build:
+                sim_args += ["--jit-build"]
             stack.start("sitl", "sitl", sim_args)
             show = not args.no_progress and not args.json
             if args.paper:
@@ -318,6 +326,9 @@ def run(args: argparse.Namespace) -> int:
         "sim_s": ap_summary.get("sim_s"), "flight_s": ap_summary.get("flight_steps", 0) / 250.0,
         "wall_s": time.monotonic() - started, "loop_wall_s": ap_summary.get("wall_s"),
         "rtf": ap_summary.get("rtf"),
+        # the controller step's compiled twin: 'compiled' (it flew from a step on), 'not built'
+        # (none in the cache: --jit-build once), 'off', ... (design §4.1)
+        "compiled_controller": (ap_summary.get("control_jit") or {}).get("status"),
         "final_pos_enu_m": final,
         "log": log_path, "log_messages": log_summary.get("messages"),
         "process_logs": str(run_dir),

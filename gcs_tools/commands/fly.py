@@ -255,6 +255,9 @@ def print_summary(title: str, s: dict[str, Any], out: IO[str] = sys.stdout) -> N
     if s.get("rtf") is not None:
         times.append(f"real-time factor {s['rtf']:.1f}x (control loop)")
     w(f"  time            {'   '.join(times)}\n")
+    if s.get("compiled_controller") == "not built":
+        w("  compiled steps  not built: `marscoax demo --jit-build` once makes lockstep flights faster, "
+          "the same numbers\n")
     if s.get("log"):
         w(f"  flight log      {s['log']}  ({_fmt(s.get('log_messages'), 'd')} messages)\n")
     if s.get("process_logs"):

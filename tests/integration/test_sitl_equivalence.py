@@ -98,13 +98,14 @@ def test_mavlink_h3_on_the_estimate_equals_cosim():
 
 
 def test_mavlink_h3_with_the_compiled_steps_equals_cosim():
-    """The processes' compiled hot path (design §4.1): with MARSCOAX_JIT=1 the SITL swaps in the
-    plant period's numba twin and the autopilot the controller step's once built, mid-flight; the
-    flight is still the co-simulation's to the bit, and the twins did fly it.
+    """The processes' compiled hot path (design §4.1): with MARSCOAX_JIT=1 the SITL flies the
+    plant period's numba twin and the autopilot the controller step's, loaded from the disk cache
+    before their loops; the flight is still the co-simulation's to the bit, and the twins flew all
+    of it. (Swapping a twin in mid-flight, as --jit-build does, is the same arithmetic per call.)
 
     The suite's processes otherwise run in Python (tests/conftest.py sets MARSCOAX_JIT=0); the
-    twins are built here first (for the argument types the processes build them for), so the
-    processes load them from the disk cache within their first steps."""
+    twins are built here first (for the argument types the processes use), which leaves them in
+    the cache for the processes."""
     pytest.importorskip("numba")
     from autopilot.control.controller import ControllerConfig, FlatnessController, control_step, usable_step
     from marscoax_base.airframe import AirframeParams
@@ -139,7 +140,7 @@ def test_mavlink_h3_with_the_compiled_steps_equals_cosim():
         assert flight[key] == value, key
     rep = flight["control_jit"]
     assert rep["status"] == "compiled" and rep["python_fallbacks"] == 0, rep
-    assert rep["compiled_calls"] > 0.5 * rep["calls"], rep   # the twin flew most of it (loaded from the cache)
+    assert rep["ready_at_call"] == 1 and rep["compiled_calls"] == rep["calls"], rep   # loaded before the loop
     got = re.search(r"plant_jit=compiled@call(\d+)\(fallbacks=(\d+)", sim_log)
     assert got is not None, sim_log[-500:]
-    assert int(got.group(1)) < 0.5 * 12500 and got.group(2) == "0"   # (a call per control period)
+    assert got.group(1) == "1" and got.group(2) == "0"   # (a call per control period, the first one on)

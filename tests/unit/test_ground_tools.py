@@ -78,7 +78,8 @@ def test_bundled_missions_resolve_from_any_folder(tmp_path, monkeypatch):
 
 
 def _demo_args(**kw) -> argparse.Namespace:
-    base = dict(instance=0, preset="paper", speed=None, realtime=False, paper=None, mission=None, timeout=600.0)
+    base = dict(instance=0, preset="paper", speed=None, realtime=False, paper=None, mission=None, timeout=600.0,
+                jit_build=False)
     base.update(kw)
     return argparse.Namespace(**base)
 

@@ -207,3 +207,34 @@ def test_each_compiled_root_caches_where_a_process_of_its_own_finds_it(tmp_path,
 
     tree = Path(marscoax_base.__file__).parent / "__pycache__"
     assert not list(tree.glob("frames.wrap_pi-*.nbi")) and not list(tree.glob("numeric.clamp_int-*.nbi"))
+
+
+_LOAD_ONLY = """
+import json
+from marscoax_base.jit import HotPath, built_marker
+from marscoax_base.numeric import clamp_int
+out = {}
+for name, build in (("cold_load_only", False), ("build", True), ("load_only", False)):
+    p = HotPath(clamp_int, lambda r: True, build=build)
+    p.start(2.6, 0, 5)
+    p.wait(300)
+    out[name] = {"status": p.status, "answer": p(2.6, 0, 5), "compiled_calls": p.compiled_calls,
+                 "marker": built_marker(clamp_int).exists()}
+print(json.dumps(out))
+"""
+
+
+def test_a_process_that_may_not_build_only_loads_what_was_built(tmp_path, jit_on: None) -> None:
+    """``build=False`` (the processes without --jit-build): nothing in the cache leaves ``fn``
+    serving, never a compile on the flight's time; once a build left its marker, the twin serves."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "MARSCOAX_JIT": "1", "MARSCOAX_NUMBA_CACHE": str(tmp_path)}
+    out = json.loads(subprocess.run([sys.executable, "-c", _LOAD_ONLY], env=env, capture_output=True, text=True,
+                                    timeout=300, check=True).stdout.strip().splitlines()[-1])
+    assert out["cold_load_only"] == {"status": "not built", "answer": 3, "compiled_calls": 0, "marker": False}
+    assert out["build"] == {"status": "compiled", "answer": 3, "compiled_calls": 1, "marker": True}
+    assert out["load_only"] == {"status": "compiled", "answer": 3, "compiled_calls": 1, "marker": True}
