@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from datetime import UTC, datetime
@@ -35,6 +36,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     r.add_argument("--workers", type=int, default=None,
                    help="workers of the embedded cluster (default: one per core)")
     r.add_argument("--limit", type=int, default=None, help="only the spec's first N flights, in its order")
+    r.add_argument("--part-every-s", type=float, default=None, metavar="S",
+                   help="write finished flights to a part file at least every S wall seconds, so a killed run "
+                        "resumes from there (0: after every finished chunk; default 1)")
     r.add_argument("--json", action="store_true", help="print one JSON summary object last, nothing else")
     p = sub.add_parser("report", help="summarise a campaign folder and plot it",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -82,8 +86,12 @@ def _run(args: argparse.Namespace) -> int:
     if not args.json:
         where = args.scheduler or f"embedded LocalCluster ({args.workers or 'one worker per core'})"
         print(f"campaign {spec.name}: {n} of {spec.n_flights()} flights on {where} -> {out}", file=sys.stderr)
+    if args.part_every_s is not None and not (math.isfinite(args.part_every_s) and args.part_every_s >= 0):
+        print(f"marscoax campaign: error: --part-every-s {args.part_every_s:g}: must be >= 0", file=sys.stderr)
+        return 2
     summary = run_campaign(spec, args.spec, out, scheduler=args.scheduler, workers=args.workers,
-                           limit=args.limit, progress=not args.json)
+                           limit=args.limit, progress=not args.json,
+                           **({} if args.part_every_s is None else {"part_every_s": args.part_every_s}))
     summary["out"] = str(out)
     if args.json:
         print(json.dumps(summary))

@@ -88,12 +88,15 @@ def test_external_scheduler_gives_the_embedded_rows_bit_for_bit(tmp_path: Path) 
 def test_sigkill_mid_run_then_resume_equals_an_uninterrupted_run(tmp_path: Path) -> None:
     spec = _spec(tmp_path, 20)
     out = tmp_path / "killed"
+    # a part after every finished chunk: on a fast machine the 40 short flights finished within the
+    # default 1 s flush and the first part held all 40 (CI of cd36534)
     proc = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "campaign", "run", str(spec), "--out", str(out),
-                             "--workers", "2", "--json"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+                             "--workers", "2", "--json", "--part-every-s", "0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     deadline = time.monotonic() + 300
     while not list((out / "parts").glob("part-*.parquet")) if (out / "parts").exists() else True:
         assert time.monotonic() < deadline and proc.poll() is None, "no part written before the kill"
-        time.sleep(0.1)
+        time.sleep(0.01)
     children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
     proc.kill()
     proc.wait()

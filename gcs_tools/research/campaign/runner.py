@@ -160,8 +160,11 @@ def _make_client(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
 
 def run_campaign(spec: CampaignSpec, spec_path: Path, out_dir: Path, *, scheduler: str | None = None,
                  workers: int | None = None, limit: int | None = None, progress: bool = True,
-                 on_row: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
-    """Fly the spec's first ``limit`` flights (all by default) not yet in ``out_dir``; return the summary."""
+                 on_row: Callable[[dict[str, Any]], None] | None = None,
+                 part_every_s: float = PART_FLUSH_S) -> dict[str, Any]:
+    """Fly the spec's first ``limit`` flights (all by default) not yet in ``out_dir``; return the summary.
+    Finished flights go to a part file at least every ``part_every_s`` wall seconds (0: after every
+    finished chunk), the point a killed run resumes from."""
     from distributed import as_completed
 
     rows = spec.rows(limit)
@@ -204,7 +207,7 @@ def run_campaign(spec: CampaignSpec, spec_path: Path, out_dir: Path, *, schedule
                         if on_row is not None:
                             on_row(rec)
                 prog.update(n_done, failed)
-                if len(buf) >= PART_MAX_ROWS or time.monotonic() - last_flush >= PART_FLUSH_S:
+                if len(buf) >= PART_MAX_ROWS or time.monotonic() - last_flush >= part_every_s:
                     _write_part(parts, next_part, buf)
                     next_part += 1
                     buf = []
