@@ -40,6 +40,7 @@ from gcs_tools.client.plan_files import load_mission_file  # noqa: E402
 from gcs_tools.commands.vehicle_cli import MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_MISSION_START, command_long  # noqa: E402
 from marscoax_base.mavlink_frames import decode_datagram  # noqa: E402
 from marscoax_base.wire import GCS_COMPONENT_ID  # noqa: E402
+from sitl.nav_sensors import NavSensorConfig  # noqa: E402
 from sitl.sim_config import SimConfig  # noqa: E402
 from sitl.sim_process import SimProcess  # noqa: E402
 
@@ -96,8 +97,10 @@ class MissionCosimResult:
 
 def fly_mission_inprocess(items: list[MissionItem], *, instance: int = 0, preset: str = "mission",
                           gust: str = "paper", seed: int = 0, max_sim_s: float = 1200.0,
-                          state_source: str | None = None, **autopilot: Any) -> MissionCosimResult:
+                          state_source: str | None = None, nav: NavSensorConfig | None = None,
+                          **autopilot: Any) -> MissionCosimResult:
     """Fly ``items`` as ``marscoax demo`` does (sim defaults: start at rest at home, ``gust``), in process.
+    ``nav``: the sim's navigation sensors and terrain (default: the sim's defaults, as the demo);
     ``autopilot``: further AutopilotConfig fields (e.g. ``ground_contact``)."""
     ap = Autopilot(AutopilotConfig(instance=instance, preset=preset, zenoh=False, sim_port=9,
                                    state_source=StateSourceConfig(kind=state_source),
@@ -105,7 +108,8 @@ def fly_mission_inprocess(items: list[MissionItem], *, instance: int = 0, preset
                                    **autopilot),
                    log=io.StringIO())
     sim = SimProcess(SimConfig(instance=instance, gust=gust, seed=seed, bind_port=0,
-                               autopilot_port=ap.hil.local_addr[1]), log=io.StringIO())
+                               autopilot_port=ap.hil.local_addr[1], **({} if nav is None else {"nav": nav})),
+                     log=io.StringIO())
     sim_addr, ap_addr = ap.hil.sim_addr, sim.autopilot_addr
     ground = LoopbackGround(ap)
     started = False
