@@ -4,7 +4,9 @@ without it (docs/logging.md).
 1. Flies the 50 s H.3 reference twice as real processes in lockstep, in this run: sim +
    autopilot alone (no Zenoh, nothing to wait for), then sim + autopilot + logger
    (``marscoax demo --paper h3``: the autopilot paces itself on the logger's acks, so the log is
-   complete). Prints both real-time factors and their ratio.
+   complete). Prints both real-time factors and their ratio, and whether the processes flew
+   their compiled steps (they do when the disk cache holds them: ``marscoax demo --jit-build``
+   once; docs/design.md §4.1; "not built" otherwise).
 2. Takes the log the second flight wrote, turns it back into the Zenoh samples the autopilot
    published (frame batches as the bridge batches them, controller record batches, telemetry)
    and feeds them to the logger's ``VehicleLogger`` in this process, timed: the logger's CPU per
@@ -164,7 +166,8 @@ def main() -> None:
             print(f"run {run + 1}: H.3 lockstep, sim + autopilot: {bare['rtf']:.1f}x "
                   f"real time; with the logger (complete log, {logged['log_messages']} messages): "
                   f"{logged['rtf']:.1f}x; ratio {ratio:.2f}; IAE {bare.get('iae_m_s', float('nan')):.4f} vs "
-                  f"{logged['iae_m_s']:.4f} m*s")
+                  f"{logged['iae_m_s']:.4f} m*s; compiled controller: "
+                  f"{(bare.get('control_jit') or {}).get('status')} / {logged.get('compiled_controller')}")
         log = Path(tmp) / Path(logged["log"]).name
         if not log.exists():
             log = Path(logged["log"])
