@@ -60,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="before answering the simulator, wait up to S wall seconds for a marscoax-logger "
                         "to link, so the log starts at t = 0 (0: do not wait)")
     p.add_argument("--no-jit", dest="jit", action="store_false",
-                   help="keep the controller step in Python (default, in lockstep: its numba-compiled twin, "
+                   help="keep the controller step in Python (default: its numba-compiled twin, "
                         "the same numbers to the bit, swapped in once loaded from the disk cache; "
                         "MARSCOAX_JIT=0 too)")
     p.add_argument("--jit-build", action="store_true",

@@ -64,10 +64,11 @@ class AutopilotConfig:
     allow_unsigned: tuple[tuple[str, int], ...] = ()  # ground peers trusted without signatures
     log_pacing: bool = True              # lockstep: wait for the logger's acks (autopilot.io.log_pacer)
     wait_logger_s: float = 0.0           # before flying, wait this long for a logger to link (wall s)
-    # lockstep: the controller step's compiled twin once a background thread has it (docs/design.md
-    # §4.1; the same numbers to the bit); never built while the sim runs in real time
+    # the controller step's compiled twin, loaded from the disk cache before the loop (docs/design.md
+    # §4.1; the same numbers to the bit)
     jit: bool = True
-    jit_build: bool = False  # compile the twin when the disk cache lacks it (else: load it or stay Python)
+    # lockstep: compile the twin beside the flight when the cache lacks it (else: load it or stay Python)
+    jit_build: bool = False
 
     @property
     def sysid(self) -> int:

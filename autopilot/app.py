@@ -179,8 +179,8 @@ class Autopilot:
         self.reject_notices = RejectNotices()
         base = ControllerConfig.preset(cfg.preset)
         self.controller = FlatnessController(base)
-        # Python until its twin is loaded (lockstep; built only with cfg.jit_build: docs/design.md §4.1)
-        self.control_jit = HotPath(control_step, usable=usable_step, build=cfg.jit_build)
+        # Python until its twin is loaded (run; built only with cfg.jit_build: docs/design.md §4.1)
+        self.control_jit = HotPath(control_step, usable=usable_step)
         self.controller.step_fn = self.control_jit
         self.sup = Supervisor(self.sysid, AUTOPILOT_COMPONENT_ID, base, cfg.preset,
                               on_controller_config=self.controller.set_config, say=self._log_line,

@@ -48,7 +48,8 @@ from sitl.simulator import World, finite_period, sample_period_args, sine_period
 
 def two_process_flight(instance: int = 42, jit: bool = True) -> dict:
     """The two processes fly H.3 in lockstep; ``jit``: as they do by default (plant and controller
-    steps compiled once built: docs/design.md §4.1), else both with ``--no-jit`` (all Python)."""
+    steps compiled, loaded from the disk cache ``compiled_twins`` fills: docs/design.md §4.1), else
+    both with ``--no-jit`` (all Python)."""
     flags = [] if jit else ["--no-jit"]
     with tempfile.TemporaryDirectory() as tmp:
         summary = Path(tmp) / "s.json"
@@ -68,14 +69,15 @@ def two_process_flight(instance: int = 42, jit: bool = True) -> dict:
         return out
 
 
-def compiled_twins() -> tuple[HotPath, HotPath]:
+def compiled_twins(wait_s: float | None = None) -> tuple[HotPath, HotPath]:
     """The SITL's plant period (the paper's gust) and the autopilot's controller step, compiled as
-    the processes build them (waited for)."""
+    the processes build them, waited for (up to ``wait_s`` each); this leaves them in the disk
+    cache for the H.3 processes to load."""
     plant = HotPath(sine_period, finite_period)
     ctrl = HotPath(control_step, usable_step)
     plant.start(*sample_period_args(World(hover_state((3.0, 0.0, 1.0)), AirframeParams(), SinusoidalGust())))
     ctrl.start(*FlatnessController(ControllerConfig.preset("paper")).sample_step_args(0.004))
-    if not (plant.wait() and ctrl.wait()):
+    if not (plant.wait(wait_s) and ctrl.wait(wait_s)):
         raise SystemExit(f"no compiled twins: plant {plant.status}, controller {ctrl.status}")
     return plant, ctrl
 

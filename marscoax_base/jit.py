@@ -15,10 +15,11 @@ Stand-ins, exact:
 - whatever a caller registers with ``register_standin`` before its first compile (the ground
   tools register ``wire_codec.f32``'s float32 cast).
 
-``HotPath`` is how the SITL uses it: a callable that runs ``fn`` itself until a background
-thread has built (or loaded from the disk cache) its compiled twin, then the twin, and ``fn`` again
-for any call whose compiled result is not one Python would have returned (a non-finite value,
-where Python may have raised instead) or whose argument types were not compiled for.
+``HotPath`` is how the two processes use it: a callable that runs ``fn`` itself until it has
+the compiled twin (loaded from the disk cache before the process's loop, or built in a background
+thread when asked), then the twin, and ``fn`` again for any call whose compiled result is not one
+Python would have returned (a non-finite value, where Python may have raised instead) or whose
+argument types were not compiled for.
 
 numba is imported only on first use (~0.35 s per process, measured). Compiled code is cached on
 disk (``cache=True``), a directory per root named by a hash of the source file of every function
@@ -280,27 +281,26 @@ def built_marker(root: Callable[..., Any]) -> Path:
 
 
 class HotPath:
-    """``fn``, and its compiled twin once a background thread has it (docs/design.md §4.1).
+    """``fn``, and its compiled twin once it has one (docs/design.md §4.1).
 
-    ``start(*args)`` begins building the twin for the argument types of ``args`` (one call of the
-    pure ``fn`` with them, result discarded) in a daemon thread; the thread then forbids further
-    compiles, so a call with other types never compiles on the caller's thread: it runs ``fn``
-    (numba's exact conversions, int to float, still reach the twin).
-    ``build`` False: only load a twin an earlier build left in the disk cache (``built_marker``);
-    without one, ``fn`` serves every call (status 'not built'). A cold compile is seconds of
-    pure Python holding the GIL, so a lockstep flight that builds runs ~4x slower meanwhile
-    (docs/logging.md §6d); the processes build only when asked (``--jit-build``).
+    ``load(*args)`` takes the twin for the argument types of ``args`` from the disk cache, on the
+    caller's thread, only where an earlier build left it (``built_marker``); without one, ``fn``
+    serves every call (status 'not built'). ``start(*args)`` builds it (one call of the pure
+    ``fn`` with them, result discarded) in a daemon thread: a cold compile is seconds of pure
+    Python holding the GIL, so a lockstep flight that builds runs ~4x slower meanwhile
+    (docs/logging.md §6d), and the processes build only when asked (``--jit-build``). Either
+    way compiling is then disabled, so a call with other types never compiles on the caller's
+    thread: it runs ``fn`` (numba's exact conversions, int to float, still reach the twin).
     Until the twin is ready every call runs ``fn``. After, a call runs the twin and keeps its
     result when ``usable(result)`` (the caller's test that the result is one ``fn`` returns too:
     numba gives NaN where CPython's math raises); otherwise it runs ``fn`` with the same arguments
     (pure: nothing happened), so the caller sees exactly what ``fn`` does, exceptions included.
     """
 
-    def __init__(self, fn: Callable[..., Any], usable: Callable[[Any], bool], build: bool = True) -> None:
+    def __init__(self, fn: Callable[..., Any], usable: Callable[[Any], bool]) -> None:
         self.fn = fn
         self._usable = usable
-        self.build = build
-        self.not_built = False                  # load only, and nothing was built to load
+        self.not_built = False                  # load() found nothing built to load
         self._twin: Callable[..., Any] | None = None
         self.calls = 0               # calls so far
         self.compiled_calls = 0      # calls the twin answered
@@ -308,22 +308,22 @@ class HotPath:
         self.ready_at_call: int | None = None   # the call from which the twin served
         self.build_s: float | None = None       # wall time the thread took (import, compile or cache load)
         self.error: str | None = None           # why there is no twin
-        self.off = False                        # start() found numba missing or MARSCOAX_JIT=0
+        self.off = False                        # numba missing or MARSCOAX_JIT=0 (found by load or start)
         self._thread: threading.Thread | None = None
 
     @property
     def status(self) -> str:
-        """'python' (never started), 'off' (MARSCOAX_JIT=0 or no numba), 'not built' (load only,
-        nothing in the cache), 'building', 'compiled', or 'failed: <why>'."""
+        """'python' (never loaded or started), 'off' (MARSCOAX_JIT=0 or no numba), 'not built'
+        (loaded, nothing in the cache), 'building', 'compiled', or 'failed: <why>'."""
         if self.off:
             return "off"
-        if self.not_built:
-            return "not built"
         if self.error is not None:
             return f"failed: {self.error}"
         if self._twin is not None:
             return "compiled"
-        return "building" if self._thread is not None else "python"
+        if self._thread is not None:
+            return "building"
+        return "not built" if self.not_built else "python"
 
     def load(self, *args: Any) -> bool:
         """Load the twin for ``args``' types now, on the caller's thread, when an earlier build left
@@ -370,10 +370,6 @@ class HotPath:
         t0 = time.perf_counter()
         try:
             marker = built_marker(self.fn)
-            if not self.build and not marker.exists():
-                self.not_built = True
-                return
-            self.not_built = False
             twin = compiled(self.fn)
             twin(*args)
             twin.disable_compile()

@@ -44,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
                       help="step only when the autopilot answered the current frame (default)")
     mode.add_argument("--realtime", dest="lockstep", action="store_false", help="pace to the wall clock")
     p.add_argument("--no-jit", dest="jit", action="store_false",
-                   help="lockstep: keep the plant step in Python (default: its numba-compiled twin, the same "
+                   help="keep the plant step in Python (default: its numba-compiled twin, the same "
                         "numbers to the bit, swapped in once loaded from the disk cache; MARSCOAX_JIT=0 too)")
     p.add_argument("--jit-build", action="store_true",
                    help="lockstep: compile the twin when the cache lacks it (seconds of a core; this flight runs "

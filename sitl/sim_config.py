@@ -35,10 +35,11 @@ class SimConfig:
     autopilot_host: str = "127.0.0.1"  # the one address the sim accepts HIL from (design §5.1) ...
     autopilot_port: int | None = None  # ... default port 4660 + instance (the autopilot binds it)
     nav: NavSensorConfig = field(default_factory=NavSensorConfig)  # IMU, laser, VIO, terrain (seeded by seed)
-    # lockstep: the plant step's compiled twin once a background thread has it (docs/design.md §4.1;
-    # the same numbers to the bit); real time always runs it in Python (no compile beside a deadline)
+    # the plant step's compiled twin, loaded from the disk cache before the loop (docs/design.md §4.1;
+    # the same numbers to the bit)
     jit: bool = True
-    jit_build: bool = False  # compile the twin when the disk cache lacks it (else: load it or stay Python)
+    # lockstep: compile the twin beside the flight when the cache lacks it (else: load it or stay Python)
+    jit_build: bool = False
 
     @property
     def hil_port(self) -> int:

@@ -127,14 +127,14 @@ class SimProcess:
         params = AirframeParams()
         state = hover_state(cfg.initial_pos_enu_m, cfg.initial_psi_rad)
         self.world = World(state=state, params=params, gust=make_gust(cfg))
-        # the plant's hot path, Python until its compiled twin is built (run; docs/design.md §4.1): a
+        # the plant's hot path, Python until its compiled twin is loaded (run; docs/design.md §4.1): a
         # whole control period per call under the paper's sinusoidal gust, else the RK4 substep
         if isinstance(self.world.gust, SinusoidalGust):
-            self.plant_jit = HotPath(sine_period, usable=finite_period, build=cfg.jit_build)
+            self.plant_jit = HotPath(sine_period, usable=finite_period)
             self.world.period = self.plant_jit
             self._plant_sample = sample_period_args
         else:
-            self.plant_jit = HotPath(rk4_core, usable=finite_state, build=cfg.jit_build)
+            self.plant_jit = HotPath(rk4_core, usable=finite_state)
             self.world.core = self.plant_jit
             self._plant_sample = sample_core_args
         self.sensor_params = SensorParams(

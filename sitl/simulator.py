@@ -127,7 +127,7 @@ class World:
     max_touchdown_mps: float = 0.0     # the fastest touchdown so far (downward m/s just before contact)
     hard_landings: int = 0
     # what computes sitl.plant.rk4_core: None for the function itself, or its compiled twin
-    # (marscoax_base.jit.HotPath, the same numbers to the bit; the SITL process sets it in lockstep)
+    # (marscoax_base.jit.HotPath, the same numbers to the bit; the SITL process sets it)
     core: Callable[..., tuple[float, ...]] | None = None
     # with a SinusoidalGust: what computes sine_period (its compiled twin), a whole period per call
     period: Callable[..., tuple[Any, ...]] | None = None

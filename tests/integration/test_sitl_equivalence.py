@@ -107,20 +107,11 @@ def test_mavlink_h3_with_the_compiled_steps_equals_cosim():
     twins are built here first (for the argument types the processes use), which leaves them in
     the cache for the processes."""
     pytest.importorskip("numba")
-    from autopilot.control.controller import ControllerConfig, FlatnessController, control_step, usable_step
-    from marscoax_base.airframe import AirframeParams
-    from marscoax_base.jit import HotPath
-    from sitl.gusts import SinusoidalGust
-    from sitl.plant import hover_state
-    from sitl.simulator import World, finite_period, sample_period_args, sine_period
+    from benchmarks.sitl_rtf import compiled_twins
 
-    plant = HotPath(sine_period, finite_period)
-    ctrl = HotPath(control_step, usable_step)
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("MARSCOAX_JIT", "1")
-        plant.start(*sample_period_args(World(hover_state((3.0, 0.0, 1.0)), AirframeParams(), SinusoidalGust())))
-        ctrl.start(*FlatnessController(ControllerConfig.preset("paper")).sample_step_args(0.004))
-    assert plant.wait(300) and ctrl.wait(300), (plant.status, ctrl.status)
+        compiled_twins(wait_s=300)   # raises when either twin is missing
     (inst,) = free_instances(1)
     with processes() as procs:
         jit = {"MARSCOAX_JIT": "1"}

@@ -215,9 +215,12 @@ from marscoax_base.jit import HotPath, built_marker
 from marscoax_base.numeric import clamp_int
 out = {}
 for name, build in (("cold_load_only", False), ("build", True), ("load_only", False)):
-    p = HotPath(clamp_int, lambda r: True, build=build)
-    p.start(2.6, 0, 5)
-    p.wait(300)
+    p = HotPath(clamp_int, lambda r: True)
+    if build:
+        p.start(2.6, 0, 5)
+        p.wait(300)
+    else:
+        p.load(2.6, 0, 5)
     out[name] = {"status": p.status, "answer": p(2.6, 0, 5), "compiled_calls": p.compiled_calls,
                  "marker": built_marker(clamp_int).exists()}
 print(json.dumps(out))
@@ -225,7 +228,7 @@ print(json.dumps(out))
 
 
 def test_a_process_that_may_not_build_only_loads_what_was_built(tmp_path, jit_on: None) -> None:
-    """``build=False`` (the processes without --jit-build): nothing in the cache leaves ``fn``
+    """``load`` (the processes without --jit-build): nothing in the cache leaves ``fn``
     serving, never a compile on the flight's time; once a build left its marker, the twin serves."""
     import json
     import os
