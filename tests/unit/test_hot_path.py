@@ -164,6 +164,22 @@ def test_the_controller_twin_is_the_controller(jit_on: None) -> None:
     assert ctrls[1].envelope_steps > 0 and ctrls[0].envelope_steps == ctrls[1].envelope_steps
 
 
+def _in_fresh_process(script: str, cache: object) -> dict:
+    """Run ``script`` in a new interpreter with compiling on, its numba cache under ``cache`` and
+    none of this process's numba settings; the JSON object its last line prints."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "MARSCOAX_JIT": "1", "MARSCOAX_NUMBA_CACHE": str(cache)}
+    env.pop("NUMBA_OPT", None)
+    env.pop("NUMBA_CACHE_DIR", None)
+    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300,
+                         check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
 _TWO_ROOTS = """
 import json, sys, threading
 import numba  # imported first, as a test or a campaign may: numba then sees NUMBA_OPT change
@@ -183,21 +199,9 @@ def test_each_compiled_root_caches_where_a_process_of_its_own_finds_it(tmp_path,
     """Two roots built at once in one process (as a test or the benchmark builds the plant's and the
     controller's twins) each land in their own root's cache directory, nothing in the source tree,
     so a process compiling one of them (the SITL, the autopilot) loads it instead of compiling."""
-    import json
-    import os
-    import subprocess
-    import sys
     from pathlib import Path
 
-    env = {**os.environ, "MARSCOAX_JIT": "1", "MARSCOAX_NUMBA_CACHE": str(tmp_path)}
-    env.pop("NUMBA_OPT", None)
-    env.pop("NUMBA_CACHE_DIR", None)
-    runs = []
-    for _ in range(2):
-        out = subprocess.run([sys.executable, "-c", _TWO_ROOTS], env=env, capture_output=True, text=True,
-                             timeout=300, check=True)
-        runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
-    first, second = runs
+    first, second = (_in_fresh_process(_TWO_ROOTS, tmp_path) for _ in range(2))
     assert first["ok"] == [True, True] and second["ok"] == [True, True]
     assert first["dirs"][0] != first["dirs"][1]
     for d, name in zip(first["dirs"], ("frames.wrap_pi", "numeric.clamp_int"), strict=True):
@@ -230,14 +234,7 @@ print(json.dumps(out))
 def test_a_process_that_may_not_build_only_loads_what_was_built(tmp_path, jit_on: None) -> None:
     """``load`` (the processes without --jit-build): nothing in the cache leaves ``fn``
     serving, never a compile on the flight's time; once a build left its marker, the twin serves."""
-    import json
-    import os
-    import subprocess
-    import sys
-
-    env = {**os.environ, "MARSCOAX_JIT": "1", "MARSCOAX_NUMBA_CACHE": str(tmp_path)}
-    out = json.loads(subprocess.run([sys.executable, "-c", _LOAD_ONLY], env=env, capture_output=True, text=True,
-                                    timeout=300, check=True).stdout.strip().splitlines()[-1])
+    out = _in_fresh_process(_LOAD_ONLY, tmp_path)
     assert out["cold_load_only"] == {"status": "not built", "answer": 3, "compiled_calls": 0, "marker": False}
     assert out["build"] == {"status": "compiled", "answer": 3, "compiled_calls": 1, "marker": True}
     assert out["load_only"] == {"status": "compiled", "answer": 3, "compiled_calls": 1, "marker": True}
