@@ -22,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from gcs_tools.client.plan_files import load_mission_file  # noqa: E402
 from gcs_tools.commands.missions import resolve_mission  # noqa: E402
 from gcs_tools.research.mission_cosim import fly_mission_inprocess  # noqa: E402
+from sitl.__main__ import IDEAL_VIO  # noqa: E402  (the sim's --ideal-nav-sensors camera)
 from sitl.imu import ImuParams  # noqa: E402
 from sitl.nav_sensors import NavSensorConfig  # noqa: E402
 from sitl.rangefinder import RangefinderParams  # noqa: E402
@@ -35,9 +36,7 @@ def variants() -> dict[str, tuple[str, NavSensorConfig]]:
     no_drift = replace(d.vio, pos_drift_m_sqrts=0.0, heading_drift_rad_sqrts=0.0)
     no_noise = replace(d.vio, pixel_noise_px=0.0, pos_noise_floor_m=0.0, vel_noise_floor_mps=0.0,
                        heading_noise_rad=0.0)
-    ideal_vio = replace(no_drift, pixel_noise_px=0.0, pos_noise_floor_m=0.0, vel_noise_floor_mps=0.0,
-                        heading_noise_rad=0.0, rebase_jump_per_m=0.0)
-    ideal = NavSensorConfig(ImuParams.ideal(), RangefinderParams(noise_m=0.0), ideal_vio, flat)
+    ideal = NavSensorConfig(ImuParams.ideal(), RangefinderParams(noise_m=0.0), IDEAL_VIO, flat)
     return {
         "default": ("nothing (the demo's sensors)", d),
         "ideal_imu": ("IMU errors", replace(d, imu=ImuParams.ideal())),
@@ -46,8 +45,8 @@ def variants() -> dict[str, tuple[str, NavSensorConfig]]:
         "vio_no_drift": ("VIO drift (position and heading random walk)", replace(d, vio=no_drift)),
         "vio_no_noise": ("VIO white noise", replace(d, vio=no_noise)),
         "vio_no_rebase": ("VIO rebase jumps", replace(d, vio=replace(d.vio, rebase_jump_per_m=0.0))),
-        "ideal_vio": ("every VIO error (its 40 ms latency kept)", replace(d, vio=ideal_vio)),
-        "ideal_vio_flat": ("every VIO error and the ripples", replace(d, vio=ideal_vio, terrain=flat)),
+        "ideal_vio": ("every VIO error (its 40 ms latency kept)", replace(d, vio=IDEAL_VIO)),
+        "ideal_vio_flat": ("every VIO error and the ripples", replace(d, vio=IDEAL_VIO, terrain=flat)),
         "all_ideal": ("every sensor error and the ripples (latencies and rates kept)", ideal),
     }
 
