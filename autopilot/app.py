@@ -124,6 +124,7 @@ class FlightStats:
     step_errors: int = 0           # exceptions caught at the step boundary (navigation, control)
     service_errors: int = 0        # exceptions caught in the ground services
     tracking: TrackingError = field(default_factory=TrackingError)   # of the truth, whatever was flown
+    flown: TrackingError = field(default_factory=TrackingError)      # of the state flown (the estimate's)
     estimation: EstimationError = field(default_factory=EstimationError)
     wall_start_s: float = 0.0
     first_t_us: int | None = None
@@ -257,7 +258,8 @@ class Autopilot:
             "sysid": self.sysid, "version": __version__, "preset": self.cfg.preset, "paper": self.cfg.paper,
             "state_source": self.state_kind, **st.estimation.summary(), "nav": self.nav_dict(),
             "iae_m_s": tr.iae_m_s, "iae_x_m_s": tr.iae_x_m_s, "iae_y_m_s": tr.iae_y_m_s,
-            "iae_z_m_s": tr.iae_z_m_s, "flight_steps": st.flight_steps, "control_steps": st.control_steps,
+            "iae_z_m_s": tr.iae_z_m_s, "flown_iae_m_s": st.flown.iae_m_s,
+            "flight_steps": st.flight_steps, "control_steps": st.control_steps,
             "max_tilt_deg": math.degrees(st.max_tilt_rad),
             "max_abs_phi_deg": math.degrees(st.max_abs_phi_rad),
             "max_abs_theta_deg": math.degrees(st.max_abs_theta_rad),
@@ -502,9 +504,10 @@ class Autopilot:
         scored = self.paper_ref is None or not self.paper_done
         if scored:
             st.tracking.add(ref, truth.pos_enu_m, dt_s)
+            st.flown.add(ref, state.pos_enu_m, dt_s)
             st.flight_steps += 1
             if est is not None:
-                st.estimation.add(est, truth)
+                st.estimation.add(est, truth, dt_s)
             phi, theta, _ = truth.euler_rad
             tilt = tilt_rad(phi, theta)
             if tilt > st.max_tilt_rad:

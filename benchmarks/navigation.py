@@ -11,10 +11,14 @@ what transfers between machines), and its split by message type (README "Navigat
 estimation error of that replay against the flight's truth (open loop: the estimate does not fly).
 ``--baseline TREE`` interleaves another tree's estimator with this one and the controller, and
 says at how many steps the two trees' estimates are equal.
-The demo mission needs the navigator in process (in-process missions: another branch); its
-figures come from ``marscoax demo --json`` (est_pos_rms_m, est_att_rms_deg).
-Usage: python benchmarks/navigation.py [--seeds 0,1,2] [--refs h3,h5] [--ideal] [--repeats 5] [--cost-only]
-       [--baseline TREE]
+The demo mission (``--refs mission``) flies in process (gcs_tools.research.mission_cosim, the
+two-process lockstep flight's own numbers), its errors from the autopilot's summary.
+Every flight on the estimate also gives the IAE's two parts: ``est``, the estimate's own
+position error integrated (|e_x| + |e_y| + |e_z|, m*s), and ``flown``, the IAE of the flown state
+(the estimate) against the reference; the IAE on the truth lies between |flown - est| and
+flown + est (README "Navigation"; benchmarks/navigation_gap.py splits it further).
+Usage: python benchmarks/navigation.py [--seeds 0,1,2] [--refs h3,h5,mission] [--ideal] [--repeats 5]
+       [--cost-only] [--baseline TREE]
 """
 
 from __future__ import annotations
@@ -30,7 +34,10 @@ from autopilot.control.controller import ControllerConfig, FlatnessController
 from autopilot.estimation.est_error import EstimationError
 from autopilot.estimation.navigation import NavConfig, NavigationSource
 from autopilot.guidance.reference import CircleReference, H3Reference
+from gcs_tools.client.plan_files import load_mission_file
+from gcs_tools.commands.missions import resolve_mission
 from gcs_tools.research.cosim import CosimConfig, run_cosim
+from gcs_tools.research.mission_cosim import fly_mission_inprocess
 from gcs_tools.research.wire_codec import wire_command_codec, wire_state_codec
 from marscoax_base.airframe import AirframeParams
 from sitl.__main__ import IDEAL_VIO
@@ -192,10 +199,27 @@ def _open_loop_line(summary: dict[str, float | None]) -> str:
             f"roll/pitch RMS {summary['est_roll_pitch_rms_deg']:.3f} deg, yaw RMS {summary['est_yaw_rms_deg']:.3f} deg")
 
 
+def _mission(sensors: NavSensorConfig, seeds: list[int],
+             mission: str = "takeoff_spiral_cruise_land.plan") -> None:
+    """The demo mission in process, on the truth and on the estimate of each sensor seed."""
+    _home, items = load_mission_file(resolve_mission(mission))
+    truth = fly_mission_inprocess(items, state_source="truth").summary["iae_m_s"]
+    print(f"mission {mission}: IAE on truth {truth:.4f} m*s")
+    keys = ("est_horiz_rms_m", "est_horiz_max_m", "est_vert_rms_m", "est_vert_max_m", "est_vel_rms_mps",
+            "est_vel_max_mps", "est_roll_pitch_rms_deg", "est_roll_pitch_max_deg", "est_yaw_rms_deg",
+            "est_yaw_max_deg")
+    for seed in seeds:
+        s = fly_mission_inprocess(items, seed=seed, state_source="estimate", nav=sensors).summary
+        figures = "  ".join(f"{k[4:]} {s[k]:.4g}" for k in keys)
+        print(f"  seed {seed}: IAE on estimate {s['iae_m_s']:.4g} m*s (x{s['iae_m_s'] / truth:.3f})  est "
+              f"{s['est_iae_m_s']:.3g}, flown {s['flown_iae_m_s']:.4g} m*s  max tilt {s['max_tilt_deg']:.1f} deg  "
+              f"{figures}", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="0,1,2")
-    ap.add_argument("--refs", default="h3,h5")
+    ap.add_argument("--refs", default="h3,h5,mission")
     ap.add_argument("--repeats", type=int, default=5, help="replays timed for the cost (the minimum counts)")
     ap.add_argument("--cost-only", action="store_true", help="only the estimator's cost per step")
     ap.add_argument("--baseline", metavar="TREE", default=None,
@@ -208,6 +232,9 @@ def main() -> None:
                                TerrainParams(ripple_amplitude_m=0.0)) if args.ideal else NavSensorConfig())
     codecs = {"state_codec": wire_state_codec, "command_codec": wire_command_codec, "keep_records": False}
     for name in ([] if args.cost_only or args.baseline else args.refs.split(",")):
+        if name == "mission":
+            _mission(sensors, [int(v) for v in args.seeds.split(",")])
+            continue
         ref = REFS[name]()
         truth = run_cosim(CosimConfig(**codecs), ref)
         print(f"{name}: IAE on truth {truth.iae_m_s:.4f} m*s")
@@ -217,7 +244,10 @@ def main() -> None:
             ok = math.isfinite(est.iae_m_s) and ratio < 10.0
             e = errors(est) if ok else {}
             figures = "  ".join(f"{k} {v:.4g}" for k, v in e.items()) if ok else "diverged (vehicle lost)"
-            print(f"  seed {seed}: IAE on estimate {est.iae_m_s:.4g} m*s (x{ratio:.3f})  {figures}", flush=True)
+            dt = 1.0 / 250.0
+            parts = (f"est {float(np.abs(est.est_pos_enu_m - est.pos_enu_m).sum() * dt):.3g}, flown "
+                     f"{float(np.abs(est.est_pos_enu_m - est.ref_enu_m).sum() * dt):.4g} m*s  " if ok else "")
+            print(f"  seed {seed}: IAE on estimate {est.iae_m_s:.4g} m*s (x{ratio:.3f})  {parts}{figures}", flush=True)
     if args.baseline:
         ref, stream, states = _stream(sensors, 0)
         make = _baseline(args.baseline)

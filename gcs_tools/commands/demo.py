@@ -323,6 +323,9 @@ def run(args: argparse.Namespace) -> int:
         "ground_contact_steps": ap_summary.get("ground_contact_steps"),
         "state_source": ap_summary.get("state_source"),
         "est_pos_rms_m": ap_summary.get("est_pos_rms_m"), "est_att_rms_deg": ap_summary.get("est_att_rms_deg"),
+        # the IAE's two parts when flying on the estimate (README "Navigation"): the estimate's own
+        # position error integrated, and the flown state's against the reference
+        "est_iae_m_s": ap_summary.get("est_iae_m_s"), "flown_iae_m_s": ap_summary.get("flown_iae_m_s"),
         "sim_s": ap_summary.get("sim_s"), "flight_s": ap_summary.get("flight_steps", 0) / 250.0,
         "wall_s": time.monotonic() - started, "loop_wall_s": ap_summary.get("wall_s"),
         "rtf": ap_summary.get("rtf"),
@@ -379,6 +382,7 @@ def _run_inprocess(args: argparse.Namespace) -> int:
         "final_pos_enu_m": final, "log": None, "log_messages": None, "process_logs": None,
         "state_source": ap.get("state_source"), "est_pos_rms_m": ap.get("est_pos_rms_m"),
         "est_att_rms_deg": ap.get("est_att_rms_deg"),
+        "est_iae_m_s": ap.get("est_iae_m_s"), "flown_iae_m_s": ap.get("flown_iae_m_s"),
     }
     summary["completed"] = summary["landed"]
     if args.json:

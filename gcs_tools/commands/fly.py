@@ -242,6 +242,9 @@ def print_summary(title: str, s: dict[str, Any], out: IO[str] = sys.stdout) -> N
     if s.get("state_source"):
         w(f"  state source    {s['state_source']}; estimate vs truth RMS: position "
           f"{_fmt(s.get('est_pos_rms_m'), '.3f')} m, attitude {_fmt(s.get('est_att_rms_deg'), '.2f')} deg\n")
+        if s.get("est_iae_m_s") is not None:
+            w(f"  IAE parts       estimate's own error {s['est_iae_m_s']:.3f} m*s; the flown state's "
+              f"against the reference {_fmt(s.get('flown_iae_m_s'), '.3f')} m*s\n")
     if s.get("touchdown_error_m") is not None:
         w(f"  touchdown       {s['touchdown_error_m']:.3f} m from the planned point\n")
     fs = s.get("failsafes") or []

@@ -25,6 +25,7 @@ import io
 import os
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -98,10 +99,13 @@ class MissionCosimResult:
 def fly_mission_inprocess(items: list[MissionItem], *, instance: int = 0, preset: str = "mission",
                           gust: str = "paper", seed: int = 0, max_sim_s: float = 1200.0,
                           state_source: str | None = None, nav: NavSensorConfig | None = None,
+                          setup: Callable[[Autopilot], None] | None = None,
                           **autopilot: Any) -> MissionCosimResult:
     """Fly ``items`` as ``marscoax demo`` does (sim defaults: start at rest at home, ``gust``), in process.
     ``nav``: the sim's navigation sensors and terrain (default: the sim's defaults, as the demo);
-    ``autopilot``: further AutopilotConfig fields (e.g. ``ground_contact``)."""
+    ``setup``: called with the autopilot before the flight (research instruments, e.g.
+    benchmarks/navigation_gap.py's oracles); ``autopilot``: further AutopilotConfig fields (e.g.
+    ``ground_contact``)."""
     ap = Autopilot(AutopilotConfig(instance=instance, preset=preset, zenoh=False, sim_port=9,
                                    state_source=StateSourceConfig(kind=state_source),
                                    hil_bind=("127.0.0.1", 0), ground_bind=("127.0.0.1", 0), gcs_targets=(),
@@ -110,6 +114,8 @@ def fly_mission_inprocess(items: list[MissionItem], *, instance: int = 0, preset
     sim = SimProcess(SimConfig(instance=instance, gust=gust, seed=seed, bind_port=0,
                                autopilot_port=ap.hil.local_addr[1], **({} if nav is None else {"nav": nav})),
                      log=io.StringIO())
+    if setup is not None:
+        setup(ap)
     sim_addr, ap_addr = ap.hil.sim_addr, sim.autopilot_addr
     ground = LoopbackGround(ap)
     started = False

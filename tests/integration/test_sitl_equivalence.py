@@ -58,6 +58,8 @@ def test_mavlink_h3_equals_cosim_and_is_deterministic():
     for key in ("iae_m_s", "iae_x_m_s", "iae_y_m_s", "iae_z_m_s", "max_tilt_deg", "max_abs_phi_deg",
                 "u1_min_mps2", "u1_max_mps2"):
         assert first[key] == second[key], key
+    # flown on the truth, the flown state's IAE is the IAE and there is no estimate to score
+    assert first["flown_iae_m_s"] == first["iae_m_s"] and first["est_iae_m_s"] is None
     # and the float64 co-simulation agrees to 4 significant digits (wire rounding is tiny)
     exact = run_cosim(CosimConfig(keep_records=False), H3Reference())
     assert first["iae_m_s"] == pytest.approx(exact.iae_m_s, rel=5e-5)
@@ -95,6 +97,15 @@ def test_mavlink_h3_on_the_estimate_equals_cosim():
     err = np.linalg.norm(cos.est_pos_enu_m - cos.pos_enu_m, axis=1)
     # the autopilot scores against the float32 truth message, the arrays hold the float64 plant state
     assert flight["est_pos_rms_m"] == pytest.approx(float(np.sqrt(np.mean(err ** 2))), rel=1e-5)
+    # the IAE's two parts (README "Navigation"): the estimate's own error integrated, and the flown
+    # state's (the estimate's) IAE against the reference, each as the co-simulation's arrays give it
+    dt = 1.0 / 250.0
+    est_iae = float(np.abs(cos.est_pos_enu_m - cos.pos_enu_m).sum() * dt)
+    assert flight["est_iae_m_s"] == pytest.approx(est_iae, rel=1e-3)
+    assert flight["flown_iae_m_s"] == pytest.approx(float(np.abs(cos.est_pos_enu_m - cos.ref_enu_m).sum() * dt),
+                                                    rel=1e-9)
+    lo, hi = abs(flight["flown_iae_m_s"] - flight["est_iae_m_s"]), flight["flown_iae_m_s"] + flight["est_iae_m_s"]
+    assert lo <= flight["iae_m_s"] <= hi
 
 
 def test_mavlink_h3_with_the_compiled_steps_equals_cosim():
