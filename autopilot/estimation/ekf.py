@@ -2,8 +2,9 @@
 
 Frames (design §1): world ENU, body FLU, the attitude R = Rz(psi) Ry(theta) Rx(phi) of (A1).
 Nominal state: position p, velocity v (ENU), attitude quaternion q (FLU -> ENU), accelerometer
-bias b_a and gyro bias b_g (FLU). Error state (15): dp, dv, dtheta (world-frame small angle,
-R_true = exp([dtheta]x) R), db_a, db_g. The design is the classic indirect (error-state)
+bias b_a and gyro bias b_g (FLU), and the terrain's height t under the laser (ENU up, the take-off
+point's ground is 0). Error state (16): dp, dv, dtheta (world-frame small angle,
+R_true = exp([dtheta]x) R), db_a, db_g, dt. The design is the classic indirect (error-state)
 Kalman filter of an INS, as MAVeN and PX4's EKF2 are (design §10):
 
     nominal state (every IMU sample, dt; f, w the interval means):  q <- q (x) exp((w - b_g) dt),
@@ -13,21 +14,25 @@ Kalman filter of an INS, as MAVeN and PX4's EKF2 are (design §10):
         100 Hz on down-sampled IMU data): P <- F P F^T + Q with F = I + A T + (A T)^2 / 2,
         A T [dp, dv] = T I,  A T [dv, dtheta] = -[dV]x,  A T [dv, db_a] = A T [dtheta, db_g] = -C,
         dV = sum R (f - b_a) dt (world delta velocity without gravity), C = sum R dt;
-        Q = diag(0, sa^2 sum dt^2, sg^2 sum dt^2, ra^2 T, rg^2 T);
+        Q = diag(0, sa^2 sum dt^2, sg^2 sum dt^2, ra^2 T, rg^2 T, .); the terrain a first-order
+        Gauss-Markov process along the laser spot's track: t <- phi t, phi = exp(-d / L) for the
+        spot's travel d, P_tt += sd^2 (1 - phi^2) (EkfParams.terrain_sd_m, terrain_corr_m; PX4's
+        EKF2 estimates its terrain height likewise, with a process noise growing with speed);
     updates (scalar, sequential): y = z - h(x) - H dx,  S = H P H^T + r,
         test ratio = y^2 / (gate^2 S) (rejected when > 1), K = P H^T / S,  dx += K y,
         P <- P - K H P; the error dx of one measurement set (one laser reading, one VIO frame)
         is injected into the nominal state once, after its last scalar update.
 
-Measurements: laser range over flat ground (range = p_z / R22, R22 = cos(phi) cos(theta); H on p_z
-only, the tilt taken from the estimate, see range_row), visual
+Measurements: laser range to the terrain (range = (p_z - t) / R22, R22 = cos(phi) cos(theta); H on
+p_z and t only, the tilt taken from the estimate, see range_row; ``terrain_sd_m`` 0 is MAVeN's
+flat ground, the filter of 15 states in a 16-state covariance), visual
 position x, y (H = e_px, e_py) and velocity x, y (H = e_vx, e_vy) against the state at the
 frame's capture time (kept for ``history_s``: the correction found there is applied now, the
 usual delayed-measurement approximation), visual heading (H from the ZYX kinematics, exact at
 any tilt below 90 deg). Each IMU sample is the mean over the period ending at its stamp (what an
 integrating IMU reports) and is integrated over that period.
-The covariance is a fixed-size 15 x 15 numpy array, touched only at its own rate and in the
-updates (numpy on 15 x 15 costs its call overhead, so few, whole-matrix operations); the nominal
+The covariance is a fixed-size 16 x 16 numpy array, touched only at its own rate and in the
+updates (numpy on 16 x 16 costs its call overhead, so few, whole-matrix operations); the nominal
 state and the accumulators are plain floats. ``P`` between two propagations is the covariance as
 of the last one (at most ``cov_period_s`` old): reading it never propagates it, so what the
 ground side reads cannot change the filter's numbers.
@@ -35,8 +40,8 @@ ground side reads cannot change the filter's numbers.
 Cost (design §10; every control step runs ``predict`` and the state handed to the controller):
 the per-sample path keeps everything in locals and writes one tuple or list per quantity (R flat
 as ``R9``, the accumulators and the history as tuples); F's varying entries enter as one packed
-buffer and F P F^T goes into preallocated arrays; a row on one state (the laser's height) is
-fused in closed form; a set's recursion runs unrolled. Each of these computes the same floats
+buffer and F P F^T goes into preallocated arrays; a row on one state (a height over flat
+ground) is fused in closed form; a set's recursion runs unrolled. Each of these computes the same floats
 as the plain form it replaced (benchmarks/navigation.py --baseline compares the estimates step
 by step).
 """
@@ -55,26 +60,27 @@ from marscoax_base.frames import quat_from_euler_zyx
 
 Vec3 = tuple[float, float, float]
 
-IP, IV, ITH, IBA, IBG = 0, 3, 6, 9, 12
+IP, IV, ITH, IBA, IBG, ITR = 0, 3, 6, 9, 12, 15
+N = 16   # error-state size: 15 of the INS and the terrain's height under the laser (ITR)
 Row = tuple[tuple[int, float], ...]   # a measurement row: (error-state index, coefficient) pairs
 
 
 def _block(r0: int, c0: int, diagonal: bool = False) -> list[int]:
     if diagonal:
-        return [(r0 + i) * 15 + c0 + i for i in range(3)]
-    return [(r0 + i) * 15 + c0 + j for i in range(3) for j in range(3)]
+        return [(r0 + i) * N + c0 + i for i in range(3)]
+    return [(r0 + i) * N + c0 + j for i in range(3) for j in range(3)]
 
 
 def _skew_off(r0: int, c0: int) -> list[int]:
     """The off-diagonal (non-zero) entries of a 3 x 3 skew block, row-major."""
-    return [(r0 + i) * 15 + c0 + j for i in range(3) for j in range(3) if i != j]
+    return [(r0 + i) * N + c0 + j for i in range(3) for j in range(3) if i != j]
 
 
-# flat indices into F (15 x 15, row-major) that _propagate_cov fills, in its order:
+# flat indices into F (N x N, row-major) that _propagate_cov fills, in its order:
 # dp/dv (T I), dp/dtheta (skew: its zero diagonal stays from the identity), dp/db_a,
 # dv/dtheta (skew), dv/db_a, dv/db_g, dtheta/db_g
 _F_IDX = np.array(_block(IP, IV, True) + _skew_off(IP, ITH) + _block(IP, IBA) + _skew_off(IV, ITH)
-                  + _block(IV, IBA) + _block(IV, IBG) + _block(ITH, IBG))
+                  + _block(IV, IBA) + _block(IV, IBG) + _block(ITH, IBG) + [ITR * N + ITR])
 _F_PACK = struct.Struct(f"{len(_F_IDX)}d").pack   # floats -> bytes -> one array: 2x cheaper than np.array
 _Q_COUNT = 12   # the process noise on P's diagonal: dv, dtheta, db_a, db_g (flat 48, 64, ..., 224)
 _ZERO_ACC = (0.0,) * 14
@@ -104,6 +110,12 @@ class EkfParams:
     # the position and velocity handed to the controller take each update's correction over this
     # time constant instead of as a step; 0 hands over the filter's state itself
     output_tau_s: float = 0.25
+    # the terrain under the laser as a state (design §10): heights relative to the take-off
+    # point's ground, a Gauss-Markov process along the laser spot's track with this standard
+    # deviation and correlation length (assumptions, set when the state was first written: the
+    # sim's default ripples are 2 cm, 1.5 m); 0 = flat ground (MAVeN's assumption)
+    terrain_sd_m: float = 0.02
+    terrain_corr_m: float = 0.5
 
 
 def euler_from_rot(r: tuple[tuple[float, float, float], ...]) -> Vec3:
@@ -117,7 +129,7 @@ class Ekf:
     (``update`` / ``update_row`` for one scalar, ``fuse`` for a set fused together).
 
     ``R9`` is the attitude matrix flat, row-major (R[i][j] = R9[3 i + j]); ``R`` the nested view.
-    ``P`` is always one C-contiguous 15 x 15 array, updated in place (assigning it copies);
+    ``P`` is always one C-contiguous N x N (16 x 16) array, updated in place (assigning it copies);
     ``p_version`` counts its changes (a reader may keep what it computed from it until it moves)."""
 
     def __init__(self, params: EkfParams) -> None:
@@ -129,11 +141,13 @@ class Ekf:
         self.q: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
         self.ba = [0.0, 0.0, 0.0]
         self.bg = [0.0, 0.0, 0.0]
-        self.P = np.zeros((15, 15))
-        self._F = np.eye(15)
-        self._Fflat = self._F.reshape(225)   # a view: F's entries by flat index
+        self.terrain_m = 0.0                 # the terrain's height under the laser, m (ENU up; home's is 0)
+        self._spot: tuple[float, float] | None = None   # the laser's spot (x, y) at the last propagation
+        self.P = np.zeros((N, N))
+        self._F = np.eye(N)
+        self._Fflat = self._F.reshape(N * N)   # a view: F's entries by flat index
         self._Ft = self._F.T
-        self._FP = np.empty((15, 15))        # F P, the propagation's intermediate
+        self._FP = np.empty((N, N))        # F P, the propagation's intermediate
         self._q_noise: dict[tuple[float, float], np.ndarray] = {}   # Q's diagonal by (T, sum dt^2)
         self._H: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # by sparsity
         # accumulated since the covariance's last propagation: T, sum dt^2, dV (3), C (9, row-major)
@@ -156,6 +170,8 @@ class Ekf:
         self._qg = params.gyro_noise_radps ** 2
         self._qba = params.accel_bias_rw ** 2
         self._qbg = params.gyro_bias_rw ** 2
+        self._terrain_var = params.terrain_sd_m ** 2
+        self._inv_terrain_l = 1.0 / params.terrain_corr_m if params.terrain_sd_m > 0.0 else 0.0
 
     @property
     def P(self) -> np.ndarray:
@@ -165,7 +181,8 @@ class Ekf:
     def P(self, value: np.ndarray) -> None:
         self.p_version = getattr(self, "p_version", 0) + 1
         self._P = np.array(value, dtype=np.float64, order="C")
-        self._P_noise = self._P.reshape(225)[16 * (15 - _Q_COUNT)::16]   # a view: Q's diagonal entries
+        # a view: Q's diagonal entries (dv .. db_g; the terrain's is added on its own)
+        self._P_noise = self._P.reshape(N * N)[(N + 1) * (15 - _Q_COUNT):(N + 1) * 15:N + 1]
 
     def __getstate__(self) -> dict[str, object]:
         """Copies and pickles without the views and caches (rebuilt by __setstate__)."""
@@ -176,7 +193,7 @@ class Ekf:
 
     def __setstate__(self, state: dict[str, object]) -> None:
         self.__dict__.update(state)
-        self._Fflat = self._F.reshape(225)
+        self._Fflat = self._F.reshape(N * N)
         self._Ft = self._F.T
         self.P = self._P
         self._H, self._q_noise = {}, {}
@@ -198,7 +215,10 @@ class Ekf:
         self.ba, self.bg = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
         d = ([pp.init_pos_sd_m ** 2] * 3 + [pp.init_vel_sd_mps ** 2] * 3
              + [pp.init_tilt_sd_rad ** 2] * 2 + [pp.init_yaw_sd_rad ** 2]
-             + [pp.init_accel_bias_sd ** 2] * 3 + [pp.init_gyro_bias_sd ** 2] * 3)
+             + [pp.init_accel_bias_sd ** 2] * 3 + [pp.init_gyro_bias_sd ** 2] * 3
+             + [0.0])   # the terrain under the take-off point is the height's datum: known, 0
+        self.terrain_m = 0.0
+        self._spot = None
         self.P = np.diag(d)
         self._acc = _ZERO_ACC
         self.history.clear()
@@ -300,6 +320,23 @@ class Ekf:
         (T and sum dt^2 take few values): the same floats as F @ P @ F.T + diag(Q)."""
         T, T2, dvx, dvy, dvz, c00, c01, c02, c10, c11, c12, c20, c21, c22 = self._acc
         self._acc = _ZERO_ACC
+        # the terrain under the laser: a first-order Gauss-Markov process along the track of the
+        # laser's spot (correlation length L, standard deviation sd: it decorrelates by the spot's
+        # travel / L). The spot is range x the body's down axis from the vehicle, so it moves with
+        # the tilt as well as with the vehicle (at 4 m and 60 deg it lies 6.9 m off the ground
+        # track): along the ground track alone, the state lagged the terrain the laser saw and the
+        # demo mission flew worse with it than without (docs/design.md §10)
+        r9 = self.R9
+        c = max(r9[8], 0.05)
+        slant = max(self.pos[2] - self.terrain_m, 0.0) / c
+        sx, sy = self.pos[0] - slant * r9[2], self.pos[1] - slant * r9[5]
+        last = self._spot
+        self._spot = (sx, sy)
+        v = self.vel
+        moved = math.hypot(sx - last[0], sy - last[1]) if last is not None else math.hypot(v[0], v[1]) * T
+        kt = moved * self._inv_terrain_l
+        phi_t = math.exp(-kt) if kt > 0.0 else 1.0
+        self.terrain_m *= phi_t   # its mean reverts to the datum as its covariance says
         ht = 0.5 * T
         n00, n01, n02, n10, n11, n12, n20, n21, n22 = -c00, -c01, -c02, -c10, -c11, -c12, -c20, -c21, -c22
         mx, my, mz = -dvx, -dvy, -dvz   # (-a * b is (-a) * b: the same floats as writing it out)
@@ -313,7 +350,7 @@ class Ekf:
             0.5 * (mz * c10 + dvy * c20), 0.5 * (mz * c11 + dvy * c21), 0.5 * (mz * c12 + dvy * c22),
             0.5 * (dvz * c00 + mx * c20), 0.5 * (dvz * c01 + mx * c21), 0.5 * (dvz * c02 + mx * c22),
             0.5 * (my * c00 + dvx * c10), 0.5 * (my * c01 + dvx * c11), 0.5 * (my * c02 + dvx * c12),
-            n00, n01, n02, n10, n11, n12, n20, n21, n22))
+            n00, n01, n02, n10, n11, n12, n20, n21, n22, phi_t))
         P = self._P
         np.dot(self._F, P, out=self._FP)
         np.dot(self._FP, self._Ft, out=P)
@@ -325,6 +362,8 @@ class Ekf:
             if len(self._q_noise) < 64:
                 self._q_noise[key] = q
         self._P_noise += q
+        if kt > 0.0 and self._terrain_var > 0.0:
+            P[ITR, ITR] += self._terrain_var * (1.0 - phi_t * phi_t)
         self.cov_propagations += 1
         self.p_version += 1
 
@@ -362,7 +401,7 @@ class Ekf:
         U = P H^T and M = H P H^T, every intermediate covariance is P - U A U^T and every
         intermediate error dx = U d, so the sequential recursion runs on A (m x m) and d (m) in
         plain floats: c = e_j - A M e_j (so P_j-1 h_j = U c), s = M_j . c + r,
-        y' = y - M_j . d, then A += c c^T / s, d += c y' / s; the 15 x 15 covariance is touched
+        y' = y - M_j . d, then A += c c^T / s, d += c y' / s; the N x N covariance is touched
         once at the end, P <- P - U A U^T. Exactly the sequential recursion, in few numpy calls
         (H kept per sparsity pattern, its coefficients written in place; one row on one state,
         the laser's height, in closed form: _fuse_one)."""
@@ -374,13 +413,13 @@ class Ekf:
         flat, coef = [], []
         for j, (h, _y, _r) in enumerate(rows):
             for i, a in h:
-                flat.append(j * 15 + i)
+                flat.append(j * N + i)
                 coef.append(a)
         key = tuple(flat)
         cached = self._H.get(key)
         if cached is None:
-            H = np.zeros((m, 15))
-            cached = (H, H.reshape(m * 15), H.T)
+            H = np.zeros((m, N))
+            cached = (H, H.reshape(m * N), H.T)
             if len(self._H) < 16:
                 self._H[key] = cached
         H, Hf, Ht = cached
@@ -443,8 +482,9 @@ class Ekf:
         return ((p[0] - o[0], p[1] - o[1], p[2] - o[2]), (v[0] - o[3], v[1] - o[4], v[2] - o[5]))
 
     def range_row(self) -> tuple[Row, float]:
-        """Laser range over flat ground, range = p_z / R22 + the sensor's clearance, m (the sensor
-        sits that far above the reference point along the body axis), and its row: p_z only (1 / R22).
+        """Laser range to the terrain, range = (p_z - t) / R22 + the sensor's clearance, m (the
+        sensor sits that far above the reference point along the body axis), and its row: p_z and
+        t only (1 / R22, -1 / R22; over flat ground, terrain_sd_m 0, p_z alone).
 
         The tilt dependence is taken from the estimate and not fused into the attitude (PX4's
         EKF2 likewise fuses the range as a height, range x R22, with its tilt estimate): with
@@ -453,12 +493,25 @@ class Ekf:
         position; over 2 cm ripples a dead-reckoned hover at 3 m went unstable after ~7 s (a
         58 deg tilt; design §10, tests/integration/test_nav_faults.py)."""
         c = max(self.R9[8], 0.05)
+        if self._terrain_var > 0.0:   # over the terrain state: range = (p_z - t) / R22 + clearance
+            return (((IP + 2, 1.0 / c), (ITR, -1.0 / c)),
+                    (self.pos[2] - self.terrain_m) / c + self.p.range_clearance_m)
         return ((IP + 2, 1.0 / c),), self.pos[2] / c + self.p.range_clearance_m
 
+    def height_row(self) -> Row:
+        """The row of the height above the terrain (p_z - t; p_z alone over flat ground)."""
+        return ((IP + 2, 1.0), (ITR, -1.0)) if self._terrain_var > 0.0 else ((IP + 2, 1.0),)
+
+    @property
+    def height_m(self) -> float:
+        """Height above the terrain under the laser, m."""
+        return self.pos[2] - self.terrain_m
+
     def _inject(self, d: list[float]) -> None:
-        """Add the error state ``d`` (15, module docstring) to the nominal state: q <- exp(dtheta) (x) q
+        """Add the error state ``d`` (N, module docstring) to the nominal state: q <- exp(dtheta) (x) q
         (the quaternion exponential, product and rotation matrix inlined)."""
-        d0, d1, d2, d3, d4, d5, rx, ry, rz, d9, d10, d11, d12, d13, d14 = d
+        d0, d1, d2, d3, d4, d5, rx, ry, rz, d9, d10, d11, d12, d13, d14, d15 = d
+        self.terrain_m += d15
         p, v, ba, bg = self.pos, self.vel, self.ba, self.bg
         if self.p.output_tau_s > 0.0:   # the output predictor hands this correction over smoothly
             o = self.out_lag

@@ -159,10 +159,10 @@ class NavigationSource:
             # below the minimum says only "lower than min": fusing 0 there would pull the height,
             # and through its correlation the vertical velocity, down while the vehicle climbs
             lo_m = lo / 100.0
-            if ekf.initialised and d_cm < lo and not self.in_air and ekf.pos[2] < self.cfg.ground_height_m:
+            if ekf.initialised and d_cm < lo and not self.in_air and ekf.height_m < self.cfg.ground_height_m:
                 self._fuse_height(0.0)
                 self._last_range_us = self._t_us
-            elif ekf.initialised and d_cm < lo and ekf.pos[2] > lo_m and ekf.R9[8] >= self._cos_max_tilt:
+            elif ekf.initialised and d_cm < lo and ekf.height_m > lo_m and ekf.R9[8] >= self._cos_max_tilt:
                 # in the air, closer than the minimum while the estimate is above it: the reading
                 # is an inequality (height in [0, min]) the estimate breaks, so it is fused as
                 # min/2 with that interval's uniform variance (min^2 / 12); an estimate already
@@ -177,14 +177,14 @@ class NavigationSource:
         self._last_range_us = self._t_us
         c = ekf.R9[8]
         if ekf.initialised and c >= self._cos_max_tilt:
-            h, predicted = ekf.range_row()    # flat-ground assumption (MAVeN's)
+            h, predicted = ekf.range_row()    # to the terrain state (flat ground: MAVeN's assumption)
             y = self.range_m - predicted
             self.innovations["hgt"] = y * c
             # the row leaves the tilt out (ekf.range_row), so the tilt's uncertainty is the
             # reading's: d(range)/d(tilt) = p_z sin(tilt) / cos^2(tilt), times the larger of the
             # roll and pitch variances (0 when level; 7 m/rad at 2 m and 60 deg)
             P = ekf.P
-            k = max(ekf.pos[2], 0.0) * math.sqrt(max(0.0, 1.0 - c * c)) / (c * c)
+            k = max(ekf.height_m, 0.0) * math.sqrt(max(0.0, 1.0 - c * c)) / (c * c)
             var = self._range_var + k * k * max(P[ITH, ITH], P[ITH + 1, ITH + 1])
             r = ekf.update_row(h, y, var)
             self.ratios["hgt"] = r
@@ -193,9 +193,9 @@ class NavigationSource:
 
     def _fuse_height(self, height_m: float, var_m2: float | None = None) -> None:
         ekf = self.ekf
-        y = height_m - ekf.pos[2]
+        y = height_m - ekf.height_m
         self.innovations["hgt"] = y
-        r = ekf.update(IP + 2, y, self._range_var if var_m2 is None else var_m2)
+        r = ekf.update_row(ekf.height_row(), y, self._range_var if var_m2 is None else var_m2)
         self.ratios["hgt"] = r
         if r > 1.0:
             self.counters.range_rejected += 1
@@ -411,7 +411,7 @@ class NavigationSource:
         return f
 
     def covariance_diag(self) -> list[float]:
-        return self.ekf.P.diagonal().tolist()
+        return self.ekf.P.diagonal()[:15].tolist()   # the INS states (the record's var_* fields)
 
     def accuracies(self) -> tuple[float, float]:
         """(horizontal, vertical) position 1-sigma, m (ESTIMATOR_STATUS pos_horiz_accuracy/vert)."""

@@ -9,7 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from autopilot.estimation.ekf import ITH, Ekf, EkfParams, _recursion, _straight_recursion
+from autopilot.estimation.ekf import ITH, Ekf, EkfParams, N, _recursion, _straight_recursion
 from autopilot.estimation.navigation import NavConfig, NavigationSource
 from sitl.nav_sensors import NavSensorConfig
 from sitl.plant import hover_state
@@ -21,18 +21,18 @@ def _filter(seed: int = 1) -> Ekf:
     rng = np.random.default_rng(seed)
     ekf = Ekf(EkfParams())
     ekf.initialise(0, (0.1, -0.2, 1.5), (0.3, 0.1, -0.05), (0.1, -0.05, 0.4), (0.0, 0.0, 3.71))
-    a = rng.standard_normal((15, 15)) * 0.05
-    ekf.P = a @ a.T + np.eye(15) * 1e-4   # correlated, as after a flight
+    a = rng.standard_normal((N, N)) * 0.05
+    ekf.P = a @ a.T + np.eye(N) * 1e-4   # correlated, as after a flight
     return ekf
 
 
 def _sequential(P: np.ndarray, rows: list, gate2: float) -> tuple[np.ndarray, np.ndarray, list[float]]:
-    """The textbook recursion, one scalar at a time on the full 15 x 15 covariance."""
+    """The textbook recursion, one scalar at a time on the full N x N covariance."""
     P = P.copy()
-    dx = np.zeros(15)
+    dx = np.zeros(N)
     ratios = []
     for h_pairs, y, r in rows:
-        h = np.zeros(15)
+        h = np.zeros(N)
         for i, c in h_pairs:
             h[i] = c
         ph = P @ h

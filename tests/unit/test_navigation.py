@@ -211,7 +211,7 @@ def test_output_predictor_hands_a_correction_over_with_its_time_constant():
                 nav.on_message(m)
         x_filter = nav.ekf.pos[0]
         lag0 = nav.ekf.out_lag[0]
-        nav.ekf._inject([0.1] + [0.0] * 14)   # a 0.1 m correction east, as an update makes
+        nav.ekf._inject([0.1] + [0.0] * (len(nav.ekf.P) - 1))   # a 0.1 m correction east, as an update makes
         est = nav.estimate(1.2)
         assert nav.ekf.pos[0] == x_filter + 0.1
         if tau == 0.0:
