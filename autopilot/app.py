@@ -475,13 +475,16 @@ class Autopilot:
 
     def _on_legs(self, state: VehicleState) -> bool:
         """The take-off's ground-contact test on this step's state (autopilot.control.ground_contact)."""
+        z = state.pos_enu_m[2]
         if self.state_kind == "estimate":
+            # the height above the ground the laser sees (its spot is under the legs while they
+            # may hold the vehicle), as PX4's land detector uses the distance to the bottom
             sd_z, sd_vz = self.nav.vertical_sd()
+            z -= self.nav.terrain_m
         else:
             sd_z, sd_vz = self.cfg.state_source.pos_noise_m, self.cfg.state_source.vel_noise_mps
         phi, theta, _psi = state.euler_rad
-        return self.takeoff_contact.on_legs(state.pos_enu_m[2], state.vel_enu_mps[2], phi, theta,
-                                            self.last_u[0], sd_z, sd_vz)
+        return self.takeoff_contact.on_legs(z, state.vel_enu_mps[2], phi, theta, self.last_u[0], sd_z, sd_vz)
 
     def start_flight(self, state: VehicleState) -> None:
         self.controller.reset(state)

@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-from autopilot.estimation.ekf import IBA, IP, ITH, IV, Ekf, EkfParams
+from autopilot.estimation.ekf import IBA, IP, ITH, ITR, IV, Ekf, EkfParams
 from autopilot.mavlink.hil_decode import euler_zyx_from_quat
 from autopilot.records import VehicleState
 from marscoax_base.frames import wrap_pi
@@ -300,9 +300,16 @@ class NavigationSource:
 
     # ------------------------------------------------------------ outputs
     def vertical_sd(self) -> tuple[float, float]:
-        """Standard deviations of the height and the vertical velocity (m, m/s), from the covariance."""
+        """Standard deviations of the height above the terrain under the laser (p_z - t) and of the
+        vertical velocity (m, m/s), from the covariance."""
         P = self.ekf.P
-        return math.sqrt(max(0.0, P[IP + 2, IP + 2])), math.sqrt(max(0.0, P[IV + 2, IV + 2]))
+        var_h = P[IP + 2, IP + 2] + P[ITR, ITR] - 2.0 * P[IP + 2, ITR]
+        return math.sqrt(max(0.0, float(var_h))), math.sqrt(max(0.0, P[IV + 2, IV + 2]))
+
+    @property
+    def terrain_m(self) -> float:
+        """The terrain's estimated height under the laser, m (ENU up; the take-off point's ground is 0)."""
+        return self.ekf.terrain_m
 
     def estimate(self, t_s: float) -> VehicleState | None:
         """The controller's state now (None until the filter is aligned)."""
