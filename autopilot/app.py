@@ -85,7 +85,8 @@ NAV_REPORT_EVERY = 25    # control steps between refreshes of the estimator's gr
 HIL_SPIN_S = 0.0005      # poll the HIL socket this long before sleeping (lockstep answers come fast)
 # Layout of the 'estimator' record (MCAP /estimator, design §10): truth (scoring only) beside
 # the estimate, the EKF's covariance diagonal (error state: dp, dv, dtheta, db_a, db_g),
-# innovations and test ratios, the laser range and the aiding flags.
+# innovations and test ratios, the laser range and the aiding flags, then the terrain state
+# under the laser (its height, m, and variance, m^2).
 _AXES = ("x", "y", "z")
 ESTIMATOR_FIELDS = (tuple(f"truth_{n}" for n in ("x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",
                                                   "phi_rad", "theta_rad", "psi_rad"))
@@ -94,7 +95,7 @@ ESTIMATOR_FIELDS = (tuple(f"truth_{n}" for n in ("x_m", "y_m", "z_m", "vx_mps", 
                     + tuple(f"var_{g}_{a}" for g in ("pos", "vel", "att", "accel_bias", "gyro_bias") for a in _AXES)
                     + ("innov_pos_x_m", "innov_pos_y_m", "innov_vel_x_mps", "innov_vel_y_mps", "innov_yaw_rad",
                        "innov_hgt_m", "ratio_pos", "ratio_vel", "ratio_yaw", "ratio_hgt", "range_m",
-                       "vision_ok", "range_ok"))
+                       "vision_ok", "range_ok", "terrain_m", "var_terrain"))
 
 
 def controller_sample(state: VehicleState, ref: Reference, iae_dt_s: float, rec: ControllerRecord
@@ -548,7 +549,7 @@ class Autopilot:
                 + tuple(p) + (ins["pos_x"], ins["pos_y"], ins["vel_x"], ins["vel_y"], ins["yaw"], ins["hgt"],
                               ratios["pos"], ratios["vel"], ratios["yaw"], ratios["hgt"],
                               nav.range_m if nav.range_m is not None else math.nan,
-                              float(nav.vision_ok), float(nav.range_ok)))
+                              float(nav.vision_ok), float(nav.range_ok)) + nav.terrain_record())
 
     def nav_status(self, t_us: int) -> NavStatus:
         """The estimator's report for the ground side (ESTIMATOR_STATUS, DISTANCE_SENSOR, SYS_STATUS)."""

@@ -306,6 +306,13 @@ class NavigationSource:
         var_h = P[IP + 2, IP + 2] + P[ITR, ITR] - 2.0 * P[IP + 2, ITR]
         return math.sqrt(max(0.0, float(var_h))), math.sqrt(max(0.0, P[IV + 2, IV + 2]))
 
+    def terrain_record(self) -> tuple[float, float]:
+        """(terrain height under the laser m, its variance m^2) for the log; NaN before alignment."""
+        ekf = self.ekf
+        if not ekf.initialised:
+            return (math.nan, math.nan)
+        return (ekf.terrain_m, float(ekf.P[ITR, ITR]))
+
     @property
     def terrain_m(self) -> float:
         """The terrain's estimated height under the laser, m (ENU up; the take-off point's ground is 0)."""

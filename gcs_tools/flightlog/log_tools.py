@@ -182,16 +182,19 @@ def navigation_from_log(path: str, cols: dict[str, list[float]]) -> dict[str, An
     est = controller_series(path, "/estimator")
     n = len(est.get("t_us", []))
     if n == 0 or n != len(cols.get("t_us", [])):
-        return {"state_source": "truth" if n == 0 else None, "est_pos_rms_m": None, "est_att_rms_deg": None}
+        return {"state_source": "truth" if n == 0 else None, "est_pos_rms_m": None, "est_att_rms_deg": None,
+                "est_iae_m_s": None}
     flown_estimate = all(a == b for a, b in zip(cols["x_m"], est["est_x_m"], strict=True))
-    scored = cols.get("iae_dt_s") or [1.0] * n
-    sq_p = sq_a = 0.0
+    dts = cols.get("iae_dt_s")
+    scored = dts or [1.0] * n
+    sq_p = sq_a = iae = 0.0
     k = 0
     for i in range(n):
         if not scored[i] > 0.0:
             continue
         k += 1
         sq_p += sum((est[f"est_{a}_m"][i] - est[f"truth_{a}_m"][i]) ** 2 for a in "xyz")
+        iae += sum(abs(est[f"est_{a}_m"][i] - est[f"truth_{a}_m"][i]) for a in "xyz") * scored[i]
         for name in ("phi", "theta", "psi"):
             d = est[f"est_{name}_rad"][i] - est[f"truth_{name}_rad"][i]
             sq_a += math.degrees(wrap_pi(d)) ** 2
@@ -200,7 +203,9 @@ def navigation_from_log(path: str, cols: dict[str, list[float]]) -> dict[str, An
             cols[name] = est[f"truth_{name}"]
     return {"state_source": "estimate" if flown_estimate else "truth",
             "est_pos_rms_m": math.sqrt(sq_p / k) if k else None,
-            "est_att_rms_deg": math.sqrt(sq_a / k) if k else None}
+            "est_att_rms_deg": math.sqrt(sq_a / k) if k else None,
+            # the estimate's own position error integrated (the autopilot's est_iae_m_s)
+            "est_iae_m_s": iae if k and dts else None}
 
 
 def summarize(path: str) -> dict[str, Any]:
@@ -286,7 +291,8 @@ def _summary_one(path: str, as_json: bool) -> int:
     print(f"max tilt   {s['max_tilt_deg']:.2f} deg")
     if s["est_pos_rms_m"] is not None:
         print(f"state      {s['state_source']}; estimate vs truth: position RMS {s['est_pos_rms_m']:.4f} m, "
-              f"attitude RMS {s['est_att_rms_deg']:.3f} deg")
+              f"attitude RMS {s['est_att_rms_deg']:.3f} deg"
+              + (f", position error integrated {s['est_iae_m_s']:.4f} m*s" if s.get("est_iae_m_s") is not None else ""))
     print(f"failsafes  {len(s['failsafes'])}")
     for t in s["statustexts"]:
         print(f"  {t['t_s']:9.3f} s  [{t['severity']}] {t['text']}")

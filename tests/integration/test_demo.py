@@ -70,6 +70,18 @@ def test_demo_flies_the_mission_and_logs_it(first_demo):
     n_records, schemas = _indexed_read(s["log"])
     assert n_records > 1000
     assert {"foxglove.PoseInFrame", "foxglove.FrameTransform"} <= schemas
+    # flown on the estimate: the log gives the estimate's errors as the flight did, and holds the
+    # terrain state under the laser beside them (README "Navigation")
+    from gcs_tools.flightlog.log_tools import controller_series, summarize
+
+    logged = summarize(s["log"])
+    assert s["state_source"] == logged["state_source"] == "estimate"
+    assert logged["est_pos_rms_m"] == pytest.approx(s["est_pos_rms_m"], rel=1e-9)
+    assert logged["est_iae_m_s"] == pytest.approx(s["est_iae_m_s"], rel=1e-9)
+    est = controller_series(s["log"], "/estimator")
+    terrain = [v for v in est["terrain_m"] if v == v]
+    assert len(terrain) > 1000 and max(abs(v) for v in terrain) < 0.2   # the sim's ripples are 2 cm
+    assert all(v >= 0.0 for v in est["var_terrain"] if v == v)
 
 
 def test_demo_paper_h3_equals_reproduce(tmp_path):
