@@ -146,6 +146,14 @@ def processes(workdir: Path | None = None) -> Iterator[Procs]:
             tmp.cleanup()
 
 
+def interruptible() -> None:
+    """``preexec_fn`` for a child a test will Ctrl-C: SIGINT back to its default action. A suite
+    started as a background job (``cmd &`` from a non-interactive shell) inherits SIGINT ignored,
+    and a Python that starts with it ignored never raises KeyboardInterrupt: the signal the test
+    sends would do nothing."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def wait_line(procs: Procs, name: str, text: str, timeout_s: float) -> float:
     """Seconds until ``text`` appears in ``name``'s log (AssertionError after ``timeout_s``)."""
     t0 = time.monotonic()

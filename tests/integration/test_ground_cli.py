@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.integration.harness import free_instances, processes, wait_line
+from tests.integration.harness import free_instances, interruptible, processes, wait_line
 
 pytestmark = pytest.mark.slow
 PASSPHRASE = "jezero-wright-field"
@@ -82,7 +82,8 @@ def test_fly_exits_non_zero_after_an_rtl_abort_and_summarises(tmp_path):
         _signing_stack(procs, inst, key)
         fly = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "fly", "circle", "--json",
                                 "--instance", str(inst), "--signing-key", str(key)],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+                               preexec_fn=interruptible)
         try:
             wait_line(procs, "autopilot", "mode MISSION", 40.0)
             time.sleep(1.0)
@@ -116,7 +117,8 @@ def test_fly_ctrl_c_asks_the_vehicle_to_hold_and_says_so(tmp_path):
         wait_line(procs, "autopilot", "ground link on", 20.0)
         fly = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "fly", "circle", "--json",
                                 "--instance", str(inst)],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+                               preexec_fn=interruptible)
         try:
             wait_line(procs, "autopilot", "mode MISSION", 40.0)
             time.sleep(1.0)

@@ -21,7 +21,7 @@ import pytest
 
 from autopilot.io.zenoh_config import config_dict, to_zenoh_config
 from marscoax_base.zenoh_batch import encode_frame_batch
-from tests.integration.harness import free_instances
+from tests.integration.harness import free_instances, interruptible
 from tests.integration.test_zenoh_bridge import free_port
 
 pytestmark = pytest.mark.exclusive  # wall-clock timing: runs alone (tests/conftest.py)
@@ -192,7 +192,8 @@ def test_interrupted_upload_frees_the_vehicle_at_once(tmp_path) -> None:
     with UdpVehicle() as vehicle:
         p = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "mission", "upload",
                               str(tmp_path / "long.plan"), "--connect", f"udpout:127.0.0.1:{vehicle.port}"],
-                             cwd=REPO, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             cwd=REPO, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             preexec_fn=interruptible)
         deadline = time.monotonic() + 30
         while not vehicle.proto.busy and time.monotonic() < deadline:
             time.sleep(0.001)
