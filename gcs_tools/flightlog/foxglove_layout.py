@@ -5,9 +5,11 @@ foxglove-sdk's layout types so the file is always one Foxglove can import.
 
 Panels: a 3-D view following ``base_link`` (the airframe and waypoints of ``/scene``, the flown
 pose, the reference trail, the planned path), plots of the per-axis tracking error, the attitude
-and the inputs u1..u4, the disturbance estimates, and a raw-messages panel on the ground
-link's HEARTBEAT. The same layout works on the live stream (``--foxglove``) and on a recorded
-``.mcap``: both carry the same topic names. ``tests/unit/test_foxglove_layout.py`` keeps the
+and the inputs u1..u4, the disturbance estimates, the navigation estimate's height beside the
+truth's with the terrain state (``/estimator``, on flights flown on the estimate), and a
+raw-messages panel on the ground link's HEARTBEAT. The same layout works on the live stream
+(``--foxglove``) and on a recorded ``.mcap``: both carry the same topic names.
+``tests/unit/test_foxglove_layout.py`` keeps the
 file equal to this builder and its topics present in a real log.
 """
 
@@ -41,11 +43,16 @@ def build_layout() -> dict:
         "/controller", [("u1", "u1 [m/s^2]"), ("u2", "u2"), ("u3", "u3"), ("u4", "u4")])))
     observers = fl.PlotPanel(title="disturbance estimates (FESO)", config=fl.PlotConfig(paths=_series(
         "/controller", [("px5_hat", "x"), ("py5_hat", "y"), ("z3_hat", "z")])))
+    # flown on the estimate (or --nav-monitor): the height as estimated and as true, the terrain
+    # state under the laser and the laser's innovation (design §10); empty on truth-fed flights
+    navigation = fl.PlotPanel(title="navigation: height [m]", config=fl.PlotConfig(paths=_series(
+        "/estimator", [("truth_z_m", "z truth"), ("est_z_m", "z estimate"), ("terrain_m", "terrain"),
+                       ("innov_hgt_m", "laser innovation")])))
     raw = fl.RawMessagesPanel(title="ground link", config=fl.RawMessagesConfig(
         topic_path="/mavlink/gcs/tx/HEARTBEAT"))
     plots = fl.SplitContainer(direction="column", items=[
         fl.SplitItem(content=tracking), fl.SplitItem(content=attitude), fl.SplitItem(content=inputs),
-        fl.SplitItem(content=observers)])
+        fl.SplitItem(content=observers), fl.SplitItem(content=navigation)])
     right = fl.SplitContainer(direction="column", items=[
         fl.SplitItem(proportion=3, content=plots), fl.SplitItem(proportion=1, content=raw)])
     layout = fl.Layout(content=fl.SplitContainer(direction="row", items=[

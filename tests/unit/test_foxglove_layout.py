@@ -25,6 +25,10 @@ def test_every_plotted_field_and_topic_exists_in_a_written_log():
     text = SHIPPED.read_text()
     fields = set(re.findall(r'"/controller\.([A-Za-z0-9_]+)"', text))
     assert fields and fields <= set(CONTROLLER_FIELDS), fields - set(CONTROLLER_FIELDS)
+    from autopilot.app import ESTIMATOR_FIELDS  # /estimator: written only on the estimate
+
+    nav = set(re.findall(r'"/estimator\.([A-Za-z0-9_]+)"', text))
+    assert {"est_z_m", "terrain_m"} <= nav <= set(ESTIMATOR_FIELDS), nav - set(ESTIMATOR_FIELDS)
     buf = io.BytesIO()
     w = _write_flight(buf, n=300, clock=FakeClock())
     w.write_planned_path(0, [(0.0, 0.0, 0.0), (3.0, 0.0, 2.0)])
