@@ -169,7 +169,7 @@ def open_loop(stream: list, states: list, make=None) -> tuple[dict[str, float | 
         est = nav.estimate(k * 0.004)
         out.append(est)
         if est is not None:
-            err.add(est, states[k])
+            err.add(est, states[k], 0.004)
     return err.summary(), out
 
 
@@ -244,9 +244,8 @@ def main() -> None:
             ok = math.isfinite(est.iae_m_s) and ratio < 10.0
             e = errors(est) if ok else {}
             figures = "  ".join(f"{k} {v:.4g}" for k, v in e.items()) if ok else "diverged (vehicle lost)"
-            dt = 1.0 / 250.0
-            parts = (f"est {float(np.abs(est.est_pos_enu_m - est.pos_enu_m).sum() * dt):.3g}, flown "
-                     f"{float(np.abs(est.est_pos_enu_m - est.ref_enu_m).sum() * dt):.4g} m*s  " if ok else "")
+            est_iae, flown_iae = est.iae_parts(0.004)
+            parts = f"est {est_iae:.3g}, flown {flown_iae:.4g} m*s  " if ok else ""
             print(f"  seed {seed}: IAE on estimate {est.iae_m_s:.4g} m*s (x{ratio:.3f})  {parts}{figures}", flush=True)
     if args.baseline:
         ref, stream, states = _stream(sensors, 0)

@@ -111,18 +111,10 @@ def fly(ref: str, items: list, seed: int, nav: NavSensorConfig | None, oracle: t
                                   nav=nav, setup=setup).summary
         return s["iae_m_s"], s["est_iae_m_s"], s["flown_iae_m_s"]
     codecs = {"state_codec": wire_state_codec, "command_codec": wire_command_codec, "keep_records": False}
-    plain = wire_codec.NavWire
-    if oracle is not None:
-        wire_codec.NavWire = _oracle_navwire(oracle)   # run_cosim imports it at call time
-    try:
-        reference = {"h3": H3Reference, "h5": CircleReference}[ref]()
-        r = run_cosim(CosimConfig(nav_sensors=nav, seed=seed, **codecs), reference)
-    finally:
-        wire_codec.NavWire = plain
-    dt = 1.0 / 250.0
-    flown = r.pos_enu_m if r.est_pos_enu_m is None else r.est_pos_enu_m
-    est = None if r.est_pos_enu_m is None else float(abs(r.est_pos_enu_m - r.pos_enu_m).sum() * dt)
-    return r.iae_m_s, est, float(abs(flown - r.ref_enu_m[:, :3]).sum() * dt)
+    reference = {"h3": H3Reference, "h5": CircleReference}[ref]()
+    r = run_cosim(CosimConfig(nav_sensors=nav, seed=seed, make_nav=None if oracle is None else _oracle_navwire(oracle),
+                              **codecs), reference)
+    return (r.iae_m_s, *r.iae_parts(1.0 / 250.0))
 
 
 def main() -> None:

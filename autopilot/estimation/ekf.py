@@ -82,7 +82,7 @@ def _skew_off(r0: int, c0: int) -> list[int]:
 _F_IDX = np.array(_block(IP, IV, True) + _skew_off(IP, ITH) + _block(IP, IBA) + _skew_off(IV, ITH)
                   + _block(IV, IBA) + _block(IV, IBG) + _block(ITH, IBG) + [ITR * N + ITR])
 _F_PACK = struct.Struct(f"{len(_F_IDX)}d").pack   # floats -> bytes -> one array: 2x cheaper than np.array
-_Q_COUNT = 12   # the process noise on P's diagonal: dv, dtheta, db_a, db_g (flat 48, 64, ..., 224)
+_Q_COUNT = 12   # the process noise on P's diagonal: dv, dtheta, db_a, db_g (diagonal entries 3 .. 14)
 _ZERO_ACC = (0.0,) * 14
 
 @dataclass(frozen=True, slots=True)
@@ -493,10 +493,7 @@ class Ekf:
         position; over 2 cm ripples a dead-reckoned hover at 3 m went unstable after ~7 s (a
         58 deg tilt; design §10, tests/integration/test_nav_faults.py)."""
         c = max(self.R9[8], 0.05)
-        if self._terrain_var > 0.0:   # over the terrain state: range = (p_z - t) / R22 + clearance
-            return (((IP + 2, 1.0 / c), (ITR, -1.0 / c)),
-                    (self.pos[2] - self.terrain_m) / c + self.p.range_clearance_m)
-        return ((IP + 2, 1.0 / c),), self.pos[2] / c + self.p.range_clearance_m
+        return tuple((i, a / c) for i, a in self.height_row()), self.height_m / c + self.p.range_clearance_m
 
     def height_row(self) -> Row:
         """The row of the height above the terrain (p_z - t; p_z alone over flat ground)."""
@@ -504,7 +501,8 @@ class Ekf:
 
     @property
     def height_m(self) -> float:
-        """Height above the terrain under the laser, m."""
+        """Height above the terrain under the laser, m (p_z over flat ground: the terrain stays 0,
+        its variance and every correction to it being 0)."""
         return self.pos[2] - self.terrain_m
 
     def _inject(self, d: list[float]) -> None:

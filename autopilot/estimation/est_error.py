@@ -30,7 +30,7 @@ class EstimationError:
     max: dict[str, float] = field(default_factory=lambda: dict.fromkeys(_KEYS, 0.0))
     iae_m_s: float = 0.0     # integral of (|e_x| + |e_y| + |e_z|) dt, m*s
 
-    def add(self, est: VehicleState, truth: VehicleState, dt_s: float = 0.0) -> None:
+    def add(self, est: VehicleState, truth: VehicleState, dt_s: float) -> None:
         dx, dy, dz = (e - t for e, t in zip(est.pos_enu_m, truth.pos_enu_m, strict=True))
         self.iae_m_s += (abs(dx) + abs(dy) + abs(dz)) * dt_s
         dv = math.sqrt(sum((e - t) ** 2 for e, t in zip(est.vel_enu_mps, truth.vel_enu_mps, strict=True)))

@@ -9,8 +9,8 @@ and the inputs u1..u4, the disturbance estimates, the navigation estimate's heig
 truth's with the terrain state (``/estimator``, on flights flown on the estimate), and a
 raw-messages panel on the ground link's HEARTBEAT. The same layout works on the live stream
 (``--foxglove``) and on a recorded ``.mcap``: both carry the same topic names.
-``tests/unit/test_foxglove_layout.py`` keeps the
-file equal to this builder and its topics present in a real log.
+``tests/unit/test_foxglove_layout.py`` keeps the file equal to this builder and its topics
+present in a real log.
 """
 
 from __future__ import annotations

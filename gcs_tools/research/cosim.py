@@ -90,6 +90,9 @@ class CosimConfig:
     keep_records: bool = True
     ground: GroundParams | None = None
     make_controller: Callable[[ControllerConfig], Any] | None = None
+    # the navigation wire's class (default wire_codec.NavWire; research instruments subclass it,
+    # e.g. benchmarks/navigation_gap.py's oracles)
+    make_nav: Callable[..., Any] | None = None
     nav_sensors: NavSensorConfig | None = None   # None: fly on the (codec'd) truth, the paper's assumption
     nav: NavConfig = field(default_factory=NavConfig)
     seed: int = 0
@@ -126,6 +129,15 @@ class CosimResult:
     est_vel_enu_mps: np.ndarray | None = None
     est_euler_rad: np.ndarray | None = None
 
+    def iae_parts(self, dt_s: float) -> tuple[float | None, float]:
+        """(the estimate's own position error integrated, the flown state's IAE against the
+        reference), m*s, rectangle rule at ``dt_s`` as the IAE; the first None without an estimate
+        (the autopilot's est_iae_m_s / flown_iae_m_s, README "Navigation")."""
+        if self.est_pos_enu_m is None:
+            return None, float(np.abs(self.pos_enu_m - self.ref_enu_m[:, :3]).sum() * dt_s)
+        return (float(np.abs(self.est_pos_enu_m - self.pos_enu_m).sum() * dt_s),
+                float(np.abs(self.est_pos_enu_m - self.ref_enu_m[:, :3]).sum() * dt_s))
+
     def summary(self) -> dict[str, Any]:
         """The scalar numbers, JSON-ready."""
         keys = ("iae_m_s", "iae_x_m_s", "iae_y_m_s", "iae_z_m_s", "max_abs_phi_deg",
@@ -160,7 +172,7 @@ def run_cosim(config: CosimConfig, reference: ReferenceLike) -> CosimResult:
     if config.nav_sensors is not None:
         from gcs_tools.research.wire_codec import NavWire
 
-        nav = NavWire(config.nav_sensors, config.seed, config.nav, air.g_mps2)
+        nav = (config.make_nav or NavWire)(config.nav_sensors, config.seed, config.nav, air.g_mps2)
     else:
         ctrl.reset(enc(s, 0.0))
     ground = GroundParams()

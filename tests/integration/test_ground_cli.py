@@ -82,8 +82,7 @@ def test_fly_exits_non_zero_after_an_rtl_abort_and_summarises(tmp_path):
         _signing_stack(procs, inst, key)
         fly = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "fly", "circle", "--json",
                                 "--instance", str(inst), "--signing-key", str(key)],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
-                               preexec_fn=interruptible)
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
         try:
             wait_line(procs, "autopilot", "mode MISSION", 40.0)
             time.sleep(1.0)
